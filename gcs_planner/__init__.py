@@ -1,0 +1,1 @@
+"""cotrack ground station: target estimation, RHC planning (CRO and baselines), MAVLink links."""

@@ -1,0 +1,1 @@
+"""cotrack protocol layer: MAVLink codec helpers, frames and units, signing (sans-IO)."""

@@ -1,0 +1,1 @@
+"""cotrack fixed-wing SITL simulator: shared world, Dubins fleet, camera, MAVLink endpoints."""

@@ -1,0 +1,70 @@
+"""Truth log: one CSV row per sample time with the world's ground truth.
+
+Columns (the contract shared by ``sim-vehicle --truth-log`` and ``tools.experiment``):
+``t, target_x, target_y, visible`` then, for each UAV with system id i (1-based),
+``uav{i}_x, uav{i}_y, uav{i}_z, uav{i}_roll_deg``; extra columns follow:
+``target_vx, target_vy`` and ``uav{i}_yaw_deg, uav{i}_roll_cmd_deg, uav{i}_sees``.
+``visible`` is 1 when at least one UAV sees the true target by the camera model.
+Rows are flushed as they are written, so a killed run keeps every finished row.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import TextIO
+
+from sim_vehicle.world import World
+
+__all__ = ["TruthLogWriter", "truth_log_header"]
+
+
+def truth_log_header(n_uavs: int) -> list[str]:
+    cols = ["t", "target_x", "target_y", "visible"]
+    for i in range(1, n_uavs + 1):
+        cols += [f"uav{i}_x", f"uav{i}_y", f"uav{i}_z", f"uav{i}_roll_deg"]
+    cols += ["target_vx", "target_vy"]
+    for i in range(1, n_uavs + 1):
+        cols += [f"uav{i}_yaw_deg", f"uav{i}_roll_cmd_deg", f"uav{i}_sees"]
+    return cols
+
+
+class TruthLogWriter:
+    """Write truth rows for a :class:`World` to ``path`` (line-buffered, flushed per row)."""
+
+    def __init__(self, path: str | Path, n_uavs: int) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.n_uavs = n_uavs
+        self._fh: TextIO = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._w = csv.writer(self._fh)
+        self._w.writerow(truth_log_header(n_uavs))
+        self._fh.flush()
+        self.rows = 0
+
+    def write(self, world: World) -> bool:
+        """Append the row for the world's current instant; returns the ``visible`` flag."""
+        tgt, vel = world.target_state()
+        sees = world.visibility()
+        row: list[object] = [f"{world.t_s:.3f}", f"{tgt[0]:.3f}", f"{tgt[1]:.3f}", int(sees.any())]
+        for i in range(self.n_uavs):
+            row += [f"{world.east[i]:.3f}", f"{world.north[i]:.3f}", f"{world.altitude[i]:.3f}",
+                    f"{math.degrees(world.roll[i]):.4f}"]
+        row += [f"{vel[0]:.4f}", f"{vel[1]:.4f}"]
+        for i in range(self.n_uavs):
+            row += [f"{math.degrees(world.yaw[i]):.4f}", f"{math.degrees(world.roll_cmd[i]):.4f}", int(sees[i])]
+        self._w.writerow(row)
+        self._fh.flush()
+        self.rows += 1
+        return bool(sees.any())
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> TruthLogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,195 @@
+"""The shared world: fleet kinematics, the moving target and the camera, on a sim clock.
+
+Pure core (no sockets, no wall clock, no logging side effects). The MAVLink endpoints
+(``sim_vehicle.app``) and the in-process experiments (``tools.experiment``) drive the very
+same object: set each UAV's roll command, call :meth:`World.step`, read state and
+detections.
+
+Fleet state is held as arrays of shape (N,) so one physics tick steps every UAV in a
+handful of numpy operations (100 vehicles at 50 Hz is a small fraction of one core).
+Per-vehicle parameters (airspeed, altitude, roll limit, camera field of view) are arrays
+too, because each vehicle's parameters can be changed over MAVLink.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_vehicle.dynamics import dubins_step, roll_autopilot_step
+from sim_vehicle.scenario import Scenario
+from sim_vehicle.target import TargetRoute
+from sim_vehicle.visibility import visible
+
+__all__ = ["Detection", "World", "make_streams"]
+
+F64 = NDArray[np.float64]
+
+
+def make_streams(seed: int) -> dict[str, np.random.Generator]:
+    """Independent generators for the world's random sources, spawned from one seed.
+
+    ``route``: the target's route; ``detect``: detection noise. The scenario's
+    ``target.route_seed`` is mixed into the route stream so a scenario file pins its route.
+    """
+    ss = np.random.SeedSequence(seed)
+    route_ss, detect_ss, spare_ss = ss.spawn(3)
+    return {
+        "route": np.random.default_rng(route_ss),
+        "detect": np.random.default_rng(detect_ss),
+        "spare": np.random.default_rng(spare_ss),
+    }
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A geolocated target report from one UAV's camera (local ENU frame).
+
+    ``position`` and ``velocity`` carry the simulated measurement noise; ``h_acc_m`` and
+    ``vel_acc_mps`` are the 1-sigma accuracies the camera claims; ``distance_m`` is the
+    slant range camera -> target.
+    """
+
+    uav_index: int
+    t_s: float
+    position: F64
+    velocity: F64
+    h_acc_m: float
+    vel_acc_mps: float
+    distance_m: float
+
+
+class World:
+    """Fleet + target + buildings on one sim clock.
+
+    Args:
+        scenario: the scenario (its [[uavs]] give the start states).
+        seed: world seed; the same scenario and seed always give the same run.
+        n_uavs: fleet size; defaults to the scenario's UAV count. Extra UAVs beyond the
+            scenario's list start on a ring around the area centre.
+    """
+
+    def __init__(self, scenario: Scenario, seed: int = 0, n_uavs: int | None = None) -> None:
+        self.scenario = scenario
+        self.seed = seed
+        streams = make_streams(seed)
+        route_rng = np.random.default_rng([scenario.target.route_seed, seed])
+        self._detect_rng = streams["detect"]
+        self.route = TargetRoute(scenario, route_rng)
+        n = scenario.n_uavs if n_uavs is None else int(n_uavs)
+        if n < 1:
+            raise ValueError("a fleet needs at least one UAV")
+        self.n = n
+        v = scenario.vehicle
+        starts = list(scenario.uavs)
+        cx, cy = scenario.area.center
+        for k in range(len(starts), n):  # ring start for fleets larger than the file's list
+            ang = 2 * math.pi * k / n
+            r = 0.3 * min(scenario.area.width_m, scenario.area.height_m)
+            starts.append(type(starts[0])(cx + r * math.cos(ang), cy + r * math.sin(ang),
+                                          math.degrees(ang) + 180.0))
+        starts = starts[:n]
+        self.east = np.array([s.x for s in starts], dtype=np.float64)
+        self.north = np.array([s.y for s in starts], dtype=np.float64)
+        self.yaw = np.radians([s.heading_deg for s in starts]).astype(np.float64)
+        self.yaw = (self.yaw + np.pi) % (2 * np.pi) - np.pi
+        self.roll = np.zeros(n)
+        self.roll_cmd = np.zeros(n)
+        self.airspeed = np.full(n, v.airspeed_mps)
+        self.altitude = np.full(n, v.altitude_m)
+        self.roll_limit = np.full(n, math.radians(v.roll_limit_deg))
+        self.roll_tau = np.full(n, v.roll_time_constant_s)
+        self.roll_rate_limit = np.full(n, math.radians(v.roll_rate_limit_dps))
+        self.tan_fov = np.full(n, scenario.sensor.tan_fov)
+        self.noise_std_m = scenario.sensor.noise_std_m
+        self.wind = (scenario.wind.east_mps, scenario.wind.north_mps)
+        self.dt_phys = 1.0 / scenario.timing.physics_rate_hz
+        self.t_s = 0.0
+        self._ticks = 0
+        self._prev_yaw = self.yaw.copy()
+        self.yaw_rate = np.zeros(n)
+
+    # ---------------------------------------------------------------- state access
+
+    @property
+    def positions(self) -> F64:
+        """(N, 3) UAV positions, ENU metres (z = altitude above ground)."""
+        return np.column_stack([self.east, self.north, self.altitude])
+
+    @property
+    def ground_velocity(self) -> F64:
+        """(N, 2) ground velocity east/north, m/s."""
+        return np.column_stack([
+            self.airspeed * np.sin(self.yaw) + self.wind[0],
+            self.airspeed * np.cos(self.yaw) + self.wind[1],
+        ])
+
+    def target_state(self) -> tuple[F64, F64]:
+        """True target (position (2,), velocity (2,)) at the current sim time."""
+        return self.route.state_at(self.t_s)
+
+    def visibility(self) -> NDArray[np.bool_]:
+        """(N,) True where UAV i's camera sees the true target now (cone and no occlusion)."""
+        tgt, _ = self.target_state()
+        pos = self.positions
+        mask = np.zeros(self.n, dtype=bool)
+        for tf in np.unique(self.tan_fov):  # per-vehicle FOV parameter
+            sel = self.tan_fov == tf
+            mask[sel] = visible(pos[sel], tgt[None, :], self.scenario.buildings, float(tf))
+        return mask
+
+    # ---------------------------------------------------------------- commands and time
+
+    def set_roll_command(self, index: int, roll_rad: float) -> None:
+        """Roll the autopilot tracks for UAV ``index`` (clamped to its roll limit)."""
+        lim = self.roll_limit[index]
+        self.roll_cmd[index] = min(lim, max(-lim, float(roll_rad)))
+
+    def set_roll_commands(self, roll_rad: F64) -> None:
+        """Roll commands for the whole fleet, (N,) radians (clamped)."""
+        self.roll_cmd[:] = np.clip(np.asarray(roll_rad, dtype=np.float64), -self.roll_limit, self.roll_limit)
+
+    def tick(self) -> None:
+        """One physics tick (1/physics_rate_hz): roll autopilot, then exact Dubins ZOH."""
+        dt = self.dt_phys
+        self.roll = roll_autopilot_step(
+            self.roll, self.roll_cmd, dt, self.roll_tau, self.roll_rate_limit, self.roll_limit
+        )
+        self._prev_yaw = self.yaw
+        self.east, self.north, self.yaw = dubins_step(
+            self.east, self.north, self.yaw, self.roll, self.airspeed, dt, self.wind[0], self.wind[1]
+        )
+        self.yaw_rate = ((self.yaw - self._prev_yaw + np.pi) % (2 * np.pi) - np.pi) / dt
+        self._ticks += 1
+        self.t_s = self._ticks * dt
+
+    def step(self, duration_s: float) -> None:
+        """Advance by ``duration_s`` of sim time (a whole number of physics ticks)."""
+        n_ticks = int(round(duration_s / self.dt_phys))
+        for _ in range(n_ticks):
+            self.tick()
+
+    # ---------------------------------------------------------------- camera
+
+    def detections(self, mask: NDArray[np.bool_] | None = None) -> list[Detection]:
+        """Noisy geolocated detections from every UAV that sees the target now.
+
+        Args:
+            mask: optional (N,) visibility mask already computed for this instant.
+        """
+        vis = self.visibility() if mask is None else mask
+        if not vis.any():
+            return []
+        tgt, vel = self.target_state()
+        out = []
+        sigma = self.noise_std_m
+        vel_sigma = max(0.5, sigma / 5.0)
+        for i in np.nonzero(vis)[0]:
+            noise = self._detect_rng.normal(0.0, sigma, size=2) if sigma > 0 else np.zeros(2)
+            vnoise = self._detect_rng.normal(0.0, vel_sigma, size=2)
+            d = float(math.sqrt((self.east[i] - tgt[0]) ** 2 + (self.north[i] - tgt[1]) ** 2 + self.altitude[i] ** 2))
+            out.append(Detection(int(i), self.t_s, tgt + noise, vel + vnoise, sigma, vel_sigma, d))
+        return out
