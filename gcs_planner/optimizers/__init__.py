@@ -1,0 +1,25 @@
+"""Optimizers behind one ask/tell interface: CRO (Lam & Li 2010), GA, PSO, CMA-ES, random search.
+
+Pure numpy (CMA-ES through the ``cma`` package), no I/O. Typical use::
+
+    from gcs_planner.optimizers import Budget, Problem, minimize
+    res = minimize(Problem(cost, lo, hi), "cro", Budget(max_evals=5000), rng, init=pop0)
+"""
+
+from gcs_planner.optimizers.base import Budget, OptimizeResult, Optimizer, Problem, StopReason
+from gcs_planner.optimizers.random import RandomSearch, RandomSearchConfig
+from gcs_planner.optimizers.registry import OPTIMIZERS, make_optimizer, minimize, register
+
+__all__ = [
+    "OPTIMIZERS",
+    "Budget",
+    "OptimizeResult",
+    "Optimizer",
+    "Problem",
+    "RandomSearch",
+    "RandomSearchConfig",
+    "StopReason",
+    "make_optimizer",
+    "minimize",
+    "register",
+]

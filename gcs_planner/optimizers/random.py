@@ -1,0 +1,46 @@
+"""Uniform random search in the box: the reference every optimizer must beat (contract tests)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from gcs_planner.optimizers.base import F64, Optimizer, initial_population
+
+__all__ = ["RandomSearch", "RandomSearchConfig"]
+
+
+@dataclass(frozen=True)
+class RandomSearchConfig:
+    """Attributes:
+    batch_size: rows per ask (the first batch is the initial population, ``init`` first).
+    """
+
+    batch_size: int = 100
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1:
+            raise ValueError("batch_size must be >= 1")
+
+
+class RandomSearch(Optimizer):
+    """Samples uniformly in the bounds; the first batch holds the caller's ``init`` rows."""
+
+    name = "random"
+    config_type = RandomSearchConfig
+    config: RandomSearchConfig
+
+    def _ask(self) -> F64:
+        k = min(self.config.batch_size, self.remaining_evals)
+        if self.n_tell == 0:
+            return initial_population(self.problem, self.config.batch_size, self.rng, self._init)[:k]
+        p = self.problem
+        return p.lower + p.span * self.rng.random((k, p.dim))
+
+    def _tell(self, X: F64, f: F64) -> None:
+        pass
+
+    def _info(self) -> Mapping[str, Any]:
+        return {"batch_size": self.config.batch_size}
