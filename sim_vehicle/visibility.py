@@ -106,7 +106,7 @@ def visible(
     out = np.zeros(cone.shape, dtype=bool)
     if not cone.any():
         return out
-    # Only test occlusion where the footprint test passed (the expensive part).
-    idx = np.nonzero(cone)
-    out[idx] = line_of_sight_clear(u[idx], g2[idx], buildings)
+    # Only test occlusion where the footprint test passed (the expensive part). Boolean
+    # masking rather than np.nonzero, which refuses 0-d arrays (one UAV, one target).
+    out[cone] = line_of_sight_clear(u[cone], g2[cone], buildings)
     return out
