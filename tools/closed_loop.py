@@ -1,0 +1,390 @@
+"""One closed-loop run: the simulator's own World driven by a planner, in-process, no sockets.
+
+This is the core of ``python -m tools.experiment``. The loop runs on the world's sim clock
+(``sim_vehicle.world.World``, the object the ``sim-vehicle`` endpoints drive):
+
+* ``t = 0``: the camera reports of every UAV that sees the target at t = 0 are collected.
+* Each sample k = 0 .. K-1 (``K = round(duration / Ts)``), at ``t_k = k * Ts``:
+  the planner decides from the UAV states (``UavObs`` built from the world's per-vehicle
+  arrays) and the fixes received since the previous decision; the first roll command of each
+  UAV's plan is applied (``World.set_roll_commands``); the world advances ``Ts`` of sim time,
+  tick by tick; camera reports are produced at the sensor's ``report_rate_hz`` on the sim
+  clock during the step (as the endpoints emit CAMERA_TRACKING_GEO_STATUS), and one truth row
+  is written at ``t_{k+1}``.
+
+**Truth-row convention** (shared with ``sim-vehicle --truth-log``): rows at
+``t = Ts, 2 Ts, ..., K Ts = duration``, one after each sample step, none at t = 0. The t = 0
+state is the scenario's initial condition that no planner has acted on. Exactly ``K`` rows,
+and ``visible_s = Ts * (number of rows with visible = 1)``, so 100 s at 1 s gives 100 rows
+and at most 100 s of visibility.
+
+Seeding: one ``np.random.SeedSequence(seed)`` is spawned into a world stream and a planner
+stream. The world stream yields the integer world seed (``World(scenario, seed=...)``: target
+route and detection noise); the planner gets ``default_rng(planner_stream)``. So the same seed
+gives the same run, and every method sees the same world for the same seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import io
+import math
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_planner.api import Decision, Planner, TargetFix, UavObs
+from sim_vehicle.scenario import Scenario, load_scenario, parse_scenario
+from sim_vehicle.truth_log import TruthLogWriter
+from sim_vehicle.world import Detection, World
+
+__all__ = [
+    "DEFAULT_PLANNER_FACTORY",
+    "RunResult",
+    "RunSpec",
+    "SUMMARY_COLUMNS",
+    "detection_to_fix",
+    "load_factory",
+    "run_closed_loop",
+    "run_one",
+    "seed_streams",
+    "uav_observations",
+]
+
+#: ``module:function`` of the planner factory ``f(method, scenario, rng, config) -> Planner``.
+DEFAULT_PLANNER_FACTORY = "gcs_planner.planner:make_planner"
+
+#: Leading columns of ``summary.csv`` (the contract); extra columns follow.
+SUMMARY_COLUMNS = (
+    "scenario",
+    "method",
+    "seed",
+    "visible_s",
+    "min_sep_m",
+    "max_sep_m",
+    "decision_ms_p50",
+    "decision_ms_p95",
+    "nfev_per_decision",
+)
+
+PlannerFactory = Callable[[str, Scenario, np.random.Generator, Any], Planner]
+#: Hook called after each decision: ``hook(k, t_s, world, planner, decision)``; returns rows.
+DecisionHook = Callable[[int, float, World, Planner, Decision], list[dict[str, Any]]]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs, picklable (it travels to worker processes and Dask workers).
+
+    Attributes:
+        scenario_toml: the scenario file's text (so remote workers need no shared files).
+        scenario_name: label used in output names (the scenario's ``name``).
+        method: planner method name passed to the factory (cro, ga, pso, cmaes, lgvf, ...).
+        seed: run seed (see module docstring).
+        duration_s: sim duration; ``None`` = the scenario's ``timing.duration_s``.
+        planner_factory: ``module:function`` building the planner.
+        config: planner configuration overrides as ``((dotted.key, value), ...)``; the
+            factory-side translation is done by ``tools.planner_config``.
+        convergence_at: decision instants (s) at which the convergence study re-solves the
+            planner's problem with every optimizer (empty = off).
+        convergence_methods: optimizers compared in the convergence study.
+        convergence_reps: independent optimizer seeds per optimizer in that study.
+    """
+
+    scenario_toml: str
+    scenario_name: str
+    method: str
+    seed: int
+    duration_s: float | None = None
+    planner_factory: str = DEFAULT_PLANNER_FACTORY
+    config: tuple[tuple[str, Any], ...] = ()
+    convergence_at: tuple[float, ...] = ()
+    convergence_methods: tuple[str, ...] = ("cro", "ga", "pso", "cmaes")
+    convergence_reps: int = 1
+
+    @property
+    def run_name(self) -> str:
+        return f"{self.scenario_name}_{self.method}_seed{self.seed}"
+
+    def scenario(self) -> Scenario:
+        return parse_scenario(self.scenario_toml, source=f"<{self.scenario_name}>",
+                              default_name=self.scenario_name)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run returns to the campaign driver (plain data, picklable).
+
+    Attributes:
+        spec: the run's spec.
+        summary: one ``summary.csv`` row (``SUMMARY_COLUMNS`` first, extras after).
+        truth_csv: the run's truth log, exactly the ``sim-vehicle --truth-log`` format.
+        decisions: one dict per decision (``t, cost, nfev, solve_ms, ...``).
+        convergence: convergence-study rows (``t, optimizer, rep, nfev, best_cost``).
+    """
+
+    spec: RunSpec
+    summary: dict[str, Any]
+    truth_csv: str
+    decisions: list[dict[str, Any]] = field(default_factory=list)
+    convergence: list[dict[str, Any]] = field(default_factory=list)
+
+
+def seed_streams(seed: int) -> tuple[int, np.random.Generator]:
+    """Split a run seed into (world seed, planner generator) via one SeedSequence."""
+    world_ss, planner_ss = np.random.SeedSequence(int(seed)).spawn(2)
+    world_seed = int(world_ss.generate_state(1, dtype=np.uint32)[0])
+    return world_seed, np.random.default_rng(planner_ss)
+
+
+def load_factory(ref: str) -> PlannerFactory:
+    """Import ``module:function``; a clear error if it does not exist."""
+    mod_name, sep, attr = ref.partition(":")
+    if not sep or not mod_name or not attr:
+        raise ValueError(f"planner factory must be 'module:function', got {ref!r}")
+    try:
+        module = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise ValueError(f"cannot import planner factory module {mod_name!r}: {exc}") from exc
+    fn = getattr(module, attr, None)
+    if not callable(fn):
+        raise ValueError(f"{mod_name!r} has no callable {attr!r}")
+    return fn  # type: ignore[no-any-return]
+
+
+def detection_to_fix(det: Detection) -> TargetFix:
+    """A world detection as the ground station receives it (same ENU frame, sysid = index + 1)."""
+    return TargetFix(
+        sysid=det.uav_index + 1,
+        t_s=det.t_s,
+        position=np.asarray(det.position, dtype=np.float64).copy(),
+        velocity=np.asarray(det.velocity, dtype=np.float64).copy(),
+        h_acc_m=float(det.h_acc_m),
+        vel_acc_mps=float(det.vel_acc_mps),
+    )
+
+
+def uav_observations(world: World) -> list[UavObs]:
+    """The fleet as the ground station sees it (actual roll, as ATTITUDE reports it)."""
+    return [
+        UavObs(
+            sysid=i + 1,
+            east=float(world.east[i]),
+            north=float(world.north[i]),
+            alt_m=float(world.altitude[i]),
+            yaw_rad=float(world.yaw[i]),
+            roll_rad=float(world.roll[i]),
+            airspeed_mps=float(world.airspeed[i]),
+            roll_limit_rad=float(world.roll_limit[i]),
+            tan_fov=float(world.tan_fov[i]),
+        )
+        for i in range(world.n)
+    ]
+
+
+def _pair_distances(world: World) -> np.ndarray:
+    """Pairwise horizontal distances (a<b) of the fleet now, shape (N(N-1)/2,)."""
+    xy = np.column_stack([world.east, world.north])
+    ia, ib = np.triu_indices(world.n, k=1)
+    return np.hypot(xy[ia, 0] - xy[ib, 0], xy[ia, 1] - xy[ib, 1])
+
+
+def _scalar_info(info: Mapping[str, Any]) -> dict[str, float]:
+    """Numeric scalar entries of ``Decision.info`` (J terms, reaction counts, ...)."""
+    out: dict[str, float] = {}
+    for key, value in info.items():
+        if isinstance(value, bool):
+            out[key] = float(value)
+        elif isinstance(value, (int, float, np.integer, np.floating)):
+            out[key] = float(value)
+        elif isinstance(value, Mapping):
+            for sub, v in value.items():
+                if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                    out[f"{key}.{sub}"] = float(v)
+    return out
+
+
+def run_closed_loop(
+    scenario: Scenario,
+    planner: Planner,
+    world_seed: int,
+    truth_path: str | Path,
+    duration_s: float | None = None,
+    hook: DecisionHook | None = None,
+) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Run one closed loop and write its truth log.
+
+    Args:
+        scenario: the scenario.
+        planner: a planner obeying ``gcs_planner.api.Planner``.
+        world_seed: seed of ``World`` (route and detection noise).
+        truth_path: where the truth-log CSV goes.
+        duration_s: sim duration (default: the scenario's).
+        hook: optional per-decision hook (the convergence study).
+
+    Returns:
+        (metrics, decision rows, hook rows). Metrics hold the summary figures except the
+        scenario/method/seed labels.
+    """
+    world = World(scenario, seed=world_seed)
+    ts = scenario.timing.sample_time_s
+    duration = scenario.timing.duration_s if duration_s is None else float(duration_s)
+    n_samples = int(round(duration / ts))
+    if n_samples < 1:
+        raise ValueError(f"duration {duration} s is shorter than one sample time ({ts} s)")
+    ticks_per_sample = int(round(ts / world.dt_phys))
+    ticks_per_report = max(1, int(round(1.0 / (scenario.sensor.report_rate_hz * world.dt_phys))))
+    min_sep_limit = scenario.vehicle.min_separation_m
+
+    pending: list[TargetFix] = [detection_to_fix(d) for d in world.detections()]
+    decisions: list[dict[str, Any]] = []
+    hook_rows: list[dict[str, Any]] = []
+    solve_ms: list[float] = []
+    nfevs: list[int] = []
+    costs: list[float] = []
+    est_err: list[float] = []
+    row_min_sep: list[float] = []
+    row_max_sep: list[float] = []
+    visible_rows = 0
+    tick_min_sep = math.inf
+    ticks = 0
+
+    with TruthLogWriter(truth_path, world.n) as log:
+        for k in range(n_samples):
+            t = world.t_s
+            uavs = uav_observations(world)
+            fixes, pending = pending, []
+            t0 = time.perf_counter()
+            decision = planner.decide(t, uavs, fixes)
+            elapsed_ms = (time.perf_counter() - t0) * 1e3
+            cmd = np.zeros(world.n)
+            for sysid, roll in zip(decision.sysids, np.asarray(decision.roll_cmd, dtype=float), strict=True):
+                if not math.isfinite(roll):
+                    raise ValueError(f"planner {planner.method!r} returned a non-finite roll at t={t}")
+                cmd[int(sysid) - 1] = roll
+            world.set_roll_commands(cmd)
+
+            truth_xy, _ = world.target_state()
+            est = np.asarray(decision.target_est, dtype=float)
+            err = float(np.hypot(*(est[:2] - truth_xy))) if est.size >= 2 else math.nan
+            row: dict[str, Any] = {
+                "t": round(t, 6),
+                "cost": float(decision.cost),
+                "nfev": int(decision.nfev),
+                "solve_ms": elapsed_ms,
+                "n_fixes": len(fixes),
+                "est_err_m": err,
+            }
+            for i in range(world.n):
+                row[f"uav{i + 1}_roll_cmd_deg"] = math.degrees(world.roll_cmd[i])
+            row.update(_scalar_info(decision.info))
+            decisions.append(row)
+            solve_ms.append(elapsed_ms)
+            nfevs.append(int(decision.nfev))
+            costs.append(float(decision.cost))
+            est_err.append(err)
+            if hook is not None:
+                hook_rows.extend(hook(k, t, world, planner, decision))
+
+            for _ in range(ticks_per_sample):
+                world.tick()
+                ticks += 1
+                if world.n > 1:
+                    tick_min_sep = min(tick_min_sep, float(_pair_distances(world).min()))
+                if ticks % ticks_per_report == 0:
+                    pending.extend(detection_to_fix(d) for d in world.detections())
+            visible_rows += int(log.write(world))
+            if world.n > 1:
+                d = _pair_distances(world)
+                row_min_sep.append(float(d.min()))
+                row_max_sep.append(float(d.max()))
+
+    finite_costs = [c for c in costs if math.isfinite(c)]
+    metrics: dict[str, Any] = {
+        "visible_s": ts * visible_rows,
+        "min_sep_m": min(row_min_sep) if row_min_sep else math.nan,
+        "max_sep_m": max(row_max_sep) if row_max_sep else math.nan,
+        "decision_ms_p50": float(np.percentile(solve_ms, 50)),
+        "decision_ms_p95": float(np.percentile(solve_ms, 95)),
+        "nfev_per_decision": float(np.mean(nfevs)),
+        "steps_below_min_sep": int(sum(d < min_sep_limit for d in row_min_sep)),
+        "min_sep_tick_m": tick_min_sep if math.isfinite(tick_min_sep) else math.nan,
+        "mean_cost": float(np.mean(finite_costs)) if finite_costs else math.nan,
+        "mean_est_err_m": float(np.nanmean(est_err)) if np.isfinite(est_err).any() else math.nan,
+        "rows": n_samples,
+        "sample_time_s": ts,
+        "duration_s": n_samples * ts,
+        "n_uavs": world.n,
+        "world_seed": world_seed,
+    }
+    return metrics, decisions, hook_rows
+
+
+def run_one(spec: RunSpec) -> RunResult:
+    """Run one (scenario, method, seed); top-level and picklable for process pools and Dask."""
+    # Imported here so a worker that only runs closed loops never imports the report stack.
+    from tools.planner_config import build_config
+
+    scenario = spec.scenario()
+    world_seed, planner_rng = seed_streams(spec.seed)
+    factory = load_factory(spec.planner_factory)
+    config = build_config(spec.planner_factory, spec.method, scenario, spec.config)
+    planner = factory(spec.method, scenario, planner_rng, config)
+    hook = None
+    if spec.convergence_at:
+        from tools.convergence import make_convergence_hook
+
+        hook = make_convergence_hook(spec, scenario)
+    wall0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="cotrack-run-") as tmp:
+        path = Path(tmp) / "truth.csv"
+        metrics, decisions, conv = run_closed_loop(scenario, planner, world_seed, path,
+                                                    spec.duration_s, hook)
+        truth_csv = path.read_text(encoding="utf-8")
+    summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
+    summary.update(metrics)
+    summary["wall_s"] = time.perf_counter() - wall0
+    return RunResult(spec, summary, truth_csv, decisions, conv)
+
+
+def read_scenario_text(name_or_path: str) -> tuple[str, str]:
+    """(scenario name, TOML text) for a built-in name or a file path (validated)."""
+    from importlib import resources
+
+    from sim_vehicle.scenario import BUILTIN_SCENARIOS
+
+    sc = load_scenario(name_or_path)
+    if name_or_path in BUILTIN_SCENARIOS:
+        text = (resources.files("sim_vehicle") / "scenarios" / f"{name_or_path}.toml").read_text(encoding="utf-8")
+    else:
+        text = Path(name_or_path).read_text(encoding="utf-8")
+    return sc.name, text
+
+
+def rows_to_csv(rows: Sequence[Mapping[str, Any]]) -> str:
+    """CSV text of dict rows; columns = union of keys in first-seen order, blanks where absent."""
+    cols: list[str] = []
+    seen: set[str] = set()
+    for r in rows:
+        for key in r:
+            if key not in seen:
+                seen.add(key)
+                cols.append(key)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, restval="", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else repr(round(v, 6))
+    return v

@@ -1,0 +1,292 @@
+"""Closed-loop experiment campaigns on the simulator's own world (no sockets).
+
+Usage::
+
+    python -m tools.experiment --scenario urban1 [--scenario urban2|PATH ...]
+        --method cro,lgvf [--method ga ...] --seeds 0-9 --out DIR
+        [--duration S] [--workers N | --dask tcp://HOST:8786]
+        [--max-evals N] [--set KEY=VALUE ...]
+        [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]]
+
+Every (scenario, method, seed) is one run of :func:`tools.closed_loop.run_one`; see that
+module for the loop, the seeding and the truth-row convention (rows at t = Ts .. duration,
+exactly duration / Ts rows). Outputs in DIR:
+
+* ``summary.csv``: one row per run, columns ``scenario, method, seed, visible_s, min_sep_m,
+  max_sep_m, decision_ms_p50, decision_ms_p95, nfev_per_decision`` then extras
+  (``steps_below_min_sep, min_sep_tick_m, mean_cost, mean_est_err_m, rows, sample_time_s,
+  duration_s, n_uavs, world_seed, wall_s``).
+* ``runs/<scenario>_<method>_seed<k>.csv``: the truth log (``sim-vehicle --truth-log`` format).
+* ``runs/<scenario>_<method>_seed<k>_decisions.csv``: per decision ``t, cost, nfev, solve_ms,
+  n_fixes, est_err_m, uav{i}_roll_cmd_deg`` and the planner's numeric diagnostics.
+* ``convergence/<scenario>_<method>_seed<k>.csv`` (with ``--convergence-at``): best cost vs
+  evaluations of every optimizer re-solving the same problem at the chosen instants.
+* ``manifest.json``: the command line, the run list and failures.
+
+Decision times are wall times measured around ``planner.decide``; with ``--workers`` > 1 or a
+loaded machine they include contention, so the benchmark (``tools.bench_planner``) is the
+reference for speed. All other outputs are identical whatever the worker count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import multiprocessing
+import sys
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+from tools.closed_loop import (
+    DEFAULT_PLANNER_FACTORY,
+    SUMMARY_COLUMNS,
+    RunResult,
+    RunSpec,
+    read_scenario_text,
+    rows_to_csv,
+    run_one,
+)
+from tools.planner_config import parse_set_args
+
+__all__ = ["build_specs", "main", "parse_seeds", "run_campaign", "write_result"]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("cro", "ga", "pso", "cmaes", "lgvf")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"``, ``"0-2,7"`` -> sorted unique ints."""
+    seeds: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        a, sep, b = part.partition("-")
+        try:
+            if sep:
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                seeds.update(range(lo, hi + 1))
+            else:
+                seeds.add(int(part))
+        except ValueError:
+            raise ValueError(f"bad seed list {text!r}: use e.g. 0-9 or 0,3,5") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"bad seed list {text!r}: need non-negative seeds")
+    return sorted(seeds)
+
+
+def parse_times(text: str) -> tuple[float, ...]:
+    return tuple(float(x) for x in text.split(",") if x.strip())
+
+
+def _split_list(values: Iterable[str]) -> list[str]:
+    out: list[str] = []
+    for v in values:
+        out.extend(x.strip() for x in v.split(",") if x.strip())
+    return list(dict.fromkeys(out))
+
+
+def build_specs(
+    scenarios: Sequence[str],
+    methods: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    duration_s: float | None = None,
+    planner_factory: str = DEFAULT_PLANNER_FACTORY,
+    overrides: Sequence[tuple[str, Any]] = (),
+    convergence_at: Sequence[float] = (),
+    convergence_seeds: Sequence[int] | None = None,
+    convergence_method: str = "cro",
+    convergence_reps: int = 1,
+) -> list[RunSpec]:
+    """The run list: scenarios x methods x seeds, in that order.
+
+    The convergence study is attached to the ``convergence_method`` runs whose seed is in
+    ``convergence_seeds`` (default: the first seed).
+    """
+    conv_seeds = set(convergence_seeds if convergence_seeds is not None else seeds[:1])
+    specs = []
+    for sc in scenarios:
+        name, text = read_scenario_text(sc)
+        for m in methods:
+            for s in seeds:
+                conv = tuple(convergence_at) if (m == convergence_method and s in conv_seeds) else ()
+                specs.append(RunSpec(
+                    scenario_toml=text, scenario_name=name, method=m, seed=int(s),
+                    duration_s=duration_s, planner_factory=planner_factory,
+                    config=tuple(overrides), convergence_at=conv, convergence_reps=convergence_reps,
+                ))
+    names = [s.run_name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError("two scenarios share a name; give the files distinct `name =` values")
+    return specs
+
+
+def write_result(out: Path, res: RunResult) -> None:
+    """Write one run's truth log, decisions and convergence rows under ``out``."""
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    name = res.spec.run_name
+    (runs / f"{name}.csv").write_text(res.truth_csv, encoding="utf-8", newline="")
+    (runs / f"{name}_decisions.csv").write_text(rows_to_csv(res.decisions), encoding="utf-8", newline="")
+    if res.convergence:
+        conv = out / "convergence"
+        conv.mkdir(parents=True, exist_ok=True)
+        (conv / f"{name}.csv").write_text(rows_to_csv(res.convergence), encoding="utf-8", newline="")
+
+
+def write_summary(out: Path, summaries: Sequence[dict[str, Any]]) -> Path:
+    path = out / "summary.csv"
+    extras: list[str] = []
+    for s in summaries:
+        extras += [k for k in s if k not in SUMMARY_COLUMNS and k not in extras]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(SUMMARY_COLUMNS) + extras, restval="", lineterminator="\n")
+        w.writeheader()
+        for s in summaries:
+            w.writerow({k: (repr(round(v, 6)) if isinstance(v, float) else v) for k, v in s.items()})
+    return path
+
+
+def _iter_results(specs: Sequence[RunSpec], workers: int, dask: str | None) -> Iterator[tuple[RunSpec, RunResult | BaseException]]:
+    if dask:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+
+        with Client(dask, timeout=30) as client:
+            futs = client.map(run_one, list(specs), pure=False, key=[f"cotrack-{s.run_name}" for s in specs])
+            spec_of = {f.key: s for f, s in zip(futs, specs, strict=True)}
+            for fut in dask_completed(futs):
+                try:
+                    yield spec_of[fut.key], fut.result()
+                except Exception as exc:  # a failed run is reported, the campaign goes on
+                    yield spec_of[fut.key], exc
+        return
+    if workers <= 1:
+        for s in specs:
+            try:
+                yield s, run_one(s)
+            except Exception as exc:
+                yield s, exc
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        fmap = {pool.submit(run_one, s): s for s in specs}
+        for fut in as_completed(fmap):
+            try:
+                yield fmap[fut], fut.result()
+            except Exception as exc:
+                yield fmap[fut], exc
+
+
+def run_campaign(
+    specs: Sequence[RunSpec], out: str | Path, *, workers: int = 1, dask: str | None = None,
+    progress: bool = True, manifest: dict[str, Any] | None = None,
+) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """Run every spec, write the outputs; returns (summary rows in spec order, failures)."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    order = {s.run_name: i for i, s in enumerate(specs)}
+    summaries: list[dict[str, Any]] = []
+    failures: list[tuple[str, str]] = []
+    bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)
+    try:
+        for spec, res in _iter_results(specs, workers, dask):
+            if isinstance(res, BaseException):
+                log.error("run %s failed: %s: %s", spec.run_name, type(res).__name__, res)
+                failures.append((spec.run_name, f"{type(res).__name__}: {res}"))
+            else:
+                write_result(out, res)
+                summaries.append(res.summary)
+                bar.set_postfix_str(f"{spec.run_name} vis={res.summary['visible_s']:.0f}s")
+                write_summary(out, sorted(summaries, key=lambda r: order[f"{r['scenario']}_{r['method']}_seed{r['seed']}"]))
+            bar.update(1)
+    finally:
+        bar.close()
+    summaries.sort(key=lambda r: order[f"{r['scenario']}_{r['method']}_seed{r['seed']}"])
+    write_summary(out, summaries)
+    doc = dict(manifest or {})
+    doc.update({
+        "runs": [s.run_name for s in specs],
+        "failures": [{"run": n, "error": e} for n, e in failures],
+    })
+    (out / "manifest.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    return summaries, failures
+
+
+def make_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m tools.experiment", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", action="append", required=True,
+                    help="built-in name (urban1, urban2) or scenario TOML path; repeat or comma-list")
+    ap.add_argument("--method", action="append", required=True,
+                    help=f"planner method ({'|'.join(METHODS)}); repeat or comma-list")
+    ap.add_argument("--seeds", default="0-9", help="seed list, e.g. 0-9 or 0,3,5 (default 0-9)")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's)")
+    grp = ap.add_mutually_exclusive_group()
+    grp.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    grp.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    ap.add_argument("--max-evals", type=int, default=None,
+                    help="cost evaluations per decision for the optimizer methods (config key max_evals)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="planner config override, e.g. cro.c1=0.3 (repeatable)")
+    ap.add_argument("--convergence-at", type=parse_times, default=(), metavar="T[,T...]",
+                    help="decision instants (s) at which CRO runs re-solve the problem with every optimizer")
+    ap.add_argument("--convergence-seeds", type=parse_seeds, default=None,
+                    help="seeds whose CRO run gets the convergence study (default: the first seed)")
+    ap.add_argument("--convergence-reps", type=int, default=3,
+                    help="optimizer seeds per optimizer in the convergence study (default 3)")
+    ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    ap = make_parser()
+    args = ap.parse_args(argv)
+    try:
+        seeds = parse_seeds(args.seeds)
+        methods = _split_list(args.method)
+        scenarios = _split_list(args.scenario)
+        overrides = list(parse_set_args(args.overrides))
+        if args.max_evals is not None:
+            if args.max_evals < 1:
+                raise ValueError("--max-evals must be >= 1")
+            overrides.append(("max_evals", args.max_evals))
+        if args.workers < 1:
+            raise ValueError("--workers must be >= 1")
+        specs = build_specs(
+            scenarios, methods, seeds, duration_s=args.duration, planner_factory=args.planner_factory,
+            overrides=overrides, convergence_at=args.convergence_at,
+            convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
+        )
+    except ValueError as exc:  # includes ScenarioError
+        ap.error(str(exc))
+    manifest = {"argv": list(sys.argv if argv is None else argv), "scenarios": scenarios, "methods": methods,
+                "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides]}
+    print(f"{len(specs)} runs -> {args.out}", flush=True)
+    summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
+                                       progress=not args.no_progress, manifest=manifest)
+    for s in summaries:
+        print(f"{s['scenario']:>10} {s['method']:>6} seed {s['seed']:>3}: visible {s['visible_s']:6.1f} s, "
+              f"sep [{s['min_sep_m']:.0f}, {s['max_sep_m']:.0f}] m, decide p50 {s['decision_ms_p50']:.1f} ms")
+    print(f"summary: {Path(args.out) / 'summary.csv'}")
+    if failures:
+        for name, err in failures:
+            print(f"FAILED {name}: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

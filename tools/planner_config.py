@@ -1,0 +1,114 @@
+"""Planner configuration overrides from the command line (``--set cro.c1=0.3``, ``--max-evals``).
+
+The planner factory's module may expose ``default_config(method, scenario)`` returning a
+(nested) frozen dataclass. Overrides are ``dotted.path=value`` pairs applied with
+``dataclasses.replace``; a value string is converted to the type of the field it replaces
+(int, float, bool, str, or a tuple of those, written ``1,2,3``). A key without dots may name
+a field anywhere in the tree if exactly one field has that name (``max_evals=2000``).
+Unknown keys and unconvertible values raise ``ValueError`` naming the key.
+
+With no overrides the factory receives ``config=None`` (its own defaults).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Sequence
+from typing import Any
+
+from sim_vehicle.scenario import Scenario
+
+__all__ = ["apply_overrides", "build_config", "parse_set_args"]
+
+
+def parse_set_args(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """``["cro.c1=0.3", ...]`` -> ``(("cro.c1", "0.3"), ...)``."""
+    out = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        out.append((key, value.strip()))
+    return tuple(out)
+
+
+def _convert(key: str, current: Any, value: Any) -> Any:
+    if not isinstance(value, str):
+        return value
+    if isinstance(current, bool):
+        low = value.lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"{key}: expected a boolean, got {value!r}")
+    try:
+        if isinstance(current, int):
+            return int(value)
+        if isinstance(current, float):
+            return float(value)
+        if isinstance(current, tuple):
+            proto = current[0] if current else 0.0
+            return tuple(_convert(key, proto, v) for v in value.split(",") if v.strip())
+    except ValueError as exc:
+        raise ValueError(f"{key}: cannot convert {value!r} to {type(current).__name__}") from exc
+    if current is None:
+        for cast in (int, float):
+            try:
+                return cast(value)
+            except ValueError:
+                pass
+    return value
+
+
+def _field_paths(cfg: Any, prefix: str = "") -> list[str]:
+    paths = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        path = f"{prefix}{f.name}"
+        paths.append(path)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            paths.extend(_field_paths(value, path + "."))
+    return paths
+
+
+def _replace_path(cfg: Any, parts: list[str], value: Any, key: str) -> Any:
+    name = parts[0]
+    if not dataclasses.is_dataclass(cfg) or name not in {f.name for f in dataclasses.fields(cfg)}:
+        raise ValueError(f"unknown config key {key!r}")
+    current = getattr(cfg, name)
+    if len(parts) == 1:
+        new = _convert(key, current, value)
+    else:
+        new = _replace_path(current, parts[1:], value, key)
+    return dataclasses.replace(cfg, **{name: new})
+
+
+def apply_overrides(cfg: Any, overrides: Sequence[tuple[str, Any]]) -> Any:
+    """Apply dotted-path overrides to a nested frozen dataclass (returns a new one)."""
+    for key, value in overrides:
+        path = key
+        if "." not in key:
+            matches = [p for p in _field_paths(cfg) if p.split(".")[-1] == key]
+            if len(matches) != 1:
+                raise ValueError(
+                    f"config key {key!r} " + ("is unknown" if not matches else f"is ambiguous: {matches}")
+                )
+            path = matches[0]
+        cfg = _replace_path(cfg, path.split("."), value, key)
+    return cfg
+
+
+def build_config(
+    factory_ref: str, method: str, scenario: Scenario, overrides: Sequence[tuple[str, Any]]
+) -> Any:
+    """The ``config`` argument for the planner factory: ``None`` or the overridden default."""
+    if not overrides:
+        return None
+    module = importlib.import_module(factory_ref.partition(":")[0])
+    default = getattr(module, "default_config", None)
+    if default is None:
+        raise ValueError(f"{factory_ref}: module has no default_config(method, scenario); cannot apply --set")
+    return apply_overrides(default(method, scenario), overrides)
