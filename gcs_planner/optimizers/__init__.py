@@ -7,12 +7,15 @@ Pure numpy (CMA-ES through the ``cma`` package), no I/O. Typical use::
 """
 
 from gcs_planner.optimizers.base import Budget, OptimizeResult, Optimizer, Problem, StopReason
+from gcs_planner.optimizers.cro import CRO, CROConfig
 from gcs_planner.optimizers.random import RandomSearch, RandomSearchConfig
 from gcs_planner.optimizers.registry import OPTIMIZERS, make_optimizer, minimize, register
 
 __all__ = [
     "OPTIMIZERS",
     "Budget",
+    "CRO",
+    "CROConfig",
     "OptimizeResult",
     "Optimizer",
     "Problem",

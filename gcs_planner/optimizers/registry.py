@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.optimizers.base import F64, Budget, OptimizeResult, Optimizer, Problem
+from gcs_planner.optimizers.cro import CRO
 from gcs_planner.optimizers.random import RandomSearch
 
 __all__ = ["OPTIMIZERS", "make_optimizer", "minimize", "register"]
@@ -93,4 +94,5 @@ def minimize(
     return opt.result()
 
 
+register("cro", CRO)
 register("random", RandomSearch)

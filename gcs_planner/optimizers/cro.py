@@ -1,0 +1,529 @@
+"""Chemical Reaction Optimization (Lam & Li, IEEE TEVC 2010), real-coded, ask/tell.
+
+The planner's main optimizer. The container holds molecules with ``PE`` (cost), ``KE``,
+``NumHit``, ``MinStruct``, ``MinPE``, ``MinHit`` and a central ``buffer``. Each elementary
+reaction is chosen as in Lam & Li's main loop (``../shared/reference/algorithms.md`` 1.3):
+with probability ``1 - MoleColl`` (or when one molecule is left) a uni-molecular reaction
+on a random molecule (decomposition if ``NumHit - MinHit > alpha``, else on-wall), otherwise
+an inter-molecular one on two distinct random molecules (synthesis if both ``KE <= beta``,
+else inter-molecular ineffective collision). The energy bookkeeping is in
+:mod:`gcs_planner.optimizers.cro_reactions`.
+
+Batching (exact). Evaluation is vectorised, so one ``ask()`` returns the candidates of a
+*batch* of consecutive reactions: reactions are drawn one by one, exactly as the
+sequential loop draws them, and the batch closes before the first reaction that touches a
+molecule already in the batch, and after any decomposition or synthesis (they change the
+population, which later draws depend on) or ``max_batch`` reactions. Within a batch the
+molecules are disjoint, so each candidate depends only on its molecule's current structure;
+``tell()`` then applies the acceptance tests one reaction at a time, in draw order, with
+the buffer carried through. The result is the same stochastic process as one reaction per
+evaluation round (same distribution, the same invariants after every reaction); only the
+order in which the generator's numbers are consumed differs. ``max_batch=1`` gives one
+reaction per ``ask()``.
+
+Operators (RCCRO, Lam, Li & Yu 2012; algorithms.md 1.6) and the documented reading of
+Table 1's unexplained ``c1``, ``c2`` [ours]:
+
+* neighbourhood ``N(w)`` (on-wall and each molecule of an inter-molecular collision): a
+  Gaussian step of standard deviation ``c1`` (0.15 rad) on *one* random coordinate
+  (``perturb="one"``, RCCRO), or on every coordinate with ``c1 / sqrt(dim)`` (``"all"``,
+  same expected squared step length);
+* decomposition: each child is a copy of ``w`` with ``ceil(dim / 2)`` random coordinates
+  (independently per child) given a Gaussian step of ``c2 * c1`` (0.375 rad)
+  (``decomp_mode="gaussian"``), or new uniform values in the bounds (``"uniform"``,
+  the tutorial's half-total-change);
+* synthesis: uniform crossover ("probabilistic select"), each coordinate from either
+  parent with probability 1/2;
+* bounds: reflect at the violated bound then clip (``bounds="reflect"``) or clip only.
+
+Departures from the text: the seed says KE is "initialized randomly" but Table 1 gives
+``InitialKE = 200``; every molecule starts with ``InitialKE`` as in Lam & Li. The global best
+is the best of every evaluated candidate (accepted or not), tracked by the base class.
+When only one evaluation is left and the next reaction needs two, the solve stops with
+``max_evals`` and ``info["unused_evals"] = 1``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Literal, Mapping
+
+import numpy as np
+
+from gcs_planner.optimizers.base import F64, Optimizer, StopReason, initial_population, reflect_clip
+from gcs_planner.optimizers.cro_reactions import (
+    decomposition,
+    inter_ineffective,
+    on_wall_ineffective,
+    synthesis,
+)
+
+__all__ = ["CRO", "CROConfig", "REACTIONS", "ReactionHook"]
+
+logger = logging.getLogger(__name__)
+
+# Reaction kinds (small ints in the hot loop; names in info and the hook).
+_WALL, _DEC, _INTER, _SYN = 0, 1, 2, 3
+REACTIONS = ("on_wall", "decomposition", "inter_molecular", "synthesis")
+
+ReactionHook = Callable[["CRO", str, bool], None]
+"""Called after every reaction as ``hook(cro, reaction_name, accepted)`` (debug/tests)."""
+
+_POOL = 2048  # uniforms drawn per refill of the scalar draw pool
+
+
+@dataclass(frozen=True)
+class CROConfig:
+    """CRO parameters; defaults are the seed's Table 1 (mapped in algorithms.md section 2).
+
+    Attributes:
+        pop_size: initial PopSize (the population varies during the run).
+        ke_loss_rate: KELossRate; on-wall ``q ~ U[ke_loss_rate, 1]``.
+        mole_coll: MoleColl, probability of an inter-molecular reaction.
+        initial_ke: InitialKE, every molecule's KE at start (cost units).
+        initial_buffer: the buffer at start.
+        alpha: decomposition threshold, ``NumHit - MinHit > alpha``.
+        beta: synthesis threshold (Table 1's "B"), both ``KE <= beta``.
+        c1: [ours] sigma of the on-wall / inter-molecular Gaussian step, in decision units
+            (rad for roll plans).
+        c2: [ours] ratio of the decomposition step to ``c1`` (``sigma_dec = c2 * c1``).
+        perturb: ``"one"`` coordinate per step (RCCRO) or ``"all"`` coordinates.
+        decomp_mode: ``"gaussian"`` (step ``c2 * c1``) or ``"uniform"`` new values for the
+            changed half of the coordinates.
+        bounds: ``"reflect"`` (then clip) or ``"clip"``.
+        max_batch: most reactions per ``ask()`` (1 = strictly one reaction per round).
+    """
+
+    pop_size: int = 100
+    ke_loss_rate: float = 0.2
+    mole_coll: float = 0.3
+    initial_ke: float = 200.0
+    initial_buffer: float = 0.0
+    alpha: float = 500.0
+    beta: float = 10.0
+    c1: float = 0.15
+    c2: float = 2.5
+    perturb: Literal["one", "all"] = "one"
+    decomp_mode: Literal["gaussian", "uniform"] = "gaussian"
+    bounds: Literal["reflect", "clip"] = "reflect"
+    max_batch: int = 64
+
+    def __post_init__(self) -> None:
+        if self.pop_size < 1:
+            raise ValueError("pop_size must be >= 1")
+        if not 0.0 <= self.ke_loss_rate <= 1.0:
+            raise ValueError("ke_loss_rate must be in [0, 1]")
+        if not 0.0 <= self.mole_coll <= 1.0:
+            raise ValueError("mole_coll must be in [0, 1]")
+        if self.initial_ke < 0 or self.initial_buffer < 0:
+            raise ValueError("initial_ke and initial_buffer must be >= 0")
+        if self.c1 <= 0 or self.c2 <= 0:
+            raise ValueError("c1 and c2 must be > 0")
+        if self.perturb not in ("one", "all"):
+            raise ValueError(f"perturb must be 'one' or 'all', got {self.perturb!r}")
+        if self.decomp_mode not in ("gaussian", "uniform"):
+            raise ValueError(f"decomp_mode must be 'gaussian' or 'uniform', got {self.decomp_mode!r}")
+        if self.bounds not in ("reflect", "clip"):
+            raise ValueError(f"bounds must be 'reflect' or 'clip', got {self.bounds!r}")
+        if self.max_batch < 1:
+            raise ValueError("max_batch must be >= 1")
+
+    @property
+    def sigma_dec(self) -> float:
+        """Decomposition step, ``c2 * c1``."""
+        return self.c2 * self.c1
+
+
+class CRO(Optimizer):
+    """Chemical Reaction Optimization with exact energy bookkeeping (see module docstring).
+
+    Attributes:
+        reaction_hook: optional :data:`ReactionHook` called after every reaction (the
+            energy invariant test uses it); None in production (one ``if`` per reaction).
+    """
+
+    name = "cro"
+    config_type = CROConfig
+    config: CROConfig
+
+    def __init__(self, *args: Any, reaction_hook: ReactionHook | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.reaction_hook = reaction_hook
+        dim = self.problem.dim
+        cap = max(2 * self.config.pop_size, 8)
+        self._X = np.empty((cap, dim))  # structures w
+        self._minX = np.empty((cap, dim))  # MinStruct
+        # Per-molecule scalars as Python lists: fast scalar access in the reaction loop.
+        self._pe: list[float] = []
+        self._ke: list[float] = []
+        self._nh: list[int] = []
+        self._mh: list[int] = []
+        self._mpe: list[float] = []
+        self._buffer = float(self.config.initial_buffer)
+        self._energy0 = math.nan
+        self._started = False
+        self._pool: list[float] = []
+        self._pos = 0
+        self._carry: tuple[float, float, float] | None = None
+        self._batch: list[tuple[int, int, int, int]] = []  # (kind, i, j, first row)
+        self._batch_X: F64 | None = None
+        self._exhausted = False
+        self._n_reactions = 0
+        self._n_batches = 0
+        self._counts = [0, 0, 0, 0]
+        self._accepted = [0, 0, 0, 0]
+        self._dec_buffer_used = 0
+        self._pop_min = self._pop_max = 0
+        self._reflect = self.config.bounds == "reflect"
+        self._sigma_all = self.config.c1 / math.sqrt(dim)
+        self._ndec = (dim + 1) // 2
+
+    # --- state inspection (tests, logs) ----------------------------------------------
+    @property
+    def size(self) -> int:
+        """Current number of molecules."""
+        return len(self._pe)
+
+    @property
+    def buffer(self) -> float:
+        """The central energy buffer."""
+        return self._buffer
+
+    def energy(self) -> float:
+        """Total energy ``sum(PE + KE) + buffer`` (constant within one solve)."""
+        return math.fsum(self._pe) + math.fsum(self._ke) + self._buffer
+
+    @property
+    def initial_energy(self) -> float:
+        """Total energy right after initialisation (NaN before)."""
+        return self._energy0
+
+    def population(self) -> dict[str, Any]:
+        """A copy of the container: structures and every molecule attribute."""
+        n = self.size
+        return {
+            "X": self._X[:n].copy(),
+            "PE": np.array(self._pe),
+            "KE": np.array(self._ke),
+            "NumHit": np.array(self._nh, dtype=np.int64),
+            "MinHit": np.array(self._mh, dtype=np.int64),
+            "MinPE": np.array(self._mpe),
+            "MinStruct": self._minX[:n].copy(),
+            "buffer": self._buffer,
+        }
+
+    # --- draws -------------------------------------------------------------------------
+    def _u(self) -> float:
+        if self._pos >= len(self._pool):
+            self._pool = self.rng.random(_POOL).tolist()
+            self._pos = 0
+        u = self._pool[self._pos]
+        self._pos += 1
+        return u
+
+    # --- ask/tell ----------------------------------------------------------------------
+    def _ask(self) -> F64:
+        if not self._started:
+            pop = initial_population(self.problem, self.config.pop_size, self.rng, self._init)
+            return pop[: self.remaining_evals]
+        assert self._batch_X is not None
+        return self._batch_X
+
+    def _tell(self, X: F64, f: F64) -> None:
+        if not self._started:
+            self._start(X, f)
+        else:
+            self._react(f.tolist())
+        if self.remaining_evals > 0:
+            self._prepare()
+
+    def _own_stop(self) -> str | None:
+        return StopReason.MAX_EVALS if self._exhausted else None
+
+    def _nit(self) -> int:
+        return self._n_reactions
+
+    def _info(self) -> Mapping[str, Any]:
+        e0 = self._energy0
+        e = self.energy() if self._started else math.nan
+        return {
+            "reactions": {REACTIONS[k]: self._counts[k] for k in range(4)},
+            "accepted": {REACTIONS[k]: self._accepted[k] for k in range(4)},
+            "decomposition_buffer_used": self._dec_buffer_used,
+            "n_reactions": self._n_reactions,
+            "n_batches": self._n_batches,
+            "pop_size_final": self.size,
+            "pop_size_min": self._pop_min,
+            "pop_size_max": self._pop_max,
+            "buffer_final": self._buffer,
+            "energy_initial": e0,
+            "energy_final": e,
+            "energy_rel_drift": abs(e - e0) / max(1.0, abs(e0)),
+            "unused_evals": self.remaining_evals if self._exhausted else 0,
+            "config": self.config,
+        }
+
+    def _start(self, X: F64, f: F64) -> None:
+        n = X.shape[0]
+        self._ensure_capacity(n)
+        self._X[:n] = X
+        self._minX[:n] = X
+        fl = f.tolist()
+        ke0 = float(self.config.initial_ke)
+        self._pe = list(fl)
+        self._ke = [ke0] * n
+        self._nh = [0] * n
+        self._mh = [0] * n
+        self._mpe = list(fl)
+        self._started = True
+        self._energy0 = self.energy()
+        self._pop_min = self._pop_max = n
+
+    def _ensure_capacity(self, n: int) -> None:
+        cap = self._X.shape[0]
+        if n <= cap:
+            return
+        new = max(n, 2 * cap)
+        for name in ("_X", "_minX"):
+            old = getattr(self, name)
+            arr = np.empty((new, old.shape[1]))
+            arr[:cap] = old
+            setattr(self, name, arr)
+
+    def _prepare(self) -> None:
+        """Draw the next batch of reactions and build their candidates (module docstring)."""
+        cfg = self.config
+        P = len(self._pe)
+        mole_coll, alpha, beta = cfg.mole_coll, cfg.alpha, cfg.beta
+        pe_nh, pe_mh, ke = self._nh, self._mh, self._ke
+        room = self.remaining_evals
+        touched: set[int] = set()
+        batch: list[tuple[int, int, int, int]] = []
+        src: list[int] = []  # molecules whose structure gets the neighbourhood step
+        special = -1
+        rows = 0
+        while True:
+            if self._carry is not None:
+                b, u1, u2 = self._carry
+                self._carry = None
+            else:
+                b, u1, u2 = self._u(), self._u(), self._u()
+            if P == 1 or b > mole_coll:
+                i = int(u1 * P)
+                j = -1
+                if i in touched:
+                    self._carry = (b, u1, u2)
+                    break
+                kind = _DEC if pe_nh[i] - pe_mh[i] > alpha else _WALL
+                need = 2 if kind == _DEC else 1
+            else:
+                i = int(u1 * P)
+                j = int(u2 * (P - 1))
+                if j >= i:
+                    j += 1
+                if i in touched or j in touched:
+                    self._carry = (b, u1, u2)
+                    break
+                kind = _SYN if (ke[i] <= beta and ke[j] <= beta) else _INTER
+                need = 1 if kind == _SYN else 2
+            if rows + need > room:
+                self._carry = (b, u1, u2)
+                break
+            if kind == _WALL:
+                batch.append((kind, i, j, len(src)))
+                src.append(i)
+            elif kind == _INTER:
+                batch.append((kind, i, j, len(src)))
+                src.append(i)
+                src.append(j)
+            else:
+                batch.append((kind, i, j, -1))
+                special = kind
+            rows += need
+            touched.add(i)
+            if j >= 0:
+                touched.add(j)
+            if special >= 0 or len(batch) >= cfg.max_batch:
+                break
+        if not batch:
+            self._exhausted = True
+            self._batch = []
+            self._batch_X = None
+            return
+        parts = []
+        n_src = len(src)
+        if n_src:
+            Y = self._X[src]  # fancy indexing copies
+            if cfg.perturb == "one":
+                coords = self.rng.integers(0, Y.shape[1], n_src)
+                Y[np.arange(n_src), coords] += cfg.c1 * self.rng.standard_normal(n_src)
+            else:
+                Y += self._sigma_all * self.rng.standard_normal(Y.shape)
+            parts.append(Y)
+        if special == _DEC:
+            kind, i, _, _ = batch[-1]
+            batch[-1] = (kind, i, -1, n_src)
+            parts.append(self._decompose(self._X[i]))
+        elif special == _SYN:
+            kind, i, j, _ = batch[-1]
+            batch[-1] = (kind, i, j, n_src)
+            parts.append(self._synthesise(self._X[i], self._X[j]))
+        Xb = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        reflect_clip(Xb, self.problem.lower, self.problem.upper, reflect=self._reflect)
+        self._batch = batch
+        self._batch_X = Xb
+
+    def _decompose(self, w: F64) -> F64:
+        """Two children: half-total-change of ``ceil(dim/2)`` random coordinates each."""
+        dim = w.size
+        kids = np.tile(w, (2, 1))
+        idx = np.argsort(self.rng.random((2, dim)), axis=1)[:, : self._ndec]
+        rows = np.repeat(np.arange(2), self._ndec)
+        cols = idx.reshape(-1)
+        if self.config.decomp_mode == "gaussian":
+            kids[rows, cols] += self.config.sigma_dec * self.rng.standard_normal(rows.size)
+        else:
+            lo, span = self.problem.lower[cols], self.problem.span[cols]
+            kids[rows, cols] = lo + span * self.rng.random(rows.size)
+        return kids
+
+    def _synthesise(self, w1: F64, w2: F64) -> F64:
+        """Uniform crossover: each coordinate from w1 or w2 with probability 1/2."""
+        mask = self.rng.random(w1.size) < 0.5
+        return np.where(mask, w1, w2).reshape(1, -1)
+
+    def _react(self, fl: list[float]) -> None:
+        """Apply the batch's reactions in draw order (exact sequential bookkeeping)."""
+        Xb = self._batch_X
+        assert Xb is not None
+        pe, ke, nh, mh, mpe = self._pe, self._ke, self._nh, self._mh, self._mpe
+        buf = self._buffer
+        kel = self.config.ke_loss_rate
+        hook = self.reaction_hook
+        u = self._u
+        acc_dst: list[int] = []
+        acc_src: list[int] = []
+        min_dst: list[int] = []
+        min_src: list[int] = []
+        counts, accepted = self._counts, self._accepted
+        for kind, i, j, r in self._batch:
+            counts[kind] += 1
+            if kind == _WALL:
+                q = kel + (1.0 - kel) * u()
+                pn = fl[r]
+                nh[i] += 1
+                ok, ke_new, buf = on_wall_ineffective(pe[i], ke[i], pn, buf, q)
+                if ok:
+                    accepted[_WALL] += 1
+                    pe[i] = pn
+                    ke[i] = ke_new
+                    acc_dst.append(i)
+                    acc_src.append(r)
+                    if pn < mpe[i]:
+                        mpe[i] = pn
+                        mh[i] = nh[i]
+                        min_dst.append(i)
+                        min_src.append(r)
+            elif kind == _INTER:
+                d4 = u()
+                p1, p2 = fl[r], fl[r + 1]
+                nh[i] += 1
+                nh[j] += 1
+                ok, k1, k2 = inter_ineffective(pe[i], ke[i], pe[j], ke[j], p1, p2, d4)
+                if ok:
+                    accepted[_INTER] += 1
+                    pe[i], ke[i], pe[j], ke[j] = p1, k1, p2, k2
+                    acc_dst += (i, j)
+                    acc_src += (r, r + 1)
+                    if p1 < mpe[i]:
+                        mpe[i] = p1
+                        mh[i] = nh[i]
+                        min_dst.append(i)
+                        min_src.append(r)
+                    if p2 < mpe[j]:
+                        mpe[j] = p2
+                        mh[j] = nh[j]
+                        min_dst.append(j)
+                        min_src.append(r + 1)
+            else:
+                # Decomposition / synthesis close the batch: flush the structure copies of
+                # the reactions before them, then change the population.
+                self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
+                acc_dst, acc_src, min_dst, min_src = [], [], [], []
+                if kind == _DEC:
+                    ok, buf = self._apply_decomposition(i, Xb, fl, r, buf)
+                else:
+                    ok = self._apply_synthesis(i, j, Xb, fl, r)
+                if ok:
+                    accepted[kind] += 1
+            self._n_reactions += 1
+            if hook is not None:
+                self._buffer = buf
+                hook(self, REACTIONS[kind], ok)
+        self._buffer = buf
+        self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
+        self._n_batches += 1
+        n = len(pe)
+        if n < self._pop_min:
+            self._pop_min = n
+        if n > self._pop_max:
+            self._pop_max = n
+        self._batch = []
+        self._batch_X = None
+
+    def _flush(self, Xb: F64, acc_dst: list[int], acc_src: list[int], min_dst: list[int], min_src: list[int]) -> None:
+        if acc_dst:
+            self._X[acc_dst] = Xb[acc_src]
+        if min_dst:
+            self._minX[min_dst] = Xb[min_src]
+
+    def _apply_decomposition(self, i: int, Xb: F64, fl: list[float], r: int, buf: float) -> tuple[bool, float]:
+        d1, d2, d3 = self._u(), self._u(), self._u()
+        p1, p2 = fl[r], fl[r + 1]
+        out = decomposition(self._pe[i], self._ke[i], p1, p2, buf, d1, d2, d3)
+        if not out.success:
+            self._nh[i] += 1
+            return False, buf
+        if out.used_buffer:
+            self._dec_buffer_used += 1
+        n = len(self._pe)
+        self._ensure_capacity(n + 1)
+        self._set_molecule(i, Xb[r], p1, out.ke1)
+        self._X[n] = Xb[r + 1]
+        self._minX[n] = Xb[r + 1]
+        self._pe.append(p2)
+        self._ke.append(out.ke2)
+        self._nh.append(0)
+        self._mh.append(0)
+        self._mpe.append(p2)
+        return True, out.buffer
+
+    def _apply_synthesis(self, i: int, j: int, Xb: F64, fl: list[float], r: int) -> bool:
+        pn = fl[r]
+        out = synthesis(self._pe[i], self._ke[i], self._pe[j], self._ke[j], pn)
+        if not out.accepted:
+            self._nh[i] += 1
+            self._nh[j] += 1
+            return False
+        self._set_molecule(i, Xb[r], pn, out.ke)
+        last = len(self._pe) - 1
+        if j != last:  # remove j by moving the last molecule into its slot
+            self._X[j] = self._X[last]
+            self._minX[j] = self._minX[last]
+            for lst in (self._pe, self._ke, self._nh, self._mh, self._mpe):
+                lst[j] = lst[last]  # type: ignore[index]
+        for lst in (self._pe, self._ke, self._nh, self._mh, self._mpe):
+            lst.pop()
+        return True
+
+    def _set_molecule(self, i: int, w: F64, pe: float, ke: float) -> None:
+        """A fresh molecule in slot ``i``: NumHit = MinHit = 0, MinStruct = w, MinPE = PE."""
+        self._X[i] = w
+        self._minX[i] = w
+        self._pe[i] = pe
+        self._ke[i] = ke
+        self._nh[i] = 0
+        self._mh[i] = 0
+        self._mpe[i] = pe
