@@ -79,6 +79,8 @@ class Decision:
         nfev: cost evaluations spent on this decision.
         solve_s: wall time spent deciding, seconds (measured by the caller's clock source).
         info: optimizer-specific diagnostics (reaction counts, convergence history, ...).
+        airspeed_cmd: optional (N,) airspeed commands, m/s; None means "keep the airspeed".
+            Only the LGVF-phase baseline sets it; the live MAVLink link does not apply it.
     """
 
     t_s: float
@@ -94,6 +96,7 @@ class Decision:
     nfev: int
     solve_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    airspeed_cmd: F64 | None = None
 
 
 class Planner(Protocol):

@@ -1,0 +1,336 @@
+"""The receding-horizon cost (paper eqs. 8-12, corrected) and the per-decision problem.
+
+``J = w1 J_s + w2 J_AC + w3 J_reg`` over the horizon steps j = 1..L after the decision
+instant k (algorithms.md §2 errata and §6 defaults):
+
+* Eq. 8 corrected, observation term: ``J_s = sum_j s_j`` with
+  ``s_j = -C sum_{i in V_j} exp(-rho_ij^2 / (2 sigma^2))`` if the set V_j of UAVs that see the
+  predicted target at step j is non-empty, else ``s_j = P`` (once per step, not per UAV;
+  the paper's per-UAV case split is dropped). ``rho_ij`` is the horizontal offset of the
+  predicted target from UAV i's footprint centre; "sees" is the occlusion-aware camera model
+  of :mod:`sim_vehicle.visibility` (in the cone AND a clear line of sight past every building).
+* Eq. 9 corrected, anti-collision: ``J_AC = sum_j sum_{a<b} erfc(kappa (||p_a(j)-p_b(j)|| - d))``
+  (summed over the horizon, each pair once; the distance is 3-D, equal to the horizontal one
+  for a fleet at one altitude).
+* Eq. 11 corrected, smoothness: ``J_reg = sum_i sum_j ((u_i(j) - u_i(j-1)) / phi_max_i)^2``
+  with ``u_i(k)`` the roll now applied (a sum of squares; the printed signed sum telescopes).
+
+Decision variables: for N UAVs and L steps, a vector of N*L roll commands in radians,
+**row-major N x L** (the CRO molecule layout): ``x[i*L + l]`` is the roll UAV i holds over
+``[t_k + l Ts, t_k + (l+1) Ts)``; UAV i's bounds are ``+-roll_limit_i``. The UAV paths are the
+exact zero-order-hold Dubins arcs of :func:`sim_vehicle.dynamics.dubins_step`, each vehicle
+with its own airspeed, altitude, roll limit and camera cone.
+
+Two evaluators give the same numbers: :meth:`HorizonProblem.cost` (compiled kernel, what the
+optimizers call; optional visibility raster) and :meth:`HorizonProblem.cost_reference`
+(numpy, ``dubins_step`` + ``sim_vehicle.visibility.visible``, the exact reference).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erfc
+
+from gcs_planner._cost_kernel import terms_kernel
+from gcs_planner.api import UavObs
+from sim_vehicle.dynamics import dubins_step
+from sim_vehicle.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
+
+__all__ = ["CostConfig", "CostTerms", "FleetState", "HorizonProblem", "near_buildings"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Cost constants and weights (algorithms.md §6, all [ours] because the paper is silent).
+
+    Attributes:
+        sigma_m: Gaussian width of the centring reward in s_j, metres.
+        c_visible: reward C per visible UAV-step.
+        p_unseen: penalty P per step with the target unseen by every UAV.
+        kappa_per_m: erfc slope kappa of the anti-collision term, 1/m.
+        d_safe_m: erfc centre d, metres.
+        w_obs, w_ac, w_reg: weights w1, w2, w3.
+        visibility: "exact" (slab test per evaluation) or "raster" (lookup in a per-decision
+            line-of-sight raster over each step's footprint disc).
+        raster_cell_m: raster cell size, metres.
+        target_height_m: height of the target point for line-of-sight tests.
+    """
+
+    sigma_m: float = 100.0
+    c_visible: float = 10.0
+    p_unseen: float = 100.0
+    kappa_per_m: float = 0.1
+    d_safe_m: float = 60.0
+    w_obs: float = 1.0
+    w_ac: float = 100.0
+    w_reg: float = 5.0
+    visibility: Literal["exact", "raster"] = "exact"
+    raster_cell_m: float = 5.0
+    target_height_m: float = TARGET_HEIGHT_M
+
+    def __post_init__(self) -> None:
+        if self.visibility not in ("exact", "raster"):
+            raise ValueError(f"CostConfig.visibility must be 'exact' or 'raster', not {self.visibility!r}")
+        if not (self.sigma_m > 0 and self.kappa_per_m > 0 and self.raster_cell_m > 0):
+            raise ValueError("CostConfig: sigma_m, kappa_per_m and raster_cell_m must be > 0")
+
+    @property
+    def weights(self) -> F64:
+        """(3,) [w1, w2, w3]."""
+        return np.array([self.w_obs, self.w_ac, self.w_reg])
+
+
+@dataclass(frozen=True)
+class CostTerms:
+    """The three unweighted terms and the weighted total of one plan."""
+
+    j_s: float
+    j_ac: float
+    j_reg: float
+    total: float
+
+
+@dataclass(frozen=True)
+class FleetState:
+    """The UAVs at the decision instant as arrays of shape (N,) (ENU m, rad, m/s)."""
+
+    sysids: tuple[int, ...]
+    east: F64
+    north: F64
+    yaw: F64
+    roll: F64
+    airspeed: F64
+    alt: F64
+    roll_limit: F64
+    tan_fov: F64
+
+    @classmethod
+    def from_obs(cls, uavs: Sequence[UavObs]) -> "FleetState":
+        """Build from the planner contract's per-UAV observations (in the given order)."""
+        def arr(name: str) -> F64:
+            return np.array([float(getattr(u, name)) for u in uavs], dtype=np.float64)
+
+        fs = cls(
+            sysids=tuple(int(u.sysid) for u in uavs),
+            east=arr("east"), north=arr("north"), yaw=arr("yaw_rad"), roll=arr("roll_rad"),
+            airspeed=arr("airspeed_mps"), alt=arr("alt_m"), roll_limit=arr("roll_limit_rad"),
+            tan_fov=arr("tan_fov"),
+        )
+        fs.validate()
+        return fs
+
+    def validate(self) -> None:
+        """Raise ValueError on non-finite or non-physical values."""
+        for name in ("east", "north", "yaw", "roll", "airspeed", "alt", "roll_limit", "tan_fov"):
+            a = getattr(self, name)
+            if a.shape != (len(self.sysids),) or not np.all(np.isfinite(a)):
+                raise ValueError(f"FleetState.{name}: expected {len(self.sysids)} finite values")
+        if np.any(self.airspeed <= 0) or np.any(self.roll_limit <= 0) or np.any(self.tan_fov <= 0):
+            raise ValueError("FleetState: airspeed, roll_limit and tan_fov must be > 0")
+
+    @property
+    def n(self) -> int:
+        return len(self.sysids)
+
+    @property
+    def reach_m(self) -> F64:
+        """(N,) footprint radius h*tan(theta)."""
+        return self.alt * self.tan_fov
+
+
+def near_buildings(buildings: F64, point: F64, radius_m: float) -> F64:
+    """Rows of ``buildings`` (B, 5) whose footprint comes within ``radius_m`` of ``point`` (2,).
+
+    A line of sight from a UAV whose footprint covers the target stays inside the disc of
+    radius ``h tan(theta)`` around the target, so only these boxes can block it.
+    """
+    if buildings.shape[0] == 0:
+        return buildings.reshape(0, 5)
+    dx = np.maximum(0.0, np.maximum(buildings[:, 0] - point[0], point[0] - buildings[:, 2]))
+    dy = np.maximum(0.0, np.maximum(buildings[:, 1] - point[1], point[1] - buildings[:, 3]))
+    return buildings[dx * dx + dy * dy <= radius_m * radius_m]
+
+
+class HorizonProblem:
+    """One decision's optimisation problem: bounds and a vectorised cost over roll plans.
+
+    Args:
+        fleet: UAV states at the decision instant.
+        target_pred: (L, 2) predicted target ground positions at t_k + j Ts, j = 1..L.
+        buildings: (B, 5) known building boxes.
+        dt_s: sample time Ts (roll held over each step).
+        config: cost constants.
+        wind_mps: (east, north) steady wind assumed for the roll-out (default none).
+    """
+
+    def __init__(self, fleet: FleetState, target_pred: F64, buildings: F64, dt_s: float,
+                 config: CostConfig | None = None, wind_mps: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.fleet = fleet
+        self.config = config or CostConfig()
+        self.target_pred = np.ascontiguousarray(np.asarray(target_pred, dtype=np.float64).reshape(-1, 2))
+        if not np.all(np.isfinite(self.target_pred)):
+            raise ValueError("target prediction is not finite")
+        self.buildings = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
+        self.dt_s = float(dt_s)
+        self.wind = (float(wind_mps[0]), float(wind_mps[1]))
+        self.n_uavs = fleet.n
+        self.horizon = self.target_pred.shape[0]
+        self.dim = self.n_uavs * self.horizon
+        lim = np.repeat(fleet.roll_limit, self.horizon)
+        self.lower = -lim
+        self.upper = lim.copy()
+        self._build_kernel_inputs()
+
+    # ------------------------------------------------------------------ setup
+
+    def _build_kernel_inputs(self) -> None:
+        fl, cfg, L = self.fleet, self.config, self.horizon
+        reach = fl.reach_m
+        r_max = float(reach.max())
+        near = [near_buildings(self.buildings, self.target_pred[j], r_max) for j in range(L)]
+        bmax = max(1, max(len(b) for b in near))
+        self._boxes = np.zeros((L, bmax, 5))
+        self._nbox = np.zeros(L, dtype=np.int64)
+        for j, b in enumerate(near):
+            self._boxes[j, : len(b)] = b
+            self._nbox[j] = len(b)
+        # Rasters: one per distinct (altitude) among the vehicles, only if asked for.
+        alt_keys = np.round(fl.alt, 1)
+        uniq, inv = np.unique(alt_keys, return_inverse=True)
+        self._uav = np.column_stack([
+            fl.east, fl.north, fl.yaw, fl.airspeed, fl.alt, reach * reach, fl.roll,
+            1.0 / fl.roll_limit, fl.roll_limit, inv.astype(np.float64),
+        ]).astype(np.float64)
+        if cfg.visibility == "raster":
+            self._rasters, self._rorigin = self._build_rasters(uniq, r_max, near)
+        else:
+            self._rasters = np.ones((1, L, 1, 1), dtype=np.uint8)
+            self._rorigin = np.zeros((L, 2))
+        self._consts = np.array([
+            self.dt_s, cfg.c_visible, cfg.p_unseen, cfg.sigma_m, cfg.kappa_per_m, cfg.d_safe_m,
+            cfg.target_height_m, 1.0 if cfg.visibility == "raster" else 0.0, cfg.raster_cell_m,
+            self.wind[0], self.wind[1],
+        ])
+
+    def _build_rasters(self, alts: F64, r_max: float, near: list[F64]) -> tuple[NDArray[np.uint8], F64]:
+        """Line-of-sight rasters (K, L, G, G) over each step's footprint square, cell centres.
+
+        Built with the reference slab test (``sim_vehicle.visibility.line_of_sight_clear``) on
+        the cells inside the footprint disc (plus one cell) that have a nearby building.
+        """
+        cell = self.config.raster_cell_m
+        G = int(math.ceil(2.0 * r_max / cell))
+        half = 0.5 * G * cell
+        L = self.horizon
+        rasters = np.ones((len(alts), L, G, G), dtype=np.uint8)
+        origin = self.target_pred - half
+        c = (np.arange(G) + 0.5) * cell - half
+        DX, DY = np.meshgrid(c, c, indexing="ij")
+        disc = DX * DX + DY * DY <= (r_max + cell) ** 2
+        for j in range(L):
+            if len(near[j]) == 0:
+                continue
+            t = self.target_pred[j]
+            tgt3 = np.array([t[0], t[1], self.config.target_height_m])
+            for k, h in enumerate(alts):
+                S = np.stack([t[0] + DX[disc], t[1] + DY[disc], np.full(int(disc.sum()), h)], axis=-1)
+                r = rasters[k, j]
+                r[disc] = line_of_sight_clear(S, tgt3, near[j]).astype(np.uint8)
+        return rasters, origin
+
+    # ------------------------------------------------------------------ evaluation
+
+    def _as_population(self, X: F64) -> F64:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.dim:
+            raise ValueError(f"expected candidates of dimension {self.dim}, got shape {X.shape}")
+        return np.ascontiguousarray(X)
+
+    def terms(self, X: F64) -> F64:
+        """(n, 3) unweighted [J_s, J_AC, J_reg] of each candidate row of X (n, N*L)."""
+        X = self._as_population(X)
+        out = np.empty((X.shape[0], 3))
+        terms_kernel(X, self._uav, self.target_pred, self._boxes, self._nbox, self._rasters,
+                     self._rorigin, self._consts, out)
+        return out
+
+    def cost(self, X: F64) -> F64:
+        """(n,) total cost J of each candidate row of X (n, N*L). Same code for every optimizer."""
+        return self.terms(X) @ self.config.weights
+
+    __call__ = cost
+
+    def cost_terms(self, x: F64) -> CostTerms:
+        """The separate terms of one plan (for reports)."""
+        t = self.terms(x)[0]
+        return CostTerms(float(t[0]), float(t[1]), float(t[2]), float(t @ self.config.weights))
+
+    # ------------------------------------------------------------------ reference (numpy)
+
+    def rollout(self, X: F64) -> F64:
+        """(n, N, L, 3) east, north, yaw after each step, with ``sim_vehicle.dynamics.dubins_step``."""
+        X = self._as_population(X)
+        n, N, L = X.shape[0], self.n_uavs, self.horizon
+        U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
+        e = np.broadcast_to(self.fleet.east, (n, N)).copy()
+        nn = np.broadcast_to(self.fleet.north, (n, N)).copy()
+        psi = np.broadcast_to(self.fleet.yaw, (n, N)).copy()
+        out = np.empty((n, N, L, 3))
+        for l in range(L):
+            e, nn, psi = dubins_step(e, nn, psi, U[:, :, l], self.fleet.airspeed[None, :], self.dt_s,
+                                     self.wind[0], self.wind[1])
+            out[:, :, l, 0], out[:, :, l, 1], out[:, :, l, 2] = e, nn, psi
+        return out
+
+    def predicted_paths(self, x: F64) -> F64:
+        """(N, L, 2) UAV ground positions over the horizon for one plan."""
+        return self.rollout(x)[0, :, :, :2]
+
+    def visibility_reference(self, X: F64) -> NDArray[np.bool_]:
+        """(n, N, L) exact visibility of the predicted target (``sim_vehicle.visibility.visible``)."""
+        P = self.rollout(X)
+        n, N, L = P.shape[:3]
+        vis = np.zeros((n, N, L), dtype=bool)
+        for i in range(N):
+            xyz = np.concatenate([P[:, i, :, :2], np.full((n, L, 1), self.fleet.alt[i])], axis=-1)
+            vis[:, i, :] = visible(xyz, self.target_pred[None, :, :], self.buildings,
+                                   float(self.fleet.tan_fov[i]), self.config.target_height_m)
+        return vis
+
+    def terms_reference(self, X: F64) -> F64:
+        """(n, 3) [J_s, J_AC, J_reg] with the numpy reference path (exact visibility)."""
+        X = self._as_population(X)
+        cfg = self.config
+        P = self.rollout(X)
+        vis = self.visibility_reference(X)
+        n, N, L = vis.shape
+        d = P[..., :2] - self.target_pred[None, None, :, :]
+        rho2 = np.sum(d * d, axis=-1)
+        reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
+        s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
+        j_s = s.sum(axis=1)
+        j_ac = np.zeros(n)
+        for a in range(N):
+            for b in range(a + 1, N):
+                dxy = P[:, a, :, :2] - P[:, b, :, :2]
+                dz = self.fleet.alt[a] - self.fleet.alt[b]
+                dist = np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz)
+                j_ac += erfc(cfg.kappa_per_m * (dist - cfg.d_safe_m)).sum(axis=1)
+        U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
+        prev = np.concatenate([np.broadcast_to(self.fleet.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
+        du = (U - prev) / self.fleet.roll_limit[None, :, None]
+        j_reg = np.sum(du * du, axis=(1, 2))
+        return np.column_stack([j_s, j_ac, j_reg])
+
+    def cost_reference(self, X: F64) -> F64:
+        """(n,) total cost with the numpy reference path."""
+        return self.terms_reference(X) @ self.config.weights

@@ -1,0 +1,283 @@
+"""The receding-horizon planner (RHC) and the planner factory used by every front end.
+
+One :meth:`RhcPlanner.decide` per sample time (the paper's §3.1 with the errata of
+algorithms.md §2: only the first step of the optimised plan is applied, then re-plan):
+
+1. fuse the new target fixes and predict the target estimate to the decision time;
+2. forecast the target over the horizon (``L`` steps of ``Ts``);
+3. build the :class:`~gcs_planner.cost.HorizonProblem` for the UAVs present now;
+4. solve it with :func:`gcs_planner.optimizers.minimize` under an evaluation budget and a
+   wall-clock guard, from a shared initial population plus the warm start;
+5. return a :class:`~gcs_planner.api.Decision` whose ``roll_cmd`` is each UAV's first roll.
+
+Fair comparison between optimizers (algorithms.md §4): the planner's generator is split with
+``spawn`` into a population stream and an optimizer stream. The shared initial population
+(uniform in the bounds) comes from the population stream, whose draws depend only on the
+seed and the problem sizes, so for a given seed every method starts each decision from the
+same random rows. Rows 0 and 1 are replaced by the warm start (the previous best plan shifted
+one step, last column repeated, matched by sysid) and by "hold the roll now applied".
+
+The UAV set may change between calls (a vehicle lost or regained): plans are keyed by sysid;
+a newcomer starts from its current roll.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.api import Decision, TargetFix, UavObs
+from gcs_planner.cost import CostConfig, CostTerms, FleetState, HorizonProblem
+from gcs_planner.estimation import EstimatorConfig, TargetEstimator
+from gcs_planner.lgvf import LgvfConfig, LgvfPlanner
+from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
+from sim_vehicle.scenario import Scenario
+
+__all__ = [
+    "METHODS",
+    "PlannerConfig",
+    "RhcPlanner",
+    "default_config",
+    "evaluate_plan_terms",
+    "make_planner",
+    "shift_plan",
+]
+
+_log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+
+#: Methods the factory knows; "lgvf" needs no optimizer.
+METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
+
+_POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_size")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings (frozen; override with ``dataclasses.replace`` or ``--set``).
+
+    Attributes:
+        horizon_steps: L, steps of the receding horizon.
+        sample_time_s: Ts; the factory takes it from the scenario.
+        cost: cost constants and weights.
+        estimator: target estimator settings.
+        max_evals: cost evaluations per decision (equal for every optimizer).
+        max_time_s: wall-clock guard per solve (None: evaluations only). [ours] 0.8 Ts.
+        warm_start: seed the population with the previous plan shifted one step.
+        hold_row: also seed a "hold the current roll" plan.
+        init_rows: rows of the shared initial population (capped at the optimizer's
+            population size when its config declares one).
+        optimizer: the optimizer's own config dataclass (None: its defaults).
+        lgvf: settings of the LGVF baseline (method "lgvf").
+    """
+
+    horizon_steps: int = 5
+    sample_time_s: float = 1.0
+    cost: CostConfig = field(default_factory=CostConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    max_evals: int = 5000
+    max_time_s: float | None = 0.8
+    warm_start: bool = True
+    hold_row: bool = True
+    init_rows: int = 100
+    optimizer: Any = None
+    lgvf: LgvfConfig = field(default_factory=LgvfConfig)
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps < 1:
+            raise ValueError("PlannerConfig.horizon_steps must be >= 1")
+        if not self.sample_time_s > 0:
+            raise ValueError("PlannerConfig.sample_time_s must be > 0")
+        if self.max_evals < 1 or self.init_rows < 1:
+            raise ValueError("PlannerConfig.max_evals and init_rows must be >= 1")
+
+
+def default_config(method: str, scenario: Scenario) -> PlannerConfig:
+    """The default config for ``method`` on ``scenario`` (what ``--set`` overrides apply to).
+
+    Sample time and the target's nominal speed come from the scenario; the optimizer field
+    holds that optimizer's default config so its fields can be overridden by name.
+    """
+    ts = scenario.timing.sample_time_s
+    opt_cfg = None
+    if method in OPTIMIZERS:
+        cfg_type = OPTIMIZERS[method].config_type
+        opt_cfg = cfg_type() if cfg_type is not object else None
+    return PlannerConfig(
+        sample_time_s=ts,
+        max_time_s=0.8 * ts,
+        estimator=EstimatorConfig(nominal_speed_mps=scenario.target.speed_mps, sample_time_s=ts),
+        optimizer=opt_cfg,
+    )
+
+
+def shift_plan(plan: F64) -> F64:
+    """Previous plan (..., L) shifted one step left, its last column repeated (warm start)."""
+    p = np.asarray(plan, dtype=np.float64)
+    return np.concatenate([p[..., 1:], p[..., -1:]], axis=-1)
+
+
+def evaluate_plan_terms(problem: HorizonProblem, plan: F64) -> CostTerms:
+    """J_s, J_AC, J_reg and the weighted total of a (N, L) plan (for reports)."""
+    return problem.cost_terms(np.asarray(plan, dtype=np.float64).reshape(-1))
+
+
+def _nan_prediction(L: int) -> tuple[F64, F64, F64, F64]:
+    return (np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan), np.full(6, np.nan),
+            np.full((6, 6), np.nan))
+
+
+class RhcPlanner:
+    """Receding-horizon planner solved by one of the registered optimizers.
+
+    Args:
+        method: optimizer name in :data:`gcs_planner.optimizers.OPTIMIZERS`.
+        scenario: the scenario (buildings; the planner knows the building map).
+        rng: the planner's generator (split into population and optimizer streams).
+        config: planner settings.
+    """
+
+    def __init__(self, method: str, scenario: Scenario, rng: np.random.Generator,
+                 config: PlannerConfig) -> None:
+        if method not in OPTIMIZERS:
+            raise KeyError(f"unknown optimizer {method!r}; known: {sorted(OPTIMIZERS)}")
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError("rng must be a numpy.random.Generator")
+        self.method = method
+        self.scenario = scenario
+        self.config = config
+        self.buildings = np.asarray(scenario.buildings, dtype=np.float64)
+        self._pop_rng, self._opt_rng = rng.spawn(2)
+        self.estimator = TargetEstimator(config.estimator)
+        self._plans: dict[int, F64] = {}
+        self.last_problem: HorizonProblem | None = None
+        self.n_decisions = 0
+        self._init_rows = self._population_rows()
+
+    def _population_rows(self) -> int:
+        cfg = self.config.optimizer
+        rows = self.config.init_rows
+        if cfg is not None and dataclasses.is_dataclass(cfg):
+            for name in _POP_FIELDS:
+                value = getattr(cfg, name, None)
+                if isinstance(value, int) and value > 0:
+                    return min(rows, value)
+        return rows
+
+    # ------------------------------------------------------------------ helpers
+
+    def _warm_rows(self, fleet: FleetState, L: int) -> list[F64]:
+        rows: list[F64] = []
+        hold = np.repeat(fleet.roll[:, None], L, axis=1)
+        if self.config.warm_start and any(s in self._plans for s in fleet.sysids):
+            warm = hold.copy()
+            for i, s in enumerate(fleet.sysids):
+                prev = self._plans.get(s)
+                if prev is not None and prev.shape[0] == L:
+                    warm[i] = shift_plan(prev)
+            rows.append(warm.reshape(-1))
+        if self.config.hold_row:
+            rows.append(hold.reshape(-1))
+        return rows
+
+    def _initial_population(self, problem: HorizonProblem, fleet: FleetState) -> F64:
+        m = self._init_rows
+        # Drawn from the population stream every decision, whatever the method: the same
+        # seed gives every optimizer the same random rows (algorithms.md §4 fairness).
+        U = self._pop_rng.random((m, problem.dim))
+        pop = problem.lower + (problem.upper - problem.lower) * U
+        rows = self._warm_rows(fleet, problem.horizon)[:m]
+        for r, row in enumerate(rows):
+            pop[r] = np.clip(row, problem.lower, problem.upper)
+        return pop
+
+    # ------------------------------------------------------------------ contract
+
+    def decide(self, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> Decision:
+        """Fuse ``fixes``, plan for ``uavs`` (any subset, any order) and return the decision."""
+        t0 = time.perf_counter()
+        cfg = self.config
+        L, Ts = cfg.horizon_steps, cfg.sample_time_s
+        self.estimator.update(fixes, t_s)
+        self.n_decisions += 1
+        if len(uavs) == 0:
+            pred = _nan_prediction(L) if not self.estimator.initialised else None
+            return Decision(t_s, (), np.zeros(0), np.zeros((0, L)), np.zeros((0, L, 2)),
+                            *(pred if pred else self._prediction(L, Ts)), cost=math.nan, nfev=0,
+                            solve_s=time.perf_counter() - t0, info={"no_uavs": True})
+        fleet = FleetState.from_obs(uavs)
+        if not self.estimator.initialised:
+            return self._hold_decision(t_s, fleet, L, Ts, t0)
+        target_pred, target_cov, est, est_cov = self._prediction(L, Ts)
+        problem = HorizonProblem(fleet, target_pred, self.buildings, Ts, cfg.cost)
+        self.last_problem = problem
+        init = self._initial_population(problem, fleet)
+        res = minimize(
+            Problem(problem.cost, problem.lower, problem.upper, name=f"rhc@{t_s:g}"),
+            self.method,
+            Budget(max_evals=cfg.max_evals, max_time_s=cfg.max_time_s),
+            self._opt_rng,
+            init=init,
+            config=cfg.optimizer,
+        )
+        x = np.clip(np.asarray(res.x, dtype=np.float64), problem.lower, problem.upper)
+        plan = x.reshape(fleet.n, L)
+        self._plans = {s: plan[i].copy() for i, s in enumerate(fleet.sysids)}
+        terms = problem.cost_terms(x)
+        info: dict[str, Any] = {
+            "method": self.method,
+            "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg,
+            "nit": int(res.nit), "stop_reason": res.stop_reason,
+            "history": np.asarray(res.history), "optimizer": dict(res.info),
+            "gap_steps": self.estimator.gap_steps(t_s), "n_fixes_fused": self.estimator.n_fixes,
+            "warm_start_used": bool(self.config.warm_start and self.n_decisions > 1),
+        }
+        mu = self.estimator.mode_probabilities
+        if mu is not None:
+            info["imm_mu_cv"] = float(mu[0])
+        return Decision(
+            t_s=t_s, sysids=fleet.sysids, roll_cmd=plan[:, 0].copy(), plan=plan,
+            predicted_paths=problem.predicted_paths(x), target_pred=target_pred,
+            target_cov=target_cov, target_est=est, target_est_cov=est_cov,
+            cost=float(res.fun), nfev=int(res.nfev), solve_s=time.perf_counter() - t0, info=info,
+        )
+
+    def _prediction(self, L: int, Ts: float) -> tuple[F64, F64, F64, F64]:
+        xs, Ps = self.estimator.horizon(L, Ts)
+        return xs[:, :2].copy(), Ps[:, :2, :2].copy(), self.estimator.x, self.estimator.P
+
+    def _hold_decision(self, t_s: float, fleet: FleetState, L: int, Ts: float, t0: float) -> Decision:
+        """No target estimate yet: hold the current rolls (keep orbiting), nothing to optimise."""
+        plan = np.repeat(fleet.roll[:, None], L, axis=1)
+        tp, tc, est, est_cov = _nan_prediction(L)
+        dummy = HorizonProblem(fleet, np.zeros((L, 2)), np.zeros((0, 5)), Ts, self.config.cost)
+        return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
+                        tp, tc, est, est_cov, cost=math.nan, nfev=0,
+                        solve_s=time.perf_counter() - t0, info={"no_target_estimate": True})
+
+
+def make_planner(method: str, scenario: Scenario, rng: np.random.Generator,
+                 config: PlannerConfig | None = None) -> RhcPlanner | LgvfPlanner:
+    """Build the planner for ``method`` (``cro|ga|pso|cmaes|random`` RHC, or ``lgvf``).
+
+    Args:
+        method: planner method.
+        scenario: the scenario (building map, sample time, target nominal speed).
+        rng: the planner's seeded generator.
+        config: settings; None gives :func:`default_config`.
+    """
+    cfg = config if config is not None else default_config(method, scenario)
+    if method == "lgvf":
+        return LgvfPlanner(scenario, cfg.lgvf, estimator=TargetEstimator(cfg.estimator),
+                           horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s,
+                           cost_config=cfg.cost)
+    if method not in OPTIMIZERS:
+        raise KeyError(f"unknown planner method {method!r}; known: {sorted(set(OPTIMIZERS) | {'lgvf'})}")
+    return RhcPlanner(method, scenario, rng, cfg)
