@@ -74,8 +74,9 @@ SUMMARY_COLUMNS = (
 )
 
 PlannerFactory = Callable[[str, Scenario, np.random.Generator, Any], Planner]
-#: Hook called after each decision: ``hook(k, t_s, world, planner, decision)``; returns rows.
-DecisionHook = Callable[[int, float, World, Planner, Decision], list[dict[str, Any]]]
+#: Hook called after each decision, before the world steps:
+#: ``hook(k, t_s, uavs, planner, decision)``; returns rows for the convergence output.
+DecisionHook = Callable[[int, float, Sequence[UavObs], Planner, Decision], list[dict[str, Any]]]
 
 
 @dataclass(frozen=True)
@@ -269,6 +270,15 @@ def run_closed_loop(
                     raise ValueError(f"planner {planner.method!r} returned a non-finite roll at t={t}")
                 cmd[int(sysid) - 1] = roll
             world.set_roll_commands(cmd)
+            # Airspeed commands (only LGVF's "phase" variant sets them): applied to the world's
+            # per-vehicle airspeed, as the endpoints' AIRSPEED parameter would; the live
+            # MAVLink link does not send them.
+            speeds = getattr(decision, "airspeed_cmd", None)
+            if speeds is not None:
+                for sysid, v in zip(decision.sysids, np.asarray(speeds, dtype=float), strict=True):
+                    if not (math.isfinite(v) and v > 0):
+                        raise ValueError(f"planner {planner.method!r} returned airspeed {v} at t={t}")
+                    world.airspeed[int(sysid) - 1] = v
 
             truth_xy, _ = world.target_state()
             est = np.asarray(decision.target_est, dtype=float)
@@ -283,6 +293,9 @@ def run_closed_loop(
             }
             for i in range(world.n):
                 row[f"uav{i + 1}_roll_cmd_deg"] = math.degrees(world.roll_cmd[i])
+            if speeds is not None:
+                for i in range(world.n):
+                    row[f"uav{i + 1}_airspeed_mps"] = float(world.airspeed[i])
             row.update(_scalar_info(decision.info))
             decisions.append(row)
             solve_ms.append(elapsed_ms)
@@ -290,7 +303,7 @@ def run_closed_loop(
             costs.append(float(decision.cost))
             est_err.append(err)
             if hook is not None:
-                hook_rows.extend(hook(k, t, world, planner, decision))
+                hook_rows.extend(hook(k, t, uavs, planner, decision))
 
             for _ in range(ticks_per_sample):
                 world.tick()

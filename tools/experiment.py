@@ -21,6 +21,7 @@ exactly duration / Ts rows). Outputs in DIR:
   n_fixes, est_err_m, uav{i}_roll_cmd_deg`` and the planner's numeric diagnostics.
 * ``convergence/<scenario>_<method>_seed<k>.csv`` (with ``--convergence-at``): best cost vs
   evaluations of every optimizer re-solving the same problem at the chosen instants.
+* ``scenarios/<name>.toml``: the scenario files used.
 * ``manifest.json``: the command line, the run list and failures.
 
 Decision times are wall times measured around ``planner.decide``; with ``--workers`` > 1 or a
@@ -105,6 +106,7 @@ def build_specs(
     convergence_seeds: Sequence[int] | None = None,
     convergence_method: str = "cro",
     convergence_reps: int = 1,
+    convergence_methods: Sequence[str] = ("cro", "ga", "pso", "cmaes"),
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -122,6 +124,7 @@ def build_specs(
                     scenario_toml=text, scenario_name=name, method=m, seed=int(s),
                     duration_s=duration_s, planner_factory=planner_factory,
                     config=tuple(overrides), convergence_at=conv, convergence_reps=convergence_reps,
+                    convergence_methods=tuple(convergence_methods),
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):
@@ -196,6 +199,9 @@ def run_campaign(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     order = {s.run_name: i for i, s in enumerate(specs)}
+    (out / "scenarios").mkdir(exist_ok=True)
+    for s in specs:  # the exact scenario files, so the report can draw any map
+        (out / "scenarios" / f"{s.scenario_name}.toml").write_text(s.scenario_toml, encoding="utf-8")
     summaries: list[dict[str, Any]] = []
     failures: list[tuple[str, str]] = []
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)
@@ -223,6 +229,14 @@ def run_campaign(
     return summaries, failures
 
 
+def _check_optimizers(names: Sequence[str]) -> None:
+    from gcs_planner.optimizers import OPTIMIZERS
+
+    unknown = [n for n in names if n not in OPTIMIZERS]
+    if unknown:
+        raise ValueError(f"--convergence-methods: unknown optimizer(s) {unknown}; registered: {sorted(OPTIMIZERS)}")
+
+
 def make_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m tools.experiment", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", action="append", required=True,
@@ -243,6 +257,8 @@ def make_parser() -> argparse.ArgumentParser:
                     help="decision instants (s) at which CRO runs re-solve the problem with every optimizer")
     ap.add_argument("--convergence-seeds", type=parse_seeds, default=None,
                     help="seeds whose CRO run gets the convergence study (default: the first seed)")
+    ap.add_argument("--convergence-methods", default="cro,ga,pso,cmaes",
+                    help="optimizers compared in the convergence study (default cro,ga,pso,cmaes)")
     ap.add_argument("--convergence-reps", type=int, default=3,
                     help="optimizer seeds per optimizer in the convergence study (default 3)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
@@ -265,10 +281,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             overrides.append(("max_evals", args.max_evals))
         if args.workers < 1:
             raise ValueError("--workers must be >= 1")
+        conv_methods = _split_list([args.convergence_methods])
+        if args.convergence_at:
+            _check_optimizers(conv_methods)
+        if args.convergence_reps < 1:
+            raise ValueError("--convergence-reps must be >= 1")
         specs = build_specs(
             scenarios, methods, seeds, duration_s=args.duration, planner_factory=args.planner_factory,
             overrides=overrides, convergence_at=args.convergence_at,
             convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
+            convergence_methods=conv_methods,
         )
     except ValueError as exc:  # includes ScenarioError
         ap.error(str(exc))

@@ -5,6 +5,9 @@ The planner factory's module may expose ``default_config(method, scenario)`` ret
 ``dataclasses.replace``; a value string is converted to the type of the field it replaces
 (int, float, bool, str, or a tuple of those, written ``1,2,3``). A key without dots may name
 a field anywhere in the tree if exactly one field has that name (``max_evals=2000``).
+A key whose first part is a planner method (``cro.c1=0.3``, ``ga.pop_size=50``) applies only to
+that method's runs: the rest is looked up under the config's ``optimizer`` field (the
+optimizer's own config), then anywhere in the tree; runs of other methods ignore it.
 Unknown keys and unconvertible values raise ``ValueError`` naming the key.
 
 With no overrides the factory receives ``config=None`` (its own defaults).
@@ -86,9 +89,31 @@ def _replace_path(cfg: Any, parts: list[str], value: Any, key: str) -> Any:
     return dataclasses.replace(cfg, **{name: new})
 
 
-def apply_overrides(cfg: Any, overrides: Sequence[tuple[str, Any]]) -> Any:
+def _resolve_method_key(cfg: Any, key: str, method: str, methods: Sequence[str]) -> str | None:
+    """Strip a method prefix: None if the key is for another method, else the dotted path."""
+    head, _, rest = key.partition(".")
+    if not rest or head not in methods:
+        return key
+    if head != method:
+        return None
+    paths = _field_paths(cfg)
+    for cand in (f"optimizer.{rest}", rest):
+        if cand in paths:
+            return cand
+    if "." not in rest:
+        return rest  # resolved by unique field name below
+    raise ValueError(f"unknown config key {key!r} for method {method!r}")
+
+
+def apply_overrides(
+    cfg: Any, overrides: Sequence[tuple[str, Any]], method: str = "",
+    methods: Sequence[str] = ("cro", "ga", "pso", "cmaes", "lgvf", "random"),
+) -> Any:
     """Apply dotted-path overrides to a nested frozen dataclass (returns a new one)."""
-    for key, value in overrides:
+    for key0, value in overrides:
+        key = _resolve_method_key(cfg, key0, method, methods)
+        if key is None:
+            continue
         path = key
         if "." not in key:
             matches = [p for p in _field_paths(cfg) if p.split(".")[-1] == key]
@@ -97,7 +122,7 @@ def apply_overrides(cfg: Any, overrides: Sequence[tuple[str, Any]]) -> Any:
                     f"config key {key!r} " + ("is unknown" if not matches else f"is ambiguous: {matches}")
                 )
             path = matches[0]
-        cfg = _replace_path(cfg, path.split("."), value, key)
+        cfg = _replace_path(cfg, path.split("."), value, key0)
     return cfg
 
 
@@ -111,4 +136,4 @@ def build_config(
     default = getattr(module, "default_config", None)
     if default is None:
         raise ValueError(f"{factory_ref}: module has no default_config(method, scenario); cannot apply --set")
-    return apply_overrides(default(method, scenario), overrides)
+    return apply_overrides(default(method, scenario), overrides, method)

@@ -1,0 +1,360 @@
+"""Tables and figures of an experiment directory (the paper's Tables 2-3 and Figures 6-11).
+
+Usage::
+
+    python -m tools.report DIR [--out DIR/report] [--no-figures]
+
+Reads what ``python -m tools.experiment`` wrote (``summary.csv``, ``runs/``, optionally
+``convergence/``) and writes ``report.md`` with, per scenario and for every method side by
+side:
+
+* Tables 2/3: visibility time mean, max, min, standard deviation (ddof = 1) and range
+  (max - min) over the seeds: the paper's "variation" is undefined, so both are given; the
+  range of inter-UAV distances [min, max] over every run; runs and sample steps below the
+  scenario's minimum separation; decision time p50/p95 over every decision; evaluations per
+  decision.
+* Paired Wilcoxon signed-rank tests of CRO against each other method on visibility time
+  (pairs = same seed, hence the same world). ``zero_method="pratt"`` keeps zero differences
+  in the ranking (ties are common, visibility is a whole number of samples); with every
+  difference zero the test is undefined and says so.
+* Per-seed visibility matrix.
+
+and PNG figures (see :mod:`tools.report_figures`). The representative run of a method is
+the seed whose visibility is closest to that method's median (lowest seed on ties).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import logging
+import math
+import sys
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim_vehicle.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
+
+__all__ = ["Campaign", "RunRow", "load_campaign", "main", "render_markdown", "wilcoxon_vs"]
+
+log = logging.getLogger(__name__)
+
+#: Preferred method order in tables and figures; other methods follow alphabetically.
+METHOD_ORDER = ("cro", "ga", "pso", "cmaes", "lgvf")
+METHOD_LABEL = {"cro": "CRO", "ga": "GA", "pso": "PSO", "cmaes": "CMA-ES", "lgvf": "LGVF"}
+
+
+def label(method: str) -> str:
+    return METHOD_LABEL.get(method, method)
+
+
+@dataclass
+class RunRow:
+    """One ``summary.csv`` row (numbers parsed; unknown extras kept as text)."""
+
+    scenario: str
+    method: str
+    seed: int
+    values: dict[str, float]
+
+    def __getitem__(self, key: str) -> float:
+        return self.values.get(key, math.nan)
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}_{self.method}_seed{self.seed}"
+
+
+@dataclass
+class Campaign:
+    """An experiment directory, loaded."""
+
+    root: Path
+    rows: list[RunRow]
+    scenarios: list[str] = field(default_factory=list)
+    methods: list[str] = field(default_factory=list)
+    _scenarios: dict[str, Scenario | None] = field(default_factory=dict, repr=False)
+
+    def runs(self, scenario: str, method: str) -> list[RunRow]:
+        return sorted((r for r in self.rows if r.scenario == scenario and r.method == method), key=lambda r: r.seed)
+
+    def truth_path(self, run: RunRow) -> Path:
+        return self.root / "runs" / f"{run.name}.csv"
+
+    def decisions_path(self, run: RunRow) -> Path:
+        return self.root / "runs" / f"{run.name}_decisions.csv"
+
+    def scenario(self, name: str) -> Scenario | None:
+        """The scenario saved with the campaign (``scenarios/<name>.toml``), else a built-in."""
+        if name not in self._scenarios:
+            path = self.root / "scenarios" / f"{name}.toml"
+            sc = None
+            try:
+                if path.is_file():
+                    sc = load_scenario(path)
+                elif name in BUILTIN_SCENARIOS:
+                    sc = load_scenario(name)
+            except ValueError as exc:
+                log.warning("cannot load scenario %s: %s", name, exc)
+            self._scenarios[name] = sc
+        return self._scenarios[name]
+
+    def representative(self, scenario: str, method: str) -> RunRow | None:
+        runs = self.runs(scenario, method)
+        if not runs:
+            return None
+        vis = np.array([r["visible_s"] for r in runs])
+        med = float(np.median(vis))
+        return min(runs, key=lambda r: (abs(r["visible_s"] - med), r.seed))
+
+
+def _num(text: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def order_methods(methods: Sequence[str]) -> list[str]:
+    known = [m for m in METHOD_ORDER if m in methods]
+    return known + sorted(m for m in set(methods) if m not in METHOD_ORDER)
+
+
+def load_campaign(root: str | Path) -> Campaign:
+    """Load ``root/summary.csv``; a clear error if it is missing or lacks the contract columns."""
+    root = Path(root)
+    path = root / "summary.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no summary.csv (run python -m tools.experiment first)")
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        need = {"scenario", "method", "seed", "visible_s", "min_sep_m", "max_sep_m"}
+        missing = need - set(reader.fieldnames or ())
+        if missing:
+            raise ValueError(f"{path}: missing columns {sorted(missing)}")
+        rows = []
+        for rec in reader:
+            vals = {k: _num(v) for k, v in rec.items() if k not in ("scenario", "method", "seed")}
+            rows.append(RunRow(rec["scenario"], rec["method"], int(rec["seed"]), vals))
+    scenarios = list(dict.fromkeys(r.scenario for r in rows))
+    methods = order_methods(list(dict.fromkeys(r.method for r in rows)))
+    return Campaign(root, rows, scenarios, methods)
+
+
+def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
+    """A numeric CSV as {column: float array} (blank cells -> NaN)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        data = [row for row in reader if row]
+    cols: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        cols[name] = np.array([_num(r[j]) if j < len(r) else math.nan for r in data], dtype=float)
+    return cols
+
+
+def decision_times_ms(camp: Campaign, scenario: str, method: str) -> np.ndarray:
+    """Every decision's wall time (ms) over the method's runs on the scenario."""
+    out = []
+    for r in camp.runs(scenario, method):
+        p = camp.decisions_path(r)
+        if p.is_file():
+            out.append(read_csv_columns(p).get("solve_ms", np.array([])))
+    return np.concatenate(out) if out else np.array([])
+
+
+# ---------------------------------------------------------------------------- statistics
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """CRO vs another method on visibility, paired by seed."""
+
+    method: str
+    n_pairs: int
+    mean_diff: float
+    median_diff: float
+    wins: int
+    ties: int
+    losses: int
+    statistic: float
+    pvalue: float
+    note: str = ""
+
+
+def wilcoxon_vs(base: dict[int, float], other: dict[int, float], method: str) -> PairedTest:
+    """Paired Wilcoxon signed-rank test of ``base - other`` over the seeds both have."""
+    from scipy.stats import wilcoxon
+
+    seeds = sorted(set(base) & set(other))
+    d = np.array([base[s] - other[s] for s in seeds], dtype=float)
+    n = len(seeds)
+    wins, ties, losses = int((d > 0).sum()), int((d == 0).sum()), int((d < 0).sum())
+    if n == 0:
+        return PairedTest(method, 0, math.nan, math.nan, 0, 0, 0, math.nan, math.nan, "no common seeds")
+    mean_d, med_d = float(d.mean()), float(np.median(d))
+    if wins + losses == 0:
+        return PairedTest(method, n, mean_d, med_d, wins, ties, losses, math.nan, 1.0,
+                          "all paired differences are zero: no evidence of a difference")
+    note = ""
+    if n < 6:
+        note = f"only {n} pairs: the two-sided test cannot reach p < 0.05"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = wilcoxon(d, zero_method="pratt", alternative="two-sided")
+    return PairedTest(method, n, mean_d, med_d, wins, ties, losses, float(res.statistic), float(res.pvalue), note)
+
+
+def _fmt(x: float, nd: int = 1) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def scenario_table(camp: Campaign, scenario: str) -> list[str]:
+    """Markdown lines of the Table-2/3 style comparison for one scenario."""
+    methods = [m for m in camp.methods if camp.runs(scenario, m)]
+    head = "| Performance | " + " | ".join(label(m) for m in methods) + " |"
+    lines = [head, "|---|" + "---|" * len(methods)]
+
+    def row(name: str, cells: list[str]) -> None:
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+
+    vis = {m: np.array([r["visible_s"] for r in camp.runs(scenario, m)]) for m in methods}
+    dur = {m: np.array([r["duration_s"] for r in camp.runs(scenario, m)]) for m in methods}
+    row("Runs (seeds)", [str(len(vis[m])) for m in methods])
+    row("Sim duration per run (s)", [_fmt(float(np.nanmax(dur[m])), 0) if np.isfinite(dur[m]).any() else "n/a" for m in methods])
+    row("Mean visibility time (s)", [_fmt(float(v.mean())) for v in vis.values()])
+    row("Maximum visibility time (s)", [_fmt(float(v.max())) for v in vis.values()])
+    row("Minimum visibility time (s)", [_fmt(float(v.min())) for v in vis.values()])
+    row("Std of visibility time (s)", [_fmt(float(v.std(ddof=1))) if v.size > 1 else "n/a" for v in vis.values()])
+    row("Range of visibility time, max - min (s)", [_fmt(float(v.max() - v.min())) for v in vis.values()])
+    rng_cells, below_runs, below_steps = [], [], []
+    for m in methods:
+        runs = camp.runs(scenario, m)
+        lo = min(r["min_sep_m"] for r in runs)
+        hi = max(r["max_sep_m"] for r in runs)
+        rng_cells.append(f"[{_fmt(lo, 0)}, {_fmt(hi, 0)}]")
+        limit = _min_sep_limit(camp, scenario)
+        below_runs.append(f"{sum(r['min_sep_m'] < limit for r in runs)} / {len(runs)}")
+        steps = [r["steps_below_min_sep"] for r in runs]
+        below_steps.append(str(int(np.nansum(steps))) if np.isfinite(steps).any() else "n/a")
+    row("Range of relative distances (m)", rng_cells)
+    limit = _min_sep_limit(camp, scenario)
+    row(f"Runs ever closer than {limit:g} m", below_runs)
+    row(f"Sample steps closer than {limit:g} m (all runs)", below_steps)
+    tick = [min(r["min_sep_tick_m"] for r in camp.runs(scenario, m)) for m in methods]
+    row("Min distance at physics rate (m)", [_fmt(t, 0) for t in tick])
+    p50, p95 = [], []
+    for m in methods:
+        t = decision_times_ms(camp, scenario, m)
+        if t.size:
+            p50.append(_fmt(float(np.percentile(t, 50)), 1))
+            p95.append(_fmt(float(np.percentile(t, 95)), 1))
+        else:
+            p50.append(_fmt(float(np.median([r["decision_ms_p50"] for r in camp.runs(scenario, m)])), 1))
+            p95.append(_fmt(float(np.median([r["decision_ms_p95"] for r in camp.runs(scenario, m)])), 1))
+    row("Decision time p50 (ms)", p50)
+    row("Decision time p95 (ms)", p95)
+    row("Cost evaluations per decision", [_fmt(float(np.mean([r["nfev_per_decision"] for r in camp.runs(scenario, m)])), 0) for m in methods])
+    return lines
+
+
+def _min_sep_limit(camp: Campaign, scenario: str) -> float:
+    """The scenario's ``vehicle.min_separation_m`` (50 m if the scenario cannot be loaded)."""
+    sc = camp.scenario(scenario)
+    return 50.0 if sc is None else float(sc.vehicle.min_separation_m)
+
+
+def wilcoxon_table(camp: Campaign, scenario: str, base: str = "cro") -> list[str]:
+    if not camp.runs(scenario, base):
+        return [f"_No {label(base)} runs: no paired tests._"]
+    b = {r.seed: r["visible_s"] for r in camp.runs(scenario, base)}
+    lines = [f"| {label(base)} vs | pairs | mean diff (s) | median diff (s) | {label(base)} better / tie / worse | W | p (two-sided) | note |",
+             "|---|---|---|---|---|---|---|---|"]
+    any_row = False
+    for m in camp.methods:
+        if m == base or not camp.runs(scenario, m):
+            continue
+        any_row = True
+        o = {r.seed: r["visible_s"] for r in camp.runs(scenario, m)}
+        t = wilcoxon_vs(b, o, m)
+        lines.append(f"| {label(m)} | {t.n_pairs} | {_fmt(t.mean_diff)} | {_fmt(t.median_diff)} | "
+                     f"{t.wins} / {t.ties} / {t.losses} | {_fmt(t.statistic)} | {_fmt(t.pvalue, 4)} | {t.note} |")
+    return lines if any_row else [f"_Only {label(base)} was run: no paired tests._"]
+
+
+def seed_matrix(camp: Campaign, scenario: str) -> list[str]:
+    methods = [m for m in camp.methods if camp.runs(scenario, m)]
+    seeds = sorted({r.seed for r in camp.rows if r.scenario == scenario})
+    lines = ["| seed | " + " | ".join(f"{label(m)} vis (s) / min sep (m)" for m in methods) + " |",
+             "|---|" + "---|" * len(methods)]
+    for s in seeds:
+        cells = []
+        for m in methods:
+            r = next((x for x in camp.runs(scenario, m) if x.seed == s), None)
+            cells.append("-" if r is None else f"{_fmt(r['visible_s'])} / {_fmt(r['min_sep_m'], 0)}")
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Path) -> str:
+    """The whole report.md text."""
+    lines = [f"# Experiment report: {camp.root}", ""]
+    lines += ["Visibility time = sample time x number of truth-log rows (t = Ts .. duration) in which at "
+              "least one UAV sees the true target by the camera model. Std uses ddof = 1; range = max - min "
+              "(the paper's \"variation\" is undefined). Distances are horizontal inter-UAV distances at the "
+              "sample instants; the physics-rate row checks between samples too. Decision times are wall "
+              "times of `planner.decide` in the experiment (contention included; see `tools.bench_planner` "
+              "for the speed reference).", ""]
+    for sc in camp.scenarios:
+        lines += [f"## Scenario {sc}", "", f"### Table: tracking performance ({sc})", ""]
+        lines += scenario_table(camp, sc)
+        lines += ["", f"### Paired Wilcoxon signed-rank on visibility time ({sc})", ""]
+        lines += wilcoxon_table(camp, sc)
+        lines += ["", f"### Per-seed results ({sc})", ""]
+        lines += seed_matrix(camp, sc)
+        reps = [f"{label(m)}: seed {camp.representative(sc, m).seed}" for m in camp.methods  # type: ignore[union-attr]
+                if camp.representative(sc, m) is not None]
+        lines += ["", "Representative runs (median visibility): " + ", ".join(reps), ""]
+        for p in figures.get(sc, []):
+            lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})", ""]
+    if figures.get(""):
+        lines += ["## Across scenarios", ""]
+        for p in figures[""]:
+            lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})", ""]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    ap = argparse.ArgumentParser(prog="python -m tools.report", description=__doc__.splitlines()[0])
+    ap.add_argument("dir", help="experiment directory (with summary.csv and runs/)")
+    ap.add_argument("--out", default=None, help="report directory (default DIR/report)")
+    ap.add_argument("--no-figures", action="store_true", help="tables only")
+    args = ap.parse_args(argv)
+    try:
+        camp = load_campaign(args.dir)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not camp.rows:
+        print(f"error: {args.dir}/summary.csv has no runs", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path(args.dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    figures: dict[str, list[Path]] = {}
+    if not args.no_figures:
+        from tools.report_figures import make_figures
+
+        figures = make_figures(camp, out)
+    md = render_markdown(camp, figures, out)
+    (out / "report.md").write_text(md, encoding="utf-8")
+    print(f"report: {out / 'report.md'} ({sum(len(v) for v in figures.values())} figures)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
