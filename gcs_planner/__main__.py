@@ -1,0 +1,124 @@
+"""``gcs-planner`` / ``python -m gcs_planner``: the live ground station, and ``gcs-planner demo``.
+
+Usage::
+
+    gcs-planner --scenario urban1|PATH [--fleet N --base-port 14560 | --vehicles URL,URL,...]
+        [--method cro|ga|pso|cmaes|lgvf] [--duration S] [--rerun SINK ...] [--mqtt mqtt://HOST:PORT]
+        [--out udp:HOST:PORT] [--signing-key KEY] [--summary PATH.json] [--tlog PATH] [--seed K]
+    gcs-planner demo [...]     # the quick start: simulator + planner, see gcs_planner.launch
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+
+from gcs_planner.app import AppConfig, GroundStation
+from gcs_planner.link import parse_udp_url
+from gcs_planner.summary import format_summary
+from sim_vehicle.scenario import ScenarioError, load_scenario
+
+__all__ = ["build_parser", "main"]
+
+METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="gcs-planner",
+        description="cotrack ground station: plans the fleet's roll commands (RHC) and flies "
+                    "them over MAVLink. 'gcs-planner demo' runs the quick start.")
+    p.add_argument("--scenario", required=True, help="built-in name (urban1, urban2) or a scenario TOML path")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--fleet", type=int, default=None,
+                   help="N vehicles at udp:HOST:BASE+10*i (default: the scenario's UAV count)")
+    g.add_argument("--vehicles", default=None, help="comma-separated vehicle URLs, e.g. udp:127.0.0.1:14560,...")
+    p.add_argument("--base-port", type=int, default=14560, help="port of vehicle 0 with --fleet (default 14560)")
+    p.add_argument("--host", default="127.0.0.1", help="vehicle host with --fleet (default 127.0.0.1)")
+    p.add_argument("--method", default="cro", choices=METHODS, help="planner (default cro)")
+    p.add_argument("--duration", type=float, default=None, help="sim seconds to run (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    p.add_argument("--sim-seed", type=int, default=None, help="the simulator's seed (recorded in the summary)")
+    p.add_argument("--rerun", nargs="+", default=[], metavar="SINK",
+                   help="Rerun sinks: spawn, connect[=URL], save=PATH.rrd, serve (combinable)")
+    p.add_argument("--recording-id", default=None, help="Rerun recording id shared with the simulator")
+    p.add_argument("--mqtt", default=None, metavar="mqtt://HOST:PORT", help="MQTT broker to bridge to")
+    p.add_argument("--fleet-id", default="cotrack", help="fleet name in the MQTT topic tree")
+    p.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="route the whole fleet to a tool listening there (repeatable)")
+    p.add_argument("--signing-key", default=None, help="MAVLink 2 signing passphrase or 64-hex key")
+    p.add_argument("--summary", default=None, metavar="PATH.json", help="write the run summary here at exit")
+    p.add_argument("--tlog", default=None, metavar="PATH", help="telemetry log of every frame sent and received")
+    p.add_argument("--max-evals", type=int, default=None, help="cost evaluations per decision (planner budget)")
+    p.add_argument("--solve-guard", type=float, default=None,
+                   help="wall seconds per decision (default 0.6 * sample time / speed-up)")
+    p.add_argument("--idle-exit", type=float, default=10.0,
+                   help="exit when no vehicle was heard for this many wall seconds (default 10)")
+    p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace, n_default: int) -> AppConfig:
+    if args.vehicles:
+        urls = tuple(u.strip() for u in args.vehicles.split(",") if u.strip())
+    else:
+        n = args.fleet if args.fleet is not None else n_default
+        urls = tuple(f"udp:{args.host}:{args.base_port + 10 * i}" for i in range(n))
+    for u in urls + tuple(args.out):
+        parse_udp_url(u)  # fail early with a clear message
+    return AppConfig(
+        scenario=args.scenario, vehicles=urls, method=args.method, duration_s=args.duration,
+        seed=args.seed, sim_seed=args.sim_seed, out=tuple(args.out), signing_key=args.signing_key,
+        summary_path=args.summary, tlog_path=args.tlog, rerun_sinks=tuple(args.rerun),
+        recording_id=args.recording_id, mqtt_url=args.mqtt, fleet_id=args.fleet_id,
+        max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
+    )
+
+
+async def _amain(gs: GroundStation) -> None:
+    task = asyncio.current_task()
+    assert task is not None
+    loop = asyncio.get_running_loop()
+    loop.add_signal_handler(signal.SIGTERM, task.cancel)
+    await gs.run()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "demo":
+        from gcs_planner.launch import main as demo_main
+
+        return demo_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+                        format="%(asctime)s %(levelname).1s %(name)s: %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        cfg = config_from_args(args, scenario.n_uavs)
+    except (ScenarioError, ValueError) as exc:
+        print(f"gcs-planner: error: {exc}", file=sys.stderr)
+        return 2
+    gs = GroundStation(cfg, scenario)
+    from gcs_planner.observers import attach_observers
+
+    try:
+        attach_observers(gs)
+    except Exception as exc:  # noqa: BLE001 - e.g. a bad --rerun sink: say so and stop
+        print(f"gcs-planner: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"gcs-planner: {cfg.method} on {scenario.name}, vehicles {', '.join(cfg.vehicles)}", flush=True)
+    try:
+        asyncio.run(_amain(gs))
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        pass
+    summary = getattr(gs, "summary", None)
+    if summary is not None:
+        print(format_summary(summary), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,347 @@
+"""Composition root of the live ground station: one asyncio TaskGroup of named tasks.
+
+Tasks: ``link[<url>]`` per vehicle (each with its heartbeat / setpoint / watchdog /
+bring-up sub-tasks, see :mod:`gcs_planner.link`), ``planner.tick`` (decisions every sample
+time of sim time), ``router[<url>]`` per ``--out``, ``run.stop`` (duration / idle guard), and
+the optional ``mqtt.bridge`` / Rerun logging.
+
+Planning is CPU-heavy; :meth:`Planner.decide` runs in a single worker thread
+(``ThreadPoolExecutor(1)``) so the event loop keeps heartbeats and setpoints flowing. A
+decision only blocks the loop while it holds the GIL between numpy calls; Python switches
+threads every 5 ms (``sys.getswitchinterval``), far below the 100 ms setpoint period.
+
+Timing. Decisions are scheduled on the fleet's sim clock (see :mod:`gcs_planner.fleet`) at
+every multiple of the scenario's sample time. Decision latency is compensated: the UAV states
+are extrapolated to ``t + latency`` (latency = median of the last solve times times the sim
+rate, capped at half a sample), the planner decides for that instant, and its first roll is
+streamed at once. The planner is built at the first decision, when the sim rate is known, so
+its wall-clock solve guard is ``0.6 * Ts / speedup`` unless ``--solve-guard`` overrides it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import math
+import statistics
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gcs_planner.api import Decision, TargetFix
+from gcs_planner.fleet import Fleet
+from gcs_planner.link import LinkConfig, LinkState, VehicleLink
+from gcs_planner.router import Router
+from gcs_planner.summary import LinkEvent, RunSummary, build_summary, format_summary, write_summary
+from gcs_planner.tlog import TlogWriter
+from protocol.frames import GeoOrigin
+from protocol.mavlink_codec import signing_key
+from sim_vehicle.scenario import Scenario, load_scenario
+
+__all__ = ["AppConfig", "GroundStation", "run"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """Everything the CLI decides (see :mod:`gcs_planner.__main__`)."""
+
+    scenario: str
+    vehicles: tuple[str, ...]
+    method: str = "cro"
+    duration_s: float | None = None
+    seed: int = 0
+    sim_seed: int | None = None
+    out: tuple[str, ...] = ()
+    signing_key: str | None = None
+    summary_path: str | None = None
+    tlog_path: str | None = None
+    rerun_sinks: tuple[str, ...] = ()
+    recording_id: str | None = None
+    mqtt_url: str | None = None
+    fleet_id: str = "cotrack"
+    max_evals: int | None = None
+    solve_guard_s: float | None = None
+    idle_exit_s: float = 10.0
+    silence_s: float = 3.0
+    link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
+
+
+class GroundStation:
+    """The wired-up ground station; :meth:`run` is the whole program.
+
+    Args:
+        cfg: the configuration.
+        scenario: already loaded scenario (None: load ``cfg.scenario``).
+    """
+
+    def __init__(self, cfg: AppConfig, scenario: Scenario | None = None) -> None:
+        self.cfg = cfg
+        self.scenario = scenario or load_scenario(cfg.scenario)
+        sc = self.scenario
+        self.origin = GeoOrigin(sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.alt_m)
+        self.sample_time_s = sc.timing.sample_time_s
+        self.duration_s = cfg.duration_s if cfg.duration_s is not None else sc.timing.duration_s
+        self.fleet = Fleet(self.origin, self.sample_time_s, cfg.silence_s)
+        key = signing_key(cfg.signing_key) if cfg.signing_key else None
+        self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
+        self.routers = [Router(u, self._resolve) for u in cfg.out]
+        self.links = [
+            VehicleLink(url, self.fleet, key=key, config=cfg.link, link_id=i,
+                        on_frame=self._on_frame if self.tlog else None,
+                        on_vehicle_frame=self._on_vehicle_frame if self.routers else None,
+                        on_event=self._on_event, on_fix=self._on_fix)
+            for i, url in enumerate(cfg.vehicles)
+        ]
+        self.events: list[LinkEvent] = []
+        self.decision_s: list[float] = []
+        self.skipped_decisions = 0
+        self.decisions: list[Decision] = []
+        self.planner: Any = None
+        self.observers: list[Any] = []
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self._t_start_wall = time.monotonic()
+        self._last_t: float | None = None
+        self._ever_heard = False
+        self._was_lost: set[int] = set()
+        self.exit_reason = ""
+        self.paused = False
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _resolve(self, target: int) -> list[VehicleLink]:
+        if target == 0:
+            return [lk for lk in self.links if lk.sysid is not None]
+        return [lk for lk in self.links if lk.sysid == target]
+
+    def _on_frame(self, raw: bytes, sent: bool) -> None:
+        assert self.tlog is not None
+        self.tlog.write(raw)
+
+    def _on_vehicle_frame(self, raw: bytes, src: int) -> None:
+        for r in self.routers:
+            r.from_vehicle(raw, src)
+
+    def _now_sim(self) -> float | None:
+        return self.fleet.now(time.monotonic())
+
+    def _on_event(self, kind: str, link: VehicleLink, detail: str) -> None:
+        sysid = link.sysid if link.sysid is not None else -1
+        t = self._now_sim()
+        if kind == "lost":
+            self._was_lost.add(sysid)
+            ev = LinkEvent("lost", sysid, t, time.monotonic() - self._t_start_wall, detail)
+        elif kind == "engaged":
+            if sysid not in self._was_lost:
+                return
+            self._was_lost.discard(sysid)
+            ev = LinkEvent("regained", sysid, t, time.monotonic() - self._t_start_wall, detail)
+        elif kind in ("pilot", "handed_back"):
+            ev = LinkEvent(kind, sysid, t, time.monotonic() - self._t_start_wall, detail)
+        else:
+            return
+        self.events.append(ev)
+        log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
+        for ob in self.observers:
+            _safe(ob, "on_event", ev)
+
+    def _on_fix(self, fix: TargetFix) -> None:
+        for ob in self.observers:
+            _safe(ob, "on_fix", fix)
+
+    # ------------------------------------------------------------------ planning
+
+    def _alive(self) -> set[int]:
+        return {lk.sysid for lk in self.links
+                if lk.sysid is not None and lk.state is not LinkState.LOST and lk.state is not LinkState.CONNECTING}
+
+    def _build_planner(self, rate: float) -> Any:
+        from gcs_planner.planner import default_config, make_planner
+
+        cfg = default_config(self.cfg.method, self.scenario)
+        guard = self.cfg.solve_guard_s if self.cfg.solve_guard_s is not None \
+            else 0.6 * self.sample_time_s / max(1.0, rate)
+        cfg = dataclasses.replace(cfg, max_time_s=guard)
+        if self.cfg.max_evals is not None:
+            cfg = dataclasses.replace(cfg, max_evals=self.cfg.max_evals)
+        rng = np.random.default_rng(np.random.SeedSequence(self.cfg.seed))
+        log.info("planner %s: seed %d, max_evals %d, solve guard %.3f s wall (sim rate %.2f)",
+                 self.cfg.method, self.cfg.seed, cfg.max_evals, guard, rate)
+        return make_planner(self.cfg.method, self.scenario, rng, cfg)
+
+    async def _planner_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        Ts = self.sample_time_s
+        next_t: float | None = None
+        while True:
+            alive = self._alive()
+            clk = self.fleet.reference_clock(alive)
+            if clk is None:
+                await asyncio.sleep(0.02)
+                continue
+            wall = time.monotonic()
+            t = clk.now(wall)
+            if next_t is None or t < next_t - 2 * Ts:  # first decision or a restarted sim clock
+                next_t = math.ceil(t / Ts) * Ts
+            if t < next_t:
+                await asyncio.sleep(max(0.001, min(0.05, clk.wall_for(next_t, wall))))
+                continue
+            next_t = math.floor(t / Ts) * Ts + Ts
+            active = sorted(lk.sysid for lk in self.links if lk.plannable)  # type: ignore[type-var]
+            if self.paused or not active:
+                continue
+            if self.planner is None:
+                self.planner = self._build_planner(clk.rate)
+            recent = self.decision_s[-5:]
+            latency = min(0.5 * Ts, statistics.median(recent) * clk.rate) if recent else 0.0
+            t_plan = t + latency
+            uavs = self.fleet.observations(t_plan, active)
+            if not uavs:
+                continue
+            fixes = self.fleet.drain_fixes()
+            t0 = time.perf_counter()
+            try:
+                decision = await loop.run_in_executor(
+                    self._executor, self.planner.decide, t_plan, uavs, fixes)
+            except Exception:  # noqa: BLE001 - a failed decision must not stop the links
+                log.exception("planner.decide failed at t=%.2f", t_plan)
+                self.skipped_decisions += 1
+                continue
+            solve = time.perf_counter() - t0
+            self.decision_s.append(solve)
+            self.decisions.append(decision)
+            by_sysid = {lk.sysid: lk for lk in self.links}
+            for sysid, roll in zip(decision.sysids, np.asarray(decision.roll_cmd, dtype=float)):
+                lk = by_sysid.get(sysid)
+                if lk is not None and lk.plannable and math.isfinite(roll):
+                    lk.roll_cmd = float(roll)
+                    lk.send_setpoint(float(roll))
+            # a decision that overran one or more sample times
+            t_after = clk.now(time.monotonic())
+            if t_after >= next_t + Ts:
+                missed = int((t_after - next_t) // Ts)
+                self.skipped_decisions += missed
+                log.warning("decision at t=%.2f took %.0f ms (%.2f s sim): %d sample(s) skipped",
+                            t_plan, 1000 * solve, solve * clk.rate, missed)
+            for ob in self.observers:
+                _safe(ob, "on_decision", decision, uavs, fixes)
+
+    async def _stop_guard(self) -> None:
+        """Return when the run is over: sim duration reached, or the fleet went silent."""
+        silent_since: float | None = None
+        while True:
+            await asyncio.sleep(0.05)
+            wall = time.monotonic()
+            t = self.fleet.now(wall, self._alive() or None)
+            if t is not None:
+                self._last_t = t if self._last_t is None else max(self._last_t, t)
+                self._ever_heard = True
+            if self._last_t is not None and self._last_t >= self.duration_s:
+                self.exit_reason = "duration reached"
+                return
+            if self._ever_heard:
+                last_rx = max((tr.last_rx_wall for tr in self.fleet.tracks.values()), default=-math.inf)
+                if wall - last_rx > self.cfg.idle_exit_s:
+                    self.exit_reason = f"no vehicle heard for {self.cfg.idle_exit_s:.0f} s"
+                    return
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def run(self) -> RunSummary:
+        """Run until the duration (sim time) is reached, the fleet is silent, or cancelled."""
+        self._t_start_wall = time.monotonic()
+        try:
+            async with asyncio.TaskGroup() as tg:
+                for lk in self.links:
+                    tg.create_task(lk.run(), name=f"link[{lk.url}]")
+                for r in self.routers:
+                    tg.create_task(r.run(), name=f"router[{r.url}]")
+                for ob in self.observers:
+                    if hasattr(ob, "run"):
+                        tg.create_task(ob.run(), name=getattr(ob, "task_name", type(ob).__name__))
+                tg.create_task(self._planner_loop(), name="planner.tick")
+                await tg.create_task(self._stop_guard(), name="run.stop")
+                raise _Stop
+        except* _Stop:
+            pass
+        except* asyncio.CancelledError:
+            self.exit_reason = self.exit_reason or "interrupted"
+            raise
+        finally:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self.summary = self.build_summary()
+            self._finish()
+        return self.summary
+
+    def _finish(self) -> None:
+        for ob in self.observers:
+            _safe(ob, "close")
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.cfg.summary_path:
+            write_summary(self.summary, self.cfg.summary_path)
+            log.info("summary written to %s", self.cfg.summary_path)
+
+    def build_summary(self) -> RunSummary:
+        vehicles = []
+        for lk in self.links:
+            tr = self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None
+            vehicles.append({
+                "url": lk.url, "sysid": lk.sysid, "state": lk.state.value, "autopilot": lk.autopilot,
+                "type": lk.mav_type, "setpoints_sent": lk.setpoints_sent, "frames_rx": lk.frames_rx,
+                "frames_tx": lk.codec.frames_out, "rejected": lk.codec.counters.as_dict(),
+                "airspeed_mps": tr.airspeed_mps if tr else None,
+                "roll_limit_deg": math.degrees(tr.roll_limit_rad) if tr and tr.roll_limit_rad else None,
+                "fov_half_deg": math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
+            })
+        t_end = self._last_t
+        return build_summary(
+            method=self.cfg.method, scenario=self.scenario.name, seed=self.cfg.seed,
+            duration_s=self.duration_s, sim_time_s=t_end,
+            wall_time_s=time.monotonic() - self._t_start_wall, decision_s=self.decision_s,
+            target_detected_s=self.fleet.detected_time_s(self.duration_s),
+            detections=self.fleet.detections, min_separation_m=self.fleet.min_separation_m,
+            min_separation_at=self.fleet.min_separation_at, vehicles=vehicles, events=self.events,
+            setpoints_sent=sum(lk.setpoints_sent for lk in self.links),
+            rejected_frames=sum(lk.rejected_frames for lk in self.links)
+            + sum(r.rejected_frames for r in self.routers),
+            frames_rx=sum(lk.codec.counters.frames_ok for lk in self.links),
+            frames_tx=sum(lk.codec.frames_out for lk in self.links),
+            skipped_decisions=self.skipped_decisions, sim_seed=self.cfg.sim_seed,
+            exit_reason=self.exit_reason,
+            extra={"routers": [{"url": r.url, "to_client": r.to_client, "from_client": r.from_client,
+                                "undeliverable": r.undeliverable} for r in self.routers],
+                   "source": self.scenario.source},
+        )
+
+
+class _Stop(Exception):
+    """Internal: the run is over (raised inside the TaskGroup to cancel its tasks)."""
+
+
+def _safe(obj: Any, method: str, *args: Any) -> None:
+    fn = getattr(obj, method, None)
+    if fn is None:
+        return
+    try:
+        fn(*args)
+    except Exception:  # noqa: BLE001 - an observer (Rerun, MQTT) must never stop the planner
+        log.exception("%s.%s failed", type(obj).__name__, method)
+
+
+async def run(cfg: AppConfig) -> RunSummary:
+    """Build the ground station for ``cfg`` and run it; returns the summary."""
+    gs = GroundStation(cfg)
+    return await gs.run()
+
+
+def print_summary(summary: RunSummary) -> str:
+    return format_summary(summary)
+
+
+__all__ += ["print_summary"]

@@ -1,0 +1,149 @@
+"""Run summary of the live ground station (``--summary PATH.json``) and its human form.
+
+Pure: the app collects counters as the run goes and calls :func:`build_summary` at exit
+(also on Ctrl-C / SIGTERM). Keys of the JSON document (all times in sim seconds unless
+named ``_ms``/``wall``):
+
+``method, scenario, seed, sim_seed, duration_s, sim_time_s, wall_time_s, decisions,
+decision_ms_median, decision_ms_p95, decision_ms_max, target_detected_s, detections,
+min_separation_m, min_separation_at, vehicles, vehicles_lost, vehicles_regained, events,
+setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions``.
+
+``target_detected_s`` counts sample intervals of sim time in which at least one
+CAMERA_TRACKING_GEO_STATUS fix was received; ``min_separation_m`` is the smallest 3D
+distance between two vehicles' *reported* positions (extrapolated to a common instant).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LinkEvent", "RunSummary", "build_summary", "write_summary", "format_summary"]
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """A vehicle lost / regained / taken over by a pilot / handed back."""
+
+    kind: str
+    sysid: int
+    t_s: float | None
+    wall_s: float
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    method: str
+    scenario: str
+    seed: int
+    duration_s: float | None
+    sim_time_s: float | None
+    wall_time_s: float
+    decisions: int
+    decision_ms_median: float | None
+    decision_ms_p95: float | None
+    decision_ms_max: float | None
+    target_detected_s: float
+    detections: int
+    min_separation_m: float | None
+    min_separation_at: dict[str, Any] | None
+    vehicles: list[dict[str, Any]]
+    vehicles_lost: list[int]
+    vehicles_regained: list[int]
+    events: list[dict[str, Any]]
+    setpoints_sent: int
+    rejected_frames: int
+    frames_rx: int
+    frames_tx: int
+    skipped_decisions: int
+    sim_seed: int | None = None
+    exit_reason: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def build_summary(
+    *,
+    method: str,
+    scenario: str,
+    seed: int,
+    duration_s: float | None,
+    sim_time_s: float | None,
+    wall_time_s: float,
+    decision_s: list[float],
+    target_detected_s: float,
+    detections: int,
+    min_separation_m: float,
+    min_separation_at: tuple[float, int, int] | None,
+    vehicles: list[dict[str, Any]],
+    events: list[LinkEvent],
+    setpoints_sent: int,
+    rejected_frames: int,
+    frames_rx: int,
+    frames_tx: int,
+    skipped_decisions: int,
+    sim_seed: int | None = None,
+    exit_reason: str = "",
+    extra: dict[str, Any] | None = None,
+) -> RunSummary:
+    """Assemble the summary from the run's counters (decision_s: wall seconds per decision)."""
+    ms = [1000.0 * s for s in decision_s]
+    lost = sorted({e.sysid for e in events if e.kind == "lost"})
+    regained = sorted({e.sysid for e in events if e.kind == "regained"})
+    at = None
+    if min_separation_at is not None:
+        at = {"t_s": min_separation_at[0], "sysids": [min_separation_at[1], min_separation_at[2]]}
+    return RunSummary(
+        method=method, scenario=scenario, seed=seed, duration_s=duration_s, sim_time_s=sim_time_s,
+        wall_time_s=wall_time_s, decisions=len(ms), decision_ms_median=_pct(ms, 50),
+        decision_ms_p95=_pct(ms, 95), decision_ms_max=max(ms) if ms else None,
+        target_detected_s=target_detected_s, detections=detections,
+        min_separation_m=min_separation_m if math.isfinite(min_separation_m) else None,
+        min_separation_at=at, vehicles=vehicles, vehicles_lost=lost, vehicles_regained=regained,
+        events=[asdict(e) for e in events], setpoints_sent=setpoints_sent,
+        rejected_frames=rejected_frames, frames_rx=frames_rx, frames_tx=frames_tx,
+        skipped_decisions=skipped_decisions, sim_seed=sim_seed, exit_reason=exit_reason,
+        extra=dict(extra or {}),
+    )
+
+
+def write_summary(summary: RunSummary, path: str | Path) -> None:
+    """Write the summary as JSON (atomically: temp file then rename)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(asdict(summary), indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    tmp.replace(p)
+
+
+def _fmt(v: float | None, unit: str, nd: int = 1) -> str:
+    return "n/a" if v is None else f"{v:.{nd}f} {unit}"
+
+
+def format_summary(s: RunSummary) -> str:
+    """The human summary printed at exit."""
+    span = s.sim_time_s if s.sim_time_s is not None else float("nan")
+    lines = [
+        f"cotrack gcs-planner: {s.method} on {s.scenario}, {len(s.vehicles)} vehicle(s), "
+        f"{span:.1f} s sim in {s.wall_time_s:.1f} s wall ({s.exit_reason or 'done'})",
+        f"  time with the target in view (detections received): {s.target_detected_s:.0f} s"
+        + (f" of {span:.0f} s" if s.sim_time_s is not None else ""),
+        f"  minimum separation (reported positions): {_fmt(s.min_separation_m, 'm')}",
+        f"  decisions: {s.decisions}, time median {_fmt(s.decision_ms_median, 'ms')}, "
+        f"p95 {_fmt(s.decision_ms_p95, 'ms')}, max {_fmt(s.decision_ms_max, 'ms')}",
+        f"  setpoints sent: {s.setpoints_sent}, frames rx/tx: {s.frames_rx}/{s.frames_tx}, "
+        f"rejected frames: {s.rejected_frames}",
+    ]
+    if s.vehicles_lost or s.vehicles_regained:
+        lines.append(f"  vehicles lost: {s.vehicles_lost}, regained: {s.vehicles_regained}")
+    return "\n".join(lines)
