@@ -1,0 +1,463 @@
+"""Rerun output adapter of the ground station: what the planner knows, in 3D and as plots.
+
+The simulator logs the ground truth into the same recording (``sim_vehicle.rerun_truth``);
+both use application id ``cotrack`` and the run's recording id, so one viewer shows truth
+and estimate together. Sinks (``--rerun spawn | connect[=URL] | save=PATH.rrd | serve``) and
+the one-file merge are in :mod:`sim_vehicle.rerun_sinks` (re-exported here).
+
+Timelines: ``sim_time`` (duration, seconds of the vehicles' sim clock) on every row;
+``decision`` (sequence, 0, 1, ...) on the rows written by :meth:`RerunLogger.log_decision`.
+
+Entity paths (ENU metres, z up; ``<id>`` is the MAVLink system id):
+
+==========================================  ======================  ============================================
+path                                        archetype               content
+==========================================  ======================  ============================================
+``/world``                                  ViewCoordinates         RIGHT_HAND_Z_UP (static)
+``/world/buildings``                        Boxes3D                 buildings (static)
+``/world/area``                             LineStrips3D            area outline (static)
+``/world/uav/<id>/pose``                    Transform3D             position + attitude (ENU, body FLU)
+``/world/uav/<id>/pose/airframe``           Boxes3D                 fuselage + wing, inherits the pose (static)
+``/world/uav/<id>/trail``                   LineStrips3D            recent reported positions
+``/world/uav/<id>/footprint``               LineStrips3D            camera footprint circle r = h tan(fov)
+``/world/uav/<id>/los``                     LineStrips3D            UAV -> target estimate; green visible,
+                                                                    red occluded, grey outside the footprint
+``/world/uav/<id>/plan``                    LineStrips3D            predicted path over the horizon
+``/world/target/estimate``                  Points3D                filtered target position
+``/world/target/covariance``                Ellipsoids3D            2-sigma position covariance (flat in z)
+``/world/target/prediction``                LineStrips3D            predicted target path over the horizon
+``/world/target/fixes``                     Points3D                camera geolocation fixes
+``/world/target/truth``, ``truth_trail``    Points3D, LineStrips3D  truth (simulator side)
+``/world/truth/uav/<id>``                   Points3D                true UAV positions (simulator side)
+``/metrics/cost``                           Scalars                 cost of the chosen plan
+``/metrics/decision_time_s``                Scalars                 wall time of each decision
+``/metrics/nfev``                           Scalars                 cost evaluations per decision
+``/metrics/visibility/detected``            Scalars                 1 if fixes arrived since the last decision
+``/metrics/visibility/truth``               Scalars                 1 if some UAV sees the truth (sim side)
+``/metrics/separation/<a>-<b>``             Scalars                 reported distance between UAVs a < b, m
+``/metrics/separation/limit``               Scalars                 the safety distance (min_separation_m)
+``/metrics/separation/truth_min``           Scalars                 smallest true distance (sim side)
+``/metrics/roll_cmd/<id>``                  Scalars                 commanded roll, degrees
+``/metrics/roll/<id>``                      Scalars                 reported roll, degrees
+``/metrics/<name>``                         Scalars                 anything given to ``log_metrics``
+``/events/planner``, ``/events/sim``        TextLog                 events
+==========================================  ======================  ============================================
+
+A default blueprint (3D view on the left; cost, visibility, separation, roll commands,
+decision time and the event log on the right; time panel on ``sim_time``) is sent with
+the recording when ``blueprint=True``.
+
+Frames: ``UavObs.yaw_rad`` is the NED heading (from north, clockwise); the ENU heading
+used for the pose is ``pi/2 - yaw``, and positive roll (right bank) is a positive
+rotation about the body's forward axis in the FLU body frame (see
+:func:`attitude_quaternion_xyzw`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.api import Decision, TargetFix, UavObs
+from sim_vehicle.rerun_sinks import (
+    OpenedStream,
+    RerunSinkError,
+    SinkSpec,
+    merge_recordings,
+    new_recording_id,
+    open_stream,
+    parse_sink_spec,
+    parse_sink_specs,
+    part_path,
+)
+from sim_vehicle.rerun_truth import EVENTS, SIM_TIME, log_scenario_static, text_log_level
+from sim_vehicle.scenario import Scenario
+from sim_vehicle.visibility import TARGET_HEIGHT_M, in_footprint, line_of_sight_clear
+
+__all__ = [
+    "RerunLogger",
+    "RerunSinkError",
+    "SinkSpec",
+    "attitude_quaternion_xyzw",
+    "covariance_ellipse",
+    "default_blueprint",
+    "footprint_circle",
+    "merge_recordings",
+    "new_recording_id",
+    "parse_sink_spec",
+    "parse_sink_specs",
+    "part_path",
+]
+
+log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+
+DECISION = "decision"
+UAV = "/world/uav"
+TARGET_EST = "/world/target/estimate"
+TARGET_COV = "/world/target/covariance"
+TARGET_PRED = "/world/target/prediction"
+TARGET_FIXES = "/world/target/fixes"
+M_COST = "/metrics/cost"
+M_DT = "/metrics/decision_time_s"
+M_NFEV = "/metrics/nfev"
+M_DETECTED = "/metrics/visibility/detected"
+M_SEP = "/metrics/separation"
+M_ROLL_CMD = "/metrics/roll_cmd"
+M_ROLL = "/metrics/roll"
+
+_GREEN, _RED, _GREY = [40, 200, 60], [230, 50, 40], [150, 150, 150]
+_PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [148, 103, 189], [140, 86, 75],
+            [227, 119, 194], [188, 189, 34], [23, 190, 207]]
+
+
+# ----------------------------------------------------------------------------- geometry (pure)
+
+
+def attitude_quaternion_xyzw(roll_rad: float, pitch_rad: float, yaw_ned_rad: float) -> tuple[float, float, float, float]:
+    """Rotation body (FLU: x forward, y left, z up) -> world ENU, as a quaternion [x, y, z, w].
+
+    ``R = Rz(pi/2 - yaw) @ Ry(-pitch) @ Rx(roll)``: the ENU heading is measured from east,
+    counter-clockwise, so it is ``pi/2 - yaw`` for the NED yaw (from north, clockwise); nose
+    up is a negative rotation about the left axis; right bank (positive roll) lifts the
+    left wing, a positive rotation about the forward axis.
+    """
+    def q_axis(axis: int, ang: float) -> F64:
+        q = np.zeros(4)
+        q[axis] = math.sin(ang / 2.0)
+        q[3] = math.cos(ang / 2.0)
+        return q
+
+    def mul(a: F64, b: F64) -> F64:
+        ax, ay, az, aw = a
+        bx, by, bz, bw = b
+        return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx,
+                         aw * bz + ax * by - ay * bx + az * bw,
+                         aw * bw - ax * bx - ay * by - az * bz])
+
+    q = mul(mul(q_axis(2, math.pi / 2.0 - yaw_ned_rad), q_axis(1, -pitch_rad)), q_axis(0, roll_rad))
+    q /= np.linalg.norm(q)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def footprint_circle(east: float, north: float, radius_m: float, n: int = 48, z: float = 0.3) -> F64:
+    """(n+1, 3) closed circle on the ground around (east, north)."""
+    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    return np.column_stack([east + radius_m * np.cos(a), north + radius_m * np.sin(a), np.full(n + 1, z)])
+
+
+def covariance_ellipse(cov2: F64, k_sigma: float = 2.0) -> tuple[F64, tuple[float, float, float, float]]:
+    """Half sizes (k-sigma, x/y) and z-rotation quaternion [x, y, z, w] of a 2x2 covariance.
+
+    Non-symmetric or slightly negative input (rounding) is symmetrised and clipped at 0.
+    """
+    c = np.asarray(cov2, dtype=np.float64)[:2, :2]
+    c = 0.5 * (c + c.T)
+    w, v = np.linalg.eigh(c)
+    w = np.clip(w, 0.0, None)
+    ang = math.atan2(v[1, 1], v[0, 1])  # direction of the major axis (largest eigenvalue)
+    half = np.array([k_sigma * math.sqrt(w[1]), k_sigma * math.sqrt(w[0])])
+    return half, (0.0, 0.0, math.sin(ang / 2.0), math.cos(ang / 2.0))
+
+
+def default_blueprint() -> Any:
+    """3D view left; plots and the event log right; time panel on ``sim_time``."""
+    import rerun.blueprint as rrb
+
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(origin=M_COST, name="cost"),
+        rrb.TimeSeriesView(origin="/metrics/visibility", name="visibility"),
+        rrb.TimeSeriesView(origin=M_SEP, name="inter-UAV distance (m)"),
+        rrb.TimeSeriesView(origin=M_ROLL_CMD, name="roll commands (deg)"),
+        rrb.TimeSeriesView(origin=M_DT, name="decision time (s)"),
+        rrb.TextLogView(origin=EVENTS, name="events"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="scene"), plots, column_shares=[3, 2]),
+        rrb.TimePanel(timeline=SIM_TIME),
+        collapse_panels=False,
+    )
+
+
+# ----------------------------------------------------------------------------- the logger
+
+
+class RerunLogger:
+    """The ground station's Rerun adapter. Every method is a no-op when disabled.
+
+    Args:
+        opened: a stream from :func:`open_stream` (None: disabled).
+        trail_s: trail length, seconds of sim time.
+        trail_dt_s: minimum sim-time spacing of trail points (keeps recordings small).
+    """
+
+    def __init__(self, opened: OpenedStream | None, *, trail_s: float = 30.0, trail_dt_s: float = 0.5) -> None:
+        self._opened = opened
+        self._rec = opened.stream if opened is not None else None
+        self._trail_s = float(trail_s)
+        self._trail_dt_s = float(trail_dt_s)
+        self._trails: dict[int, deque[tuple[float, float, float, float]]] = {}
+        self._seen: set[int] = set()
+        self._buildings: F64 = np.zeros((0, 5))
+        self._min_sep_m = 50.0
+        self._est: F64 | None = None
+        self._fixes_since_decision = 0
+        self._n_decisions = 0
+        self._styled: set[str] = set()
+        self.skipped_uavs = 0
+
+    @classmethod
+    def from_specs(
+        cls,
+        specs: Sequence[str | SinkSpec],
+        recording_id: str,
+        *,
+        app: str = "planner",
+        blueprint: bool = True,
+        strict: bool = False,
+        env: Mapping[str, str] | None = None,
+    ) -> RerunLogger:
+        """Open the ``--rerun`` sinks (empty ``specs``: a disabled logger).
+
+        Args:
+            specs: ``--rerun`` values, e.g. ``["spawn", "save=run.planner.rrd"]``.
+            recording_id: the run's recording id (shared with the simulator).
+            app: ``"planner"`` or ``"sim"``; only names the process in notices.
+            blueprint: send :func:`default_blueprint` with the recording.
+            strict: make logging mistakes raise (tests).
+            env: environment for the display check (default ``os.environ``).
+
+        Raises:
+            RerunSinkError: a bad spec or a sink that cannot be opened.
+        """
+        opened = open_stream(specs, recording_id, blueprint=default_blueprint() if blueprint else None,
+                             strict=strict, env=env)
+        if opened is not None:
+            opened.notices[:] = [f"[{app}] {n}" for n in opened.notices]
+        return cls(opened)
+
+    # -------------------------------------------------------------- helpers
+
+    @property
+    def enabled(self) -> bool:
+        return self._rec is not None
+
+    @property
+    def notices(self) -> list[str]:
+        """User-facing lines about the sinks (no display, web viewer URL...) for the CLI to print."""
+        return list(self._opened.notices) if self._opened is not None else []
+
+    @property
+    def web_url(self) -> str | None:
+        return self._opened.web_url if self._opened is not None else None
+
+    def _time(self, t_s: float, decision: int | None = None) -> None:
+        self._rec.reset_time()
+        self._rec.set_time(SIM_TIME, duration=float(t_s))
+        if decision is not None:
+            self._rec.set_time(DECISION, sequence=decision)
+
+    def _style(self, path: str, name: str, color: Sequence[int] | None = None) -> None:
+        if path in self._styled:
+            return
+        import rerun as rr
+
+        kw: dict[str, Any] = {"names": [name]}
+        if color is not None:
+            kw["colors"] = [list(color)]
+        self._rec.log(path, rr.SeriesLines(**kw), static=True)
+        self._styled.add(path)
+
+    def _scalar(self, path: str, value: float, name: str, color: Sequence[int] | None = None) -> None:
+        import rerun as rr
+
+        if not math.isfinite(value):
+            return
+        self._style(path, name, color)
+        self._rec.log(path, rr.Scalars(float(value)))
+
+    @staticmethod
+    def _color(sysid: int) -> list[int]:
+        return _PALETTE[(sysid - 1) % len(_PALETTE)]
+
+    # -------------------------------------------------------------- static scene
+
+    def log_scenario(self, scenario: Scenario) -> None:
+        """Static scene (ENU axes, buildings, area); also sets the buildings for the LOS test."""
+        self._buildings = np.asarray(scenario.buildings, dtype=np.float64).reshape(-1, 5)
+        self._min_sep_m = float(scenario.vehicle.min_separation_m)
+        if self._rec is None:
+            return
+        log_scenario_static(self._rec, scenario)
+
+    # -------------------------------------------------------------- per telemetry sample
+
+    def log_uavs(self, t_s: float, uavs: Sequence[UavObs]) -> None:
+        """Pose, trail, footprint, line of sight, reported roll, pairwise distances."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        rec = self._rec
+        self._time(t_s)
+        good: list[UavObs] = []
+        for u in uavs:
+            if not all(math.isfinite(v) for v in (u.east, u.north, u.alt_m, u.yaw_rad, u.roll_rad)):
+                self.skipped_uavs += 1
+                continue
+            good.append(u)
+        for u in good:
+            root = f"{UAV}/{u.sysid}"
+            color = self._color(u.sysid)
+            if u.sysid not in self._seen:
+                rec.log(f"{root}/pose/airframe", rr.Boxes3D(
+                    centers=[[0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], half_sizes=[[7.0, 0.9, 0.9], [1.5, 9.0, 0.25]],
+                    colors=[color, color], fill_mode=rr.components.FillMode.Solid,
+                    labels=[f"UAV {u.sysid}", ""]), static=True)
+                self._seen.add(u.sysid)
+            pos = [u.east, u.north, u.alt_m]
+            rec.log(f"{root}/pose", rr.Transform3D(
+                translation=pos, quaternion=rr.Quaternion(xyzw=attitude_quaternion_xyzw(u.roll_rad, 0.0, u.yaw_rad))))
+            trail = self._trails.setdefault(u.sysid, deque())
+            if not trail or t_s - trail[-1][0] >= self._trail_dt_s or t_s < trail[-1][0]:
+                if trail and t_s < trail[-1][0]:
+                    trail.clear()  # sim clock went backwards (a restarted vehicle)
+                trail.append((float(t_s), u.east, u.north, u.alt_m))
+                while trail and trail[0][0] < t_s - self._trail_s:
+                    trail.popleft()
+                if len(trail) >= 2:
+                    rec.log(f"{root}/trail", rr.LineStrips3D([np.array([p[1:] for p in trail])],
+                                                             radii=0.6, colors=[color]))
+                r = u.alt_m * u.tan_fov
+                if math.isfinite(r) and r > 0:
+                    rec.log(f"{root}/footprint", rr.LineStrips3D([footprint_circle(u.east, u.north, r)],
+                                                                 radii=0.5, colors=[color]))
+            if self._est is not None:
+                tgt = np.array([self._est[0], self._est[1], TARGET_HEIGHT_M])
+                cone = bool(in_footprint(np.array([u.east, u.north]), u.alt_m, self._est[:2], u.tan_fov))
+                clear = bool(line_of_sight_clear(np.array(pos), tgt, self._buildings)) if len(self._buildings) else True
+                c = _GREEN if (cone and clear) else (_RED if not clear else _GREY)
+                rec.log(f"{root}/los", rr.LineStrips3D([np.array([pos, tgt])], radii=0.4, colors=[c]))
+            self._scalar(f"{M_ROLL}/{u.sysid}", math.degrees(u.roll_rad), f"roll UAV {u.sysid}", color)
+        if len(good) >= 2:
+            srt = sorted(good, key=lambda o: o.sysid)
+            for i, a in enumerate(srt):
+                for b in srt[i + 1:]:
+                    d = math.dist((a.east, a.north, a.alt_m), (b.east, b.north, b.alt_m))
+                    self._scalar(f"{M_SEP}/{a.sysid}-{b.sysid}", d, f"UAV {a.sysid}-{b.sysid}")
+            self._scalar(f"{M_SEP}/limit", self._min_sep_m, "safety distance", _RED)
+
+    # -------------------------------------------------------------- per decision
+
+    def log_decision(self, decision: Decision, uavs: Sequence[UavObs] = (), *, detected: bool | None = None) -> None:
+        """Planned horizons, target estimate + covariance + prediction, cost, times, roll commands.
+
+        Args:
+            decision: what the planner returned.
+            uavs: the observations it planned from (their altitude draws the plan in 3D).
+            detected: visibility as the ground station knows it; default: True when
+                :meth:`log_fix` was called since the previous decision.
+        """
+        seen = self._fixes_since_decision > 0 if detected is None else bool(detected)
+        self._fixes_since_decision = 0
+        est = np.asarray(decision.target_est, dtype=np.float64)
+        if est.shape[0] >= 2 and np.all(np.isfinite(est[:2])):
+            self._est = est[:2].copy()
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        rec = self._rec
+        self._time(decision.t_s, self._n_decisions)
+        self._n_decisions += 1
+        alt = {u.sysid: (u.alt_m, (u.east, u.north)) for u in uavs}
+        paths = np.asarray(decision.predicted_paths, dtype=np.float64)
+        for i, sid in enumerate(decision.sysids):
+            if i >= len(paths):
+                break
+            z, start = alt.get(sid, (float("nan"), None))
+            if not math.isfinite(z):
+                z = 200.0
+            pts = paths[i]
+            if start is not None:
+                pts = np.vstack([np.asarray(start)[None, :], pts])
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if len(pts) >= 2:
+                rec.log(f"{UAV}/{sid}/plan", rr.LineStrips3D([np.column_stack([pts, np.full(len(pts), z)])],
+                                                             radii=0.8, colors=[self._color(sid)]))
+            if i < len(decision.roll_cmd):
+                self._scalar(f"{M_ROLL_CMD}/{sid}", math.degrees(float(decision.roll_cmd[i])),
+                             f"roll cmd UAV {sid}", self._color(sid))
+        if self._est is not None:
+            p = [float(self._est[0]), float(self._est[1]), TARGET_HEIGHT_M]
+            rec.log(TARGET_EST, rr.Points3D([p], radii=3.5, colors=[40, 90, 230], labels=["estimate"]))
+            cov = np.asarray(decision.target_est_cov, dtype=np.float64)
+            if cov.shape[0] >= 2 and np.all(np.isfinite(cov[:2, :2])):
+                half, q = covariance_ellipse(cov[:2, :2])
+                rec.log(TARGET_COV, rr.Ellipsoids3D(centers=[p], half_sizes=[[half[0], half[1], 0.5]],
+                                                    quaternions=[rr.Quaternion(xyzw=q)], colors=[40, 90, 230, 90],
+                                                    fill_mode=rr.components.FillMode.MajorWireframe))
+        pred = np.asarray(decision.target_pred, dtype=np.float64).reshape(-1, 2)
+        pred = pred[np.all(np.isfinite(pred), axis=1)]
+        if len(pred) >= 2:
+            rec.log(TARGET_PRED, rr.LineStrips3D([np.column_stack([pred, np.full(len(pred), TARGET_HEIGHT_M)])],
+                                                 radii=0.6, colors=[40, 90, 230]))
+        self._scalar(M_COST, float(decision.cost), "cost")
+        self._scalar(M_DT, float(decision.solve_s), "decision time (s)")
+        self._scalar(M_NFEV, float(decision.nfev), "cost evaluations")
+        self._scalar(M_DETECTED, 1.0 if seen else 0.0, "detected (ground station)", [40, 90, 230])
+
+    def log_fix(self, fix: TargetFix) -> None:
+        """A camera geolocation fix (the raw measurement, before filtering)."""
+        self._fixes_since_decision += 1
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        p = np.asarray(fix.position, dtype=np.float64)
+        if p.shape[0] < 2 or not np.all(np.isfinite(p[:2])):
+            return
+        self._time(fix.t_s)
+        self._rec.log(TARGET_FIXES, rr.Points3D([[p[0], p[1], TARGET_HEIGHT_M]], radii=1.5,
+                                                colors=[self._color(fix.sysid)], labels=[f"fix UAV {fix.sysid}"]))
+
+    # -------------------------------------------------------------- events and free metrics
+
+    def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        """An event line (vehicle lost/regained, method switched, paused...) on ``/events/planner``."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        self._time(t_s)
+        self._rec.log(f"{EVENTS}/planner", rr.TextLog(text, level=text_log_level(level)))
+
+    def log_metrics(self, t_s: float, **scalars: float) -> None:
+        """Free-form scalars as ``/metrics/<name>`` (non-finite values are skipped)."""
+        if self._rec is None:
+            return
+        self._time(t_s)
+        for name, value in scalars.items():
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                log.debug("rerun: metric %s=%r is not a number, skipped", name, value)
+                continue
+            self._scalar(f"/metrics/{name}", v, name)
+
+    def close(self) -> None:
+        """Flush and detach every sink (files get their footer). Idempotent."""
+        if self._rec is None:
+            return
+        rec, self._rec = self._rec, None
+        try:
+            rec.flush(timeout_sec=10.0)
+        finally:
+            rec.disconnect()

@@ -1,0 +1,407 @@
+"""Rerun plumbing shared by the simulator and the ground station: sinks, streams, merging.
+
+Both processes of a run log into ONE Rerun recording: the same application id
+(:data:`APP_ID`) and the same recording id (made once by whoever launches the run, see
+:func:`new_recording_id`, and passed to both). A live viewer merges the two streams by
+itself. For a single ``.rrd`` file each process saves its own part (``save=PATH``) and the
+launcher merges the parts at the end with :func:`merge_recordings`, which runs the
+``rerun rrd merge`` command of the bundled CLI. That choice (rather than a recorder
+process ``rerun --save`` that both connect to) is deliberate:
+
+- a part saved by a process that was killed still merges (its rows were flushed; only
+  the footer is missing), whereas a ``rerun --port P --save f.rrd`` recorder never writes
+  the footer, neither on SIGTERM nor on SIGINT (checked with rerun 0.41.0), so its file
+  must be post-processed anyway and a recorder crash loses both sides;
+- no extra process, port or display is needed, and each process keeps whatever live
+  sinks it was given.
+
+Sink specs (the ``--rerun SINK`` flag, repeatable and combinable):
+
+- ``spawn``: start a local native viewer (gRPC port 9876) and stream to it. Without a
+  display (neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``) this is skipped with a notice,
+  because ``rr.spawn`` would wait ~11 s for a viewer that can never start.
+- ``connect`` or ``connect=URL``: stream to a running viewer; default
+  :data:`DEFAULT_CONNECT_URL`. URL schemes: ``rerun://``, ``rerun+http://``,
+  ``rerun+https://``; the path must be ``/proxy``.
+- ``save=PATH.rrd``: write a recording file (with footer).
+- ``serve`` or ``serve=GRPC_PORT[:WEB_PORT]``: host a gRPC server bound to 127.0.0.1
+  (default port :data:`DEFAULT_SERVE_GRPC_PORT`, so it does not clash with a native viewer
+  on 9876) and a web viewer for a browser (default port 9090). Note: rerun's static web
+  server binds 0.0.0.0 (no bind option in rerun-sdk 0.41); the data server is loopback only.
+
+This module is I/O glue (sockets, files, a subprocess); nothing in the pure core uses it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import subprocess
+import uuid
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlsplit
+
+__all__ = [
+    "APP_ID",
+    "DEFAULT_CONNECT_URL",
+    "DEFAULT_SERVE_GRPC_PORT",
+    "DEFAULT_SERVE_WEB_PORT",
+    "DEFAULT_SPAWN_PORT",
+    "OpenedStream",
+    "RerunSinkError",
+    "SinkSpec",
+    "has_display",
+    "merge_recordings",
+    "new_recording_id",
+    "open_stream",
+    "parse_sink_spec",
+    "parse_sink_specs",
+    "part_path",
+    "rerun_cli_binary",
+]
+
+log = logging.getLogger(__name__)
+
+#: Application id shared by the simulator and the planner.
+APP_ID = "cotrack"
+DEFAULT_SPAWN_PORT = 9876
+DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_SERVE_GRPC_PORT = 9877
+DEFAULT_SERVE_WEB_PORT = 9090
+
+SinkKind = Literal["spawn", "connect", "save", "serve"]
+_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+
+class RerunSinkError(ValueError):
+    """A ``--rerun`` sink spec that cannot be used; the message says why and what is valid."""
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    """One parsed ``--rerun`` sink.
+
+    Attributes:
+        kind: ``spawn``, ``connect``, ``save`` or ``serve``.
+        url: viewer URL for ``connect``.
+        path: output file for ``save``.
+        grpc_port: port of the spawned viewer (``spawn``) or the hosted server (``serve``).
+        web_port: web viewer port (``serve``).
+    """
+
+    kind: SinkKind
+    url: str | None = None
+    path: Path | None = None
+    grpc_port: int | None = None
+    web_port: int | None = None
+
+
+_USAGE = "valid sinks: spawn | connect[=URL] | save=PATH.rrd | serve[=GRPC_PORT[:WEB_PORT]]"
+
+
+def _port(text: str, spec: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise RerunSinkError(f"--rerun {spec!r}: port {text!r} is not an integer") from None
+    if not 1 <= port <= 65535:
+        raise RerunSinkError(f"--rerun {spec!r}: port {port} out of range 1-65535")
+    return port
+
+
+def parse_sink_spec(spec: str) -> SinkSpec:
+    """Parse one ``--rerun`` value.
+
+    Raises:
+        RerunSinkError: unknown kind, missing/extra argument, bad URL, port or file name.
+    """
+    text = spec.strip()
+    kind, sep, arg = text.partition("=")
+    kind = kind.strip().lower()
+    arg = arg.strip()
+    if kind == "spawn":
+        if sep:
+            raise RerunSinkError(f"--rerun {spec!r}: 'spawn' takes no argument; {_USAGE}")
+        return SinkSpec("spawn", grpc_port=DEFAULT_SPAWN_PORT)
+    if kind == "connect":
+        if not sep:
+            return SinkSpec("connect", url=DEFAULT_CONNECT_URL)
+        parts = urlsplit(arg)
+        if parts.scheme not in _SCHEMES or not parts.hostname:
+            raise RerunSinkError(
+                f"--rerun {spec!r}: expected a URL like {DEFAULT_CONNECT_URL} "
+                f"(schemes: {', '.join(s + '://' for s in _SCHEMES)})"
+            )
+        try:
+            parts.port  # noqa: B018 - raises ValueError on a bad port
+        except ValueError:
+            raise RerunSinkError(f"--rerun {spec!r}: bad port in URL") from None
+        if parts.path.rstrip("/") != "/proxy":
+            raise RerunSinkError(f"--rerun {spec!r}: the URL path must be /proxy")
+        return SinkSpec("connect", url=arg)
+    if kind == "save":
+        if not arg:
+            raise RerunSinkError(f"--rerun {spec!r}: 'save' needs a file: save=PATH.rrd")
+        path = Path(arg)
+        if path.suffix != ".rrd":
+            raise RerunSinkError(f"--rerun {spec!r}: the file name must end in .rrd")
+        if path.exists() and path.is_dir():
+            raise RerunSinkError(f"--rerun {spec!r}: {path} is a directory")
+        return SinkSpec("save", path=path)
+    if kind == "serve":
+        grpc_port, web_port = DEFAULT_SERVE_GRPC_PORT, DEFAULT_SERVE_WEB_PORT
+        if sep:
+            g, colon, w = arg.partition(":")
+            if not g:
+                raise RerunSinkError(f"--rerun {spec!r}: expected serve=GRPC_PORT[:WEB_PORT]")
+            grpc_port = _port(g, spec)
+            if colon:
+                web_port = _port(w, spec)
+            if grpc_port == web_port:
+                raise RerunSinkError(f"--rerun {spec!r}: gRPC and web ports must differ")
+        return SinkSpec("serve", grpc_port=grpc_port, web_port=web_port)
+    raise RerunSinkError(f"--rerun {spec!r}: unknown sink {kind!r}; {_USAGE}")
+
+
+def parse_sink_specs(specs: Iterable[str | SinkSpec]) -> tuple[SinkSpec, ...]:
+    """Parse several ``--rerun`` values (already-parsed :class:`SinkSpec` pass through).
+
+    Exact duplicates are dropped; two sinks that would bind or write the same thing raise.
+
+    Raises:
+        RerunSinkError: a bad spec, two ``serve``/``spawn`` sinks, or the same file twice.
+    """
+    out: list[SinkSpec] = []
+    for s in specs:
+        sink = s if isinstance(s, SinkSpec) else parse_sink_spec(s)
+        if sink in out:
+            continue
+        if sink.kind in ("spawn", "serve") and any(o.kind == sink.kind for o in out):
+            raise RerunSinkError(f"--rerun: only one '{sink.kind}' sink per process")
+        if sink.kind == "save" and any(
+            o.kind == "save" and o.path is not None and sink.path is not None
+            and o.path.resolve() == sink.path.resolve() for o in out
+        ):
+            raise RerunSinkError(f"--rerun: {sink.path} given twice")
+        out.append(sink)
+    ports = [o.grpc_port for o in out if o.kind in ("spawn", "serve")]
+    if len(ports) != len(set(ports)):
+        raise RerunSinkError("--rerun: 'spawn' and 'serve' would use the same gRPC port")
+    return tuple(out)
+
+
+def has_display(env: Mapping[str, str] | None = None) -> bool:
+    """True when a native viewer window can open (``DISPLAY`` or ``WAYLAND_DISPLAY`` set)."""
+    e = os.environ if env is None else env
+    return bool(e.get("DISPLAY") or e.get("WAYLAND_DISPLAY"))
+
+
+def new_recording_id() -> str:
+    """A fresh recording id for one run (give the same one to the simulator and the planner)."""
+    return f"cotrack-{uuid.uuid4().hex[:16]}"
+
+
+def part_path(out: str | Path, app: str) -> Path:
+    """Where process ``app`` saves its part of the recording ``out`` (``run.rrd`` -> ``run.sim.rrd``)."""
+    p = Path(out)
+    return p.with_name(f"{p.stem}.{app}{p.suffix or '.rrd'}")
+
+
+class _Stream:
+    """A ``rr.RecordingStream`` whose ``log`` applies this stream's strictness.
+
+    rerun-sdk 0.41 has strict mode per ``log`` call or globally, not per stream; this keeps
+    it per stream (tests make mistakes raise without touching the global setting).
+    """
+
+    def __init__(self, stream: Any, strict: bool) -> None:
+        self._stream = stream
+        self._strict = strict
+
+    def log(self, entity_path: str, entity: Any, *extra: Any, static: bool = False) -> None:
+        self._stream.log(entity_path, entity, *extra, static=static, strict=self._strict)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+@dataclass
+class OpenedStream:
+    """A recording stream with its sinks attached.
+
+    Attributes:
+        stream: the non-global ``rr.RecordingStream`` (wrapped: ``log`` honours ``strict``).
+        notices: user-facing lines for the app to print (viewer URL, skipped spawn...).
+        web_url: the browser URL of the ``serve`` sink, if any.
+        files: the ``save`` files.
+    """
+
+    stream: Any
+    notices: list[str] = field(default_factory=list)
+    web_url: str | None = None
+    files: tuple[Path, ...] = ()
+
+
+def rerun_cli_binary() -> Path:
+    """The real ``rerun`` executable bundled with rerun-sdk (not the Python shim).
+
+    Raises:
+        FileNotFoundError: neither the bundled binary nor a ``rerun`` on PATH exists.
+    """
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return exe
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if found:
+        return Path(found)
+    raise FileNotFoundError("the rerun CLI is not installed (pip install rerun-sdk)")
+
+
+def open_stream(
+    specs: Sequence[str | SinkSpec],
+    recording_id: str,
+    *,
+    blueprint: Any = None,
+    strict: bool = False,
+    env: Mapping[str, str] | None = None,
+) -> OpenedStream | None:
+    """Create a non-global recording stream for :data:`APP_ID` with every sink at once.
+
+    Args:
+        specs: ``--rerun`` values or parsed specs.
+        recording_id: shared by both processes of the run.
+        blueprint: default blueprint sent with the recording (or None).
+        strict: make logging mistakes raise (tests).
+        env: environment used for the display check (default ``os.environ``).
+
+    Returns:
+        The stream and its notices, or None when no sink is usable (logging disabled).
+
+    Raises:
+        RerunSinkError: a bad spec, or a sink that cannot be opened (port in use...).
+    """
+    sinks_spec = parse_sink_specs(specs)
+    if not sinks_spec:
+        return None
+    import rerun as rr
+
+    notices: list[str] = []
+    sinks: list[Any] = []
+    files: list[Path] = []
+    web: tuple[str, int] | None = None
+    spawn_port: int | None = None
+    for s in sinks_spec:
+        if s.kind == "spawn":
+            if has_display(env):
+                spawn_port = s.grpc_port
+                sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{s.grpc_port}/proxy"))
+            else:
+                notices.append("rerun: no display (DISPLAY/WAYLAND_DISPLAY unset): not starting a "
+                               "viewer; use --rerun serve (browser) or --rerun save=PATH.rrd")
+        elif s.kind == "connect":
+            sinks.append(rr.GrpcSink(s.url))
+            notices.append(f"rerun: streaming to the viewer at {s.url}")
+        elif s.kind == "save":
+            assert s.path is not None
+            if s.path.parent != Path(""):
+                s.path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(s.path)))
+            files.append(s.path)
+        elif s.kind == "serve":
+            assert s.grpc_port is not None and s.web_port is not None
+            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=s.grpc_port))
+            web = (f"rerun+http://127.0.0.1:{s.grpc_port}/proxy", s.web_port)
+    if not sinks:
+        for n in notices:
+            log.warning("%s", n)
+        return None
+    stream = _Stream(rr.RecordingStream(APP_ID, recording_id=recording_id, make_default=False), strict)
+    if spawn_port is not None:
+        # Start the viewer only (connect=False); the GrpcSink above streams to it. The
+        # bundled binary is used because the venv's bin may not be on PATH.
+        try:
+            stream.spawn(port=spawn_port, connect=False, executable_path=str(rerun_cli_binary()))
+        except (RuntimeError, FileNotFoundError) as exc:
+            raise RerunSinkError(f"--rerun spawn: cannot start the viewer: {exc}") from exc
+    try:
+        stream.set_sinks(*sinks, default_blueprint=blueprint)
+    except (ValueError, RuntimeError) as exc:
+        raise RerunSinkError(f"--rerun: cannot open sinks: {exc}") from exc
+    web_url = None
+    if web is not None:
+        grpc_url, web_port = web
+        try:
+            rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
+        except RuntimeError as exc:
+            stream.disconnect()
+            raise RerunSinkError(f"--rerun serve: cannot start the web viewer on port {web_port}: {exc}") from exc
+        from urllib.parse import quote
+
+        web_url = f"http://127.0.0.1:{web_port}/?url={quote(grpc_url, safe='')}"
+        notices.append(f"rerun: web viewer at {web_url}")
+    for n in notices:
+        log.info("%s", n)
+    return OpenedStream(stream, notices, web_url, tuple(files))
+
+
+def merge_recordings(
+    parts: Sequence[str | Path], out: str | Path, *, remove_parts: bool = False, timeout_s: float = 120.0
+) -> Path:
+    """Merge the ``.rrd`` parts of one run into a single recording file ``out``.
+
+    Runs ``rerun rrd merge PART... -o OUT`` (rerun 0.41 syntax) with the bundled binary.
+    Parts that do not exist (a process that never logged) are skipped with a warning;
+    parts without a footer (a killed process) merge fine. The result has a footer, so
+    ``rerun.chunk.RrdReader(out).store()`` works on it. The CLI's one-time analytics
+    notice goes to its stderr, which is captured and logged at debug level
+    (``rerun analytics disable`` turns analytics off for good).
+
+    Args:
+        parts: the part files (e.g. :func:`part_path` of ``out`` for "planner" and "sim").
+        out: the merged file to write (replaced if it exists; may be one of ``parts``).
+        remove_parts: delete the parts after a successful merge.
+        timeout_s: give up after this long.
+
+    Returns:
+        ``out`` as a Path.
+
+    Raises:
+        FileNotFoundError: no part exists, or the rerun CLI is missing.
+        RuntimeError: the CLI failed (its message is included).
+    """
+    out_p = Path(out)
+    existing = [Path(p) for p in parts if Path(p).is_file()]
+    for p in parts:
+        if not Path(p).is_file():
+            log.warning("rerun merge: part %s does not exist, skipped", p)
+    if not existing:
+        raise FileNotFoundError(f"rerun merge: none of the parts exist: {[str(p) for p in parts]}")
+    out_p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_p.with_name(out_p.name + ".merging")
+    cmd = [str(rerun_cli_binary()), "rrd", "merge", *map(str, existing), "-o", str(tmp)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+    except subprocess.TimeoutExpired as exc:
+        tmp.unlink(missing_ok=True)
+        raise RuntimeError(f"rerun rrd merge timed out after {timeout_s} s") from exc
+    log.debug("rerun rrd merge stderr: %s", proc.stderr)
+    if proc.returncode != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        tail = "\n".join(proc.stderr.strip().splitlines()[-5:])
+        raise RuntimeError(f"rerun rrd merge failed (exit {proc.returncode}): {tail}")
+    os.replace(tmp, out_p)
+    if remove_parts:
+        for p in existing:
+            if p.resolve() != out_p.resolve():
+                p.unlink(missing_ok=True)
+    log.info("rerun: merged %d part(s) into %s", len(existing), out_p)
+    return out_p

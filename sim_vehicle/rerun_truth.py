@@ -1,0 +1,200 @@
+"""The simulator's side of the run's Rerun recording: ground truth.
+
+``sim-vehicle --rerun SINK ... --rerun-recording-id ID`` logs, at the sample rate, what
+only the simulator knows; the ground station (``gcs_planner.adapters.rerun_log``) logs
+into the same application id and recording id, so one view shows truth beside estimate.
+See :mod:`sim_vehicle.rerun_sinks` for the sink specs and how the two parts become one
+``.rrd`` file.
+
+Entities written here (all on the ``sim_time`` timeline, duration seconds of sim time):
+
+- ``/world/target/truth``: Points3D, the true target position.
+- ``/world/target/truth_trail``: LineStrips3D, the true target's recent path.
+- ``/world/truth/uav/<sysid>``: Points3D, each UAV's true position (small, grey), so a
+  lagging or lost telemetry link shows as a gap between truth and the reported pose.
+- ``/metrics/visibility/truth``: Scalars 0/1, some UAV's camera sees the true target.
+- ``/metrics/separation/truth_min``: Scalars, smallest true inter-UAV distance, metres.
+- ``/events/sim``: TextLog.
+- Static scene (only with ``scenario=``; the planner normally logs it): see
+  :func:`log_scenario_static`.
+
+The functions here are thin: they read a :class:`~sim_vehicle.world.World` and log.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from sim_vehicle.rerun_sinks import OpenedStream, SinkSpec, open_stream
+from sim_vehicle.scenario import Scenario
+from sim_vehicle.world import World
+
+__all__ = [
+    "AREA",
+    "BUILDINGS",
+    "EVENTS",
+    "SIM_TIME",
+    "TARGET_TRUTH",
+    "TARGET_TRUTH_TRAIL",
+    "TruthRecorder",
+    "WORLD",
+    "log_scenario_static",
+]
+
+log = logging.getLogger(__name__)
+
+SIM_TIME = "sim_time"
+WORLD = "/world"
+BUILDINGS = "/world/buildings"
+AREA = "/world/area"
+TARGET_TRUTH = "/world/target/truth"
+TARGET_TRUTH_TRAIL = "/world/target/truth_trail"
+TRUTH_UAV = "/world/truth/uav"
+VIS_TRUTH = "/metrics/visibility/truth"
+SEP_TRUTH_MIN = "/metrics/separation/truth_min"
+EVENTS = "/events"
+
+_LEVELS = ("CRITICAL", "ERROR", "WARN", "INFO", "DEBUG", "TRACE")
+
+
+def text_log_level(level: str) -> str:
+    """Normalise a level name (``warning`` -> ``WARN``); unknown names become ``INFO``."""
+    lv = level.upper()
+    lv = {"WARNING": "WARN", "FATAL": "CRITICAL"}.get(lv, lv)
+    return lv if lv in _LEVELS else "INFO"
+
+
+def log_scenario_static(rec: Any, scenario: Scenario) -> None:
+    """Log the static scene: ENU view coordinates, buildings as boxes, the area outline.
+
+    Args:
+        rec: a ``rr.RecordingStream``.
+        scenario: the run's scenario.
+    """
+    import rerun as rr
+
+    rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    b = np.asarray(scenario.buildings, dtype=np.float64).reshape(-1, 5)
+    if len(b):
+        mins = np.column_stack([b[:, 0], b[:, 1], np.zeros(len(b))])
+        sizes = np.column_stack([b[:, 2] - b[:, 0], b[:, 3] - b[:, 1], b[:, 4]])
+        rec.log(BUILDINGS, rr.Boxes3D(mins=mins, sizes=sizes, colors=[150, 150, 165, 255],
+                                      fill_mode=rr.components.FillMode.Solid), static=True)
+    a = scenario.area
+    outline = np.array([[a.x_min, a.y_min, 0.0], [a.x_max, a.y_min, 0.0], [a.x_max, a.y_max, 0.0],
+                        [a.x_min, a.y_max, 0.0], [a.x_min, a.y_min, 0.0]])
+    rec.log(AREA, rr.LineStrips3D([outline], colors=[90, 90, 90], radii=1.0,
+                                  labels=[scenario.name]), static=True)
+
+
+class TruthRecorder:
+    """Logs a :class:`World`'s ground truth into the run's recording.
+
+    Cheap when disabled: with no usable sink every method returns at once.
+
+    Args:
+        opened: the stream from :func:`~sim_vehicle.rerun_sinks.open_stream` (or None).
+        scenario: if given, the static scene is logged too (useful when the simulator
+            records alone; the planner logs it otherwise).
+        trail_s: length of the target truth trail, seconds of sim time.
+    """
+
+    def __init__(self, opened: OpenedStream | None, *, scenario: Scenario | None = None,
+                 trail_s: float = 30.0) -> None:
+        self._opened = opened
+        self._rec = opened.stream if opened is not None else None
+        self._trail: deque[tuple[float, float, float]] = deque()
+        self._trail_s = float(trail_s)
+        self._styled = False
+        self.rows = 0
+        if self._rec is not None and scenario is not None:
+            log_scenario_static(self._rec, scenario)
+
+    @classmethod
+    def from_specs(
+        cls,
+        specs: Sequence[str | SinkSpec],
+        recording_id: str,
+        *,
+        scenario: Scenario | None = None,
+        strict: bool = False,
+        env: Mapping[str, str] | None = None,
+    ) -> TruthRecorder:
+        """Open the ``--rerun`` sinks for the simulator side (no blueprint: the planner sends it).
+
+        Raises:
+            sim_vehicle.rerun_sinks.RerunSinkError: a bad spec or a sink that cannot open.
+        """
+        return cls(open_stream(specs, recording_id, blueprint=None, strict=strict, env=env),
+                   scenario=scenario)
+
+    @property
+    def enabled(self) -> bool:
+        return self._rec is not None
+
+    @property
+    def notices(self) -> list[str]:
+        """User-facing lines about the sinks (for the CLI to print)."""
+        return list(self._opened.notices) if self._opened is not None else []
+
+    def _time(self, t_s: float) -> None:
+        self._rec.reset_time()
+        self._rec.set_time(SIM_TIME, duration=float(t_s))
+
+    def log_truth(self, world: World) -> None:
+        """Log the world's current instant (call at the sample rate)."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        rec = self._rec
+        if not self._styled:
+            rec.log(VIS_TRUTH, rr.SeriesLines(names=["visible (truth)"], colors=[[40, 170, 60]]), static=True)
+            rec.log(SEP_TRUTH_MIN, rr.SeriesLines(names=["min separation (truth)"], colors=[[60, 60, 60]]),
+                    static=True)
+            self._styled = True
+        t = float(world.t_s)
+        self._time(t)
+        tgt, _vel = world.target_state()
+        p = (float(tgt[0]), float(tgt[1]), 0.5)
+        rec.log(TARGET_TRUTH, rr.Points3D([p], radii=4.0, colors=[230, 40, 40], labels=["target (truth)"]))
+        self._trail.append((t, p[0], p[1]))
+        while self._trail and self._trail[0][0] < t - self._trail_s:
+            self._trail.popleft()
+        if len(self._trail) >= 2:
+            strip = np.array([[x, y, 0.5] for _, x, y in self._trail])
+            rec.log(TARGET_TRUTH_TRAIL, rr.LineStrips3D([strip], radii=0.8, colors=[230, 40, 40]))
+        pos = world.positions
+        for i in range(world.n):
+            rec.log(f"{TRUTH_UAV}/{i + 1}", rr.Points3D([pos[i]], radii=2.0, colors=[120, 120, 120]))
+        sees = world.visibility()
+        rec.log(VIS_TRUTH, rr.Scalars(float(sees.any())))
+        if world.n >= 2:
+            d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+            iu = np.triu_indices(world.n, 1)
+            rec.log(SEP_TRUTH_MIN, rr.Scalars(float(d[iu].min())))
+        self.rows += 1
+
+    def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        """A simulator event (vehicle killed, link lost...) as a text log line."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        self._time(t_s)
+        self._rec.log(f"{EVENTS}/sim", rr.TextLog(text, level=text_log_level(level)))
+
+    def close(self) -> None:
+        """Flush and detach every sink (the file gets its footer). Idempotent."""
+        if self._rec is None:
+            return
+        rec, self._rec = self._rec, None
+        try:
+            rec.flush(timeout_sec=10.0)
+        finally:
+            rec.disconnect()
