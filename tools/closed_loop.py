@@ -96,6 +96,8 @@ class RunSpec:
             planner's problem with every optimizer (empty = off).
         convergence_methods: optimizers compared in the convergence study.
         convergence_reps: independent optimizer seeds per optimizer in that study.
+        time_guard: keep the planner's per-solve wall-clock guard (default off: solves stop
+            on their evaluation budget only, so results do not depend on machine load).
     """
 
     scenario_toml: str
@@ -108,6 +110,7 @@ class RunSpec:
     convergence_at: tuple[float, ...] = ()
     convergence_methods: tuple[str, ...] = ("cro", "ga", "pso", "cmaes")
     convergence_reps: int = 1
+    time_guard: bool = False
 
     @property
     def run_name(self) -> str:
@@ -252,6 +255,7 @@ def run_closed_loop(
     est_err: list[float] = []
     row_min_sep: list[float] = []
     row_max_sep: list[float] = []
+    stops: list[str] = []
     visible_rows = 0
     tick_min_sep = math.inf
     ticks = 0
@@ -297,6 +301,10 @@ def run_closed_loop(
                 for i in range(world.n):
                     row[f"uav{i + 1}_airspeed_mps"] = float(world.airspeed[i])
             row.update(_scalar_info(decision.info))
+            stop = decision.info.get("stop_reason") if isinstance(decision.info, Mapping) else None
+            if isinstance(stop, str):
+                row["stop_reason"] = stop
+                stops.append(stop)
             decisions.append(row)
             solve_ms.append(elapsed_ms)
             nfevs.append(int(decision.nfev))
@@ -327,6 +335,7 @@ def run_closed_loop(
         "decision_ms_p95": float(np.percentile(solve_ms, 95)),
         "nfev_per_decision": float(np.mean(nfevs)),
         "steps_below_min_sep": int(sum(d < min_sep_limit for d in row_min_sep)),
+        "time_guard_stops": int(sum(s == "max_time" for s in stops)),
         "min_sep_tick_m": tick_min_sep if math.isfinite(tick_min_sep) else math.nan,
         "mean_cost": float(np.mean(finite_costs)) if finite_costs else math.nan,
         "mean_est_err_m": float(np.nanmean(est_err)) if np.isfinite(est_err).any() else math.nan,
@@ -347,7 +356,8 @@ def run_one(spec: RunSpec) -> RunResult:
     scenario = spec.scenario()
     world_seed, planner_rng = seed_streams(spec.seed)
     factory = load_factory(spec.planner_factory)
-    config = build_config(spec.planner_factory, spec.method, scenario, spec.config)
+    config = build_config(spec.planner_factory, spec.method, scenario, spec.config,
+                          time_guard=spec.time_guard)
     planner = factory(spec.method, scenario, planner_rng, config)
     hook = None
     if spec.convergence_at:

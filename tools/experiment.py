@@ -14,7 +14,7 @@ exactly duration / Ts rows). Outputs in DIR:
 
 * ``summary.csv``: one row per run, columns ``scenario, method, seed, visible_s, min_sep_m,
   max_sep_m, decision_ms_p50, decision_ms_p95, nfev_per_decision`` then extras
-  (``steps_below_min_sep, min_sep_tick_m, mean_cost, mean_est_err_m, rows, sample_time_s,
+  (``steps_below_min_sep, time_guard_stops, min_sep_tick_m, mean_cost, mean_est_err_m, rows, sample_time_s,
   duration_s, n_uavs, world_seed, wall_s``).
 * ``runs/<scenario>_<method>_seed<k>.csv``: the truth log (``sim-vehicle --truth-log`` format).
 * ``runs/<scenario>_<method>_seed<k>_decisions.csv``: per decision ``t, cost, nfev, solve_ms,
@@ -107,6 +107,7 @@ def build_specs(
     convergence_method: str = "cro",
     convergence_reps: int = 1,
     convergence_methods: Sequence[str] = ("cro", "ga", "pso", "cmaes"),
+    time_guard: bool = False,
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -124,7 +125,7 @@ def build_specs(
                     scenario_toml=text, scenario_name=name, method=m, seed=int(s),
                     duration_s=duration_s, planner_factory=planner_factory,
                     config=tuple(overrides), convergence_at=conv, convergence_reps=convergence_reps,
-                    convergence_methods=tuple(convergence_methods),
+                    convergence_methods=tuple(convergence_methods), time_guard=time_guard,
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):
@@ -261,6 +262,9 @@ def make_parser() -> argparse.ArgumentParser:
                     help="optimizers compared in the convergence study (default cro,ga,pso,cmaes)")
     ap.add_argument("--convergence-reps", type=int, default=3,
                     help="optimizer seeds per optimizer in the convergence study (default 3)")
+    ap.add_argument("--time-guard", action="store_true",
+                    help="keep the planner's per-solve wall-clock guard (default: evaluations only, "
+                         "so results do not depend on machine load or --workers)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -290,7 +294,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenarios, methods, seeds, duration_s=args.duration, planner_factory=args.planner_factory,
             overrides=overrides, convergence_at=args.convergence_at,
             convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
-            convergence_methods=conv_methods,
+            convergence_methods=conv_methods, time_guard=args.time_guard,
         )
     except ValueError as exc:  # includes ScenarioError
         ap.error(str(exc))

@@ -40,6 +40,8 @@ def parse_set_args(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
 def _convert(key: str, current: Any, value: Any) -> Any:
     if not isinstance(value, str):
         return value
+    if value.lower() in ("none", "null"):
+        return None
     if isinstance(current, bool):
         low = value.lower()
         if low in ("1", "true", "yes", "on"):
@@ -127,13 +129,30 @@ def apply_overrides(
 
 
 def build_config(
-    factory_ref: str, method: str, scenario: Scenario, overrides: Sequence[tuple[str, Any]]
+    factory_ref: str, method: str, scenario: Scenario, overrides: Sequence[tuple[str, Any]],
+    *, time_guard: bool = True,
 ) -> Any:
-    """The ``config`` argument for the planner factory: ``None`` or the overridden default."""
-    if not overrides:
-        return None
+    """The ``config`` argument for the planner factory: ``None`` or the overridden default.
+
+    Args:
+        factory_ref: ``module:function`` of the factory; its module's ``default_config`` is used.
+        method: the run's method (method-scoped keys for other methods are skipped).
+        scenario: the scenario.
+        overrides: ``(key, value)`` pairs.
+        time_guard: keep the planner's wall-clock guard per solve. When False and the config
+            has a ``max_time_s`` field, it is set to None *before* the overrides (so
+            ``--set max_time_s=...`` still wins): solves then stop on evaluations only, and a
+            run is the same on any machine, under any load and with any worker count.
+    """
     module = importlib.import_module(factory_ref.partition(":")[0])
     default = getattr(module, "default_config", None)
     if default is None:
-        raise ValueError(f"{factory_ref}: module has no default_config(method, scenario); cannot apply --set")
-    return apply_overrides(default(method, scenario), overrides, method)
+        if overrides:
+            raise ValueError(f"{factory_ref}: module has no default_config(method, scenario); cannot apply --set")
+        return None
+    cfg = default(method, scenario)
+    if not time_guard and dataclasses.is_dataclass(cfg) and "max_time_s" in {f.name for f in dataclasses.fields(cfg)}:
+        cfg = dataclasses.replace(cfg, max_time_s=None)
+    elif not overrides:
+        return None
+    return apply_overrides(cfg, overrides, method)

@@ -1,0 +1,216 @@
+"""Closed-loop experiments (tools.experiment) and reports (tools.report), end to end.
+
+Short runs (a few seconds of sim time) on the built-in urban1 with the real planner
+(``lgvf`` and ``cro`` at a small budget) check the output contract; a tiny test-only planner
+(defined here, never shipped) makes the process-pool and Dask comparisons cheap.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.api import Decision
+from sim_vehicle.scenario import load_scenario
+from sim_vehicle.truth_log import truth_log_header
+from sim_vehicle.visibility import visible
+from tools import experiment, report
+from tools.closed_loop import SUMMARY_COLUMNS
+
+pytestmark = pytest.mark.integration
+
+DURATION_S = 6.0
+TEST_FACTORY = "tests.integration.test_experiment:make_test_planner"
+
+
+class _PursuitPlanner:
+    """Test-only planner: steer each UAV at the latest fix, plus seeded noise (exercises the RNG)."""
+
+    method = "pursuit"
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.last: np.ndarray | None = None
+
+    def decide(self, t_s, uavs, fixes):  # type: ignore[no-untyped-def]
+        if fixes:
+            self.last = np.mean([f.position for f in fixes], axis=0)
+        n, L = len(uavs), 5
+        cmd = np.zeros(n)
+        for i, u in enumerate(uavs):
+            noise = 0.05 * self.rng.normal()
+            if self.last is not None:
+                brg = math.atan2(self.last[0] - u.east, self.last[1] - u.north)
+                err = (brg - u.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+                cmd[i] = np.clip(1.5 * err + noise, -u.roll_limit_rad, u.roll_limit_rad)
+            else:
+                cmd[i] = noise
+        tp = np.zeros((L, 2)) if self.last is None else np.tile(self.last[:2], (L, 1))
+        est = np.zeros(6)
+        est[:2] = tp[0]
+        return Decision(t_s, tuple(u.sysid for u in uavs), cmd, np.tile(cmd[:, None], (1, L)),
+                        np.zeros((n, L, 2)), tp, np.tile(np.eye(2), (L, 1, 1)), est, np.eye(6),
+                        float(np.abs(cmd).sum()), 1)
+
+
+def make_test_planner(method, scenario, rng, config=None):  # type: ignore[no-untyped-def]
+    return _PursuitPlanner(rng)
+
+
+def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        r = csv.DictReader(fh)
+        return list(r.fieldnames or []), list(r)
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """urban1, lgvf and cro (200 evaluations per decision), seeds 0-1, 6 s of sim time."""
+    out = tmp_path_factory.mktemp("exp")
+    rc = experiment.main(["--scenario", "urban1", "--method", "lgvf,cro", "--seeds", "0-1", "--out", str(out),
+                          "--duration", str(DURATION_S), "--max-evals", "200", "--no-progress",
+                          "--convergence-at", "3", "--convergence-methods", "cro,random",
+                          "--convergence-reps", "2"])
+    assert rc == 0
+    return out
+
+
+def test_summary_contract(real_run: Path) -> None:
+    cols, rows = _read(real_run / "summary.csv")
+    assert tuple(cols[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
+    assert [(r["method"], r["seed"]) for r in rows] == [("lgvf", "0"), ("lgvf", "1"), ("cro", "0"), ("cro", "1")]
+    for r in rows:
+        assert r["scenario"] == "urban1"
+        assert int(r["rows"]) == int(DURATION_S)
+        nfev = float(r["nfev_per_decision"])
+        assert (nfev == 0.0) if r["method"] == "lgvf" else (0 < nfev <= 200)
+        assert 0 < float(r["min_sep_m"]) <= float(r["max_sep_m"])
+        assert float(r["decision_ms_p50"]) <= float(r["decision_ms_p95"])
+
+
+def test_truth_logs_match_camera_model(real_run: Path) -> None:
+    sc = load_scenario("urban1")
+    _, summary = _read(real_run / "summary.csv")
+    ts = sc.timing.sample_time_s
+    targets = {}
+    for s in summary:
+        name = f"urban1_{s['method']}_seed{s['seed']}"
+        cols, rows = _read(real_run / "runs" / f"{name}.csv")
+        assert cols == truth_log_header(sc.n_uavs)  # exactly the sim-vehicle --truth-log format
+        assert [float(r["t"]) for r in rows] == pytest.approx([ts * (k + 1) for k in range(int(DURATION_S / ts))])
+        n_vis = sum(int(r["visible"]) for r in rows)
+        assert float(s["visible_s"]) == pytest.approx(ts * n_vis)
+        for r in rows:
+            uav = np.array([[float(r[f"uav{i}_{a}"]) for a in "xyz"] for i in range(1, sc.n_uavs + 1)])
+            tgt = np.array([float(r["target_x"]), float(r["target_y"])])
+            sees = visible(uav, tgt[None, :], sc.buildings, sc.sensor.tan_fov)
+            assert int(r["visible"]) == int(sees.any()), f"{name} t={r['t']}"
+            assert [int(r[f"uav{i}_sees"]) for i in range(1, sc.n_uavs + 1)] == sees.astype(int).tolist()
+        targets.setdefault(s["seed"], []).append([(r["target_x"], r["target_y"]) for r in rows])
+        dcols, drows = _read(real_run / "runs" / f"{name}_decisions.csv")
+        assert dcols[:4] == ["t", "cost", "nfev", "solve_ms"]
+        assert [float(d["t"]) for d in drows] == pytest.approx([ts * k for k in range(int(DURATION_S / ts))])
+    # every method sees the same world for the same seed; another seed is another world
+    for seed, paths in targets.items():
+        assert all(p == paths[0] for p in paths), f"seed {seed}: target differs between methods"
+    assert targets["0"][0] != targets["1"][0]
+
+
+def test_convergence_rows(real_run: Path) -> None:
+    files = sorted((real_run / "convergence").glob("*.csv"))
+    assert [f.name for f in files] == ["urban1_cro_seed0.csv"]  # cro runs, first seed only
+    _, rows = _read(files[0])
+    assert {r["optimizer"] for r in rows} == {"cro", "random"}
+    assert {r["t"] for r in rows} == {"3.0"}
+    for opt in ("cro", "random"):
+        for rep in ("0", "1"):
+            h = [(int(r["nfev"]), float(r["best_cost"])) for r in rows if r["optimizer"] == opt and r["rep"] == rep]
+            assert h[-1][0] == 200  # equal budget, spent in full
+            assert all(b[1] <= a[1] for a, b in zip(h, h[1:]))  # best-so-far never rises
+            assert all(b[0] > a[0] for a, b in zip(h, h[1:]))
+    # same initial population: both optimizers' first batch contains the same warm-start row
+    first = {opt: min(float(r["best_cost"]) for r in rows if r["optimizer"] == opt and r["rep"] == "0"
+                      and int(r["nfev"]) <= 100) for opt in ("cro", "random")}
+    assert first["cro"] == pytest.approx(first["random"])
+
+
+def test_report_tables_and_figures(real_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    assert report.main([str(real_run), "--out", str(out)]) == 0
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "| Performance | CRO | LGVF |" in md
+    for row in ("Mean visibility time (s)", "Maximum visibility time (s)", "Minimum visibility time (s)",
+                "Std of visibility time (s)", "Range of visibility time", "Range of relative distances (m)",
+                "Runs ever closer than 50 m", "Decision time p95 (ms)"):
+        assert f"| {row}" in md
+    assert "Paired Wilcoxon signed-rank" in md and "| LGVF | 2 |" in md
+    expected = {"visibility_urban1.png", "separation_urban1.png", "undetected_urban1.png", "cost_urban1.png",
+                "roll_urban1.png", "convergence_urban1.png", "decision_time_urban1.png",
+                "topview_urban1_cro.png", "topview_urban1_lgvf.png"}
+    assert expected <= {p.name for p in out.glob("*.png")}
+    for name in expected:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+        assert f"({name})" in md
+
+
+def test_wilcoxon_handles_ties() -> None:
+    t = report.wilcoxon_vs({0: 95.0, 1: 96.0}, {0: 95.0, 1: 96.0}, "ga")
+    assert (t.ties, t.pvalue) == (2, 1.0) and "zero" in t.note
+    t = report.wilcoxon_vs({s: 95.0 + s % 3 for s in range(10)}, {s: 80.0 + s for s in range(10)}, "lgvf")
+    assert t.n_pairs == 10 and t.wins == 10 and t.pvalue < 0.01
+
+
+def test_workers_and_dask_match_serial(tmp_path: Path) -> None:
+    base = ["--scenario", "urban1", "--method", "p1,p2", "--seeds", "0,3", "--duration", "5",
+            "--planner-factory", TEST_FACTORY, "--no-progress"]
+    outs = {}
+    for label, extra in (("serial", ["--workers", "1"]), ("pool", ["--workers", "2"])):
+        outs[label] = tmp_path / label
+        assert experiment.main(base + ["--out", str(outs[label])] + extra) == 0
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None,
+                      host="127.0.0.1") as cluster:
+        outs["dask"] = tmp_path / "dask"
+        assert experiment.main(base + ["--out", str(outs["dask"]), "--dask", cluster.scheduler_address]) == 0
+
+    def comparable(path: Path) -> list[dict[str, str]]:
+        _, rows = _read(path / "summary.csv")
+        return [{k: v for k, v in r.items() if not k.startswith("decision_ms") and k != "wall_s"} for r in rows]
+
+    ref = comparable(outs["serial"])
+    assert len(ref) == 4
+    for label in ("pool", "dask"):
+        assert comparable(outs[label]) == ref, label
+        for f in sorted((outs["serial"] / "runs").glob("*.csv")):
+            if f.name.endswith("_decisions.csv"):
+                continue
+            assert (outs[label] / "runs" / f.name).read_bytes() == f.read_bytes(), (label, f.name)
+
+
+def test_cli_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        experiment.main(["--scenario", "urban1", "--method", "cro", "--seeds", "5-2", "--out", str(tmp_path)])
+    assert "bad seed list" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        experiment.main(["--scenario", str(tmp_path / "nope.toml"), "--method", "cro", "--out", str(tmp_path)])
+    assert "no such scenario file" in capsys.readouterr().err
+    assert experiment.parse_seeds("0-2,5,7") == [0, 1, 2, 5, 7]
+    assert report.main([str(tmp_path / "empty")]) == 2
+
+
+def test_real_planner_pool_matches_serial(real_run: Path, tmp_path: Path) -> None:
+    """cro and lgvf in two spawned worker processes give the serial fixture's truth logs byte for byte."""
+    out = tmp_path / "pool"
+    assert experiment.main(["--scenario", "urban1", "--method", "cro,lgvf", "--seeds", "0-1", "--out", str(out),
+                            "--duration", str(DURATION_S), "--max-evals", "200", "--no-progress",
+                            "--workers", "2"]) == 0
+    for f in sorted((out / "runs").glob("*.csv")):
+        if not f.name.endswith("_decisions.csv"):
+            assert f.read_bytes() == (real_run / "runs" / f.name).read_bytes(), f.name
+    assert len(list((out / "runs").glob("*_decisions.csv"))) == 4
