@@ -1,0 +1,127 @@
+"""``sim-vehicle`` / ``python -m sim_vehicle``: a fleet of simulated ArduPlane-like UAVs over MAVLink UDP.
+
+Usage::
+
+    sim-vehicle --scenario urban1|PATH [--count N] [--base-port 14560] [--bind 127.0.0.1]
+                [--speedup S] [--seed K] [--out udp:HOST:PORT ...] [--signing-key KEY]
+                [--truth-log PATH] [--duration S] [--param NAME=VALUE ...]
+                [--link-outage SYSID:T_START:T_END ...] [--nav-rate-hz HZ] [--log-level LEVEL]
+
+Vehicle i (0-based) is system id i+1 on UDP port base-port + 10*i. Connect with pymavlink
+``udpout:127.0.0.1:14560``, MAVProxy ``--master=udpout:127.0.0.1:14560``, or receive the
+pushed stream with ``--out udp:127.0.0.1:14550`` (QGroundControl's default port). See
+``sim_vehicle.app`` for the stdout line format.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from pathlib import Path
+
+from protocol.mavlink_codec import signing_key
+from sim_vehicle.app import LinkOutage, SimConfig, run
+from sim_vehicle.scenario import ScenarioError, load_scenario
+
+__all__ = ["main", "parse_args"]
+
+
+def _udp_address(text: str) -> tuple[str, int]:
+    spec = text
+    for prefix in ("udp:", "udpout:"):
+        if spec.startswith(prefix):
+            spec = spec[len(prefix):]
+            break
+    host, sep, port = spec.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def _outage(text: str) -> LinkOutage:
+    parts = text.split(":")
+    try:
+        sysid, t0, t1 = int(parts[0]), float(parts[1]), float(parts[2])
+    except (IndexError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected SYSID:T_START:T_END, got {text!r}") from None
+    if len(parts) != 3 or t1 <= t0 or sysid < 1:
+        raise argparse.ArgumentTypeError(f"expected SYSID:T_START:T_END with T_END > T_START, got {text!r}")
+    return LinkOutage(sysid, t0, t1)
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sim-vehicle", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="urban1", help="built-in name (urban1, urban2) or TOML path")
+    p.add_argument("--count", type=int, default=None, help="number of UAVs (default: the scenario's)")
+    p.add_argument("--base-port", type=int, default=14560, help="UDP port of sysid 1; +10 per vehicle")
+    p.add_argument("--bind", default="127.0.0.1", help="local address to bind (default 127.0.0.1)")
+    p.add_argument("--speedup", type=float, default=1.0, help="sim clock / wall clock (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="world seed (target route, detection noise)")
+    p.add_argument("--out", type=_udp_address, action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also push every vehicle's stream to this address (repeatable)")
+    p.add_argument("--signing-key", default=None, metavar="KEY",
+                   help="MAVLink 2 signing: passphrase (key = SHA-256) or 64 hex characters")
+    p.add_argument("--truth-log", type=Path, default=None, metavar="PATH", help="CSV truth log")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds of sim time (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="start-up parameter value for every vehicle (repeatable)")
+    p.add_argument("--link-outage", type=_outage, action="append", default=[], metavar="SYSID:T0:T1",
+                   help="vehicle SYSID's link is silent (no rx, no tx) during sim time [T0, T1)")
+    p.add_argument("--nav-rate-hz", type=float, default=10.0, help="guidance rate (default 10)")
+    p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> SimConfig:
+    """Parse the command line into a :class:`SimConfig` (exits with status 2 on errors)."""
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(a.log_level).upper(), logging.WARNING),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        scenario = load_scenario(a.scenario)
+    except ScenarioError as exc:
+        parser.exit(2, f"sim-vehicle: {exc}\n")
+    try:
+        key = signing_key(a.signing_key) if a.signing_key is not None else None
+        cfg = SimConfig(
+            scenario=scenario, count=a.count if a.count is not None else scenario.n_uavs,
+            base_port=a.base_port, bind=a.bind, speedup=a.speedup, seed=a.seed, outs=tuple(a.out),
+            signing_key=key, truth_log=a.truth_log, duration_s=a.duration,
+            link_outages=tuple(a.link_outage), params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
+        )
+    except ValueError as exc:
+        parser.exit(2, f"sim-vehicle: {exc}\n")
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sim-vehicle``; returns the exit status."""
+    cfg = parse_args(argv)
+
+    def emit(line: str) -> None:
+        print(line, flush=True)
+
+    try:
+        return asyncio.run(run(cfg, emit=emit))
+    except ValueError as exc:  # e.g. a bad --param value, found while building the fleet
+        print(f"sim-vehicle: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover - signal handlers normally catch it
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,833 @@
+"""One simulated ArduPlane-like vehicle's MAVLink behaviour (sans-IO).
+
+A :class:`Vehicle` receives decoded messages (``handle(msg, t_s)``) and the sim time, and
+returns the messages to send; ``nav_update(t_s)`` runs its mode logic at the nav rate
+(timeouts, GCS failsafe, mission progress) and sets its row of the fleet's
+:class:`~sim_vehicle.guidance.FleetNav`; ``telemetry(t_s)`` returns the streams due now. It
+never touches sockets or clocks: the UDP shell (``sim_vehicle.app``) encodes and sends.
+
+Identity: system id ``index + 1``, component 1 (MAV_COMP_ID_AUTOPILOT1), HEARTBEAT at 1 Hz
+with MAV_TYPE_FIXED_WING and MAV_AUTOPILOT_ARDUPILOTMEGA, ArduPlane mode numbers and
+base_mode flags. It starts armed and airborne in LOITER around its start point.
+
+Modes: MANUAL 0, CIRCLE 1, STABILIZE 2, FBWA 5, FBWB 6, CRUISE 7, AUTO 10, RTL 11,
+LOITER 12, GUIDED 15. MANUAL/STABILIZE/FBWA/FBWB/CRUISE fly wings level (no RC input is
+simulated); CIRCLE holds roll_limit/3 (as ArduPlane); LOITER circles where it was entered;
+RTL circles home (RTL_RADIUS or WP_LOITER_RAD); AUTO flies the mission (item 0 = home, as
+ArduPilot; NAV_WAYPOINT, NAV_LOITER_UNLIM/TURNS/TIME, NAV_RETURN_TO_LAUNCH, others
+skipped) and loiters at the last waypoint when done; GUIDED takes SET_ATTITUDE_TARGET roll
+setpoints and, when none arrived for GUID_TIMEOUT s, loiters where it is (also its
+behaviour before the first setpoint, or at a DO_REPOSITION / SET_POSITION_TARGET_GLOBAL_INT
+/ guided MISSION_ITEM point).
+
+The model has constant altitude and airspeed (parameters SIM_ALT_M, AIRSPEED_CRUISE):
+altitude in mission items and setpoints, pitch, yaw and thrust are ignored; disarming does
+not make the plane descend (only the heartbeat's armed flag changes).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from enum import IntEnum
+from typing import Any
+
+from protocol.frames import GeoOrigin, quaternion_to_euler
+from protocol.mavlink_codec import mavlink as ml
+from sim_vehicle import telemetry as tm
+from sim_vehicle.guidance import FleetNav
+from sim_vehicle.mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem, MissionProtocol
+from sim_vehicle.params import ParamTable, default_param_specs
+from sim_vehicle.world import Detection, World
+
+__all__ = ["Mode", "Vehicle", "VehicleCounters", "MODE_NAMES"]
+
+log = logging.getLogger(__name__)
+
+
+class Mode(IntEnum):
+    """ArduPlane custom mode numbers (the subset simulated)."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    STABILIZE = 2
+    FBWA = 5
+    FBWB = 6
+    CRUISE = 7
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    GUIDED = 15
+
+
+MODE_NAMES = {m.value: m.name for m in Mode}
+_LEVEL_MODES = frozenset({Mode.MANUAL, Mode.STABILIZE, Mode.FBWA, Mode.FBWB, Mode.CRUISE})
+_NAV_MODES = frozenset({Mode.AUTO, Mode.RTL, Mode.LOITER, Mode.GUIDED, Mode.CIRCLE})
+
+# MAVLink constants used here
+MAV_TYPE_FIXED_WING = 1
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+F_CUSTOM, F_AUTO, F_GUIDED, F_STABILIZE, F_MANUAL, F_ARMED = 1, 4, 8, 16, 64, 128
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+QUAT_NORM_TOL = 1e-3
+FORCE_DISARM_MAGIC = 21196
+CAPABILITIES = 1 | 2 | 4 | 8 | 64 | 256 | 8192  # MISSION_FLOAT PARAM_FLOAT MISSION_INT COMMAND_INT
+#                                               SET_ATTITUDE_TARGET SET_POSITION_TARGET_GLOBAL_INT MAVLINK2
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduPlane 4.5.0 official
+_SENSORS = 1 | 2 | 4 | 8 | 32 | 0x400 | 0x800 | 0x1000 | 0x4000 | 0x8000 | 0x100000 | 0x200000 | 0x10000000
+# 3D gyro/accel/mag, abs pressure, GPS, rate/attitude/yaw/xy control, motors, geofence (healthy:
+# MAVProxy reports "fence breach" otherwise), AHRS, prearm ok
+_NAV_CMDS_SKIP = frozenset({22, 84, 85})  # TAKEOFF (already airborne), VTOL takeoff/land
+
+
+@dataclass
+class VehicleCounters:
+    """Rejected / ignored input seen by the vehicle logic (wire errors live in RxCounters)."""
+
+    setpoints_ok: int = 0
+    setpoints_rejected: int = 0  # NaN/inf/non-unit quaternion
+    setpoints_ignored: int = 0  # not in GUIDED, or roll not selected by type_mask
+    params_rejected: int = 0
+    commands: int = 0
+    commands_unsupported: int = 0
+    other_component: int = 0
+    ftp_nak: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _text(severity: int, text: str) -> Any:
+    return ml.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
+
+
+class Vehicle:
+    """MAVLink behaviour of fleet member ``index`` (system id ``index + 1``).
+
+    Args:
+        index: 0-based fleet index into ``world`` and ``nav``.
+        world: the shared world (this vehicle writes its parameters' effects into it).
+        nav: the fleet's navigation targets (this vehicle owns row ``index``).
+        origin: geodetic origin of the local frame.
+        snapshot: returns the fleet's :class:`~sim_vehicle.telemetry.FleetSnapshot` now.
+        boot_unix_s: Unix time of sim time 0 (SYSTEM_TIME = boot_unix_s + sim time).
+        speedup: the sim speed-up (SIM_SPEEDUP parameter, read-only).
+        param_overrides: start-up parameter values (may set read-only ones).
+        rx_counters: wire-level counters to report in SYS_STATUS (errors_comm etc.).
+    """
+
+    def __init__(
+        self,
+        index: int,
+        world: World,
+        nav: FleetNav,
+        origin: GeoOrigin,
+        snapshot: Callable[[], tm.FleetSnapshot],
+        *,
+        boot_unix_s: float = 0.0,
+        speedup: float = 1.0,
+        param_overrides: dict[str, float] | None = None,
+        rx_counters: Any = None,
+    ) -> None:
+        self.index = index
+        self.sysid = index + 1
+        self.world = world
+        self.nav = nav
+        self.origin = origin
+        self._snapshot = snapshot
+        self.boot_unix_s = boot_unix_s
+        self.rx_counters = rx_counters
+        self.counters = VehicleCounters()
+        self.params = ParamTable(default_param_specs(world.scenario, self.sysid, speedup))
+        for name, value in (param_overrides or {}).items():
+            res = self.params.set(name, value, force=True)
+            if not res.ok:
+                raise ValueError(f"--param {name}={value}: {res.reason}")
+            self._apply_param(name, res.value)
+        self.armed = True
+        self.mode = Mode.LOITER
+        self.home = (float(world.east[index]), float(world.north[index]))
+        self.loiter_center = self.home
+        self.guided_center = self.home
+        self._att_t = -math.inf
+        self._att_roll = 0.0
+        self._att_active = False
+        self._last_reject_text_t = -math.inf
+        self._gcs_hb_t: float | None = None
+        self.failsafe = False
+        self.mission = MissionProtocol()
+        self._auto_seq = 0
+        self._auto_arrived_t: float | None = None
+        self._auto_prev: tuple[float, float] | None = None
+        self._auto_done = False
+        rates = dict(tm.DEFAULT_RATES_HZ)
+        self._camera_interval = 1.0 / world.scenario.sensor.report_rate_hz
+        self._camera_next = 0.0
+        golden = (index * 0.6180339887) % 1.0
+        self.schedule = tm.StreamSchedule(rates, phase=golden)
+        self._camera_next = golden * self._camera_interval
+        self._handlers: dict[str, Callable[[Any, float], list[Any]]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_set_position_target_global_int,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            "TIMESYNC": self._on_timesync,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "MISSION_ITEM_INT": self._on_mission,
+            "MISSION_ITEM": self._on_mission,
+        }
+        for kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
+                     "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
+            self._handlers[kind] = self._on_mission
+        self._commands: dict[int, Callable[[Any, float], tuple[int, list[Any]]]] = {
+            400: self._cmd_arm_disarm,
+            176: self._cmd_do_set_mode,
+            512: self._cmd_request_message,
+            511: self._cmd_set_message_interval,
+            510: self._cmd_get_message_interval,
+            520: self._cmd_capabilities,
+            410: self._cmd_get_home,
+            179: self._cmd_do_set_home,
+            192: self._cmd_do_reposition,
+            20: self._cmd_rtl,
+            17: self._cmd_loiter_unlim,
+            300: self._cmd_mission_start,
+            178: self._cmd_change_speed,
+        }
+        self._apply_nav(0.0)
+
+    # ================================================================ entry points
+
+    def boot_messages(self) -> list[Any]:
+        """STATUSTEXTs announced at start-up."""
+        return [_text(SEV_INFO, "ArduPlane V4.5.0 (cotrack sim)"),
+                _text(SEV_INFO, f"sysid {self.sysid}: airborne, LOITER")]
+
+    def handle(self, msg: Any, t_s: float) -> list[Any]:
+        """Handle one accepted message (already filtered for our system id)."""
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return []
+        tc = getattr(msg, "target_component", 0)
+        if tc not in (0, 1) and msg.get_type() != "HEARTBEAT":
+            self.counters.other_component += 1
+            return []
+        return handler(msg, t_s)
+
+    def nav_update(self, t_s: float) -> list[Any]:
+        """Mode logic at the nav rate; returns STATUSTEXTs / mission events to send."""
+        out: list[Any] = []
+        out += self._check_failsafe(t_s)
+        if self.mode == Mode.GUIDED:
+            active = t_s - self._att_t <= self.params["GUID_TIMEOUT"]
+            if self._att_active and not active:
+                self.guided_center = self._position()
+                out.append(_text(SEV_WARNING, "GUIDED: setpoint timeout, loitering"))
+            self._att_active = active
+        if self.mode == Mode.AUTO:
+            out += self._auto_step(t_s)
+        out += self.mission.poll(t_s)
+        if self.mission.changed:
+            self.mission.changed = False
+            if self.mode == Mode.AUTO:
+                self._auto_start(t_s, self.mission.current)
+            out.append(self.mission.current_msg())
+        self._apply_nav(t_s)
+        return out
+
+    def telemetry(self, t_s: float) -> list[Any]:
+        """The streamed messages due at ``t_s``."""
+        due = self.schedule.due(t_s)
+        if not due:
+            return []
+        return [m for mid in due if (m := self.build_message(mid, t_s)) is not None]
+
+    def camera_due(self, t_s: float) -> bool:
+        """True when a CAMERA_TRACKING_GEO_STATUS report is due (advances the schedule)."""
+        if self._camera_interval <= 0 or t_s + 1e-9 < self._camera_next:
+            return False
+        self._camera_next += self._camera_interval
+        if self._camera_next <= t_s:
+            self._camera_next = t_s + self._camera_interval
+        return True
+
+    def camera_report(self, det: Detection) -> Any:
+        """CAMERA_TRACKING_GEO_STATUS (276) for one detection of this vehicle's camera."""
+        lat, lon, alt = self.origin.enu_to_geodetic(det.position[0], det.position[1], 0.0)
+        ve, vn = float(det.velocity[0]), float(det.velocity[1])
+        return ml.MAVLink_camera_tracking_geo_status_message(
+            tracking_status=1, lat=int(round(float(lat) * 1e7)), lon=int(round(float(lon) * 1e7)),
+            alt=float(alt), h_acc=det.h_acc_m, v_acc=det.h_acc_m, vel_n=vn, vel_e=ve, vel_d=0.0,
+            vel_acc=det.vel_acc_mps, dist=det.distance_m, hdg=math.atan2(ve, vn) % (2 * math.pi),
+            hdg_acc=math.nan, camera_device_id=1,
+        )
+
+    # ================================================================ state helpers
+
+    def _position(self) -> tuple[float, float]:
+        i = self.index
+        return float(self.world.east[i]), float(self.world.north[i])
+
+    def base_mode(self) -> int:
+        m = self.mode
+        if m == Mode.MANUAL:
+            flags = F_MANUAL
+        elif m in _LEVEL_MODES:
+            flags = F_STABILIZE | F_MANUAL
+        else:
+            flags = F_GUIDED | F_STABILIZE | F_MANUAL
+        flags |= F_CUSTOM
+        if self.armed:
+            flags |= F_ARMED
+        return flags
+
+    def set_mode(self, mode: int, t_s: float) -> bool:
+        """Switch to ArduPlane mode number ``mode``; False if not simulated."""
+        try:
+            new = Mode(int(mode))
+        except ValueError:
+            return False
+        pos = self._position()
+        if new == Mode.LOITER:
+            self.loiter_center = pos
+        elif new == Mode.GUIDED:
+            self.guided_center = pos
+            self._att_t = -math.inf
+            self._att_active = False
+        self.mode = new
+        if new == Mode.AUTO:
+            self._auto_start(t_s, self.mission.current)
+        self._apply_nav(t_s)
+        return True
+
+    def _loiter_radius(self) -> float:
+        r = self.params["WP_LOITER_RAD"]
+        return r if r != 0 else 150.0
+
+    def _apply_nav(self, t_s: float) -> None:
+        """Write this vehicle's navigation target for its mode into the fleet's nav table."""
+        i, nav, m = self.index, self.nav, self.mode
+        if m in _LEVEL_MODES:
+            nav.level(i)
+        elif m == Mode.CIRCLE:
+            sign = -1.0 if self.params["WP_LOITER_RAD"] < 0 else 1.0
+            nav.fixed_roll(i, sign * float(self.world.roll_limit[i]) / 3.0)
+        elif m == Mode.LOITER:
+            nav.loiter(i, *self.loiter_center, self._loiter_radius())
+        elif m == Mode.RTL:
+            r = self.params["RTL_RADIUS"]
+            nav.loiter(i, *self.home, r if r != 0 else self._loiter_radius())
+        elif m == Mode.GUIDED:
+            if t_s - self._att_t <= self.params["GUID_TIMEOUT"]:
+                nav.fixed_roll(i, self._att_roll)
+            else:
+                nav.loiter(i, *self.guided_center, self._loiter_radius())
+        elif m == Mode.AUTO:
+            self._auto_nav()
+
+    def _apply_param(self, name: str, value: float) -> None:
+        i, w = self.index, self.world
+        if name == "ROLL_LIMIT_DEG":
+            w.roll_limit[i] = math.radians(value)
+            w.set_roll_command(i, float(w.roll_cmd[i]))
+        elif name == "AIRSPEED_CRUISE":
+            w.airspeed[i] = value
+        elif name == "SIM_ALT_M":
+            w.altitude[i] = value
+        elif name == "RLL2SRV_TCONST":
+            w.roll_tau[i] = value
+        elif name == "RLL2SRV_RMAX":
+            w.roll_rate_limit[i] = math.radians(value)
+        elif name == "CAM_FOV_HALF_DEG":
+            w.tan_fov[i] = math.tan(math.radians(value))
+        elif name == "FS_GCS_ENABL" and value == 0 and self.failsafe:
+            self.failsafe = False
+
+    # ================================================================ failsafe
+
+    def _check_failsafe(self, t_s: float) -> list[Any]:
+        if self.params["FS_GCS_ENABL"] == 0 or self._gcs_hb_t is None or self.failsafe:
+            return []
+        timeout = self.params["FS_LONG_TIMEOUT"]
+        if t_s - self._gcs_hb_t <= timeout:
+            return []
+        self.failsafe = True
+        action = int(self.params["FS_LONG_ACTN"])
+        if action == 1:
+            target = Mode.RTL
+        elif action == 2:
+            target = Mode.FBWA
+        elif action == 3 or self.mode != Mode.AUTO:
+            target = Mode.LOITER
+        else:
+            target = Mode.AUTO
+        if target != self.mode:
+            self.set_mode(target, t_s)
+        gcs = int(self.params["SYSID_MYGCS"])
+        return [_text(SEV_CRITICAL, f"GCS failsafe on: no HB {gcs} {timeout:g}s, {self.mode.name}")]
+
+    def _on_heartbeat(self, msg: Any, t_s: float) -> list[Any]:
+        if msg.get_srcSystem() != int(self.params["SYSID_MYGCS"]):
+            return []
+        self._gcs_hb_t = t_s
+        if self.failsafe:
+            self.failsafe = False
+            return [_text(SEV_CRITICAL, "GCS failsafe off")]
+        return []
+
+    # ================================================================ commands
+
+    def _on_command(self, msg: Any, t_s: float) -> list[Any]:
+        self.counters.commands += 1
+        handler = self._commands.get(int(msg.command))
+        if handler is None:
+            self.counters.commands_unsupported += 1
+            result, extra = UNSUPPORTED, []
+        else:
+            try:
+                result, extra = handler(msg, t_s)
+            except (ValueError, OverflowError) as exc:  # NaN/inf parameters
+                log.info("sysid %d: command %d failed: %s", self.sysid, msg.command, exc)
+                result, extra = FAILED, []
+        ack = ml.MAVLink_command_ack_message(int(msg.command), result, 0, 0,
+                                             msg.get_srcSystem(), msg.get_srcComponent())
+        return [ack, *extra]
+
+    @staticmethod
+    def _cmd_latlon(msg: Any) -> tuple[float, float]:
+        """(lat, lon) degrees from a COMMAND_INT (x, y degE7) or COMMAND_LONG (param5/6)."""
+        if msg.get_type() == "COMMAND_INT":
+            return msg.x * 1e-7, msg.y * 1e-7
+        return float(msg.param5), float(msg.param6)
+
+    def _enu_of(self, lat: float, lon: float) -> tuple[float, float]:
+        e, n, _ = self.origin.geodetic_to_enu(lat, lon, self.origin.alt_m)
+        return float(e), float(n)
+
+    def _cmd_arm_disarm(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        if msg.param1 == 1:
+            if self.armed:
+                return ACCEPTED, []
+            self.armed = True
+            return ACCEPTED, [_text(SEV_INFO, "Throttle armed")]
+        if msg.param1 == 0:
+            if not self.armed:
+                return ACCEPTED, []
+            if int(msg.param2) != FORCE_DISARM_MAGIC:
+                return FAILED, [_text(SEV_WARNING, "Disarm denied: flying (force 21196)")]
+            self.armed = False
+            return ACCEPTED, [_text(SEV_INFO, "Throttle disarmed")]
+        return DENIED, []
+
+    def _cmd_do_set_mode(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        if not int(msg.param1) & F_CUSTOM:
+            return DENIED, []
+        return (ACCEPTED if self.set_mode(int(msg.param2), t_s) else FAILED), []
+
+    def _on_set_mode(self, msg: Any, t_s: float) -> list[Any]:
+        ok = bool(msg.base_mode & F_CUSTOM) and self.set_mode(int(msg.custom_mode), t_s)
+        return [ml.MAVLink_command_ack_message(11, ACCEPTED if ok else FAILED, 0, 0,
+                                               msg.get_srcSystem(), msg.get_srcComponent())]
+
+    def _cmd_request_message(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        mid = int(msg.param1)
+        if mid == 244:  # MESSAGE_INTERVAL of param2
+            return ACCEPTED, [self._message_interval(int(msg.param2))]
+        reply = self.build_message(mid, t_s)
+        if reply is None:
+            return UNSUPPORTED, []
+        return ACCEPTED, [reply]
+
+    def _cmd_set_message_interval(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        mid = int(msg.param1)
+        interval_us = float(msg.param2)
+        if mid == tm.MSG_HEARTBEAT:
+            return DENIED, []  # the 1 Hz heartbeat is not negotiable (link health)
+        if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
+            if interval_us == 0:
+                self._camera_interval = 1.0 / self.world.scenario.sensor.report_rate_hz
+            elif interval_us < 0:
+                self._camera_interval = 0.0
+            else:
+                self._camera_interval = interval_us * 1e-6
+            self._camera_next = t_s
+            return ACCEPTED, []
+        if mid not in self._buildable():
+            return UNSUPPORTED, []
+        if interval_us == 0:
+            self.schedule.reset(mid, t_s)
+        else:
+            self.schedule.set_interval(mid, interval_us * 1e-6 if interval_us > 0 else None, t_s)
+        return ACCEPTED, []
+
+    def _cmd_get_message_interval(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        return ACCEPTED, [self._message_interval(int(msg.param1))]
+
+    def _message_interval(self, mid: int) -> Any:
+        if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
+            us = int(round(self._camera_interval * 1e6)) if self._camera_interval > 0 else -1
+        elif mid in self._buildable():
+            us = self.schedule.interval_us(mid)
+        else:
+            us = 0  # MESSAGE_INTERVAL: 0 = not available
+        return ml.MAVLink_message_interval_message(mid, us)
+
+    def _cmd_capabilities(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        return ACCEPTED, [self.build_message(148, t_s)]
+
+    def _cmd_get_home(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        return ACCEPTED, [self.build_message(tm.MSG_HOME_POSITION, t_s)]
+
+    def _cmd_do_set_home(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        if msg.param1 == 1:
+            self.home = self._position()
+        else:
+            lat, lon = self._cmd_latlon(msg)
+            if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+                return DENIED, []
+            self.home = self._enu_of(lat, lon)
+        self._apply_nav(t_s)
+        return ACCEPTED, [self.build_message(tm.MSG_HOME_POSITION, t_s)]
+
+    def _cmd_do_reposition(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        lat, lon = self._cmd_latlon(msg)
+        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+            return DENIED, []
+        self.set_mode(Mode.GUIDED, t_s)
+        self.guided_center = self._enu_of(lat, lon)
+        self._apply_nav(t_s)
+        return ACCEPTED, []
+
+    def _cmd_rtl(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        self.set_mode(Mode.RTL, t_s)
+        return ACCEPTED, []
+
+    def _cmd_loiter_unlim(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        self.set_mode(Mode.LOITER, t_s)
+        return ACCEPTED, []
+
+    def _cmd_mission_start(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        self.set_mode(Mode.AUTO, t_s)
+        return ACCEPTED, []
+
+    def _cmd_change_speed(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
+        speed = float(msg.param2)
+        if speed < 0:
+            return ACCEPTED, []  # -1: no change
+        res = self.params.set("AIRSPEED_CRUISE", speed)
+        if not res.ok:
+            return DENIED, []
+        self._apply_param(res.name, res.value)
+        return ACCEPTED, []
+
+    # ================================================================ parameters
+
+    def _param_value(self, k: int) -> Any:
+        spec = self.params.spec(k)
+        return ml.MAVLink_param_value_message(spec.name.encode("ascii"), self.params.value(k),
+                                              spec.ptype, len(self.params), k)
+
+    def _on_param_request_list(self, msg: Any, t_s: float) -> list[Any]:
+        return [self._param_value(k) for k in range(len(self.params))]
+
+    @staticmethod
+    def _param_name(raw: Any) -> str:
+        if isinstance(raw, bytes):
+            raw = raw.decode("ascii", "replace")
+        return str(raw).rstrip("\x00").strip()
+
+    def _on_param_request_read(self, msg: Any, t_s: float) -> list[Any]:
+        if msg.param_index >= 0:
+            k: int | None = int(msg.param_index) if msg.param_index < len(self.params) else None
+        else:
+            k = self.params.index_of(self._param_name(msg.param_id))
+        if k is None:
+            self.counters.params_rejected += 1
+            return []
+        return [self._param_value(k)]
+
+    def _on_param_set(self, msg: Any, t_s: float) -> list[Any]:
+        name = self._param_name(msg.param_id)
+        res = self.params.set(name, float(msg.param_value))
+        k = self.params.index_of(name)
+        if k is None:
+            self.counters.params_rejected += 1
+            return [_text(SEV_WARNING, f"Unknown parameter {name}")]
+        out = []
+        if res.ok:
+            self._apply_param(name, res.value)
+            self._apply_nav(t_s)
+        else:
+            self.counters.params_rejected += 1
+            out.append(_text(SEV_WARNING, f"{name}: {res.reason}"))
+        return [self._param_value(k), *out]
+
+    # ================================================================ guided setpoints
+
+    def _on_set_attitude_target(self, msg: Any, t_s: float) -> list[Any]:
+        mask = int(msg.type_mask)
+        # ArduPlane: attitude bit 128 clear -> all axes from q; set -> roll from q only if
+        # the roll-rate ignore bit (1) is clear (roll-only = 198). See mavlink-interop.md §3.
+        use_roll = not (mask & 128) or not (mask & 1)
+        if not use_roll or self.mode != Mode.GUIDED:
+            self.counters.setpoints_ignored += 1
+            return []
+        q = [float(v) for v in msg.q]
+        norm = math.sqrt(sum(v * v for v in q)) if all(math.isfinite(v) for v in q) else math.nan
+        if not math.isfinite(norm) or abs(norm - 1.0) > QUAT_NORM_TOL:
+            self.counters.setpoints_rejected += 1
+            if t_s - self._last_reject_text_t >= 1.0:
+                self._last_reject_text_t = t_s
+                return [_text(SEV_WARNING, "Bad attitude setpoint rejected (q)")]
+            return []
+        roll, _, _ = quaternion_to_euler(q)
+        lim = float(self.world.roll_limit[self.index])
+        roll = min(lim, max(-lim, roll))
+        self.counters.setpoints_ok += 1
+        self._att_roll = roll
+        self._att_t = t_s
+        self._att_active = True
+        self.nav.fixed_roll(self.index, roll)
+        self.world.set_roll_command(self.index, roll)
+        return []
+
+    def _on_set_position_target_global_int(self, msg: Any, t_s: float) -> list[Any]:
+        if self.mode != Mode.GUIDED or msg.type_mask & 0b11 == 0b11:
+            return []
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        if abs(lat) > 90 or abs(lon) > 180:
+            return []
+        self.guided_center = self._enu_of(lat, lon)
+        self._att_t = -math.inf
+        self._apply_nav(t_s)
+        return []
+
+    # ================================================================ streams & misc
+
+    def _on_request_data_stream(self, msg: Any, t_s: float) -> list[Any]:
+        ids = tm.STREAM_GROUPS.get(int(msg.req_stream_id), ())
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for mid in ids:
+            self.schedule.set_rate(mid, hz, t_s)
+        return []
+
+    def _on_timesync(self, msg: Any, t_s: float) -> list[Any]:
+        if msg.tc1 != 0:
+            return []
+        return [ml.MAVLink_timesync_message(int(t_s * 1e9), int(msg.ts1))]
+
+    def _on_ftp(self, msg: Any, t_s: float) -> list[Any]:
+        """MAVFTP is not implemented: NAK every request (error 'UnknownCommand')."""
+        if msg.target_system != self.sysid:
+            return []
+        p = bytes(msg.payload)
+        seq = int.from_bytes(p[0:2], "little")
+        session, opcode = p[2], p[3]
+        if opcode in (128, 129):  # an ACK/NAK: not a request
+            return []
+        self.counters.ftp_nak += 1
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2] = session
+        reply[3] = 129  # NAK
+        reply[4] = 1  # size
+        reply[5] = opcode
+        reply[12] = 7  # MAV_FTP_ERR_UNKNOWNCOMMAND
+        return [ml.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                          list(reply))]
+
+    def _on_mission(self, msg: Any, t_s: float) -> list[Any]:
+        if msg.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM") and msg.current == 2:
+            return self._guided_waypoint(msg, t_s)
+        return self.mission.handle(msg, t_s)
+
+    def _guided_waypoint(self, msg: Any, t_s: float) -> list[Any]:
+        """ArduPilot 'fly here': MISSION_ITEM(_INT) with current=2 -> GUIDED loiter there."""
+        item = MissionItem(0, int(msg.frame), int(msg.command), 2, 0, 0, 0, 0, 0,
+                           *self._item_xy_int(msg), float(msg.z))
+        pos = self._item_position(item)
+        if pos is None:
+            return [ml.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 2,
+                                                   getattr(msg, "mission_type", 0))]
+        self.set_mode(Mode.GUIDED, t_s)
+        self.guided_center = pos
+        self._apply_nav(t_s)
+        return [ml.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                               getattr(msg, "mission_type", 0))]
+
+    @staticmethod
+    def _item_xy_int(msg: Any) -> tuple[int, int]:
+        if msg.get_type() == "MISSION_ITEM":
+            scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1e4
+            return int(round(msg.x * scale)), int(round(msg.y * scale))
+        return int(msg.x), int(msg.y)
+
+    # ================================================================ AUTO
+
+    def _item_position(self, it: MissionItem) -> tuple[float, float] | None:
+        """Local ENU position of a mission item, None for unsupported frames."""
+        if it.frame in GLOBAL_FRAMES:
+            if it.x == 0 and it.y == 0:
+                return self._position()
+            return self._enu_of(it.x * 1e-7, it.y * 1e-7)
+        if it.frame == 4:  # LOCAL_ENU
+            return it.x * 1e-4, it.y * 1e-4
+        if it.frame in LOCAL_FRAMES:  # NED flavours: x north, y east
+            return it.y * 1e-4, it.x * 1e-4
+        return None
+
+    def _auto_start(self, t_s: float, seq: int) -> None:
+        self._auto_seq = max(1, seq)
+        self._auto_arrived_t = None
+        self._auto_prev = self._position()
+        self._auto_done = False
+        self.loiter_center = self._position()
+        if len(self.mission.mission) <= 1:
+            self._auto_done = True
+
+    def _auto_item(self) -> MissionItem | None:
+        items = self.mission.mission
+        return items[self._auto_seq] if 0 < self._auto_seq < len(items) else None
+
+    def _auto_advance(self, t_s: float, reached: bool) -> list[Any]:
+        out: list[Any] = []
+        if reached:
+            out.append(ml.MAVLink_mission_item_reached_message(self._auto_seq))
+        self._auto_seq += 1
+        self._auto_arrived_t = None
+        if self._auto_seq >= len(self.mission.mission):
+            self._auto_done = True
+            out.append(_text(SEV_INFO, "Mission complete, loitering"))
+        else:
+            self.mission.current = self._auto_seq
+            out.append(self.mission.current_msg())
+        return out
+
+    def _auto_step(self, t_s: float) -> list[Any]:
+        out: list[Any] = []
+        for _ in range(len(self.mission.mission) + 1):  # skip non-nav items in one update
+            it = self._auto_item()
+            if self._auto_done or it is None:
+                self._auto_done = True
+                return out
+            pos = self._item_position(it)
+            if it.command == 20:  # RETURN_TO_LAUNCH
+                out += self._auto_advance(t_s, True)
+                self.set_mode(Mode.RTL, t_s)
+                return out
+            if it.command in _NAV_CMDS_SKIP or not (16 <= it.command <= 95) or pos is None:
+                self._auto_seq += 1
+                if self._auto_seq >= len(self.mission.mission):
+                    self._auto_done = True
+                continue
+            here = self._position()
+            d = math.hypot(pos[0] - here[0], pos[1] - here[1])
+            if it.command == 16:  # NAV_WAYPOINT: reached inside WP_RADIUS or when passed
+                prev = self._auto_prev or here
+                passed = ((here[0] - pos[0]) * (pos[0] - prev[0]) + (here[1] - pos[1]) * (pos[1] - prev[1])) > 0
+                if d <= self.params["WP_RADIUS"] or (passed and d < 4 * self.params["WP_RADIUS"]):
+                    self._auto_prev = pos
+                    self.loiter_center = pos
+                    out += self._auto_advance(t_s, True)
+                    continue
+                return out
+            # loiter items: 17 unlimited, 18 turns, 19 time
+            radius = abs(it.param3) if it.param3 else abs(self._loiter_radius())
+            if self._auto_arrived_t is None and d <= radius * 1.2:
+                self._auto_arrived_t = t_s
+            if it.command == 17 or self._auto_arrived_t is None:
+                return out
+            v = float(self.world.airspeed[self.index])
+            hold = it.param1 if it.command == 19 else it.param1 * 2 * math.pi * radius / max(v, 1.0)
+            if t_s - self._auto_arrived_t >= hold:
+                self._auto_prev = pos
+                self.loiter_center = pos
+                out += self._auto_advance(t_s, True)
+                continue
+            return out
+        return out
+
+    def _auto_nav(self) -> None:
+        i = self.index
+        it = None if self._auto_done else self._auto_item()
+        if it is None:
+            self.nav.loiter(i, *self.loiter_center, self._loiter_radius())
+            return
+        pos = self._item_position(it) or self.loiter_center
+        if it.command == 16:
+            self.nav.goto(i, *pos)
+        else:
+            r = self._loiter_radius()
+            if it.param3:
+                r = it.param3
+            self.nav.loiter(i, *pos, r)
+
+    # ================================================================ message builders
+
+    def _buildable(self) -> frozenset[int]:
+        return _BUILDABLE
+
+    def build_message(self, mid: int, t_s: float) -> Any | None:
+        """Build message ``mid`` for now; None if this vehicle does not produce it."""
+        i = self.index
+        if mid == tm.MSG_HEARTBEAT:
+            status = MAV_STATE_CRITICAL if self.failsafe else (MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
+            return ml.MAVLink_heartbeat_message(MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                self.base_mode(), int(self.mode), status, 3)
+        if mid == tm.MSG_SYS_STATUS:
+            rc = self.rx_counters
+            def sat(x: int) -> int:
+                return min(int(x), 65535)
+            errs = rc.rejected if rc is not None else 0
+            return ml.MAVLink_sys_status_message(
+                _SENSORS, _SENSORS, _SENSORS, 200, 12600, -1, 100, 0, sat(errs),
+                sat(rc.bad_crc if rc else 0), sat((rc.garbage + rc.truncated) if rc else 0),
+                sat((rc.unsigned + rc.bad_signature) if rc else 0), sat(self.counters.setpoints_rejected))
+        if mid == tm.MSG_SYSTEM_TIME:
+            return tm.build_system_time(self._snapshot(), self.boot_unix_s)
+        if mid == tm.MSG_EXTENDED_SYS_STATE:
+            return ml.MAVLink_extended_sys_state_message(0, 2)  # VTOL undefined, IN_AIR
+        if mid == tm.MSG_MISSION_CURRENT:
+            return self.mission.current_msg()
+        if mid == tm.MSG_HOME_POSITION:
+            lat, lon, alt = self.origin.enu_to_geodetic(self.home[0], self.home[1], 0.0)
+            return ml.MAVLink_home_position_message(
+                int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1000)),
+                self.home[1], self.home[0], 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                int(t_s * 1e6))
+        if mid == 49:  # GPS_GLOBAL_ORIGIN
+            o = self.origin
+            return ml.MAVLink_gps_global_origin_message(int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)),
+                                                        int(round(o.alt_m * 1000)), int(t_s * 1e6))
+        if mid == 148:
+            custom = list(b"cotrack\x00")
+            return ml.MAVLink_autopilot_version_message(
+                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, self.sysid)
+        builder = _SNAPSHOT_BUILDERS.get(mid)
+        if builder is None:
+            return None
+        return builder(self._snapshot(), i)
+
+
+_SNAPSHOT_BUILDERS: dict[int, Callable[[tm.FleetSnapshot, int], Any]] = {
+    tm.MSG_GPS_RAW_INT: tm.build_gps_raw_int,
+    tm.MSG_GLOBAL_POSITION_INT: tm.build_global_position_int,
+    tm.MSG_LOCAL_POSITION_NED: tm.build_local_position_ned,
+    tm.MSG_ATTITUDE: tm.build_attitude,
+    tm.MSG_VFR_HUD: tm.build_vfr_hud,
+}
+_BUILDABLE = frozenset({
+    tm.MSG_HEARTBEAT, tm.MSG_SYS_STATUS, tm.MSG_SYSTEM_TIME, tm.MSG_EXTENDED_SYS_STATE,
+    tm.MSG_MISSION_CURRENT, tm.MSG_HOME_POSITION, 49, 148, *_SNAPSHOT_BUILDERS,
+})
+
