@@ -7,17 +7,26 @@ Pure numpy (CMA-ES through the ``cma`` package), no I/O. Typical use::
 """
 
 from gcs_planner.optimizers.base import Budget, OptimizeResult, Optimizer, Problem, StopReason
+from gcs_planner.optimizers.cmaes import CMAES, CMAESConfig
 from gcs_planner.optimizers.cro import CRO, CROConfig
+from gcs_planner.optimizers.ga import GA, GAConfig
+from gcs_planner.optimizers.pso import PSO, PSOConfig
 from gcs_planner.optimizers.random import RandomSearch, RandomSearchConfig
 from gcs_planner.optimizers.registry import OPTIMIZERS, make_optimizer, minimize, register
 
 __all__ = [
     "OPTIMIZERS",
     "Budget",
+    "CMAES",
+    "CMAESConfig",
     "CRO",
     "CROConfig",
+    "GA",
+    "GAConfig",
     "OptimizeResult",
     "Optimizer",
+    "PSO",
+    "PSOConfig",
     "Problem",
     "RandomSearch",
     "RandomSearchConfig",

@@ -303,17 +303,19 @@ class Optimizer(ABC):
         f = np.asarray(f, dtype=np.float64).reshape(-1)
         if X.shape != self._pending.shape or f.shape[0] != X.shape[0]:
             raise ValueError(f"tell: X {X.shape} / f {f.shape} do not match ask() {self._pending.shape}")
-        if not np.all(np.isfinite(f)):
+        # Python-level checks: much cheaper than numpy calls for the 1-2 rows CRO tells.
+        fl = f.tolist()
+        if not math.isfinite(sum(fl)) and not np.all(np.isfinite(f)):
             raise ValueError("tell: costs must be finite (got NaN or inf)")
         self._pending = None
-        self.nfev += X.shape[0]
+        self.nfev += len(fl)
         self.n_tell += 1
-        i = int(np.argmin(f))
-        if f[i] < self._best_f:
-            self._best_f = float(f[i])
-            self._best_x = X[i].copy()
+        fmin = min(fl)
+        if fmin < self._best_f:
+            self._best_f = fmin
+            self._best_x = X[fl.index(fmin)].copy()
         self._history.append((float(self.nfev), self._best_f))
-        self._tell(X, f)
+        self._tell(X, f, fl)
 
     @property
     def stop_reason(self) -> str | None:
@@ -366,8 +368,8 @@ class Optimizer(ABC):
         """Return 1..remaining_evals candidate rows inside the bounds."""
 
     @abstractmethod
-    def _tell(self, X: F64, f: F64) -> None:
-        """Take in the costs of the rows returned by the last ``_ask``."""
+    def _tell(self, X: F64, f: F64, fl: list[float]) -> None:
+        """Take in the costs of the rows returned by the last ``_ask`` (``fl`` = ``f.tolist()``)."""
 
     def _own_stop(self) -> str | None:
         """Optimizer-specific stop (e.g. cannot fit its next step into the budget)."""

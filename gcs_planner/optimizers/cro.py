@@ -166,6 +166,10 @@ class CRO(Optimizer):
         self._started = False
         self._pool: list[float] = []
         self._pos = 0
+        self._npool: list[float] = []
+        self._npos = 0
+        self._lo = self.problem.lower.tolist()
+        self._hi = self.problem.upper.tolist()
         self._carry: tuple[float, float, float] | None = None
         self._batch: list[tuple[int, int, int, int]] = []  # (kind, i, j, first row)
         self._batch_X: F64 | None = None
@@ -215,10 +219,22 @@ class CRO(Optimizer):
         }
 
     # --- draws -------------------------------------------------------------------------
-    def _u(self) -> float:
-        if self._pos >= len(self._pool):
-            self._pool = self.rng.random(_POOL).tolist()
+    # Scalar draws come from pools refilled in blocks from the generator (a numpy call per
+    # draw would cost more than the reaction itself). Deterministic for a given generator.
+    def _need(self, k: int) -> None:
+        """Ensure at least ``k`` uniforms are left in the pool."""
+        if self._pos + k > len(self._pool):
+            self._pool = self._pool[self._pos :] + self.rng.random(_POOL).tolist()
             self._pos = 0
+
+    def _need_normal(self, k: int) -> None:
+        """Ensure at least ``k`` standard normals are left in the normal pool."""
+        if self._npos + k > len(self._npool):
+            self._npool = self._npool[self._npos :] + self.rng.standard_normal(_POOL).tolist()
+            self._npos = 0
+
+    def _u(self) -> float:
+        self._need(1)
         u = self._pool[self._pos]
         self._pos += 1
         return u
@@ -231,11 +247,11 @@ class CRO(Optimizer):
         assert self._batch_X is not None
         return self._batch_X
 
-    def _tell(self, X: F64, f: F64) -> None:
+    def _tell(self, X: F64, f: F64, fl: list[float]) -> None:
         if not self._started:
             self._start(X, f)
         else:
-            self._react(f.tolist())
+            self._react(fl)
         if self.remaining_evals > 0:
             self._prepare()
 
@@ -309,7 +325,11 @@ class CRO(Optimizer):
                 b, u1, u2 = self._carry
                 self._carry = None
             else:
-                b, u1, u2 = self._u(), self._u(), self._u()
+                if self._pos + 3 > len(self._pool):
+                    self._need(3)
+                pool, pos = self._pool, self._pos
+                b, u1, u2 = pool[pos], pool[pos + 1], pool[pos + 2]
+                self._pos = pos + 3
             if P == 1 or b > mole_coll:
                 i = int(u1 * P)
                 j = -1
@@ -352,28 +372,59 @@ class CRO(Optimizer):
             self._batch = []
             self._batch_X = None
             return
-        parts = []
         n_src = len(src)
-        if n_src:
-            Y = self._X[src]  # fancy indexing copies
-            if cfg.perturb == "one":
-                coords = self.rng.integers(0, Y.shape[1], n_src)
-                Y[np.arange(n_src), coords] += cfg.c1 * self.rng.standard_normal(n_src)
-            else:
-                Y += self._sigma_all * self.rng.standard_normal(Y.shape)
-            parts.append(Y)
-        if special == _DEC:
-            kind, i, _, _ = batch[-1]
-            batch[-1] = (kind, i, -1, n_src)
-            parts.append(self._decompose(self._X[i]))
-        elif special == _SYN:
+        lower, upper = self.problem.lower, self.problem.upper
+        if n_src == 1:
+            Xb = self._X[src[0] : src[0] + 1].copy()
+        elif n_src:
+            Xb = self._X[src]  # fancy indexing copies
+        else:
+            Xb = np.empty((0, self.problem.dim))
+        if n_src and cfg.perturb == "one":
+            self._step_one(Xb, src)
+        elif n_src:
+            Xb += self._sigma_all * self.rng.standard_normal(Xb.shape)
+            reflect_clip(Xb, lower, upper, reflect=self._reflect)
+        if special >= 0:
             kind, i, j, _ = batch[-1]
             batch[-1] = (kind, i, j, n_src)
-            parts.append(self._synthesise(self._X[i], self._X[j]))
-        Xb = parts[0] if len(parts) == 1 else np.concatenate(parts)
-        reflect_clip(Xb, self.problem.lower, self.problem.upper, reflect=self._reflect)
+            if kind == _DEC:
+                extra = self._decompose(self._X[i])
+            else:
+                extra = self._synthesise(self._X[i], self._X[j])
+            reflect_clip(extra, lower, upper, reflect=self._reflect)
+            Xb = np.concatenate((Xb, extra)) if n_src else extra
         self._batch = batch
         self._batch_X = Xb
+
+    def _step_one(self, Y: F64, src: list[int]) -> None:
+        """RCCRO neighbourhood on ``Y``'s rows (copies of molecules ``src``), in place.
+
+        One random coordinate per row gets ``+ c1 * N(0, 1)``, then the reflect/clip rule,
+        done with Python floats (cheaper than numpy for the few rows of a batch).
+        """
+        n = len(src)
+        self._need(n)
+        self._need_normal(n)
+        pool, pos, npool, npos = self._pool, self._pos, self._npool, self._npos
+        dim = Y.shape[1]
+        c1 = self.config.c1
+        lo_l, hi_l = self._lo, self._hi
+        reflect = self._reflect
+        X = self._X
+        for k in range(n):
+            c = int(pool[pos + k] * dim)
+            v = X.item(src[k], c) + c1 * npool[npos + k]
+            lo, hi = lo_l[c], hi_l[c]
+            if v > hi:
+                v = 2.0 * hi - v if reflect else hi
+            if v < lo:
+                v = 2.0 * lo - v if reflect else lo
+            if v > hi:
+                v = hi
+            Y[k, c] = v
+        self._pos = pos + n
+        self._npos = npos + n
 
     def _decompose(self, w: F64) -> F64:
         """Two children: half-total-change of ``ceil(dim/2)`` random coordinates each."""
@@ -402,7 +453,8 @@ class CRO(Optimizer):
         buf = self._buffer
         kel = self.config.ke_loss_rate
         hook = self.reaction_hook
-        u = self._u
+        self._need(len(self._batch) + 3)  # one draw per reaction, three for a decomposition
+        pool = self._pool
         acc_dst: list[int] = []
         acc_src: list[int] = []
         min_dst: list[int] = []
@@ -411,7 +463,8 @@ class CRO(Optimizer):
         for kind, i, j, r in self._batch:
             counts[kind] += 1
             if kind == _WALL:
-                q = kel + (1.0 - kel) * u()
+                q = kel + (1.0 - kel) * pool[self._pos]
+                self._pos += 1
                 pn = fl[r]
                 nh[i] += 1
                 ok, ke_new, buf = on_wall_ineffective(pe[i], ke[i], pn, buf, q)
@@ -427,7 +480,8 @@ class CRO(Optimizer):
                         min_dst.append(i)
                         min_src.append(r)
             elif kind == _INTER:
-                d4 = u()
+                d4 = pool[self._pos]
+                self._pos += 1
                 p1, p2 = fl[r], fl[r + 1]
                 nh[i] += 1
                 nh[j] += 1
@@ -474,10 +528,18 @@ class CRO(Optimizer):
         self._batch_X = None
 
     def _flush(self, Xb: F64, acc_dst: list[int], acc_src: list[int], min_dst: list[int], min_src: list[int]) -> None:
-        if acc_dst:
-            self._X[acc_dst] = Xb[acc_src]
-        if min_dst:
-            self._minX[min_dst] = Xb[min_src]
+        # Row-by-row copies are cheaper than fancy indexing for the few rows of a batch.
+        X, mX = self._X, self._minX
+        if len(acc_dst) > 8:
+            X[acc_dst] = Xb[acc_src]
+        else:
+            for d, r in zip(acc_dst, acc_src):
+                X[d] = Xb[r]
+        if len(min_dst) > 8:
+            mX[min_dst] = Xb[min_src]
+        else:
+            for d, r in zip(min_dst, min_src):
+                mX[d] = Xb[r]
 
     def _apply_decomposition(self, i: int, Xb: F64, fl: list[float], r: int, buf: float) -> tuple[bool, float]:
         d1, d2, d3 = self._u(), self._u(), self._u()

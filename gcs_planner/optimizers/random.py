@@ -39,7 +39,7 @@ class RandomSearch(Optimizer):
         p = self.problem
         return p.lower + p.span * self.rng.random((k, p.dim))
 
-    def _tell(self, X: F64, f: F64) -> None:
+    def _tell(self, X: F64, f: F64, fl: list[float]) -> None:
         pass
 
     def _info(self) -> Mapping[str, Any]:

@@ -13,7 +13,10 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.optimizers.base import F64, Budget, OptimizeResult, Optimizer, Problem
+from gcs_planner.optimizers.cmaes import CMAES
 from gcs_planner.optimizers.cro import CRO
+from gcs_planner.optimizers.ga import GA
+from gcs_planner.optimizers.pso import PSO
 from gcs_planner.optimizers.random import RandomSearch
 
 __all__ = ["OPTIMIZERS", "make_optimizer", "minimize", "register"]
@@ -95,4 +98,7 @@ def minimize(
 
 
 register("cro", CRO)
+register("ga", GA)
+register("pso", PSO)
+register("cmaes", CMAES)
 register("random", RandomSearch)
