@@ -258,6 +258,11 @@ def scenario_table(camp: Campaign, scenario: str) -> list[str]:
             p95.append(_fmt(float(np.median([r["decision_ms_p95"] for r in camp.runs(scenario, m)])), 1))
     row("Decision time p50 (ms)", p50)
     row("Decision time p95 (ms)", p95)
+    guard = [[r["time_guard_stops"] for r in camp.runs(scenario, m)] for m in methods]
+    if any(np.isfinite(g).any() for g in guard):
+        row("Decisions cut by the wall-clock guard", [str(int(np.nansum(g))) for g in guard])
+    row("Mean target estimate error (m)",
+        [_fmt(float(np.nanmean([r["mean_est_err_m"] for r in camp.runs(scenario, m)])), 1) for m in methods])
     row("Cost evaluations per decision", [_fmt(float(np.mean([r["nfev_per_decision"] for r in camp.runs(scenario, m)])), 0) for m in methods])
     return lines
 

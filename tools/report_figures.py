@@ -151,6 +151,9 @@ def undetected(camp: Campaign, sc: str, methods: list[str], out: Path) -> Path:
             cols = read_csv_columns(camp.truth_path(run))
             t = cols["t"][cols["visible"] < 0.5]
             ax.plot(t, np.full(t.size, k), "|", color="red", ms=9, mew=2)
+        if all(r["visible_s"] >= r["duration_s"] for r in runs):
+            ax.text(0.5, 0.5, "target seen at every sample of every seed", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=9, color="0.35")
         ax.set_yticks(range(len(runs)), [f"seed {r.seed} ({r['visible_s']:.0f} s)" for r in runs], fontsize=7)
         ax.set_ylim(-0.7, len(runs) - 0.3)
         ax.set_title(f"{label(m)}: instants with the target unseen by every UAV", fontsize=9)
@@ -172,7 +175,12 @@ def cost(camp: Campaign, sc: str, runs: list[RunRow], out: Path) -> Path | None:
             series.append((run, d))
     if not series:
         return None
-    fig, ax = plt.subplots(figsize=(8, 3.6), constrained_layout=True)
+    main = next((x for x in series if x[0].method == "cro"), series[0])
+    terms = [k for k in ("J_s", "J_AC", "J_reg", "J_pull") if k in main[1] and np.isfinite(main[1][k]).any()]
+    nrow = 2 if terms else 1
+    fig, axes = plt.subplots(nrow, 1, figsize=(8, 3.3 * nrow), sharex=True, squeeze=False,
+                             constrained_layout=True)
+    ax = axes[0, 0]
     for k, (run, d) in enumerate(series):
         ax.plot(d["t"], d["cost"], lw=1.3, color=_mcolor(run.method, k), label=f"{label(run.method)} seed {run.seed}")
         truth = read_csv_columns(camp.truth_path(run))
@@ -180,11 +188,22 @@ def cost(camp: Campaign, sc: str, runs: list[RunRow], out: Path) -> Path | None:
         unseen_t = truth["t"][truth["visible"] < 0.5] - run["sample_time_s"]
         on = np.isin(np.round(d["t"], 6), np.round(unseen_t, 6))
         ax.plot(d["t"][on], d["cost"][on], "x", color=_mcolor(run.method, k), ms=6)
-    ax.set_xlabel("decision time t (s)")
     ax.set_ylabel("cost J of the chosen plan")
     ax.set_title(f"{sc}: cost per decision (x: target unseen at the next sample)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    if terms:
+        ax2 = axes[1, 0]
+        run, d = main
+        for k, name in enumerate(terms):
+            ax2.plot(d["t"], d[name], lw=1.2, color=UAV_COLORS[k], label=f"{name} (unweighted)")
+        ax2.set_ylabel("cost terms")
+        ax2.set_yscale("symlog", linthresh=1.0)
+        ax2.set_title(f"{label(run.method)} seed {run.seed}: terms of the chosen plan "
+                      "(J_s observation, J_AC anti-collision, J_reg smoothness)", fontsize=9)
+        ax2.grid(alpha=0.3)
+        ax2.legend(fontsize=8, ncol=len(terms))
+    axes[-1, 0].set_xlabel("decision time t (s)")
     return _save(fig, out / f"cost_{sc}.png")
 
 
@@ -224,10 +243,11 @@ def convergence(camp: Campaign, sc: str, out: Path) -> Path | None:
         ax.set_title(f"{run}, decision at t = {t:g} s", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        lo = min(np.nanmin(y) for reps in curves.values() for _, y in reps)
-        hi = np.nanpercentile(np.concatenate([y for reps in curves.values() for _, y in reps]), 90)
-        if math.isfinite(lo) and math.isfinite(hi) and hi > lo:
-            ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        # y range: from the best of the initial population down to the best found
+        lo = min(float(np.nanmin(y)) for reps in curves.values() for _, y in reps)
+        hi = max(float(y[0]) for reps in curves.values() for _, y in reps)
+        pad = 0.06 * (hi - lo) if hi > lo else max(1.0, 0.01 * abs(hi))
+        ax.set_ylim(lo - pad, hi + pad)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(f"{sc}: convergence at equal budget from the same initial population "
@@ -262,9 +282,9 @@ def decision_time(camp: Campaign, sc: str, methods: list[str], out: Path) -> Pat
     ax.boxplot([d for _, d in keep], tick_labels=[label(m) for m, _ in keep], widths=0.5, whis=(5, 95),
                showfliers=False)
     for k, (m, d) in enumerate(keep):
-        ax.plot(k + 1, np.percentile(d, 50), "_", color=_mcolor(m, k), ms=20, mew=2)
         ax.annotate(f"p50 {np.percentile(d, 50):.3g}\np95 {np.percentile(d, 95):.3g}", (k + 1.28, np.percentile(d, 50)),
                     fontsize=7, va="center")
+    ax.set_xlim(0.5, len(keep) + 0.95)
     ax.set_yscale("log")
     ax.set_ylabel("wall time per decision (ms)")
     ax.set_title(f"{sc}: decision time\n(box 25-75 %, whiskers 5-95 %)", fontsize=9)
