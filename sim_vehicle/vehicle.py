@@ -37,6 +37,7 @@ from typing import Any
 from protocol.frames import GeoOrigin, quaternion_to_euler
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle import telemetry as tm
+from sim_vehicle.auto import AutoExecutor
 from sim_vehicle.guidance import FleetNav
 from sim_vehicle.mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem, MissionProtocol
 from sim_vehicle.params import ParamTable, default_param_specs
@@ -81,7 +82,6 @@ FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduPl
 _SENSORS = 1 | 2 | 4 | 8 | 32 | 0x400 | 0x800 | 0x1000 | 0x4000 | 0x8000 | 0x100000 | 0x200000 | 0x10000000
 # 3D gyro/accel/mag, abs pressure, GPS, rate/attitude/yaw/xy control, motors, geofence (healthy:
 # MAVProxy reports "fence breach" otherwise), AHRS, prearm ok
-_NAV_CMDS_SKIP = frozenset({22, 84, 85})  # TAKEOFF (already airborne), VTOL takeoff/land
 
 
 @dataclass
@@ -160,10 +160,7 @@ class Vehicle:
         self._gcs_hb_t: float | None = None
         self.failsafe = False
         self.mission = MissionProtocol()
-        self._auto_seq = 0
-        self._auto_arrived_t: float | None = None
-        self._auto_prev: tuple[float, float] | None = None
-        self._auto_done = False
+        self.auto = AutoExecutor(self.mission, self._item_position)
         rates = dict(tm.DEFAULT_RATES_HZ)
         self._camera_interval = 1.0 / world.scenario.sensor.report_rate_hz
         self._camera_next = 0.0
@@ -687,90 +684,22 @@ class Vehicle:
         return None
 
     def _auto_start(self, t_s: float, seq: int) -> None:
-        self._auto_seq = max(1, seq)
-        self._auto_arrived_t = None
-        self._auto_prev = self._position()
-        self._auto_done = False
+        self.auto.start(self._position(), seq)
         self.loiter_center = self._position()
-        if len(self.mission.mission) <= 1:
-            self._auto_done = True
-
-    def _auto_item(self) -> MissionItem | None:
-        items = self.mission.mission
-        return items[self._auto_seq] if 0 < self._auto_seq < len(items) else None
-
-    def _auto_advance(self, t_s: float, reached: bool) -> list[Any]:
-        out: list[Any] = []
-        if reached:
-            out.append(ml.MAVLink_mission_item_reached_message(self._auto_seq))
-        self._auto_seq += 1
-        self._auto_arrived_t = None
-        if self._auto_seq >= len(self.mission.mission):
-            self._auto_done = True
-            out.append(_text(SEV_INFO, "Mission complete, loitering"))
-        else:
-            self.mission.current = self._auto_seq
-            out.append(self.mission.current_msg())
-        return out
 
     def _auto_step(self, t_s: float) -> list[Any]:
-        out: list[Any] = []
-        for _ in range(len(self.mission.mission) + 1):  # skip non-nav items in one update
-            it = self._auto_item()
-            if self._auto_done or it is None:
-                self._auto_done = True
-                return out
-            pos = self._item_position(it)
-            if it.command == 20:  # RETURN_TO_LAUNCH
-                out += self._auto_advance(t_s, True)
-                self.set_mode(Mode.RTL, t_s)
-                return out
-            if it.command in _NAV_CMDS_SKIP or not (16 <= it.command <= 95) or pos is None:
-                self._auto_seq += 1
-                if self._auto_seq >= len(self.mission.mission):
-                    self._auto_done = True
-                continue
-            here = self._position()
-            d = math.hypot(pos[0] - here[0], pos[1] - here[1])
-            if it.command == 16:  # NAV_WAYPOINT: reached inside WP_RADIUS or when passed
-                prev = self._auto_prev or here
-                passed = ((here[0] - pos[0]) * (pos[0] - prev[0]) + (here[1] - pos[1]) * (pos[1] - prev[1])) > 0
-                if d <= self.params["WP_RADIUS"] or (passed and d < 4 * self.params["WP_RADIUS"]):
-                    self._auto_prev = pos
-                    self.loiter_center = pos
-                    out += self._auto_advance(t_s, True)
-                    continue
-                return out
-            # loiter items: 17 unlimited, 18 turns, 19 time
-            radius = abs(it.param3) if it.param3 else abs(self._loiter_radius())
-            if self._auto_arrived_t is None and d <= radius * 1.2:
-                self._auto_arrived_t = t_s
-            if it.command == 17 or self._auto_arrived_t is None:
-                return out
-            v = float(self.world.airspeed[self.index])
-            hold = it.param1 if it.command == 19 else it.param1 * 2 * math.pi * radius / max(v, 1.0)
-            if t_s - self._auto_arrived_t >= hold:
-                self._auto_prev = pos
-                self.loiter_center = pos
-                out += self._auto_advance(t_s, True)
-                continue
-            return out
-        return out
+        res = self.auto.step(t_s, self._position(), self.params["WP_RADIUS"], self._loiter_radius(),
+                             float(self.world.airspeed[self.index]))
+        if res.rtl:
+            self.set_mode(Mode.RTL, t_s)
+        return res.messages
 
     def _auto_nav(self) -> None:
-        i = self.index
-        it = None if self._auto_done else self._auto_item()
-        if it is None:
-            self.nav.loiter(i, *self.loiter_center, self._loiter_radius())
-            return
-        pos = self._item_position(it) or self.loiter_center
-        if it.command == 16:
-            self.nav.goto(i, *pos)
+        kind, x, y, r = self.auto.target(self._loiter_radius())
+        if kind == "goto":
+            self.nav.goto(self.index, x, y)
         else:
-            r = self._loiter_radius()
-            if it.param3:
-                r = it.param3
-            self.nav.loiter(i, *pos, r)
+            self.nav.loiter(self.index, x, y, r)
 
     # ================================================================ message builders
 
