@@ -60,7 +60,7 @@ class _LineReader:
     def _drain(self, timeout: float) -> bool:
         """Move queued lines into ``lines``; False once the child's output has ended."""
         try:
-            item = self._q.get(timeout=timeout)
+            item = self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
         except queue.Empty:
             return True
         while True:
@@ -111,6 +111,8 @@ class MavproxyProcess:
 
     @property
     def lines(self) -> list[str]:
+        """Every output line so far (drains what the reader thread has queued)."""
+        self.out._drain(0.0)
         return self.out.lines
 
     def send(self, command: str) -> int:

@@ -1,0 +1,176 @@
+"""Interop with real ground-station software, headless, over loopback UDP.
+
+- MAVProxy 1.8.75 attaches to a simulated plane, downloads its parameters (MAVFTP is NAKed,
+  so it falls back to PARAM_REQUEST_LIST), names its ArduPlane mode, changes it, and sets a
+  parameter; a separate pymavlink client checks the vehicle's heartbeat and parameter.
+- MAVSDK 4.1.0 (native libcmavsdk binding) finds the autopilot, reads position, attitude and
+  flight mode, and follows a mode change made by another client.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from sim_vehicle.scenario import load_scenario  # noqa: E402
+from tests.helpers.interop import REPO, MavproxyProcess, MavsdkProbe  # noqa: E402
+from tests.helpers.net import free_udp_port_block  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.interop, pytest.mark.timeout(120)]
+
+LOITER, RTL, GUIDED = 12, 11, 15
+
+
+class SimProcess:
+    """``python -m sim_vehicle`` in a child process, ready once it prints ``ready``."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sim_vehicle", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, cwd=REPO, env=dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1"),
+        )
+        self.lines: list[str] = []
+        assert self.proc.stdout is not None
+        deadline = time.monotonic() + 30
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+            if line.startswith("ready"):
+                break
+            if time.monotonic() > deadline:
+                break
+        if not self.lines or not self.lines[-1].startswith("ready"):
+            self.close()
+            raise RuntimeError("sim-vehicle did not become ready:\n" + "\n".join(self.lines))
+
+    def close(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            rest, _ = self.proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            rest, _ = self.proc.communicate()
+        return rest or ""
+
+
+@pytest.fixture
+def plane() -> Iterator[tuple[SimProcess, int]]:
+    base = free_udp_port_block(1)
+    sim = SimProcess("--scenario", "urban1", "--count", "1", "--base-port", str(base), "--speedup", "1")
+    try:
+        assert sim.lines[0] == f"vehicle 1 sysid=1 udp:127.0.0.1:{base}"
+        yield sim, base
+    finally:
+        sim.close()
+
+
+def gcs_client(port: int) -> mavutil.mavfile:
+    """A separate pymavlink ground station (sysid 250) on the vehicle's port."""
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250, source_component=190)
+    conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    return conn
+
+
+def wait_heartbeat_mode(conn: mavutil.mavfile, custom_mode: int, timeout_s: float = 15.0) -> object:
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.5)
+        if hb is None or hb.get_srcSystem() != 1 or hb.get_srcComponent() != 1:
+            continue
+        last = hb
+        if hb.custom_mode == custom_mode:
+            return hb
+    raise AssertionError(f"heartbeat never showed custom_mode {custom_mode}; last: {last}")
+
+
+def read_param(conn: mavutil.mavfile, name: str, timeout_s: float = 10.0) -> object:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+        pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+        if pv is not None and pv.param_id == name:
+            return pv
+    raise AssertionError(f"no PARAM_VALUE for {name}")
+
+
+def test_mavproxy_lists_parameters_and_changes_mode(plane: tuple[SimProcess, int], tmp_path: Path) -> None:
+    _sim, port = plane
+    gcs = gcs_client(port)
+    try:
+        n_params = read_param(gcs, "SYSID_THISMAV").param_count
+        assert n_params > 10
+        with MavproxyProcess(f"udpout:127.0.0.1:{port}", tmp_path / "mavproxy") as mp:
+            mp.wait_for(r"Detected vehicle 1:1", 60)
+            mp.wait_for(r"\bMode LOITER\b|^LOITER>", 20)  # ArduPlane mode 12 named right
+            mark = mp.send("mode GUIDED")
+            mp.wait_for(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", 20, since=mark)
+            mp.wait_for(r"\bMode GUIDED\b", 20, since=mark)
+            assert wait_heartbeat_mode(gcs, GUIDED).base_mode & mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            # Parameter download: MAVFTP is NAKed, MAVProxy falls back to PARAM_REQUEST_LIST.
+            m = mp.wait_for(r"Received (\d+) parameters", 60)
+            assert int(m.group(1)) == n_params
+            assert not any("(ftp)" in line for line in mp.lines)
+            mark = mp.send("param show ROLL_LIMIT_DEG")
+            m = mp.wait_for(r"ROLL_LIMIT_DEG\s+([-\d.]+)", 10, since=mark)
+            assert float(m.group(1)) == pytest.approx(load_scenario("urban1").vehicle.roll_limit_deg)
+            mark = mp.send("param set ROLL_LIMIT_DEG 30")
+            deadline = time.monotonic() + 15
+            while read_param(gcs, "ROLL_LIMIT_DEG").param_value != pytest.approx(30.0):
+                assert time.monotonic() < deadline, "MAVProxy's param set never reached the vehicle"
+            mark = mp.send("mode RTL")
+            mp.wait_for(r"\bMode RTL\b", 20, since=mark)
+            wait_heartbeat_mode(gcs, RTL)
+            mark = mp.send("mode LOITER")
+            wait_heartbeat_mode(gcs, LOITER)
+    finally:
+        gcs.close()
+
+
+def test_mavsdk_reads_position_attitude_and_flight_mode(plane: tuple[SimProcess, int]) -> None:
+    _sim, port = plane
+    sc = load_scenario("urban1")
+    gcs = gcs_client(port)
+    try:
+        hb = wait_heartbeat_mode(gcs, LOITER)
+        with MavsdkProbe(f"udpout://127.0.0.1:{port}", duration_s=40.0) as sdk:
+            system = sdk.wait_event(30, event="system")
+            assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
+                              "vehicle": "FIXED_WING", "connected": True}
+            tel = sdk.wait_event(30, event="telemetry")
+            # Same instant through pymavlink, to compare with what MAVSDK decoded.
+            gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
+            att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
+            assert gp is not None and att is not None
+            # Near the scenario origin (the area is 1.5 km across), at the scenario altitude.
+            assert abs(tel["lat"] - sc.origin.lat_deg) < 0.03 and abs(tel["lon"] - sc.origin.lon_deg) < 0.03
+            assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.002)  # <= 2 s of flight apart
+            assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.002)
+            assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
+            assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
+            # Loitering: banked (positive roll = right bank on both sides), level pitch.
+            assert abs(tel["roll_deg"]) > 5.0 and abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
+            assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
+            assert abs(tel["pitch_deg"]) < 1.0
+            assert -180.0 <= tel["yaw_deg"] <= 360.0
+            assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
+            # A mode change made by another GCS shows up in MAVSDK's flight mode.
+            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                      hb.base_mode | mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                      RTL, 0, 0, 0, 0, 0)
+            tel = sdk.wait_event(20, event="telemetry", mode="RETURN_TO_LAUNCH")
+            assert tel["connected"] is True
+    finally:
+        gcs.close()
