@@ -68,6 +68,7 @@ class AppConfig:
     max_evals: int | None = None
     solve_guard_s: float | None = None
     idle_exit_s: float = 10.0
+    timeout_s: float | None = None
     silence_s: float = 3.0
     link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
 
@@ -111,6 +112,7 @@ class GroundStation:
         self._was_lost: set[int] = set()
         self.exit_reason = ""
         self.paused = False
+        import gcs_planner.planner  # noqa: F401 - heavy import (numba) before the loop runs
 
     # ------------------------------------------------------------------ callbacks
 
@@ -178,6 +180,12 @@ class GroundStation:
         loop = asyncio.get_running_loop()
         Ts = self.sample_time_s
         next_t: float | None = None
+        try:
+            warm = await loop.run_in_executor(self._executor, _warm_up, self.cfg.method, self.scenario,
+                                              self.cfg.max_evals)
+            log.info("planner %s warmed up in %.2f s", self.cfg.method, warm)
+        except Exception:  # noqa: BLE001 - the real decisions will report the problem
+            log.exception("planner warm-up failed")
         while True:
             alive = self._alive()
             clk = self.fleet.reference_clock(alive)
@@ -237,6 +245,9 @@ class GroundStation:
         while True:
             await asyncio.sleep(0.05)
             wall = time.monotonic()
+            if self.cfg.timeout_s is not None and wall - self._t_start_wall > self.cfg.timeout_s:
+                self.exit_reason = f"timeout ({self.cfg.timeout_s:.0f} s wall)"
+                return
             t = self.fleet.now(wall, self._alive() or None)
             if t is not None:
                 self._last_t = t if self._last_t is None else max(self._last_t, t)
@@ -295,6 +306,7 @@ class GroundStation:
                 "url": lk.url, "sysid": lk.sysid, "state": lk.state.value, "autopilot": lk.autopilot,
                 "type": lk.mav_type, "setpoints_sent": lk.setpoints_sent, "frames_rx": lk.frames_rx,
                 "frames_tx": lk.codec.frames_out, "rejected": lk.codec.counters.as_dict(),
+                "max_setpoint_gap_ms": 1000.0 * lk.max_setpoint_gap_s,
                 "airspeed_mps": tr.airspeed_mps if tr else None,
                 "roll_limit_deg": math.degrees(tr.roll_limit_rad) if tr and tr.roll_limit_rad else None,
                 "fov_half_deg": math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
@@ -322,6 +334,24 @@ class GroundStation:
 
 class _Stop(Exception):
     """Internal: the run is over (raised inside the TaskGroup to cancel its tasks)."""
+
+
+def _warm_up(method: str, scenario: Scenario, max_evals: int | None) -> float:
+    """One throwaway decision so compiled kernels and caches load before the first real one."""
+    from gcs_planner.api import UavObs
+    from gcs_planner.planner import default_config, make_planner
+
+    t0 = time.perf_counter()
+    cfg = dataclasses.replace(default_config(method, scenario), max_evals=min(200, max_evals or 200))
+    planner = make_planner(method, scenario, np.random.default_rng(0), cfg)
+    cx, cy = scenario.area.center
+    v = scenario.vehicle
+    uavs = [UavObs(i + 1, cx + 60.0 * i, cy, v.altitude_m, 0.0, 0.0, v.airspeed_mps,
+                   math.radians(v.roll_limit_deg), scenario.sensor.tan_fov) for i in range(2)]
+    fix = TargetFix(1, 0.0, np.array([cx, cy]), None, 5.0)
+    planner.decide(0.0, uavs, [fix])
+    planner.decide(scenario.timing.sample_time_s, uavs, [])
+    return time.perf_counter() - t0
 
 
 def _safe(obj: Any, method: str, *args: Any) -> None:

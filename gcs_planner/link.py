@@ -171,6 +171,8 @@ class VehicleLink:
         self.setpoints_sent = 0
         self.frames_rx = 0
         self.socket_errors = 0
+        self.max_setpoint_gap_s = 0.0
+        self._last_setpoint_wall: float | None = None
         self.history: list[tuple[float, str, LinkState]] = []
         self._on_frame = on_frame
         self._on_vehicle_frame = on_vehicle_frame
@@ -195,7 +197,8 @@ class VehicleLink:
         log.info("%s: %s -> %s (%s) %s", self.name, self.state.value, new.value, event, detail)
         self.state = new
         if new is not LinkState.ACTIVE:
-            self.roll_cmd = None  # never stream a stale roll after a hand-back or a loss
+            self.roll_cmd = None
+            self._last_setpoint_wall = None  # never stream a stale roll after a hand-back or a loss
         self.history.append((time.monotonic(), event, new))
         self._state_changed.set()
         self._state_changed = asyncio.Event()
@@ -399,6 +402,10 @@ class VehicleLink:
         self.send(mavlink.MAVLink_set_attitude_target_message(
             t_ms, self.sysid, AUTOPILOT_COMPID, ROLL_ONLY_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
         self.setpoints_sent += 1
+        now = time.monotonic()
+        if self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 1.0:
+            self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - self._last_setpoint_wall)
+        self._last_setpoint_wall = now
 
     async def _watchdog_loop(self) -> None:
         while True:

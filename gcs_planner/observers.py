@@ -7,14 +7,87 @@ of the ground station's TaskGroup). Observer failures are logged and never stop 
 
 from __future__ import annotations
 
+import asyncio
 import logging
+import time
 from typing import Any
 
-__all__ = ["attach_observers"]
+from gcs_planner.summary import LinkEvent
+
+__all__ = ["RerunObserver", "attach_observers"]
 
 log = logging.getLogger(__name__)
 
 
-def attach_observers(gs: Any) -> None:
-    """Attach the observers the ground station's config asks for (Rerun, MQTT)."""
-    return None
+class RerunObserver:
+    """Feeds :class:`gcs_planner.adapters.rerun_log.RerunLogger` from the ground station.
+
+    Poses are logged at ``pose_hz`` of sim time (trail, footprint, line of sight,
+    separation); the plan, estimate and cost at every decision.
+    """
+
+    task_name = "rerun.log"
+
+    def __init__(self, gs: Any, logger: Any, pose_hz: float = 5.0) -> None:
+        self.gs = gs
+        self.rr = logger
+        self.pose_hz = pose_hz
+        self.rr.log_scenario(gs.scenario)
+
+    async def run(self) -> None:
+        last_t = -1.0
+        while True:
+            wall = time.monotonic()
+            clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+            if clk is not None:
+                t = clk.now(wall)
+                if t - last_t >= 1.0 / self.pose_hz or t < last_t:
+                    alive = sorted(self.gs._alive())
+                    uavs = self.gs.fleet.observations(t, alive)
+                    if uavs:
+                        self.rr.log_uavs(t, uavs)
+                    last_t = t
+                await asyncio.sleep(min(0.2, 1.0 / (self.pose_hz * max(1.0, clk.rate))))
+            else:
+                await asyncio.sleep(0.1)
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+        self.rr.log_decision(decision, uavs)
+        self.rr.log_metrics(decision.t_s, uavs_planned=float(len(decision.sysids)))
+
+    def on_fix(self, fix: Any) -> None:
+        self.rr.log_fix(fix)
+
+    def on_event(self, ev: LinkEvent) -> None:
+        level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
+        t = ev.t_s if ev.t_s is not None else 0.0
+        self.rr.log_event(t, f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
+
+    def close(self) -> None:
+        self.rr.close()
+
+
+def attach_observers(gs: Any) -> list[str]:
+    """Attach the observers the ground station's config asks for (Rerun, MQTT).
+
+    Returns:
+        user-facing notices (e.g. "no display: viewer not spawned") for the CLI to print.
+
+    Raises:
+        ValueError: a bad sink spec or broker URL.
+    """
+    notices: list[str] = []
+    cfg = gs.cfg
+    if cfg.rerun_sinks:
+        from gcs_planner.adapters.rerun_log import RerunLogger
+        from sim_vehicle.rerun_sinks import new_recording_id
+
+        rid = cfg.recording_id or new_recording_id()
+        logger = RerunLogger.from_specs(list(cfg.rerun_sinks), rid, app="planner")
+        notices += logger.notices
+        gs.observers.append(RerunObserver(gs, logger))
+    if cfg.mqtt_url:
+        from gcs_planner.mqtt_observer import MqttObserver
+
+        gs.observers.append(MqttObserver(gs, cfg.mqtt_url, cfg.fleet_id))
+    return notices
