@@ -81,12 +81,13 @@ def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: 
 
 
 @njit(cache=True)
-def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, dt: float, wind_e: float,
+def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float, wind_e: float,
                    wind_n: float, out: np.ndarray) -> None:
     """Positions after each step: out[i, l] = (east, north, yaw) after applying roll x[i*L+l].
 
     Exact ZOH arc per step (paper eqs. 2-3 corrected, as ``dubins_step``); the roll is clipped
-    to the vehicle's limit, as the autopilot clamps commands.
+    to the vehicle's limit, as the autopilot clamps commands. Steps l >= L (the terminal
+    extension, up to L_tot) hold the last planned roll.
     """
     N = uav.shape[0]
     for i in range(N):
@@ -95,8 +96,8 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, dt: float, wind_e: fl
         psi = uav[i, 2]
         v = uav[i, 3]
         lim = uav[i, 8]
-        for l in range(L):
-            phi = x[i * L + l]
+        for l in range(L_tot):
+            phi = x[i * L + min(l, L - 1)]
             if phi > lim:
                 phi = lim
             elif phi < -lim:
@@ -125,15 +126,19 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, dt: float, wind_e: fl
 def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndarray,
                  nbox: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
                  consts: np.ndarray, out: np.ndarray) -> None:
-    """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg).
+    """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull).
 
-    consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n].
-    tgt: (L, 2) predicted target; boxes: (L, B, 5) buildings near step j; nbox: (L,) counts;
+    consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term].
+    X rows hold N*L rolls; tgt has L_tot >= L rows: steps j >= L are the terminal extension
+    (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
+    tgt: (L_tot, 2) predicted target; boxes: (L, B, 5) buildings near step j; nbox: (L,) counts;
     rasters: (K, L, G, G) uint8 line-of-sight-clear cells; rorigin: (L, 2) raster corner.
     """
     n = X.shape[0]
     N = uav.shape[0]
-    L = tgt.shape[0]
+    L_tot = tgt.shape[0]
+    L = int(consts[11])
+    w_term = consts[12]
     dt = consts[0]
     C = consts[1]
     P = consts[2]
@@ -146,13 +151,15 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     wind_e = consts[9]
     wind_n = consts[10]
     G = rasters.shape[2]
-    pos = np.empty((N, L, 3))
+    pos = np.empty((N, L_tot, 3))
     for k in range(n):
         x = X[k]
-        rollout_kernel(x, uav, L, dt, wind_e, wind_n, pos)
+        rollout_kernel(x, uav, L, L_tot, dt, wind_e, wind_n, pos)
         js = 0.0
         jac = 0.0
-        for j in range(L):
+        jpull = 0.0
+        for j in range(L_tot):
+            wj = 1.0 if j < L else w_term
             txj = tgt[j, 0]
             tyj = tgt[j, 1]
             acc = 0.0
@@ -162,6 +169,9 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                 ddy = pos[i, j, 1] - tyj
                 d2 = ddx * ddx + ddy * ddy
                 if d2 > uav[i, 5]:
+                    # [ours] approach term: distance beyond the footprint, in footprint radii.
+                    reach = math.sqrt(uav[i, 5])
+                    jpull += wj * (math.sqrt(d2) - reach) / reach
                     continue
                 if use_raster:
                     ix = int((pos[i, j, 0] - rorigin[j, 0]) / cell)
@@ -175,14 +185,14 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                 if clear:
                     seen = True
                     acc += math.exp(-d2 * inv2s2)
-            js += -C * acc if seen else P
+            js += wj * (-C * acc if seen else P)
             for a in range(N):
                 for b in range(a + 1, N):
                     ex = pos[a, j, 0] - pos[b, j, 0]
                     ey = pos[a, j, 1] - pos[b, j, 1]
                     ez = uav[a, 4] - uav[b, 4]
                     dist = math.sqrt(ex * ex + ey * ey + ez * ez)
-                    jac += math.erfc(kappa * (dist - d_safe))
+                    jac += wj * math.erfc(kappa * (dist - d_safe))
         jreg = 0.0
         for i in range(N):
             prev = uav[i, 6]
@@ -199,3 +209,4 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
         out[k, 0] = js
         out[k, 1] = jac
         out[k, 2] = jreg
+        out[k, 3] = jpull

@@ -27,6 +27,7 @@ Variants (``LgvfConfig.variant``):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -199,7 +200,7 @@ class LgvfPlanner:
         self.buildings = np.asarray(scenario.buildings, dtype=np.float64)
         self.L = int(horizon_steps)
         self.Ts = float(sample_time_s)
-        self.cost_config = cost_config or CostConfig()
+        self.cost_config = dataclasses.replace(cost_config or CostConfig(), terminal_hold_steps=0)
         self.nominal_airspeed = scenario.vehicle.airspeed_mps
 
     def decide(self, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> Decision:
@@ -238,7 +239,7 @@ class LgvfPlanner:
         try:
             problem = HorizonProblem(fleet, xs[:, :2], self.buildings, Ts, self.cost_config)
             terms = problem.cost_terms(plan.reshape(-1))
-            info.update({"J": terms.total, "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg})
+            info.update({"J": terms.total, "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg, "J_pull": terms.j_pull})
         except ValueError:
             pass
         return Decision(

@@ -215,8 +215,10 @@ class RhcPlanner:
         fleet = FleetState.from_obs(uavs)
         if not self.estimator.initialised:
             return self._hold_decision(t_s, fleet, L, Ts, t0)
-        target_pred, target_cov, est, est_cov = self._prediction(L, Ts)
+        E = cfg.cost.terminal_hold_steps
+        target_pred, target_cov, est, est_cov = self._prediction(L + E, Ts)
         problem = HorizonProblem(fleet, target_pred, self.buildings, Ts, cfg.cost)
+        target_pred, target_cov = target_pred[:L], target_cov[:L]
         self.last_problem = problem
         init = self._initial_population(problem, fleet)
         res = minimize(
@@ -233,7 +235,7 @@ class RhcPlanner:
         terms = problem.cost_terms(x)
         info: dict[str, Any] = {
             "method": self.method,
-            "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg,
+            "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg, "J_pull": terms.j_pull,
             "nit": int(res.nit), "stop_reason": res.stop_reason,
             "history": np.asarray(res.history), "optimizer": dict(res.info),
             "gap_steps": self.estimator.gap_steps(t_s), "n_fixes_fused": self.estimator.n_fixes,
@@ -257,7 +259,8 @@ class RhcPlanner:
         """No target estimate yet: hold the current rolls (keep orbiting), nothing to optimise."""
         plan = np.repeat(fleet.roll[:, None], L, axis=1)
         tp, tc, est, est_cov = _nan_prediction(L)
-        dummy = HorizonProblem(fleet, np.zeros((L, 2)), np.zeros((0, 5)), Ts, self.config.cost)
+        E = self.config.cost.terminal_hold_steps
+        dummy = HorizonProblem(fleet, np.zeros((L + E, 2)), np.zeros((0, 5)), Ts, self.config.cost)
         return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
                         tp, tc, est, est_cov, cost=math.nan, nfev=0,
                         solve_s=time.perf_counter() - t0, info={"no_target_estimate": True})
@@ -277,7 +280,7 @@ def make_planner(method: str, scenario: Scenario, rng: np.random.Generator,
     if method == "lgvf":
         return LgvfPlanner(scenario, cfg.lgvf, estimator=TargetEstimator(cfg.estimator),
                            horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s,
-                           cost_config=cfg.cost)
+                           cost_config=dataclasses.replace(cfg.cost, terminal_hold_steps=0))
     if method not in OPTIMIZERS:
         raise KeyError(f"unknown planner method {method!r}; known: {sorted(set(OPTIMIZERS) | {'lgvf'})}")
     return RhcPlanner(method, scenario, rng, cfg)

@@ -1,0 +1,69 @@
+"""Shared helpers for the planner-core unit tests (fleets, fixes, a short closed loop)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gcs_planner.api import TargetFix, UavObs
+from gcs_planner.cost import FleetState
+
+ROLL_LIMIT = math.radians(45.0)
+
+
+def fleet(east, north, yaw, roll=None, airspeed=30.0, alt=200.0, roll_limit=ROLL_LIMIT, tan_fov=1.0):
+    """A FleetState from per-UAV lists (scalars broadcast)."""
+    e = np.asarray(east, dtype=float)
+    n = e.size
+
+    def b(v):
+        return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
+
+    return FleetState(
+        sysids=tuple(range(1, n + 1)), east=e.copy(), north=b(north), yaw=b(yaw),
+        roll=b(0.0 if roll is None else roll), airspeed=b(airspeed), alt=b(alt),
+        roll_limit=b(roll_limit), tan_fov=b(tan_fov),
+    )
+
+
+def uav_obs(sysid, east, north, yaw=0.0, roll=0.0, roll_limit=ROLL_LIMIT):
+    """One UavObs with the scenario defaults (30 m/s, 200 m, 45 deg cone)."""
+    return UavObs(sysid=sysid, east=east, north=north, alt_m=200.0, yaw_rad=yaw, roll_rad=roll,
+                  airspeed_mps=30.0, roll_limit_rad=roll_limit, tan_fov=1.0)
+
+
+def fix(t, pos, vel=None, h_acc=5.0, sysid=1):
+    """One TargetFix."""
+    return TargetFix(sysid=sysid, t_s=float(t), position=np.asarray(pos, dtype=float),
+                     velocity=None if vel is None else np.asarray(vel, dtype=float), h_acc_m=h_acc,
+                     vel_acc_mps=1.0)
+
+
+def run_loop(scenario, planner, seconds, seed=0):
+    """Closed loop on the sim World (as tools.closed_loop does): (visible rows, min separation)."""
+    from sim_vehicle.world import World
+    from tools.closed_loop import detection_to_fix, uav_observations
+
+    world = World(scenario, seed=seed)
+    pending = [detection_to_fix(d) for d in world.detections()]
+    ticks = int(round(scenario.timing.sample_time_s / world.dt_phys))
+    per_report = max(1, int(round(1.0 / (scenario.sensor.report_rate_hz * world.dt_phys))))
+    visible_rows, min_sep = 0, math.inf
+    for _ in range(seconds):
+        d = planner.decide(world.t_s, uav_observations(world), pending)
+        pending = []
+        cmd = np.zeros(world.n)
+        for s, r in zip(d.sysids, d.roll_cmd):
+            cmd[s - 1] = r
+        world.set_roll_commands(cmd)
+        for k in range(ticks):
+            world.tick()
+            if (k + 1) % per_report == 0:
+                pending.extend(detection_to_fix(x) for x in world.detections())
+            xy = world.positions[:, :2]
+            for a in range(world.n):
+                for b in range(a + 1, world.n):
+                    min_sep = min(min_sep, float(np.hypot(*(xy[a] - xy[b]))))
+        visible_rows += int(world.visibility().any())
+    return visible_rows, min_sep
