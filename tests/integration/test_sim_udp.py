@@ -1,0 +1,222 @@
+"""sim-vehicle over loopback UDP with a plain pymavlink client (no third-party GCS).
+
+One shared fleet (5 vehicles, speed-up 10) serves most tests, each test on its own vehicle;
+signing and link outages get their own short-lived processes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import socket
+import time
+
+import pytest
+
+from protocol.mavlink_codec import MavlinkCodec, mavlink, signing_key
+from sim_vehicle.dynamics import GRAVITY_MPS2
+from tests.helpers.sim import MavClient, SimProcess, unwrap_rate
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+
+SPEEDUP = 10.0
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    log = tmp_path_factory.mktemp("truth") / "truth.csv"
+    with SimProcess(count=5, speedup=SPEEDUP, args=["--truth-log", str(log)]) as sim:
+        sim.truth_log = log  # type: ignore[attr-defined]
+        yield sim
+
+
+def test_every_vehicle_heartbeats_with_its_own_sysid(fleet) -> None:
+    seen = set()
+    for v in fleet.vehicles:
+        with MavClient(v) as c:
+            hb = c.wait_heartbeat()
+            assert (hb.type, hb.autopilot) == (1, 3)  # FIXED_WING, ARDUPILOTMEGA
+            assert hb.custom_mode == 12 and hb.base_mode & 128 and hb.base_mode & 1
+            assert hb.get_srcComponent() == 1
+            seen.add(hb.get_srcSystem())
+    assert seen == {1, 2, 3, 4, 5}
+    assert [v.port - fleet.base_port for v in fleet.vehicles] == [0, 10, 20, 30, 40]
+
+
+def test_parameters_listed_read_set_and_change_behaviour(fleet) -> None:
+    with MavClient(fleet.vehicles[1]) as c:
+        params = c.param_list()
+        assert params["SYSID_THISMAV"] == 2
+        assert {"ROLL_LIMIT_DEG", "AIRSPEED_CRUISE", "FS_GCS_ENABL", "FS_LONG_TIMEOUT", "CAM_FOV_HALF_DEG",
+                "GUID_TIMEOUT", "WP_LOITER_RAD"} <= set(params)
+        assert c.param_get("ROLL_LIMIT_DEG") == pytest.approx(45.0)
+        assert c.param_set("AIRSPEED_CRUISE", 24.0) == pytest.approx(24.0)
+        hud = c.recv("VFR_HUD", cond=lambda m: abs(m.airspeed - 24.0) < 1e-3)
+        assert hud.groundspeed == pytest.approx(24.0, abs=0.01)
+        assert c.param_set("ROLL_LIMIT_DEG", 500.0) == pytest.approx(45.0)  # refused: echo old value
+        c.recv("STATUSTEXT", cond=lambda m: "ROLL_LIMIT_DEG" in m.text)
+
+
+def test_modes_and_command_acks(fleet) -> None:
+    with MavClient(fleet.vehicles[2]) as c:
+        for name in ("GUIDED", "RTL", "CIRCLE", "FBWA", "MANUAL", "AUTO", "LOITER"):
+            ack = c.set_mode(name)
+            assert ack.result == 0 and ack.target_system == 255
+            c.wait_mode(name)
+        assert c.set_mode(99).result == 4  # FAILED
+        assert c.command(31000).result == 3  # UNSUPPORTED
+        ack = c.command(512, 148)
+        assert ack.result == 0
+        ver = c.recv("AUTOPILOT_VERSION")
+        assert ver.capabilities & 8192
+        assert c.command(410).result == 0
+        c.recv("HOME_POSITION")
+        assert c.command(400, 1).result == 0
+        c.mav.mission_request_list_send(3, 1)
+        assert c.recv("MISSION_COUNT").count == 0
+
+
+def test_commanded_roll_turn_rate_then_setpoint_timeout_loiter(fleet) -> None:
+    roll = math.radians(25.0)
+    with MavClient(fleet.vehicles[0]) as c:
+        assert c.set_mode("GUIDED").result == 0
+        c.set_message_interval(30, 20.0)  # ATTITUDE 20 Hz (sim)
+        times, yaws, rolls = [], [], []
+        end = time.monotonic() + 1.5  # 15 s sim
+        next_send = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_send:
+                c.send_roll(roll)
+                next_send = time.monotonic() + 0.05  # 0.5 s sim between setpoints
+            try:
+                m = c.recv("ATTITUDE", timeout_s=0.1)
+            except TimeoutError:
+                continue
+            times.append(m.time_boot_ms / 1000.0)
+            yaws.append(m.yaw)
+            rolls.append(m.roll)
+        # skip the roll-in transient: use samples once the roll has settled
+        settled = [k for k, r in enumerate(rolls) if abs(r - roll) < 1e-3]
+        assert len(settled) > 50, "commanded roll never reached"
+        k0 = settled[0]
+        rate = unwrap_rate(times[k0:], yaws[k0:])
+        v = c.param_get("AIRSPEED_CRUISE")
+        assert rate == pytest.approx(GRAVITY_MPS2 * math.tan(roll) / v, rel=0.02)
+        # setpoints stop -> hold GUID_TIMEOUT (3 s sim) -> loiter where it is (still GUIDED)
+        t_last = times[-1]
+        text = c.recv("STATUSTEXT", timeout_s=10, cond=lambda m: "timeout" in m.text)
+        att = c.recv("ATTITUDE", timeout_s=10, cond=lambda m: abs(m.roll - roll) > math.radians(2))
+        assert att.time_boot_ms / 1000.0 - t_last >= 2.0
+        assert c.wait_heartbeat().custom_mode == 15
+        assert text.severity <= 4
+
+
+def test_gcs_failsafe_switches_to_rtl(fleet) -> None:
+    with MavClient(fleet.vehicles[3]) as c:
+        assert c.param_set("FS_LONG_TIMEOUT", 2.0) == 2.0
+        assert c.param_set("FS_LONG_ACTN", 1) == 1
+        assert c.param_set("FS_GCS_ENABL", 1) == 1
+        assert c.set_mode("GUIDED").result == 0
+        c.heartbeat()  # the last GCS heartbeat: 2 s sim later the failsafe fires
+        t0 = time.monotonic()
+        text = c.recv("STATUSTEXT", timeout_s=20, cond=lambda m: "failsafe on" in m.text)
+        assert "RTL" in text.text
+        hb = c.wait_mode("RTL")
+        assert hb.system_status == 5  # MAV_STATE_CRITICAL while in failsafe
+        assert time.monotonic() - t0 >= 2.0 / SPEEDUP * 0.9
+        c.heartbeat()
+        c.recv("STATUSTEXT", timeout_s=10, cond=lambda m: "failsafe off" in m.text)
+
+
+def test_malformed_flood_leaves_vehicle_healthy_and_counted(fleet) -> None:
+    v = fleet.vehicles[4]
+    gcs = MavlinkCodec(255, 190)
+    good = gcs.encode(mavlink.MAVLink_command_long_message(5, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0x55
+    other = gcs.encode(mavlink.MAVLink_command_long_message(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    junk = [b"\x00" * 40, bytes(range(256)), good[:7], bytes(bad_crc), other, b"\xfd\xff\x00",
+            b"\xfe\x09" + b"\x00" * 3, b""]
+    with MavClient(v) as c:
+        before = c.recv("SYS_STATUS")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for k in range(2000):
+                sock.sendto(junk[k % len(junk)], (v.host, v.port))
+        finally:
+            sock.close()
+        beats = c.collect(1.0, "HEARTBEAT")  # 10 s sim
+        assert len(beats) >= 6
+        after = c.recv("SYS_STATUS", timeout_s=10, cond=lambda m: m.errors_comm >= before.errors_comm + 1000)
+        assert after.errors_count1 > before.errors_count1  # bad CRC
+        assert after.errors_count2 > before.errors_count2  # garbage + truncated
+        assert c.command(400, 1).result == 0  # still answers
+
+
+def test_speedup_runs_sim_clock_faster_than_wall(fleet) -> None:
+    with MavClient(fleet.vehicles[2]) as c:
+        a = c.recv("SYSTEM_TIME")
+        w0 = time.monotonic()
+        beats = c.collect(2.0, "HEARTBEAT")
+        b = c.recv("SYSTEM_TIME")
+        w1 = time.monotonic()
+    ratio = (b.time_boot_ms - a.time_boot_ms) / 1000.0 / (w1 - w0)
+    assert ratio == pytest.approx(SPEEDUP, rel=0.2)
+    assert len(beats) == pytest.approx(2.0 * SPEEDUP, abs=4)  # 1 Hz in sim time
+
+
+def test_truth_log_rows_and_columns(fleet) -> None:
+    time.sleep(0.3)
+    with open(fleet.truth_log, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 3
+    cols = rows[0].keys()
+    for k in ("t", "target_x", "target_y", "visible"):
+        assert k in cols
+    for i in range(1, 6):
+        for k in ("x", "y", "z", "roll_deg"):
+            assert f"uav{i}_{k}" in cols
+    ts = [float(r["t"]) for r in rows]
+    assert ts[:3] == [0.0, 1.0, 2.0]
+    assert float(rows[1]["uav1_z"]) == pytest.approx(200.0)
+
+
+def test_signing_accepts_signed_and_rejects_unsigned_and_wrong_key() -> None:
+    key = signing_key("correct horse")
+    with SimProcess(count=1, speedup=SPEEDUP, args=["--signing-key", "correct horse"]) as sim:
+        v = sim.vehicles[0]
+        with MavClient(v, signing_key=key) as good:
+            hb = good.wait_heartbeat()
+            assert hb._signed
+            assert good.set_mode("GUIDED").result == 0
+            with MavClient(v, source_system=250) as unsigned, \
+                    MavClient(v, source_system=251, signing_key=signing_key("wrong")) as wrong:
+                for bad in (unsigned, wrong):
+                    bad.mav.command_long_send(1, 1, 176, 0, 1, 12, 0, 0, 0, 0, 0)
+                    with pytest.raises(TimeoutError):
+                        bad.recv("COMMAND_ACK", timeout_s=1.0)
+            good.heartbeat()
+            assert good.wait_heartbeat().custom_mode == 15  # the rejected mode changes did nothing
+            st = good.recv("SYS_STATUS", cond=lambda m: m.errors_count3 >= 4)
+            assert st.errors_comm >= 4
+    stats = sim.result.stats[1]
+    assert stats["unsigned"] >= 2 and stats["bad_signature"] >= 2
+    assert sim.result.done["reason"] == "signal" and sim.result.returncode == 0
+
+
+def test_link_outage_and_duration_end(tmp_path) -> None:
+    log = tmp_path / "t.csv"
+    sim = SimProcess(count=1, speedup=SPEEDUP,
+                     args=["--link-outage", "1:5:15", "--duration", "25", "--truth-log", str(log)])
+    with sim:
+        with MavClient(sim.vehicles[0]) as c:
+            stamps = [m.time_boot_ms / 1000.0 for m in c.collect(2.6, "SYSTEM_TIME")]
+        res = sim.wait(30)
+    gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 5]
+    assert len(gaps) == 1
+    a, b = gaps[0]
+    assert 3.5 <= a <= 5.0 and 15.0 <= b <= 16.5
+    assert res.returncode == 0 and res.done["reason"] == "duration"
+    assert float(res.done["sim_time"]) == pytest.approx(25.0)
+    with open(log) as fh:
+        assert sum(1 for _ in fh) == 1 + 26  # header + t = 0..25
