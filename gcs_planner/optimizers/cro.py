@@ -181,6 +181,11 @@ class CRO(Optimizer):
         self._dec_buffer_used = 0
         self._pop_min = self._pop_max = 0
         self._reflect = self.config.bounds == "reflect"
+        self._perturb_one = self.config.perturb == "one"
+        self._mole_coll = float(self.config.mole_coll)
+        self._alpha = float(self.config.alpha)
+        self._beta = float(self.config.beta)
+        self._max_batch = int(self.config.max_batch)
         self._sigma_all = self.config.c1 / math.sqrt(dim)
         self._ndec = (dim + 1) // 2
 
@@ -310,34 +315,36 @@ class CRO(Optimizer):
 
     def _prepare(self) -> None:
         """Draw the next batch of reactions and build their candidates (module docstring)."""
-        cfg = self.config
         P = len(self._pe)
-        mole_coll, alpha, beta = cfg.mole_coll, cfg.alpha, cfg.beta
-        pe_nh, pe_mh, ke = self._nh, self._mh, self._ke
-        room = self.remaining_evals
+        mole_coll, alpha, beta = self._mole_coll, self._alpha, self._beta
+        nh, mh, ke = self._nh, self._mh, self._ke
+        room = self.budget.max_evals - self.nfev
+        max_batch = self._max_batch
         touched: set[int] = set()
         batch: list[tuple[int, int, int, int]] = []
         src: list[int] = []  # molecules whose structure gets the neighbourhood step
         special = -1
         rows = 0
+        self._need(3 * max_batch)  # the loop below then reads the pool without checks
+        pool, pos = self._pool, self._pos
+        carry, self._carry = self._carry, None
         while True:
-            if self._carry is not None:
-                b, u1, u2 = self._carry
-                self._carry = None
+            if carry is not None:
+                b, u1, u2 = carry
+                carry = None
             else:
-                if self._pos + 3 > len(self._pool):
-                    self._need(3)
-                pool, pos = self._pool, self._pos
                 b, u1, u2 = pool[pos], pool[pos + 1], pool[pos + 2]
-                self._pos = pos + 3
+                pos += 3
             if P == 1 or b > mole_coll:
                 i = int(u1 * P)
                 j = -1
                 if i in touched:
                     self._carry = (b, u1, u2)
                     break
-                kind = _DEC if pe_nh[i] - pe_mh[i] > alpha else _WALL
-                need = 2 if kind == _DEC else 1
+                if nh[i] - mh[i] > alpha:
+                    kind, need = _DEC, 2
+                else:
+                    kind, need = _WALL, 1
             else:
                 i = int(u1 * P)
                 j = int(u2 * (P - 1))
@@ -346,8 +353,10 @@ class CRO(Optimizer):
                 if i in touched or j in touched:
                     self._carry = (b, u1, u2)
                     break
-                kind = _SYN if (ke[i] <= beta and ke[j] <= beta) else _INTER
-                need = 1 if kind == _SYN else 2
+                if ke[i] <= beta and ke[j] <= beta:
+                    kind, need = _SYN, 1
+                else:
+                    kind, need = _INTER, 2
             if rows + need > room:
                 self._carry = (b, u1, u2)
                 break
@@ -365,26 +374,27 @@ class CRO(Optimizer):
             touched.add(i)
             if j >= 0:
                 touched.add(j)
-            if special >= 0 or len(batch) >= cfg.max_batch:
+            if special >= 0 or len(batch) >= max_batch:
                 break
+        self._pos = pos
         if not batch:
             self._exhausted = True
             self._batch = []
             self._batch_X = None
             return
         n_src = len(src)
-        lower, upper = self.problem.lower, self.problem.upper
         if n_src == 1:
-            Xb = self._X[src[0] : src[0] + 1].copy()
+            i0 = src[0]
+            Xb = self._X[i0 : i0 + 1].copy()
         elif n_src:
             Xb = self._X[src]  # fancy indexing copies
         else:
-            Xb = np.empty((0, self.problem.dim))
-        if n_src and cfg.perturb == "one":
+            Xb = np.empty((0, self._X.shape[1]))
+        if n_src and self._perturb_one:
             self._step_one(Xb, src)
         elif n_src:
             Xb += self._sigma_all * self.rng.standard_normal(Xb.shape)
-            reflect_clip(Xb, lower, upper, reflect=self._reflect)
+            reflect_clip(Xb, self.problem.lower, self.problem.upper, reflect=self._reflect)
         if special >= 0:
             kind, i, j, _ = batch[-1]
             batch[-1] = (kind, i, j, n_src)
@@ -392,7 +402,7 @@ class CRO(Optimizer):
                 extra = self._decompose(self._X[i])
             else:
                 extra = self._synthesise(self._X[i], self._X[j])
-            reflect_clip(extra, lower, upper, reflect=self._reflect)
+            reflect_clip(extra, self.problem.lower, self.problem.upper, reflect=self._reflect)
             Xb = np.concatenate((Xb, extra)) if n_src else extra
         self._batch = batch
         self._batch_X = Xb
@@ -517,13 +527,15 @@ class CRO(Optimizer):
                 self._buffer = buf
                 hook(self, REACTIONS[kind], ok)
         self._buffer = buf
-        self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
+        if acc_dst or min_dst:
+            self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
         self._n_batches += 1
-        n = len(pe)
-        if n < self._pop_min:
-            self._pop_min = n
-        if n > self._pop_max:
-            self._pop_max = n
+        if self._batch[-1][0] in (_DEC, _SYN):
+            n = len(pe)
+            if n < self._pop_min:
+                self._pop_min = n
+            if n > self._pop_max:
+                self._pop_max = n
         self._batch = []
         self._batch_X = None
 
