@@ -69,7 +69,7 @@ class AppConfig:
     solve_guard_s: float | None = None
     idle_exit_s: float = 10.0
     timeout_s: float | None = None
-    silence_s: float = 3.0
+    silence_s: float = 2.5
     link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
 
 

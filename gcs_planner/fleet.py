@@ -23,10 +23,11 @@ The fleet clock (what decisions are scheduled on) is the clock of the lowest sys
 whose clock is running; vehicles of one simulator process share one sim clock.
 
 Silence (``--speedup`` aware): a vehicle is silent when nothing has arrived from it for
-``silence_s`` (3 s) of *sim time*, measured as elapsed monotonic wall time times its
-clock's estimated sim rate. At speed-up 4 that is 0.75 s of wall time; at speed-up 1 it is
-3 s. A floor of 0.5 s wall guards against loss declared on scheduling jitter at high
-speed-ups.
+``silence_s`` (default 2.5 s, so that it is out of the plan *within* 3 s) of *sim time*,
+measured as elapsed monotonic wall time times its clock's estimated sim rate. At speed-up 4
+that is 0.625 s of wall time; at speed-up 1 it is 2.5 s. A floor of 0.2 s wall guards
+against a loss declared on scheduling jitter at very high speed-ups. (Sim time cannot be
+read from a silent vehicle, hence its last observed rate.)
 """
 
 from __future__ import annotations
@@ -148,7 +149,7 @@ class Fleet:
         silence_s: sim seconds of silence after which a vehicle counts as lost.
     """
 
-    def __init__(self, origin: GeoOrigin, sample_time_s: float = 1.0, silence_s: float = 3.0) -> None:
+    def __init__(self, origin: GeoOrigin, sample_time_s: float = 1.0, silence_s: float = 2.5) -> None:
         self.origin = origin
         self.sample_time_s = sample_time_s
         self.silence_s = silence_s
@@ -174,7 +175,7 @@ class Fleet:
         if tr is None:
             return True
         idle_wall = wall_s - tr.last_rx_wall
-        return idle_wall > 0.5 and tr.silent_for_sim_s(wall_s) > self.silence_s
+        return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 
     def reference_clock(self, alive: set[int] | None = None) -> SimClock | None:
         """The fleet clock: the running clock of the lowest (alive) system id."""

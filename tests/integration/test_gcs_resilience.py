@@ -1,0 +1,85 @@
+"""Vehicle loss and return, and MAVLink 2 signing between the ground station and the simulator."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from tests.helpers.gcs import read_summary, read_tlog, start_planner, start_sim
+from tests.helpers.net import free_udp_port_block
+
+pytestmark = pytest.mark.integration
+
+KEY = "cotrack test passphrase"
+
+
+def _run(tmp_path, *, sim_extra=(), gcs_extra=(), duration=20.0, speedup=10.0, tlog=False):
+    base = free_udp_port_block(3)
+    summary = tmp_path / "run.json"
+    extra = ["--duration", str(duration), "--summary", str(summary), "--timeout", "60"] + list(gcs_extra)
+    if tlog:
+        extra += ["--tlog", str(tmp_path / "run.tlog")]
+    gcs = start_planner(base, method="cro", max_evals=300, extra=extra)
+    sim = start_sim(base, speedup=speedup, duration_s=duration + 30, extra=list(sim_extra))
+    try:
+        assert gcs.wait(90) == 0, gcs.output()
+    finally:
+        gcs.stop()
+        sim.stop()
+    return read_summary(summary), sim
+
+
+def test_vehicle_loss_and_return(tmp_path):
+    s, _ = _run(tmp_path, sim_extra=["--link-outage", "2:10:20"], duration=35, speedup=8, tlog=True)
+    assert s["exit_reason"] == "duration reached"
+    assert s["vehicles_lost"] == [2] and s["vehicles_regained"] == [2], s["events"]
+    lost = next(e for e in s["events"] if e["kind"] == "lost")
+    back = next(e for e in s["events"] if e["kind"] == "regained")
+    assert 10.0 < lost["t_s"] <= 10.0 + 3.0 + 0.5  # dropped within 3 s of sim time (+ jitter)
+    assert 20.0 <= back["t_s"] < 26.0
+    msgs = read_tlog(tmp_path / "run.tlog")
+    sp = [(m.target_system, m.time_boot_ms / 1000.0) for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    # the others were replanned and flown through the outage; vehicle 2 again after its return
+    for sysid in (1, 3):
+        assert any(lost["t_s"] + 1 < t < 20.0 for k, t in sp if k == sysid)
+    assert any(t > back["t_s"] for k, t in sp if k == 2)
+    assert s["decisions"] >= 25
+
+
+def test_signed_both_sides_flies(tmp_path):
+    s, _ = _run(tmp_path, sim_extra=["--signing-key", KEY], gcs_extra=["--signing-key", KEY], tlog=True)
+    assert s["decisions"] > 5 and s["setpoints_sent"] > 0
+    assert s["rejected_frames"] == 0
+    assert all(v["state"] == "active" for v in s["vehicles"])
+    msgs = read_tlog(tmp_path / "run.tlog")
+    ours = [m for m in msgs if m.get_srcSystem() == 255]
+    theirs = [m for m in msgs if m.get_srcSystem() in (1, 2, 3)]
+    assert ours and all(m.get_signed() for m in ours)
+    assert theirs and all(m.get_signed() for m in theirs)
+
+
+def test_unsigned_planner_against_signed_sim_flies_nothing(tmp_path):
+    s, sim = _run(tmp_path, sim_extra=["--signing-key", KEY], duration=10)
+    assert s["setpoints_sent"] == 0 and s["decisions"] == 0
+    assert all(v["state"] in ("configuring", "engaging") for v in s["vehicles"])
+    # the simulator rejected and counted our unsigned frames
+    unsigned = [int(m.group(1)) for line in sim.lines if (m := re.search(r"\bunsigned=(\d+)", line))]
+    assert unsigned and all(n > 0 for n in unsigned), sim.output()
+
+
+def test_signed_planner_rejects_unsigned_sim(tmp_path):
+    base = free_udp_port_block(3)
+    summary = tmp_path / "run.json"
+    gcs = start_planner(base, max_evals=300, extra=["--signing-key", KEY, "--summary", str(summary),
+                                                    "--duration", "10", "--timeout", "6"])
+    sim = start_sim(base, speedup=10, duration_s=60)
+    try:
+        assert gcs.wait(60) == 0, gcs.output()
+    finally:
+        gcs.stop()
+        sim.stop()
+    s = read_summary(summary)
+    assert s["rejected_frames"] > 50 and s["frames_rx"] == 0
+    assert s["setpoints_sent"] == 0 and s["decisions"] == 0
+    assert all(v["sysid"] is None and v["rejected"]["unsigned"] > 0 for v in s["vehicles"])
