@@ -22,7 +22,9 @@ Sink specs (the ``--rerun SINK`` flag, repeatable and combinable):
   because ``rr.spawn`` would wait ~11 s for a viewer that can never start.
 - ``connect`` or ``connect=URL``: stream to a running viewer; default
   :data:`DEFAULT_CONNECT_URL`. URL schemes: ``rerun://``, ``rerun+http://``,
-  ``rerun+https://``; the path must be ``/proxy``.
+  ``rerun+https://``; the path must be ``/proxy``. If nothing listens there within
+  ~2 s the sink is skipped with a notice (rerun's gRPC sink would otherwise stall the
+  process ~5 s at start and ~6 s at exit and then drop everything).
 - ``save=PATH.rrd``: write a recording file (with footer).
 - ``serve`` or ``serve=GRPC_PORT[:WEB_PORT]``: host a gRPC server bound to 127.0.0.1
   (default port :data:`DEFAULT_SERVE_GRPC_PORT`, so it does not clash with a native viewer
@@ -37,7 +39,9 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import socket
 import subprocess
+import time
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -54,6 +58,7 @@ __all__ = [
     "OpenedStream",
     "RerunSinkError",
     "SinkSpec",
+    "close_stream",
     "has_display",
     "merge_recordings",
     "new_recording_id",
@@ -62,6 +67,7 @@ __all__ = [
     "parse_sink_specs",
     "part_path",
     "rerun_cli_binary",
+    "viewer_listening",
 ]
 
 log = logging.getLogger(__name__)
@@ -234,7 +240,8 @@ class OpenedStream:
     """A recording stream with its sinks attached.
 
     Attributes:
-        stream: the non-global ``rr.RecordingStream`` (wrapped: ``log`` honours ``strict``).
+        stream: the non-global ``rr.RecordingStream`` (wrapped: ``log`` honours ``strict``),
+            or None when every requested sink was skipped (logging disabled).
         notices: user-facing lines for the app to print (viewer URL, skipped spawn...).
         web_url: the browser URL of the ``serve`` sink, if any.
         files: the ``save`` files.
@@ -244,6 +251,25 @@ class OpenedStream:
     notices: list[str] = field(default_factory=list)
     web_url: str | None = None
     files: tuple[Path, ...] = ()
+
+
+def viewer_listening(url: str, *, wait_s: float = 0.0, probe_timeout_s: float = 0.3) -> bool:
+    """True if something accepts TCP connections at the host/port of a rerun gRPC URL.
+
+    Polls for up to ``wait_s`` seconds (0: a single probe).
+    """
+    parts = urlsplit(url)
+    host = parts.hostname or "127.0.0.1"
+    port = parts.port or (443 if parts.scheme == "rerun+https" else DEFAULT_SPAWN_PORT)
+    deadline = time.monotonic() + max(0.0, wait_s)
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=probe_timeout_s):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
 
 
 def rerun_cli_binary() -> Path:
@@ -273,6 +299,7 @@ def open_stream(
     blueprint: Any = None,
     strict: bool = False,
     env: Mapping[str, str] | None = None,
+    connect_wait_s: float = 2.0,
 ) -> OpenedStream | None:
     """Create a non-global recording stream for :data:`APP_ID` with every sink at once.
 
@@ -282,9 +309,12 @@ def open_stream(
         blueprint: default blueprint sent with the recording (or None).
         strict: make logging mistakes raise (tests).
         env: environment used for the display check (default ``os.environ``).
+        connect_wait_s: how long a ``connect`` sink waits for its viewer to listen
+            (a viewer being spawned by the other process); then it is skipped.
 
     Returns:
-        The stream and its notices, or None when no sink is usable (logging disabled).
+        None when ``specs`` is empty; otherwise the stream and its notices, where
+        ``stream`` is None if no sink was usable (e.g. only ``spawn`` without a display).
 
     Raises:
         RerunSinkError: a bad spec, or a sink that cannot be opened (port in use...).
@@ -298,18 +328,38 @@ def open_stream(
     sinks: list[Any] = []
     files: list[Path] = []
     web: tuple[str, int] | None = None
-    spawn_port: int | None = None
+    raw = rr.RecordingStream(APP_ID, recording_id=recording_id, make_default=False)
     for s in sinks_spec:
         if s.kind == "spawn":
-            if has_display(env):
-                spawn_port = s.grpc_port
-                sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{s.grpc_port}/proxy"))
-            else:
+            assert s.grpc_port is not None
+            if not has_display(env):
                 notices.append("rerun: no display (DISPLAY/WAYLAND_DISPLAY unset): not starting a "
                                "viewer; use --rerun serve (browser) or --rerun save=PATH.rrd")
+                continue
+            spawn_url = f"rerun+http://127.0.0.1:{s.grpc_port}/proxy"
+            if not viewer_listening(spawn_url):  # a viewer already there (the other process's) is reused
+                # Start the viewer only (connect=False); the GrpcSink below streams to it. The
+                # bundled binary is used because the venv's bin may not be on PATH.
+                try:
+                    rr.spawn(port=s.grpc_port, connect=False, executable_path=str(rerun_cli_binary()),
+                             recording=raw)
+                except (RuntimeError, FileNotFoundError) as exc:
+                    raise RerunSinkError(f"--rerun spawn: cannot start the viewer: {exc}") from exc
+            if viewer_listening(spawn_url, wait_s=1.0):
+                sinks.append(rr.GrpcSink(spawn_url))
+                notices.append(f"rerun: viewer at {spawn_url}")
+            else:
+                notices.append("rerun: the spawned viewer did not start (see its error above); going on "
+                               "without it")
         elif s.kind == "connect":
-            sinks.append(rr.GrpcSink(s.url))
-            notices.append(f"rerun: streaming to the viewer at {s.url}")
+            assert s.url is not None
+            if viewer_listening(s.url, wait_s=connect_wait_s):
+                sinks.append(rr.GrpcSink(s.url))
+                notices.append(f"rerun: streaming to the viewer at {s.url}")
+            else:
+                # rerun's GrpcSink would block set_sinks ~5 s and disconnect ~6 s, then drop the data.
+                notices.append(f"rerun: no viewer listening at {s.url}: 'connect' skipped (start `rerun` "
+                               "first, or use --rerun serve / save=PATH.rrd)")
         elif s.kind == "save":
             assert s.path is not None
             if s.path.parent != Path(""):
@@ -323,15 +373,8 @@ def open_stream(
     if not sinks:
         for n in notices:
             log.warning("%s", n)
-        return None
-    stream = _Stream(rr.RecordingStream(APP_ID, recording_id=recording_id, make_default=False), strict)
-    if spawn_port is not None:
-        # Start the viewer only (connect=False); the GrpcSink above streams to it. The
-        # bundled binary is used because the venv's bin may not be on PATH.
-        try:
-            stream.spawn(port=spawn_port, connect=False, executable_path=str(rerun_cli_binary()))
-        except (RuntimeError, FileNotFoundError) as exc:
-            raise RerunSinkError(f"--rerun spawn: cannot start the viewer: {exc}") from exc
+        return OpenedStream(None, notices)
+    stream = _Stream(raw, strict)
     try:
         stream.set_sinks(*sinks, default_blueprint=blueprint)
     except (ValueError, RuntimeError) as exc:
@@ -351,6 +394,23 @@ def open_stream(
     for n in notices:
         log.info("%s", n)
     return OpenedStream(stream, notices, web_url, tuple(files))
+
+
+def close_stream(stream: Any, flush_timeout_s: float = 3.0) -> None:
+    """Flush (bounded) and disconnect every sink; never raises.
+
+    A ``connect`` sink whose viewer never answered makes ``flush`` fail after a few
+    seconds ("gRPC has been unable to connect"); that is logged and the file sinks are
+    still closed with their footer.
+    """
+    try:
+        stream.flush(timeout_sec=flush_timeout_s)
+    except Exception as exc:  # the SDK raises RuntimeError for unreachable gRPC sinks
+        log.warning("rerun: could not flush every sink: %s", exc)
+    try:
+        stream.disconnect()
+    except Exception as exc:
+        log.warning("rerun: error while closing the recording: %s", exc)
 
 
 def merge_recordings(

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_vehicle.rerun_sinks import OpenedStream, SinkSpec, open_stream
+from sim_vehicle.rerun_sinks import OpenedStream, SinkSpec, close_stream, open_stream
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.world import World
 
@@ -194,7 +194,4 @@ class TruthRecorder:
         if self._rec is None:
             return
         rec, self._rec = self._rec, None
-        try:
-            rec.flush(timeout_sec=10.0)
-        finally:
-            rec.disconnect()
+        close_stream(rec)

@@ -69,6 +69,7 @@ from sim_vehicle.rerun_sinks import (
     OpenedStream,
     RerunSinkError,
     SinkSpec,
+    close_stream,
     merge_recordings,
     new_recording_id,
     open_stream,
@@ -457,7 +458,4 @@ class RerunLogger:
         if self._rec is None:
             return
         rec, self._rec = self._rec, None
-        try:
-            rec.flush(timeout_sec=10.0)
-        finally:
-            rec.disconnect()
+        close_stream(rec)

@@ -208,3 +208,37 @@ def test_serve_and_save_together(tmp_path: Path) -> None:
     finally:
         lg.close()
     assert read_rrd(path)["/events/planner"].rows == 1
+
+
+def test_connect_streams_to_a_running_viewer_and_skips_a_missing_one(tmp_path: Path) -> None:
+    """``connect=URL`` delivers to a listening rerun server; with none it is skipped quickly."""
+    import time
+
+    port = free_tcp_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    t0 = time.monotonic()
+    lg = RerunLogger.from_specs([f"connect={url}"], new_recording_id())
+    assert not lg.enabled and any("no viewer listening" in n for n in lg.notices)
+    assert time.monotonic() - t0 < 4.0
+
+    recv = tmp_path / "recv.rrd"
+    server = subprocess.Popen([str(rerun_cli_binary()), "--port", str(port), "--bind", "127.0.0.1",
+                               "--save", str(recv)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_tcp(port, 20.0)
+        rid = new_recording_id()
+        lg = RerunLogger.from_specs([f"connect={url}"], rid, strict=True)
+        assert lg.enabled
+        lg.log_scenario(load_scenario("urban1"))
+        lg.log_event(2.0, "over the wire")
+        lg.close()
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:  # the server writes as it receives
+            if recv.is_file() and "/events/planner" in read_rrd(recv):
+                break
+            time.sleep(0.1)
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    ents = read_rrd(recv)
+    assert ents["/events/planner"].rows == 1 and ents["/world/buildings"].static
