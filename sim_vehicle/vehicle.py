@@ -37,6 +37,7 @@ from typing import Any
 from protocol.frames import GeoOrigin, quaternion_to_euler
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle import telemetry as tm
+from sim_vehicle._commands import COMMANDS
 from sim_vehicle.auto import AutoExecutor
 from sim_vehicle.guidance import FleetNav
 from sim_vehicle.mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem, MissionProtocol
@@ -72,10 +73,9 @@ MAV_TYPE_FIXED_WING = 1
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 F_CUSTOM, F_AUTO, F_GUIDED, F_STABILIZE, F_MANUAL, F_ARMED = 1, 4, 8, 16, 64, 128
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
-ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED, UNSUPPORTED, FAILED = 0, 3, 4
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 QUAT_NORM_TOL = 1e-3
-FORCE_DISARM_MAGIC = 21196
 CAPABILITIES = 1 | 2 | 4 | 8 | 64 | 256 | 8192  # MISSION_FLOAT PARAM_FLOAT MISSION_INT COMMAND_INT
 #                                               SET_ATTITUDE_TARGET SET_POSITION_TARGET_GLOBAL_INT MAVLINK2
 FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduPlane 4.5.0 official
@@ -147,7 +147,7 @@ class Vehicle:
             res = self.params.set(name, value, force=True)
             if not res.ok:
                 raise ValueError(f"--param {name}={value}: {res.reason}")
-            self._apply_param(name, res.value)
+            self.apply_param(name, res.value)
         self.armed = True
         self.mode = Mode.LOITER
         self.home = (float(world.east[index]), float(world.north[index]))
@@ -162,11 +162,11 @@ class Vehicle:
         self.mission = MissionProtocol()
         self.auto = AutoExecutor(self.mission, self._item_position)
         rates = dict(tm.DEFAULT_RATES_HZ)
-        self._camera_interval = 1.0 / world.scenario.sensor.report_rate_hz
-        self._camera_next = 0.0
+        self.camera_interval_s = 1.0 / world.scenario.sensor.report_rate_hz
+        self.camera_next_s = 0.0
         golden = (index * 0.6180339887) % 1.0
         self.schedule = tm.StreamSchedule(rates, phase=golden)
-        self._camera_next = golden * self._camera_interval
+        self.camera_next_s = golden * self.camera_interval_s
         self._handlers: dict[str, Callable[[Any, float], list[Any]]] = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command,
@@ -186,22 +186,7 @@ class Vehicle:
         for kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
                      "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
             self._handlers[kind] = self._on_mission
-        self._commands: dict[int, Callable[[Any, float], tuple[int, list[Any]]]] = {
-            400: self._cmd_arm_disarm,
-            176: self._cmd_do_set_mode,
-            512: self._cmd_request_message,
-            511: self._cmd_set_message_interval,
-            510: self._cmd_get_message_interval,
-            520: self._cmd_capabilities,
-            410: self._cmd_get_home,
-            179: self._cmd_do_set_home,
-            192: self._cmd_do_reposition,
-            20: self._cmd_rtl,
-            17: self._cmd_loiter_unlim,
-            300: self._cmd_mission_start,
-            178: self._cmd_change_speed,
-        }
-        self._apply_nav(0.0)
+        self.apply_nav(0.0)
 
     # ================================================================ entry points
 
@@ -228,7 +213,7 @@ class Vehicle:
         if self.mode == Mode.GUIDED:
             active = t_s - self._att_t <= self.params["GUID_TIMEOUT"]
             if self._att_active and not active:
-                self.guided_center = self._position()
+                self.guided_center = self.position()
                 out.append(_text(SEV_WARNING, "GUIDED: setpoint timeout, loitering"))
             self._att_active = active
         if self.mode == Mode.AUTO:
@@ -239,7 +224,7 @@ class Vehicle:
             if self.mode == Mode.AUTO:
                 self._auto_start(t_s, self.mission.current)
             out.append(self.mission.current_msg())
-        self._apply_nav(t_s)
+        self.apply_nav(t_s)
         return out
 
     def telemetry(self, t_s: float) -> list[Any]:
@@ -251,11 +236,11 @@ class Vehicle:
 
     def camera_due(self, t_s: float) -> bool:
         """True when a CAMERA_TRACKING_GEO_STATUS report is due (advances the schedule)."""
-        if self._camera_interval <= 0 or t_s + 1e-9 < self._camera_next:
+        if self.camera_interval_s <= 0 or t_s + 1e-9 < self.camera_next_s:
             return False
-        self._camera_next += self._camera_interval
-        if self._camera_next <= t_s:
-            self._camera_next = t_s + self._camera_interval
+        self.camera_next_s += self.camera_interval_s
+        if self.camera_next_s <= t_s:
+            self.camera_next_s = t_s + self.camera_interval_s
         return True
 
     def camera_report(self, det: Detection) -> Any:
@@ -271,7 +256,7 @@ class Vehicle:
 
     # ================================================================ state helpers
 
-    def _position(self) -> tuple[float, float]:
+    def position(self) -> tuple[float, float]:
         i = self.index
         return float(self.world.east[i]), float(self.world.north[i])
 
@@ -294,7 +279,7 @@ class Vehicle:
             new = Mode(int(mode))
         except ValueError:
             return False
-        pos = self._position()
+        pos = self.position()
         if new == Mode.LOITER:
             self.loiter_center = pos
         elif new == Mode.GUIDED:
@@ -304,14 +289,14 @@ class Vehicle:
         self.mode = new
         if new == Mode.AUTO:
             self._auto_start(t_s, self.mission.current)
-        self._apply_nav(t_s)
+        self.apply_nav(t_s)
         return True
 
     def _loiter_radius(self) -> float:
         r = self.params["WP_LOITER_RAD"]
         return r if r != 0 else 150.0
 
-    def _apply_nav(self, t_s: float) -> None:
+    def apply_nav(self, t_s: float) -> None:
         """Write this vehicle's navigation target for its mode into the fleet's nav table."""
         i, nav, m = self.index, self.nav, self.mode
         if m in _LEVEL_MODES:
@@ -332,7 +317,7 @@ class Vehicle:
         elif m == Mode.AUTO:
             self._auto_nav()
 
-    def _apply_param(self, name: str, value: float) -> None:
+    def apply_param(self, name: str, value: float) -> None:
         i, w = self.index, self.world
         if name == "ROLL_LIMIT_DEG":
             w.roll_limit[i] = math.radians(value)
@@ -386,13 +371,13 @@ class Vehicle:
 
     def _on_command(self, msg: Any, t_s: float) -> list[Any]:
         self.counters.commands += 1
-        handler = self._commands.get(int(msg.command))
+        handler = COMMANDS.get(int(msg.command))
         if handler is None:
             self.counters.commands_unsupported += 1
             result, extra = UNSUPPORTED, []
         else:
             try:
-                result, extra = handler(msg, t_s)
+                result, extra = handler(self, msg, t_s)
             except (ValueError, OverflowError) as exc:  # NaN/inf parameters
                 log.info("sysid %d: command %d failed: %s", self.sysid, msg.command, exc)
                 result, extra = FAILED, []
@@ -400,132 +385,14 @@ class Vehicle:
                                              msg.get_srcSystem(), msg.get_srcComponent())
         return [ack, *extra]
 
-    @staticmethod
-    def _cmd_latlon(msg: Any) -> tuple[float, float]:
-        """(lat, lon) degrees from a COMMAND_INT (x, y degE7) or COMMAND_LONG (param5/6)."""
-        if msg.get_type() == "COMMAND_INT":
-            return msg.x * 1e-7, msg.y * 1e-7
-        return float(msg.param5), float(msg.param6)
-
-    def _enu_of(self, lat: float, lon: float) -> tuple[float, float]:
+    def enu_of(self, lat: float, lon: float) -> tuple[float, float]:
         e, n, _ = self.origin.geodetic_to_enu(lat, lon, self.origin.alt_m)
         return float(e), float(n)
-
-    def _cmd_arm_disarm(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        if msg.param1 == 1:
-            if self.armed:
-                return ACCEPTED, []
-            self.armed = True
-            return ACCEPTED, [_text(SEV_INFO, "Throttle armed")]
-        if msg.param1 == 0:
-            if not self.armed:
-                return ACCEPTED, []
-            if int(msg.param2) != FORCE_DISARM_MAGIC:
-                return FAILED, [_text(SEV_WARNING, "Disarm denied: flying (force 21196)")]
-            self.armed = False
-            return ACCEPTED, [_text(SEV_INFO, "Throttle disarmed")]
-        return DENIED, []
-
-    def _cmd_do_set_mode(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        if not int(msg.param1) & F_CUSTOM:
-            return DENIED, []
-        return (ACCEPTED if self.set_mode(int(msg.param2), t_s) else FAILED), []
 
     def _on_set_mode(self, msg: Any, t_s: float) -> list[Any]:
         ok = bool(msg.base_mode & F_CUSTOM) and self.set_mode(int(msg.custom_mode), t_s)
         return [ml.MAVLink_command_ack_message(11, ACCEPTED if ok else FAILED, 0, 0,
                                                msg.get_srcSystem(), msg.get_srcComponent())]
-
-    def _cmd_request_message(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        mid = int(msg.param1)
-        if mid == 244:  # MESSAGE_INTERVAL of param2
-            return ACCEPTED, [self._message_interval(int(msg.param2))]
-        reply = self.build_message(mid, t_s)
-        if reply is None:
-            return UNSUPPORTED, []
-        return ACCEPTED, [reply]
-
-    def _cmd_set_message_interval(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        mid = int(msg.param1)
-        interval_us = float(msg.param2)
-        if mid == tm.MSG_HEARTBEAT:
-            return DENIED, []  # the 1 Hz heartbeat is not negotiable (link health)
-        if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
-            if interval_us == 0:
-                self._camera_interval = 1.0 / self.world.scenario.sensor.report_rate_hz
-            elif interval_us < 0:
-                self._camera_interval = 0.0
-            else:
-                self._camera_interval = interval_us * 1e-6
-            self._camera_next = t_s
-            return ACCEPTED, []
-        if mid not in self._buildable():
-            return UNSUPPORTED, []
-        if interval_us == 0:
-            self.schedule.reset(mid, t_s)
-        else:
-            self.schedule.set_interval(mid, interval_us * 1e-6 if interval_us > 0 else None, t_s)
-        return ACCEPTED, []
-
-    def _cmd_get_message_interval(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        return ACCEPTED, [self._message_interval(int(msg.param1))]
-
-    def _message_interval(self, mid: int) -> Any:
-        if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
-            us = int(round(self._camera_interval * 1e6)) if self._camera_interval > 0 else -1
-        elif mid in self._buildable():
-            us = self.schedule.interval_us(mid)
-        else:
-            us = 0  # MESSAGE_INTERVAL: 0 = not available
-        return ml.MAVLink_message_interval_message(mid, us)
-
-    def _cmd_capabilities(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        return ACCEPTED, [self.build_message(148, t_s)]
-
-    def _cmd_get_home(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        return ACCEPTED, [self.build_message(tm.MSG_HOME_POSITION, t_s)]
-
-    def _cmd_do_set_home(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        if msg.param1 == 1:
-            self.home = self._position()
-        else:
-            lat, lon = self._cmd_latlon(msg)
-            if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
-                return DENIED, []
-            self.home = self._enu_of(lat, lon)
-        self._apply_nav(t_s)
-        return ACCEPTED, [self.build_message(tm.MSG_HOME_POSITION, t_s)]
-
-    def _cmd_do_reposition(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        lat, lon = self._cmd_latlon(msg)
-        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
-            return DENIED, []
-        self.set_mode(Mode.GUIDED, t_s)
-        self.guided_center = self._enu_of(lat, lon)
-        self._apply_nav(t_s)
-        return ACCEPTED, []
-
-    def _cmd_rtl(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        self.set_mode(Mode.RTL, t_s)
-        return ACCEPTED, []
-
-    def _cmd_loiter_unlim(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        self.set_mode(Mode.LOITER, t_s)
-        return ACCEPTED, []
-
-    def _cmd_mission_start(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        self.set_mode(Mode.AUTO, t_s)
-        return ACCEPTED, []
-
-    def _cmd_change_speed(self, msg: Any, t_s: float) -> tuple[int, list[Any]]:
-        speed = float(msg.param2)
-        if speed < 0:
-            return ACCEPTED, []  # -1: no change
-        res = self.params.set("AIRSPEED_CRUISE", speed)
-        if not res.ok:
-            return DENIED, []
-        self._apply_param(res.name, res.value)
-        return ACCEPTED, []
 
     # ================================================================ parameters
 
@@ -562,8 +429,8 @@ class Vehicle:
             return [_text(SEV_WARNING, f"Unknown parameter {name}")]
         out = []
         if res.ok:
-            self._apply_param(name, res.value)
-            self._apply_nav(t_s)
+            self.apply_param(name, res.value)
+            self.apply_nav(t_s)
         else:
             self.counters.params_rejected += 1
             out.append(_text(SEV_WARNING, f"{name}: {res.reason}"))
@@ -604,9 +471,9 @@ class Vehicle:
         lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
         if abs(lat) > 90 or abs(lon) > 180:
             return []
-        self.guided_center = self._enu_of(lat, lon)
+        self.guided_center = self.enu_of(lat, lon)
         self._att_t = -math.inf
-        self._apply_nav(t_s)
+        self.apply_nav(t_s)
         return []
 
     # ================================================================ streams & misc
@@ -658,7 +525,7 @@ class Vehicle:
                                                    getattr(msg, "mission_type", 0))]
         self.set_mode(Mode.GUIDED, t_s)
         self.guided_center = pos
-        self._apply_nav(t_s)
+        self.apply_nav(t_s)
         return [ml.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                                getattr(msg, "mission_type", 0))]
 
@@ -675,8 +542,8 @@ class Vehicle:
         """Local ENU position of a mission item, None for unsupported frames."""
         if it.frame in GLOBAL_FRAMES:
             if it.x == 0 and it.y == 0:
-                return self._position()
-            return self._enu_of(it.x * 1e-7, it.y * 1e-7)
+                return self.position()
+            return self.enu_of(it.x * 1e-7, it.y * 1e-7)
         if it.frame == 4:  # LOCAL_ENU
             return it.x * 1e-4, it.y * 1e-4
         if it.frame in LOCAL_FRAMES:  # NED flavours: x north, y east
@@ -684,11 +551,11 @@ class Vehicle:
         return None
 
     def _auto_start(self, t_s: float, seq: int) -> None:
-        self.auto.start(self._position(), seq)
-        self.loiter_center = self._position()
+        self.auto.start(self.position(), seq)
+        self.loiter_center = self.position()
 
     def _auto_step(self, t_s: float) -> list[Any]:
-        res = self.auto.step(t_s, self._position(), self.params["WP_RADIUS"], self._loiter_radius(),
+        res = self.auto.step(t_s, self.position(), self.params["WP_RADIUS"], self._loiter_radius(),
                              float(self.world.airspeed[self.index]))
         if res.rtl:
             self.set_mode(Mode.RTL, t_s)
@@ -703,7 +570,9 @@ class Vehicle:
 
     # ================================================================ message builders
 
-    def _buildable(self) -> frozenset[int]:
+    @property
+    def buildable(self) -> frozenset[int]:
+        """Message ids this vehicle can build (stream or send on request)."""
         return _BUILDABLE
 
     def build_message(self, mid: int, t_s: float) -> Any | None:
