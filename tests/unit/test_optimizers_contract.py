@@ -71,11 +71,13 @@ def test_bounds_respected_when_the_optimum_is_outside(name: str) -> None:
 @pytest.mark.parametrize("name", REAL)
 @pytest.mark.parametrize("fun", [sphere, rastrigin], ids=["sphere", "rastrigin"])
 def test_beats_random_search_at_equal_budget(name: str, fun) -> None:
-    # The planner's default budget. CRO with Table 1's InitialKE = 200 spends roughly its
+    # The planner's default budget (CRO with Table 1's InitialKE = 200 spends roughly its
     # first 2000 evaluations random-walking while the kinetic energy drains to the buffer,
-    # so a smaller budget would not show CRO's (real) advantage.
+    # so a smaller budget would not show its real advantage). CMA-ES, whose pycma
+    # overhead is ~1 ms per generation, is compared at 2000 to keep the test fast;
+    # random search always gets the same budget as the method it is compared with.
     p, _ = counting_problem(fun)
-    budget = Budget(max_evals=5000)
+    budget = Budget(max_evals=2000 if name == "cmaes" else 5000)
     seeds = range(3)
     init = [LOWER + (UPPER - LOWER) * np.random.default_rng(100 + s).random((100, DIM)) for s in seeds]
     mine = np.mean([minimize(p, name, budget, np.random.default_rng(s), init=init[s]).fun for s in seeds])
@@ -158,18 +160,26 @@ def test_bad_inputs_raise_clear_errors() -> None:
 
 @pytest.mark.parametrize("isolate", [False, True])
 def test_cmaes_leaves_the_global_numpy_rng_alone(isolate: bool) -> None:
-    p, _ = counting_problem(sphere)
+    p, _ = counting_problem(rastrigin)
     cfg = CMAESConfig(isolate_global_rng=isolate)
     np.random.seed(123)
     before = np.random.get_state()
-    # 5000 evaluations on the sphere include a cma restart (tolfun), so that path is covered.
-    a = minimize(p, "cmaes", Budget(5000), np.random.default_rng(9), config=cfg)
+    a = minimize(p, "cmaes", Budget(1500), np.random.default_rng(9), config=cfg)
     after = np.random.get_state()
     assert np.array_equal(after[1], before[1]) and after[2] == before[2]
-    assert a.info["restarts"] >= 1
     np.random.seed(999)  # a different global state must not change the result
-    b = minimize(p, "cmaes", Budget(5000), np.random.default_rng(9), config=cfg)
+    b = minimize(p, "cmaes", Budget(1500), np.random.default_rng(9), config=cfg)
     assert np.array_equal(a.x, b.x) and a.fun == b.fun
+
+
+def test_cmaes_restarts_spend_the_whole_budget_without_touching_the_global_rng() -> None:
+    p, counter = counting_problem(lambda X: np.round(((X - SHIFT) ** 2).sum(axis=1), 1))  # plateaus
+    np.random.seed(5)
+    before = np.random.get_state()
+    res = minimize(p, "cmaes", Budget(3000), np.random.default_rng(1))
+    after = np.random.get_state()
+    assert res.info["restarts"] >= 1 and res.nfev == counter.rows == 3000
+    assert np.array_equal(after[1], before[1]) and after[2] == before[2]
 
 
 def test_cmaes_writes_no_files(tmp_path, monkeypatch) -> None:
