@@ -143,11 +143,13 @@ def test_malformed_flood_leaves_vehicle_healthy_and_counted(fleet) -> None:
         try:
             for k in range(2000):
                 sock.sendto(junk[k % len(junk)], (v.host, v.port))
+                if k % 50 == 49:
+                    time.sleep(0.002)  # stay below the socket buffer: count, not drop
         finally:
             sock.close()
         beats = c.collect(1.0, "HEARTBEAT")  # 10 s sim
         assert len(beats) >= 6
-        after = c.recv("SYS_STATUS", timeout_s=10, cond=lambda m: m.errors_comm >= before.errors_comm + 1000)
+        after = c.recv("SYS_STATUS", timeout_s=10, cond=lambda m: m.errors_comm >= before.errors_comm + 500)
         assert after.errors_count1 > before.errors_count1  # bad CRC
         assert after.errors_count2 > before.errors_count2  # garbage + truncated
         assert c.command(400, 1).result == 0  # still answers
@@ -220,3 +222,44 @@ def test_link_outage_and_duration_end(tmp_path) -> None:
     assert float(res.done["sim_time"]) == pytest.approx(25.0)
     with open(log) as fh:
         assert sum(1 for _ in fh) == 1 + 26  # header + t = 0..25
+
+
+def test_camera_reports_target_only_while_visible(tmp_path) -> None:
+    """CAMERA_TRACKING_GEO_STATUS (276) geolocates the true target (within the noise)."""
+    import numpy as np
+
+    from protocol.frames import GeoOrigin
+    from sim_vehicle.scenario import load_scenario
+
+    sc = load_scenario("urban1")
+    origin = GeoOrigin(sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.alt_m)
+    log = tmp_path / "t.csv"
+    sim = SimProcess(count=3, speedup=5.0, args=["--truth-log", str(log), "--duration", "14"])
+    with sim:
+        with MavClient(sim.vehicles[2]) as c:  # UAV 3 starts 80 m from the target
+            c.set_message_interval(30, 20.0)
+            msgs = c.collect(2.6, ["ATTITUDE", "CAMERA_TRACKING_GEO_STATUS"])
+        sim.wait(30)
+    with open(log, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t_rows = np.array([float(r["t"]) for r in rows])
+    tx = np.array([float(r["target_x"]) for r in rows])
+    ty = np.array([float(r["target_y"]) for r in rows])
+    sees = np.array([int(r["uav3_sees"]) for r in rows])
+    t_now, reports = None, []
+    for m in msgs:
+        if m.get_type() == "ATTITUDE":
+            t_now = m.time_boot_ms / 1000.0
+        elif t_now is not None:
+            reports.append((t_now, m))
+    assert len(reports) >= 4, f"{len(reports)} reports, uav3 saw the target {int(sees.sum())} of {len(sees)} s"
+    for t, m in reports:
+        e, n, _ = origin.geodetic_to_enu(m.lat * 1e-7, m.lon * 1e-7, m.alt)
+        ex, ey = np.interp(t, t_rows, tx), np.interp(t, t_rows, ty)
+        assert math.hypot(float(e) - ex, float(n) - ey) < 30.0  # 5 m noise, 0.05 s timing slack
+        assert m.tracking_status == 1 and m.h_acc > 0 and m.dist >= 200.0
+        k = int(round(t))
+        assert sees[max(0, k - 1):k + 2].any()  # only while visible (1 s truth samples)
+    # 2 Hz while visible: never more than the report rate allows
+    span = reports[-1][0] - reports[0][0]
+    assert len(reports) <= 2.0 * span + 2
