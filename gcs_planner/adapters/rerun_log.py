@@ -35,6 +35,8 @@ path                                        archetype               content
 ``/metrics/visibility/detected``            Scalars                 1 if fixes arrived since the last decision
 ``/metrics/visibility/truth``               Scalars                 1 if some UAV sees the truth (sim side)
 ``/metrics/separation/<a>-<b>``             Scalars                 reported distance between UAVs a < b, m
+                                                                    (fleets of <= 10 UAVs)
+``/metrics/separation/min``                 Scalars                 smallest reported distance, m
 ``/metrics/separation/limit``               Scalars                 the safety distance (min_separation_m)
 ``/metrics/separation/truth_min``           Scalars                 smallest true distance (sim side)
 ``/metrics/roll_cmd/<id>``                  Scalars                 commanded roll, degrees
@@ -197,13 +199,17 @@ class RerunLogger:
         opened: a stream from :func:`open_stream` (None: disabled).
         trail_s: trail length, seconds of sim time.
         trail_dt_s: minimum sim-time spacing of trail points (keeps recordings small).
+        max_pair_series: per-pair distance series only for fleets up to this size
+            (``/metrics/separation/min`` is always logged).
     """
 
-    def __init__(self, opened: OpenedStream | None, *, trail_s: float = 30.0, trail_dt_s: float = 0.5) -> None:
+    def __init__(self, opened: OpenedStream | None, *, trail_s: float = 30.0, trail_dt_s: float = 0.5,
+                 max_pair_series: int = 10) -> None:
         self._opened = opened
         self._rec = opened.stream if opened is not None else None
         self._trail_s = float(trail_s)
         self._trail_dt_s = float(trail_dt_s)
+        self._max_pair_series = int(max_pair_series)
         self._trails: dict[int, deque[tuple[float, float, float, float]]] = {}
         self._seen: set[int] = set()
         self._buildings: F64 = np.zeros((0, 5))
@@ -349,10 +355,14 @@ class RerunLogger:
             self._scalar(f"{M_ROLL}/{u.sysid}", math.degrees(u.roll_rad), f"roll UAV {u.sysid}", color)
         if len(good) >= 2:
             srt = sorted(good, key=lambda o: o.sysid)
+            d_min = math.inf
             for i, a in enumerate(srt):
                 for b in srt[i + 1:]:
                     d = math.dist((a.east, a.north, a.alt_m), (b.east, b.north, b.alt_m))
-                    self._scalar(f"{M_SEP}/{a.sysid}-{b.sysid}", d, f"UAV {a.sysid}-{b.sysid}")
+                    d_min = min(d_min, d)
+                    if len(srt) <= self._max_pair_series:
+                        self._scalar(f"{M_SEP}/{a.sysid}-{b.sysid}", d, f"UAV {a.sysid}-{b.sysid}")
+            self._scalar(f"{M_SEP}/min", d_min, "min distance (reported)", [0, 0, 0])
             self._scalar(f"{M_SEP}/limit", self._min_sep_m, "safety distance", _RED)
 
     # -------------------------------------------------------------- per decision

@@ -131,7 +131,8 @@ def test_two_processes_one_recording(tmp_path: Path) -> None:
         expected += [f"/world/uav/{sysid}/{leaf}" for leaf in ("pose", "pose/airframe", "trail", "footprint",
                                                                "los", "plan")]
         expected += [f"/metrics/roll_cmd/{sysid}", f"/metrics/roll/{sysid}", f"/world/truth/uav/{sysid}"]
-    expected += ["/metrics/separation/1-2", "/metrics/separation/1-3", "/metrics/separation/2-3"]
+    expected += ["/metrics/separation/1-2", "/metrics/separation/1-3", "/metrics/separation/2-3",
+                 "/metrics/separation/min"]
     missing = [e for e in expected if e not in ents]
     assert not missing, f"missing entities: {missing}"
     assert "/metrics/bogus" not in ents or ents["/metrics/bogus"].rows == 0  # NaN skipped
@@ -151,8 +152,10 @@ def test_two_processes_one_recording(tmp_path: Path) -> None:
     assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-5)
     cost = ents["/metrics/cost"]
     assert cost.rows == STEPS // 2 and sorted(cost.columns["decision"]) == list(range(STEPS // 2))
-    sep = np.array(ents["/metrics/separation/1-2"].columns["Scalars:scalars"]).ravel()
-    assert np.all(sep > 0) and np.all(np.isfinite(sep))
+    sep = {p: np.array(ents[f"/metrics/separation/{p}"].columns["Scalars:scalars"]).ravel()
+           for p in ("1-2", "1-3", "2-3", "min")}
+    assert np.all(sep["1-2"] > 0) and np.all(np.isfinite(sep["1-2"]))
+    np.testing.assert_allclose(sep["min"], np.minimum(np.minimum(sep["1-2"], sep["1-3"]), sep["2-3"]), rtol=1e-6)
     detected = np.array(ents["/metrics/visibility/detected"].columns["Scalars:scalars"]).ravel()
     assert (detected.sum() > 0) == (n_fixes > 0)
     if n_fixes:
@@ -234,8 +237,11 @@ def test_connect_streams_to_a_running_viewer_and_skips_a_missing_one(tmp_path: P
         lg.close()
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline:  # the server writes as it receives
-            if recv.is_file() and "/events/planner" in read_rrd(recv):
-                break
+            try:
+                if recv.is_file() and "/events/planner" in read_rrd(recv):
+                    break
+            except (ValueError, OSError):  # a file still being written: no store yet
+                pass
             time.sleep(0.1)
     finally:
         server.terminate()
