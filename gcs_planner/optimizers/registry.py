@@ -92,7 +92,12 @@ def minimize(
         opt = make_optimizer(method, problem, rng, budget=budget, init=init, config=config)
     fun = problem.fun
     while opt.stop_reason is None:
-        X = opt.ask()
+        try:
+            X = opt.ask()
+        except RuntimeError:
+            if opt.stop_reason is None:
+                raise
+            break  # the wall-clock guard expired between the loop's check and ask()'s own
         opt.tell(X, fun(X))
     return opt.result()
 
