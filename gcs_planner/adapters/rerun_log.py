@@ -244,6 +244,8 @@ class RerunLogger:
         Raises:
             RerunSinkError: a bad spec or a sink that cannot be opened.
         """
+        if not specs:
+            return cls(None)  # disabled: do not even import rerun
         opened = open_stream(specs, recording_id, blueprint=default_blueprint() if blueprint else None,
                              strict=strict, env=env)
         if opened is not None:
