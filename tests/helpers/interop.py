@@ -7,8 +7,10 @@
 - :class:`MavsdkProbe` runs ``python -m tests.helpers.interop mavsdk ...`` in a child process
   (the mavsdk 4.x package is a ctypes binding to libcmavsdk; keeping it out of the pytest
   process keeps its C++ threads and logging out too). The child prints one JSON object per
-  line: ``{"event": "system", ...}`` once the autopilot is found, then ``{"event": "telemetry",
-  ...}`` samples with position, attitude and flight mode.
+  line: ``{"event": "system", ...}`` once the autopilot is found, ``{"event": "health", ...}``
+  once MAVSDK's health flags, armed and in-air state are all set or after 10 s (with two parameters read
+  through MAVSDK's param plugin), and ``{"event": "telemetry", ...}`` samples with position,
+  attitude and flight mode.
 """
 
 from __future__ import annotations
@@ -200,6 +202,7 @@ def _mavsdk_main(url: str, duration_s: float, period_s: float) -> int:
     import math
 
     from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import Telemetry
 
     def emit(**kw: Any) -> None:
@@ -216,9 +219,23 @@ def _mavsdk_main(url: str, duration_s: float, period_s: float) -> int:
     emit(event="system", sysid=system.get_system_id(), autopilot=system.autopilot_type().name,
          vehicle=system.vehicle_type().name, connected=system.is_connected())
     tel = Telemetry(system)
+    param = Param(system)
     end = time.monotonic() + duration_s
+    reported_health = False
+    health_deadline = time.monotonic() + min(duration_s, 10.0)
     try:
         while time.monotonic() < end:
+            h = tel.health()
+            flags = {k: getattr(h, k) for k in vars(h) if k.startswith("is_")}
+            armed, in_air = tel.armed(), tel.in_air()
+            # MAVSDK fills these in from several messages: report once all are in, or
+            # whatever it has at the deadline.
+            settled = all(flags.values()) and armed and in_air
+            if not reported_health and (settled or time.monotonic() > health_deadline):
+                emit(event="health", **flags, armed=armed, in_air=in_air,
+                     roll_limit_deg=param.get_param_float("ROLL_LIMIT_DEG"),
+                     sysid_thismav=param.get_param_int("SYSID_THISMAV"))
+                reported_health = True
             pos = tel.position()
             att = tel.attitude_euler()
             mode = tel.flight_mode()

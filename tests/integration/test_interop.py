@@ -3,8 +3,8 @@
 - MAVProxy 1.8.75 attaches to a simulated plane, downloads its parameters (MAVFTP is NAKed,
   so it falls back to PARAM_REQUEST_LIST), names its ArduPlane mode, changes it, and sets a
   parameter; a separate pymavlink client checks the vehicle's heartbeat and parameter.
-- MAVSDK 4.1.0 (native libcmavsdk binding) finds the autopilot, reads position, attitude and
-  flight mode, and follows a mode change made by another client.
+- MAVSDK 4.1.0 (native libcmavsdk binding) finds the autopilot, reads position, attitude,
+  flight mode, health and two parameters, and follows a mode change made by another client.
 """
 
 from __future__ import annotations
@@ -166,6 +166,12 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(plane: tuple[SimProcess,
             assert abs(tel["pitch_deg"]) < 1.0
             assert -180.0 <= tel["yaw_deg"] <= 360.0
             assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
+            # Health from SYS_STATUS / HOME_POSITION, armed and airborne, typed parameters.
+            health = sdk.wait_event(20, event="health")
+            assert all(health[k] for k in health if k.startswith("is_")), health
+            assert health["armed"] is True and health["in_air"] is True
+            assert health["roll_limit_deg"] == pytest.approx(sc.vehicle.roll_limit_deg)
+            assert health["sysid_thismav"] == 1
             # A mode change made by another GCS shows up in MAVSDK's flight mode.
             gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                                       hb.base_mode | mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
