@@ -102,14 +102,17 @@ class TruthRecorder:
         scenario: if given, the static scene is logged too (useful when the simulator
             records alone; the planner logs it otherwise).
         trail_s: length of the target truth trail, seconds of sim time.
+        sysids: MAVLink system id of each world UAV index (default ``index + 1``, as in
+            the truth log).
     """
 
     def __init__(self, opened: OpenedStream | None, *, scenario: Scenario | None = None,
-                 trail_s: float = 30.0) -> None:
+                 trail_s: float = 30.0, sysids: Sequence[int] | None = None) -> None:
         self._opened = opened
         self._rec = opened.stream if opened is not None else None
         self._trail: deque[tuple[float, float, float]] = deque()
         self._trail_s = float(trail_s)
+        self._sysids = tuple(int(x) for x in sysids) if sysids is not None else None
         self._styled = False
         self.rows = 0
         if self._rec is not None and scenario is not None:
@@ -122,6 +125,7 @@ class TruthRecorder:
         recording_id: str,
         *,
         scenario: Scenario | None = None,
+        sysids: Sequence[int] | None = None,
         strict: bool = False,
         env: Mapping[str, str] | None = None,
     ) -> TruthRecorder:
@@ -130,8 +134,10 @@ class TruthRecorder:
         Raises:
             sim_vehicle.rerun_sinks.RerunSinkError: a bad spec or a sink that cannot open.
         """
+        if not specs:
+            return cls(None)
         return cls(open_stream(specs, recording_id, blueprint=None, strict=strict, env=env),
-                   scenario=scenario)
+                   scenario=scenario, sysids=sysids)
 
     @property
     def enabled(self) -> bool:
@@ -171,7 +177,8 @@ class TruthRecorder:
             rec.log(TARGET_TRUTH_TRAIL, rr.LineStrips3D([strip], radii=0.8, colors=[230, 40, 40]))
         pos = world.positions
         for i in range(world.n):
-            rec.log(f"{TRUTH_UAV}/{i + 1}", rr.Points3D([pos[i]], radii=2.0, colors=[120, 120, 120]))
+            sid = self._sysids[i] if self._sysids is not None and i < len(self._sysids) else i + 1
+            rec.log(f"{TRUTH_UAV}/{sid}", rr.Points3D([pos[i]], radii=2.0, colors=[120, 120, 120]))
         sees = world.visibility()
         rec.log(VIS_TRUTH, rr.Scalars(float(sees.any())))
         if world.n >= 2:
