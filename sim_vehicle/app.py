@@ -17,7 +17,11 @@ Standard output (flushed line by line; parse it, e.g. with ``tests.helpers.sim``
     vehicle 1 sysid=1 udp:127.0.0.1:14560        # one per vehicle, once bound
     ready count=3 speedup=4 scenario=urban1       # all endpoints up, sim clock starts
     stats sysid=1 frames_ok=.. garbage=.. ...     # at exit: one per vehicle, all counters
-    done sim_time=20.000 wall_time=5.004 reason=duration|signal
+    done sim_time=20.000 wall_time=5.004 rtf=1.000 cpu_s=1.234 reason=duration|signal
+
+``rtf`` is the achieved real-time factor relative to the requested speed-up
+(sim_time / (wall_time * speedup); 1.0 = kept up), ``cpu_s`` the process CPU time (user +
+system) since start-up, ``tx_frames`` in ``stats`` the frames sent (each to every destination).
 
 Exit status 0 on a clean stop (--duration reached, SIGINT, SIGTERM), 2 on bad arguments or
 a broken scenario file, 1 if a port cannot be bound.
@@ -318,5 +322,7 @@ async def run(cfg: SimConfig, *, emit: Any = print) -> int:
     for i, (c, v) in enumerate(zip(fleet.codecs, fleet.vehicles)):
         counters = {**c.counters.as_dict(), **v.counters.as_dict(), "tx_frames": fleet.tx_frames[i]}
         emit(f"stats sysid={i + 1} " + " ".join(f"{k}={val}" for k, val in counters.items()))
-    emit(f"done sim_time={fleet.world.t_s:.3f} wall_time={wall:.3f} reason={reason}")
+    rtf = fleet.world.t_s / (wall * cfg.speedup) if wall > 0 else math.nan
+    emit(f"done sim_time={fleet.world.t_s:.3f} wall_time={wall:.3f} rtf={rtf:.3f} "
+         f"cpu_s={time.process_time():.3f} reason={reason}")
     return 0

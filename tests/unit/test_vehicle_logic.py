@@ -409,3 +409,65 @@ def test_loiter_converges_to_radius_both_directions_and_circle_roll() -> None:
     rig.cmd(176, 1, 1)  # CIRCLE
     rig.run(3.0)
     assert rig.world.roll[0] == pytest.approx(rig.world.roll_limit[0] / 3, rel=1e-3)
+
+
+def test_upload_retries_missing_items_and_clear_all() -> None:
+    rig = Rig()
+    out = rig.send(mavlink.MAVLink_mission_count_message(1, 1, 2))
+    assert out[-1].seq == 0
+    rig.run(1.2)  # the item never came: re-requested after 1 s sim
+    req = [m for m in rig.events if m.get_type() == "MISSION_REQUEST_INT"]
+    assert req and req[-1].seq == 0
+    rig.send(_item(0, 750, 750, rig))
+    legacy = mavlink.MAVLink_mission_item_message(1, 1, 1, 3, 16, 0, 1, 0, 0, 0, 0, 47.4, 8.55, 100.0)
+    out = rig.send(legacy)
+    assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == 0
+    stored = rig.vehicles[0].mission.mission[1]
+    assert (stored.x, stored.y) == pytest.approx((474000000, 85500000), abs=50)  # float32 degrees
+    out = rig.send(mavlink.MAVLink_mission_clear_all_message(1, 1))
+    assert out[0].type == 0 and rig.vehicles[0].mission.mission == []
+
+
+def test_auto_loiter_time_then_rtl_item() -> None:
+    rig = Rig()
+    here = (float(rig.world.east[0]), float(rig.world.north[0]))
+    items = [_item(0, *here, rig), _item(1, here[0] + 300, here[1], rig, cmd=19), _item(2, 0, 0, rig, cmd=20)]
+    items[1] = mavlink.MAVLink_mission_item_int_message(1, 1, 1, 6, 19, 0, 1, 10.0, 0, 0, 0, items[1].x, items[1].y, 200.0)
+    upload(rig, items)
+    rig.cmd(176, 1, 10)
+    rig.run(12.0)
+    assert rig.vehicles[0].mode == Mode.AUTO and rig.nav.kind[0] == NavKind.LOITER
+    rig.run(40.0)
+    assert rig.vehicles[0].mode == Mode.RTL
+    assert (rig.nav.cx[0], rig.nav.cy[0]) == pytest.approx(rig.vehicles[0].home)
+
+
+def test_reposition_and_guided_waypoint_loiter_at_the_point() -> None:
+    rig = Rig()
+    lat, lon, _ = rig.origin.enu_to_geodetic(300.0, 1200.0, 0.0)
+    out = rig.send(mavlink.MAVLink_command_int_message(1, 1, 6, 192, 0, 0, -1, 0, 0, 0,
+                                                       int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), 200))
+    assert acks(out)[0].result == ACCEPTED and rig.vehicles[0].mode == Mode.GUIDED
+    assert rig.nav.kind[0] == NavKind.LOITER
+    assert (rig.nav.cx[0], rig.nav.cy[0]) == pytest.approx((300.0, 1200.0), abs=0.05)
+    lat, lon, _ = rig.origin.enu_to_geodetic(100.0, 100.0, 0.0)
+    it = mavlink.MAVLink_mission_item_int_message(1, 1, 0, 6, 16, 2, 0, 0, 0, 0, 0,
+                                                  int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), 200.0)
+    out = rig.send(it)
+    assert out[0].get_type() == "MISSION_ACK" and out[0].type == 0
+    assert (rig.nav.cx[0], rig.nav.cy[0]) == pytest.approx((100.0, 100.0), abs=0.05)
+
+
+def test_camera_report_interval_is_settable() -> None:
+    rig = Rig()
+    v = rig.vehicles[0]
+    assert v.camera_interval_s == pytest.approx(0.5)  # scenario report_rate_hz = 2
+    assert acks(rig.cmd(511, 276, 200_000))[0].result == ACCEPTED
+    w = rig.world
+    due = 0
+    for _ in range(int(round(2.0 / w.dt_phys))):
+        w.tick()
+        due += v.camera_due(w.t_s)
+    assert due == pytest.approx(10, abs=1)
+    rig.cmd(511, 276, -1)
+    assert not any(v.camera_due(w.t_s + k) for k in range(5))
