@@ -169,8 +169,11 @@ def phase_speeds(rel: F64, v0: float, standoff_m: float, k_theta: float,
     order = np.argsort(theta)
     ahead = np.empty(n, dtype=int)
     ahead[order] = np.roll(order, -1)
+    # The gap to the UAV ahead is taken in [0, 2 pi) and not wrapped again: with a wrap
+    # (algorithms.md's e = wrap(theta_ahead - theta_i - 2 pi/N)) the leader of a bunched
+    # fleet, whose gap exceeds pi + 2 pi/N, would be told to slow down instead of to open up.
     gap = (theta[ahead] - theta) % (2.0 * np.pi)
-    e = _wrap(gap - 2.0 * np.pi / n)
+    e = gap - 2.0 * np.pi / n
     r = np.hypot(rel[:, 0], rel[:, 1])
     v = r * (v0 / standoff_m + k_theta * e)
     return np.clip(v, bounds[0] * v0, bounds[1] * v0)

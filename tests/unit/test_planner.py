@@ -1,0 +1,126 @@
+"""RHC planner: determinism, bounds, UAV set changes, warm start, and a short closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from gcs_planner.planner import (
+    PlannerConfig,
+    default_config,
+    evaluate_plan_terms,
+    make_planner,
+    shift_plan,
+)
+from sim_vehicle.scenario import load_scenario
+from tests.helpers.planner import fix, run_loop, uav_obs
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("urban1")
+
+
+def _cfg(scenario, method="cro", **kw):
+    cfg = default_config(method, scenario)
+    return dataclasses.replace(cfg, max_evals=600, max_time_s=None, **kw)
+
+
+def _uavs():
+    return [uav_obs(1, 600.0, 600.0, yaw=0.3), uav_obs(2, 800.0, 650.0, yaw=-1.0),
+            uav_obs(3, 700.0, 500.0, yaw=2.0, roll=0.2)]
+
+
+def _fixes(t=0.0):
+    return [fix(t, [700.0, 600.0], vel=[15.0, 0.0], sysid=1), fix(t, [702.0, 598.0], vel=[15.0, 0.0], sysid=2)]
+
+
+def test_same_seed_same_decision(scenario):
+    a = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
+    b = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
+    c = make_planner("cro", scenario, np.random.default_rng(8), _cfg(scenario))
+    for t in (0.0, 1.0):
+        da, db, dc = (p.decide(t, _uavs(), _fixes(t)) for p in (a, b, c))
+        np.testing.assert_array_equal(da.plan, db.plan)
+        assert da.cost == db.cost and da.nfev == db.nfev == 600
+    assert not np.array_equal(da.plan, dc.plan)
+
+
+def test_decision_shapes_bounds_and_terms(scenario):
+    uavs = _uavs()
+    uavs[1] = dataclasses.replace(uavs[1], roll_limit_rad=math.radians(20.0))
+    p = make_planner("cro", scenario, np.random.default_rng(0), _cfg(scenario))
+    d = p.decide(0.0, uavs, _fixes())
+    L = p.config.horizon_steps
+    assert d.sysids == (1, 2, 3)
+    assert d.plan.shape == (3, L) and d.predicted_paths.shape == (3, L, 2)
+    assert d.target_pred.shape == (L, 2) and d.target_cov.shape == (L, 2, 2)
+    assert d.target_est.shape == (6,) and d.target_est_cov.shape == (6, 6)
+    np.testing.assert_array_equal(d.roll_cmd, d.plan[:, 0])
+    lim = np.array([u.roll_limit_rad for u in uavs])[:, None]
+    assert np.all(np.abs(d.plan) <= lim + 1e-12)
+    assert np.all(np.abs(d.plan[1]) <= math.radians(20.0) + 1e-12)
+    terms = evaluate_plan_terms(p.last_problem, d.plan)
+    assert terms.total == pytest.approx(d.cost)
+    assert d.info["J_s"] == pytest.approx(terms.j_s)
+    hist = d.info["history"]
+    assert hist.shape[1] == 2 and hist[-1, 0] == d.nfev and hist[-1, 1] == pytest.approx(d.cost)
+    assert "reactions" in d.info["optimizer"]
+
+
+def test_handles_uav_set_changes_and_warm_start(scenario):
+    p = make_planner("cro", scenario, np.random.default_rng(1), _cfg(scenario))
+    d0 = p.decide(0.0, _uavs(), _fixes(0.0))
+    # UAV 2 drops out; the others keep their warm start (shifted plans) by sysid.
+    two = [_uavs()[0], _uavs()[2]]
+    pop = p._initial_population(
+        type(p.last_problem)(type(p.last_problem.fleet).from_obs(two), p.last_problem.target_pred,
+                             p.buildings, 1.0, p.config.cost),
+        type(p.last_problem.fleet).from_obs(two),
+    )
+    np.testing.assert_allclose(pop[0].reshape(2, -1), shift_plan(d0.plan[[0, 2]]))
+    d1 = p.decide(1.0, two, [])
+    assert d1.sysids == (1, 3) and d1.plan.shape == (2, 5)
+    # It comes back (in another order) and is planned again.
+    d2 = p.decide(2.0, list(reversed(_uavs())), _fixes(2.0))
+    assert d2.sysids == (3, 2, 1) and d2.plan.shape == (3, 5)
+    d3 = p.decide(3.0, [], [])
+    assert d3.sysids == () and d3.roll_cmd.shape == (0,)
+
+
+def test_shared_initial_population_across_methods(scenario):
+    pops = []
+    for method in ("cro", "random"):
+        p = make_planner(method, scenario, np.random.default_rng(3), _cfg(scenario, method))
+        p.decide(0.0, _uavs(), _fixes())
+        fleet = p.last_problem.fleet
+        pops.append(p._initial_population(p.last_problem, fleet))
+    np.testing.assert_array_equal(pops[0][2:], pops[1][2:])
+
+
+def test_no_estimate_holds_roll_and_unknown_method_raises(scenario):
+    p = make_planner("cro", scenario, np.random.default_rng(0), _cfg(scenario))
+    d = p.decide(0.0, _uavs(), [])
+    np.testing.assert_array_equal(d.roll_cmd, [0.0, 0.0, 0.2])
+    assert d.nfev == 0 and d.info["no_target_estimate"]
+    with pytest.raises(KeyError):
+        make_planner("simplex", scenario, np.random.default_rng(0))
+    with pytest.raises(ValueError):
+        PlannerConfig(horizon_steps=0)
+
+
+def test_short_closed_loop_keeps_target_and_separation(scenario):
+    cfg = dataclasses.replace(default_config("cro", scenario), max_evals=2000, max_time_s=None)
+    planner = make_planner("cro", scenario, np.random.default_rng(0), cfg)
+    visible, min_sep = run_loop(scenario, planner, 20, seed=0)
+    assert visible >= 17
+    assert min_sep > 50.0
+
+
+def test_lgvf_via_factory(scenario):
+    p = make_planner("lgvf", scenario, np.random.default_rng(0))
+    d = p.decide(0.0, _uavs(), _fixes())
+    assert p.method == "lgvf" and d.nfev == 0 and d.plan.shape == (3, 5)
