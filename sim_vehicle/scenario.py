@@ -31,6 +31,7 @@ what is wrong.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -324,6 +325,8 @@ def parse_scenario(text: str, source: str = "<memory>", default_name: str = "sce
         min_leg_m=g.number("min_leg_m", 150.0, minimum=1.0),
         max_leg_m=g.number("max_leg_m", 500.0, minimum=1.0),
     )
+    if target.route_seed < 0:  # numpy seeds must be non-negative
+        raise g.fail("route_seed", f"must be >= 0, got {target.route_seed}")
     if target.max_leg_m < target.min_leg_m:
         raise g.fail("max_leg_m", "must be >= min_leg_m")
     if (target.start_x is None) != (target.start_y is None):
@@ -389,7 +392,7 @@ def scenario_to_toml(sc: Scenario) -> str:
     def fmt(x: float) -> str:
         return repr(float(x))
 
-    lines = [f'name = "{sc.name}"', ""]
+    lines = [f"name = {json.dumps(sc.name)}", ""]  # JSON escapes are valid TOML basic-string escapes
     lines += ["[origin]", f"lat_deg = {fmt(sc.origin.lat_deg)}", f"lon_deg = {fmt(sc.origin.lon_deg)}",
               f"alt_m = {fmt(sc.origin.alt_m)}", ""]
     lines += ["[area]", f"x_min = {fmt(sc.area.x_min)}", f"y_min = {fmt(sc.area.y_min)}",

@@ -73,6 +73,8 @@ class World:
     """
 
     def __init__(self, scenario: Scenario, seed: int = 0, n_uavs: int | None = None) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"world seed must be a non-negative integer, got {seed!r}")
         self.scenario = scenario
         self.seed = seed
         streams = make_streams(seed)
