@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +107,14 @@ def test_round_trip_builtin(name: str, tmp_path: Path) -> None:
     assert from_file.source == str(path)
 
 
+def test_round_trip_escapes_the_name() -> None:
+    sc = parse_scenario(MINIMAL)
+    odd = replace(sc, name='Zürich "old town" \\ 2')
+    again = parse_scenario(scenario_to_toml(odd))
+    assert again.name == odd.name
+    assert_same(odd, again)
+
+
 def test_minimal_file_uses_documented_defaults(tmp_path: Path) -> None:
     path = tmp_path / "tiny.toml"
     path.write_text(MINIMAL, encoding="utf-8")
@@ -144,6 +153,8 @@ BROKEN = [
      "sensor.fov_half_angle_deg", "must be <="),
     ("no uavs", lambda s: s.replace("[[uavs]]\nx = 100.0\ny = 100.0\nheading_deg = 90.0\n", ""),
      "uavs", "at least one"),
+    ("negative route seed", lambda s: s.replace("start_x = 500.0", "route_seed = -3\nstart_x = 500.0"),
+     "target.route_seed", "must be >= 0"),
     ("physics too slow", lambda s: s + "\n[timing]\nphysics_rate_hz = 10.0\n",
      "timing.physics_rate_hz", "must be >= 50"),
 ]

@@ -79,6 +79,9 @@ def test_starts_from_the_scenario_and_larger_fleets() -> None:
     assert len({(round(x), round(y)) for x, y in zip(big.east, big.north)}) == 10  # distinct starts
     with pytest.raises(ValueError):
         World(SC, seed=0, n_uavs=0)
+    with pytest.raises(ValueError, match="non-negative"):
+        World(SC, seed=-1)
+    assert World(SC, seed=np.int64(3)).seed == 3
 
 
 def place_over_target(w: World, i: int, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
