@@ -182,7 +182,8 @@ class SimProcess:
         for line in self.lines:
             if line.startswith("stats "):
                 kv = parse_kv(line)
-                res.stats[int(kv.pop("sysid"))] = {k: int(v) for k, v in kv.items()}
+                sysid = int(kv.pop("sysid"))
+                res.stats[sysid] = {k: int(v) for k, v in kv.items()}
             elif line.startswith("done "):
                 res.done = parse_kv(line)
         self.result = res
