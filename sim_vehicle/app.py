@@ -33,6 +33,7 @@ import asyncio
 import logging
 import math
 import signal
+import socket
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -98,6 +99,13 @@ class SimConfig:
             raise ValueError("--count must be <= 254 (system ids 1..254)")
 
 
+def _numeric_host(host: str) -> str:
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
+
+
 class _Endpoint(asyncio.DatagramProtocol):
     def __init__(self, fleet: Fleet, index: int) -> None:
         self.fleet = fleet
@@ -131,7 +139,8 @@ class Fleet:
         ]
         self.transports: list[Any] = [None] * cfg.count
         self.peers: list[OrderedDict[tuple[str, int], None]] = [OrderedDict() for _ in range(cfg.count)]
-        self.outs = list(cfg.outs)
+        # numeric addresses, so a --out that also talks back is recognised as the same peer
+        self.outs = [(_numeric_host(h), p) for h, p in cfg.outs]
         self.nav_every = max(1, int(round(sc.timing.physics_rate_hz / cfg.nav_rate_hz)))
         self._ticks = 0
         self._snap: FleetSnapshot | None = None
