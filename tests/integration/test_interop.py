@@ -3,6 +3,8 @@
 - MAVProxy 1.8.75 attaches to a simulated plane, downloads its parameters (MAVFTP is NAKed,
   so it falls back to PARAM_REQUEST_LIST), names its ArduPlane mode, changes it, and sets a
   parameter; a separate pymavlink client checks the vehicle's heartbeat and parameter.
+  With ``--signing-key`` MAVProxy is ignored until it uses the same passphrase
+  (``signing key``), then works normally.
 - MAVSDK 4.1.0 (native libcmavsdk binding) finds the autopilot, reads position, attitude,
   flight mode, health and two parameters, and follows a mode change made by another client.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -180,3 +183,27 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(plane: tuple[SimProcess,
             assert tel["connected"] is True
     finally:
         gcs.close()
+
+
+def test_mavproxy_with_signing_key(tmp_path: Path) -> None:
+    """MAVProxy's ``signing key <passphrase>`` (SHA-256 of it) talks to ``--signing-key <passphrase>``."""
+    base = free_udp_port_block(1)
+    sim = SimProcess("--scenario", "urban1", "--count", "1", "--base-port", str(base),
+                     "--signing-key", "cotrack-interop")
+    try:
+        with MavproxyProcess(f"udpout:127.0.0.1:{base}", tmp_path / "mavproxy", modules="signing,mode") as mp:
+            mp.wait_for(r"Waiting for heartbeat", 60)
+            # Unsigned heartbeats from MAVProxy are rejected, so the vehicle does not answer it.
+            time.sleep(2.5)
+            assert not any("Detected vehicle" in line for line in mp.lines)
+            mark = mp.send("signing key cotrack-interop")
+            mp.wait_for(r"Setup signing key", 10, since=mark)
+            mp.wait_for(r"Detected vehicle 1:1", 20, since=mark)
+            mp.wait_for(r"\bMode LOITER\b|^LOITER>", 20, since=mark)
+            mark = mp.send("mode GUIDED")
+            mp.wait_for(r"\bMode GUIDED\b", 20, since=mark)
+    finally:
+        rest = sim.close()
+    stats = re.search(r"stats sysid=1 .*\bunsigned=(\d+).*\bbad_signature=(\d+)", rest)
+    assert stats is not None, rest
+    assert int(stats.group(1)) >= 1  # MAVProxy's unsigned frames before the key was set
