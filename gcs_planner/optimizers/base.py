@@ -259,30 +259,41 @@ class Optimizer(ABC):
         self.n_tell = 0
         self._best_x = np.full(problem.dim, np.nan)
         self._best_f = math.inf
-        self._history: list[tuple[float, float]] = []
+        self._history: list[tuple[int, float]] = []
         self._pending: F64 | None = None
+        self._max_evals = int(budget.max_evals)
+        self._max_time_s = budget.max_time_s
+        self._target = budget.target
+        self._dim = problem.dim
         self._t0 = time.perf_counter()
 
     # --- public ask/tell -------------------------------------------------------------
+    # ask/tell run thousands of times per CRO solve (one or two rows each), so they use
+    # cached budget fields and Python-level checks rather than numpy calls.
     @property
     def remaining_evals(self) -> int:
         """Evaluations left in the budget."""
-        return self.budget.max_evals - self.nfev
+        return self._max_evals - self.nfev
 
     def ask(self) -> F64:
         """Candidates to evaluate next, ``(k, dim)``, inside the bounds.
 
         Raises:
-            RuntimeError: when the solve has stopped or the previous ask was not told.
+            RuntimeError: the previous ask was not told, the budget is spent, or the
+                optimizer cannot continue (its own stop reason). Time and target stops
+                are advisory: asking past them is allowed (the driver checks
+                :attr:`stop_reason`).
         """
         if self._pending is not None:
             raise RuntimeError("ask() called twice without tell()")
-        reason = self.stop_reason
-        if reason is not None:
-            raise RuntimeError(f"optimizer has stopped ({reason})")
+        if self.nfev >= self._max_evals:
+            raise RuntimeError("optimizer has stopped (max_evals)")
+        own = self._own_stop()
+        if own is not None:
+            raise RuntimeError(f"optimizer has stopped ({own})")
         X = self._ask()
         k = X.shape[0]
-        if not (1 <= k <= self.remaining_evals) or X.shape[1:] != (self.problem.dim,):
+        if not (1 <= k <= self._max_evals - self.nfev) or X.shape[1] != self._dim:
             raise AssertionError(f"{type(self).__name__}._ask returned shape {X.shape}")
         self._pending = X
         return X
@@ -298,36 +309,37 @@ class Optimizer(ABC):
         Raises:
             RuntimeError: no pending ask. ValueError: wrong shape or non-finite costs.
         """
-        if self._pending is None:
+        pending = self._pending
+        if pending is None:
             raise RuntimeError("tell() without a pending ask()")
-        f = np.asarray(f, dtype=np.float64).reshape(-1)
-        if X.shape != self._pending.shape or f.shape[0] != X.shape[0]:
-            raise ValueError(f"tell: X {X.shape} / f {f.shape} do not match ask() {self._pending.shape}")
-        # Python-level checks: much cheaper than numpy calls for the 1-2 rows CRO tells.
+        f = np.asarray(f, dtype=np.float64)
+        if f.ndim != 1:
+            f = f.reshape(-1)
         fl = f.tolist()
-        if not math.isfinite(sum(fl)) and not np.all(np.isfinite(f)):
+        n = len(fl)
+        if X.shape != pending.shape or n != X.shape[0]:
+            raise ValueError(f"tell: X {X.shape} / f {f.shape} do not match ask() {pending.shape}")
+        total = sum(fl)
+        if total - total != 0.0 and not np.all(np.isfinite(f)):  # NaN or inf somewhere
             raise ValueError("tell: costs must be finite (got NaN or inf)")
         self._pending = None
-        self.nfev += len(fl)
+        self.nfev += n
         self.n_tell += 1
-        fmin = min(fl)
+        fmin = fl[0] if n == 1 else min(fl)
         if fmin < self._best_f:
             self._best_f = fmin
-            self._best_x = X[fl.index(fmin)].copy()
-        self._history.append((float(self.nfev), self._best_f))
+            self._best_x = X[0 if n == 1 else fl.index(fmin)].copy()
+        self._history.append((self.nfev, self._best_f))
         self._tell(X, f, fl)
 
     @property
     def stop_reason(self) -> str | None:
         """Why the solve stopped, or None while it may continue."""
-        if self.nfev >= self.budget.max_evals:
+        if self.nfev >= self._max_evals:
             return StopReason.MAX_EVALS
-        tgt = self.budget.target
-        if tgt is not None and self._best_f <= tgt:
+        if self._target is not None and self._best_f <= self._target:
             return StopReason.TARGET
-        if self.budget.max_time_s is not None and (
-            time.perf_counter() - self._t0 >= self.budget.max_time_s
-        ):
+        if self._max_time_s is not None and time.perf_counter() - self._t0 >= self._max_time_s:
             return StopReason.MAX_TIME
         if self._pending is None:
             return self._own_stop()

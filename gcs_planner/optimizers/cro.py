@@ -168,6 +168,8 @@ class CRO(Optimizer):
         self._pos = 0
         self._npool: list[float] = []
         self._npos = 0
+        self._step_c: list[int] = []
+        self._step_v: list[float] = []
         self._lo = self.problem.lower.tolist()
         self._hi = self.problem.upper.tolist()
         self._carry: tuple[float, float, float] | None = None
@@ -411,17 +413,23 @@ class CRO(Optimizer):
         """RCCRO neighbourhood on ``Y``'s rows (copies of molecules ``src``), in place.
 
         One random coordinate per row gets ``+ c1 * N(0, 1)``, then the reflect/clip rule,
-        done with Python floats (cheaper than numpy for the few rows of a batch).
+        done with Python floats (cheaper than numpy for the few rows of a batch). The
+        changed coordinate and value of each row are kept in ``_step_c`` / ``_step_v`` so an
+        accepted move is applied to the molecule with one scalar write.
         """
         n = len(src)
-        self._need(n)
-        self._need_normal(n)
+        if self._pos + n > len(self._pool):
+            self._need(n)
+        if self._npos + n > len(self._npool):
+            self._need_normal(n)
         pool, pos, npool, npos = self._pool, self._pos, self._npool, self._npos
-        dim = Y.shape[1]
+        dim = self._X.shape[1]
         c1 = self.config.c1
         lo_l, hi_l = self._lo, self._hi
         reflect = self._reflect
         X = self._X
+        cs: list[int] = []
+        vs: list[float] = []
         for k in range(n):
             c = int(pool[pos + k] * dim)
             v = X.item(src[k], c) + c1 * npool[npos + k]
@@ -433,6 +441,9 @@ class CRO(Optimizer):
             if v > hi:
                 v = hi
             Y[k, c] = v
+            cs.append(c)
+            vs.append(v)
+        self._step_c, self._step_v = cs, vs
         self._pos = pos + n
         self._npos = npos + n
 
@@ -456,25 +467,30 @@ class CRO(Optimizer):
         return np.where(mask, w1, w2).reshape(1, -1)
 
     def _react(self, fl: list[float]) -> None:
-        """Apply the batch's reactions in draw order (exact sequential bookkeeping)."""
+        """Apply the batch's reactions in draw order (exact sequential bookkeeping).
+
+        The molecules of a batch are distinct, so each accepted move is written to its
+        molecule at once (one scalar write in the one-coordinate mode, else a row copy).
+        """
         Xb = self._batch_X
         assert Xb is not None
+        batch = self._batch
         pe, ke, nh, mh, mpe = self._pe, self._ke, self._nh, self._mh, self._mpe
+        X, mX = self._X, self._minX
         buf = self._buffer
         kel = self.config.ke_loss_rate
         hook = self.reaction_hook
-        self._need(len(self._batch) + 3)  # one draw per reaction, three for a decomposition
-        pool = self._pool
-        acc_dst: list[int] = []
-        acc_src: list[int] = []
-        min_dst: list[int] = []
-        min_src: list[int] = []
+        one = self._perturb_one
+        cs, vs = self._step_c, self._step_v
+        if self._pos + len(batch) + 3 > len(self._pool):
+            self._need(len(batch) + 3)  # one draw per reaction, three for a decomposition
+        pool, pos = self._pool, self._pos
         counts, accepted = self._counts, self._accepted
-        for kind, i, j, r in self._batch:
+        for kind, i, j, r in batch:
             counts[kind] += 1
             if kind == _WALL:
-                q = kel + (1.0 - kel) * pool[self._pos]
-                self._pos += 1
+                q = kel + (1.0 - kel) * pool[pos]
+                pos += 1
                 pn = fl[r]
                 nh[i] += 1
                 ok, ke_new, buf = on_wall_ineffective(pe[i], ke[i], pn, buf, q)
@@ -482,16 +498,17 @@ class CRO(Optimizer):
                     accepted[_WALL] += 1
                     pe[i] = pn
                     ke[i] = ke_new
-                    acc_dst.append(i)
-                    acc_src.append(r)
+                    if one:
+                        X[i, cs[r]] = vs[r]
+                    else:
+                        X[i] = Xb[r]
                     if pn < mpe[i]:
                         mpe[i] = pn
                         mh[i] = nh[i]
-                        min_dst.append(i)
-                        min_src.append(r)
+                        mX[i] = Xb[r]
             elif kind == _INTER:
-                d4 = pool[self._pos]
-                self._pos += 1
+                d4 = pool[pos]
+                pos += 1
                 p1, p2 = fl[r], fl[r + 1]
                 nh[i] += 1
                 nh[j] += 1
@@ -499,59 +516,45 @@ class CRO(Optimizer):
                 if ok:
                     accepted[_INTER] += 1
                     pe[i], ke[i], pe[j], ke[j] = p1, k1, p2, k2
-                    acc_dst += (i, j)
-                    acc_src += (r, r + 1)
+                    if one:
+                        X[i, cs[r]] = vs[r]
+                        X[j, cs[r + 1]] = vs[r + 1]
+                    else:
+                        X[i] = Xb[r]
+                        X[j] = Xb[r + 1]
                     if p1 < mpe[i]:
                         mpe[i] = p1
                         mh[i] = nh[i]
-                        min_dst.append(i)
-                        min_src.append(r)
+                        mX[i] = Xb[r]
                     if p2 < mpe[j]:
                         mpe[j] = p2
                         mh[j] = nh[j]
-                        min_dst.append(j)
-                        min_src.append(r + 1)
+                        mX[j] = Xb[r + 1]
             else:
-                # Decomposition / synthesis close the batch: flush the structure copies of
-                # the reactions before them, then change the population.
-                self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
-                acc_dst, acc_src, min_dst, min_src = [], [], [], []
+                # Decomposition / synthesis close the batch (they change the population).
+                self._pos = pos
                 if kind == _DEC:
                     ok, buf = self._apply_decomposition(i, Xb, fl, r, buf)
                 else:
                     ok = self._apply_synthesis(i, j, Xb, fl, r)
+                pos = self._pos
                 if ok:
                     accepted[kind] += 1
+                n = len(pe)
+                if n < self._pop_min:
+                    self._pop_min = n
+                if n > self._pop_max:
+                    self._pop_max = n
             self._n_reactions += 1
             if hook is not None:
                 self._buffer = buf
+                self._pos = pos
                 hook(self, REACTIONS[kind], ok)
+        self._pos = pos
         self._buffer = buf
-        if acc_dst or min_dst:
-            self._flush(Xb, acc_dst, acc_src, min_dst, min_src)
         self._n_batches += 1
-        if self._batch[-1][0] in (_DEC, _SYN):
-            n = len(pe)
-            if n < self._pop_min:
-                self._pop_min = n
-            if n > self._pop_max:
-                self._pop_max = n
         self._batch = []
         self._batch_X = None
-
-    def _flush(self, Xb: F64, acc_dst: list[int], acc_src: list[int], min_dst: list[int], min_src: list[int]) -> None:
-        # Row-by-row copies are cheaper than fancy indexing for the few rows of a batch.
-        X, mX = self._X, self._minX
-        if len(acc_dst) > 8:
-            X[acc_dst] = Xb[acc_src]
-        else:
-            for d, r in zip(acc_dst, acc_src):
-                X[d] = Xb[r]
-        if len(min_dst) > 8:
-            mX[min_dst] = Xb[min_src]
-        else:
-            for d, r in zip(min_dst, min_src):
-                mX[d] = Xb[r]
 
     def _apply_decomposition(self, i: int, Xb: F64, fl: list[float], r: int, buf: float) -> tuple[bool, float]:
         d1, d2, d3 = self._u(), self._u(), self._u()

@@ -90,15 +90,16 @@ def minimize(
         if rng is None:
             raise TypeError("minimize() needs an explicit numpy Generator")
         opt = make_optimizer(method, problem, rng, budget=budget, init=init, config=config)
-    fun = problem.fun
+    fun = opt.problem.fun
+    ask, tell = opt.ask, opt.tell
     while opt.stop_reason is None:
         try:
-            X = opt.ask()
+            X = ask()
         except RuntimeError:
             if opt.stop_reason is None:
                 raise
-            break  # the wall-clock guard expired between the loop's check and ask()'s own
-        opt.tell(X, fun(X))
+            break  # defensive: ask() treats the time/target stops as advisory, so no race left
+        tell(X, fun(X))
     return opt.result()
 
 
