@@ -116,7 +116,7 @@ class Vehicle:
         snapshot: returns the fleet's :class:`~sim_vehicle.telemetry.FleetSnapshot` now.
         boot_unix_s: Unix time of sim time 0 (SYSTEM_TIME = boot_unix_s + sim time).
         speedup: the sim speed-up (SIM_SPEEDUP parameter, read-only).
-        param_overrides: start-up parameter values (may set read-only ones).
+        param_overrides: start-up parameter values (not SYSID_THISMAV / SIM_SPEEDUP).
         rx_counters: wire-level counters to report in SYS_STATUS (errors_comm etc.).
     """
 
@@ -144,6 +144,8 @@ class Vehicle:
         self.counters = VehicleCounters()
         self.params = ParamTable(default_param_specs(world.scenario, self.sysid, speedup))
         for name, value in (param_overrides or {}).items():
+            if name in ("SYSID_THISMAV", "SIM_SPEEDUP"):
+                raise ValueError(f"--param {name}: set by the fleet layout / --speedup, not a parameter")
             res = self.params.set(name, value, force=True)
             if not res.ok:
                 raise ValueError(f"--param {name}={value}: {res.reason}")
