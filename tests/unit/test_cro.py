@@ -198,6 +198,8 @@ def test_energy_is_conserved_after_every_reaction(name: str) -> None:
         assert len(pop["PE"]) == opt.size == pop["X"].shape[0]
         seen[reaction] = seen.get(reaction, 0) + 1
         sizes.append(opt.size)
+        if len(sizes) % 97 == 0:  # now and then: the stored PEs are the costs of the stored structures
+            assert np.allclose(pop["PE"], p.fun(pop["X"])) and np.allclose(pop["MinPE"], p.fun(pop["MinStruct"]))
 
     opt = CRO(p, np.random.default_rng(11), budget=Budget(3000), config=cfg, reaction_hook=hook)
     res = minimize(p, opt, Budget(3000))
