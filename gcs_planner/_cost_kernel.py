@@ -85,7 +85,8 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float
                    wind_n: float, out: np.ndarray) -> None:
     """Positions after each step: out[i, l] = (east, north, yaw) after applying roll x[i*L+l].
 
-    Exact ZOH arc per step (paper eqs. 2-3 corrected, as ``dubins_step``); the roll is clipped
+    Exact ZOH arc per step (paper eqs. 2-3 corrected, as ``dubins_step``; the yaw is left
+    unwrapped, which changes nothing downstream and saves a modulo per step); the roll is clipped
     to the vehicle's limit, as the autopilot clamps commands. Steps l >= L (the terminal
     extension, up to L_tot) hold the last planned roll.
     """
@@ -96,27 +97,30 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float
         psi = uav[i, 2]
         v = uav[i, 3]
         lim = uav[i, 8]
+        s0 = math.sin(psi)
+        c0 = math.cos(psi)
         for l in range(L_tot):
             phi = x[i * L + min(l, L - 1)]
             if phi > lim:
                 phi = lim
             elif phi < -lim:
                 phi = -lim
-            s0 = math.sin(psi)
-            c0 = math.cos(psi)
             if abs(phi) >= _STRAIGHT:
                 rate = _G * math.tan(phi) / v
                 psi1 = psi + rate * dt
                 r = v / rate
-                n += r * (math.sin(psi1) - s0)
-                e += r * (c0 - math.cos(psi1))
+                s1 = math.sin(psi1)
+                c1 = math.cos(psi1)
+                n += r * (s1 - s0)
+                e += r * (c0 - c1)
                 psi = psi1
+                s0 = s1
+                c0 = c1
             else:
                 n += v * dt * c0
                 e += v * dt * s0
             e += wind_e * dt
             n += wind_n * dt
-            psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
             out[i, l, 0] = e
             out[i, l, 1] = n
             out[i, l, 2] = psi
@@ -126,9 +130,10 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float
 def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndarray,
                  nbox: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
                  consts: np.ndarray, out: np.ndarray) -> None:
-    """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull).
+    """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
 
-    consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term].
+    consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term,
+    w1, w2, w3, w_pull].
     X rows hold N*L rolls; tgt has L_tot >= L rows: steps j >= L are the terminal extension
     (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
     tgt: (L_tot, 2) predicted target; boxes: (L, B, 5) buildings near step j; nbox: (L,) counts;
@@ -151,6 +156,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     wind_e = consts[9]
     wind_n = consts[10]
     G = rasters.shape[2]
+    # erfc(kappa (dist - d)) < 3e-17 beyond this distance: skip the sqrt and the erfc.
+    far2 = (d_safe + 6.0 / kappa) ** 2
     pos = np.empty((N, L_tot, 3))
     for k in range(n):
         x = X[k]
@@ -191,8 +198,9 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                     ex = pos[a, j, 0] - pos[b, j, 0]
                     ey = pos[a, j, 1] - pos[b, j, 1]
                     ez = uav[a, 4] - uav[b, 4]
-                    dist = math.sqrt(ex * ex + ey * ey + ez * ez)
-                    jac += wj * math.erfc(kappa * (dist - d_safe))
+                    q = ex * ex + ey * ey + ez * ez
+                    if q < far2:
+                        jac += wj * math.erfc(kappa * (math.sqrt(q) - d_safe))
         jreg = 0.0
         for i in range(N):
             prev = uav[i, 6]
@@ -210,3 +218,4 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
         out[k, 1] = jac
         out[k, 2] = jreg
         out[k, 3] = jpull
+        out[k, 4] = consts[13] * js + consts[14] * jac + consts[15] * jreg + consts[16] * jpull

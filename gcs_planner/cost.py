@@ -245,6 +245,7 @@ class HorizonProblem:
             self.dt_s, cfg.c_visible, cfg.p_unseen, cfg.sigma_m, cfg.kappa_per_m, cfg.d_safe_m,
             cfg.target_height_m, 1.0 if cfg.visibility == "raster" else 0.0, cfg.raster_cell_m,
             self.wind[0], self.wind[1], float(self.horizon), cfg.terminal_weight,
+            cfg.w_obs, cfg.w_ac, cfg.w_reg, cfg.w_pull,
         ])
 
     def _build_rasters(self, alts: F64, r_max: float, near: list[F64]) -> tuple[NDArray[np.uint8], F64]:
@@ -297,26 +298,31 @@ class HorizonProblem:
             X = X[None, :]
         if X.ndim != 2 or X.shape[1] != self.dim:
             raise ValueError(f"expected candidates of dimension {self.dim}, got shape {X.shape}")
-        return np.ascontiguousarray(X)
+        if not X.flags.c_contiguous:
+            X = np.ascontiguousarray(X)
+        return X
 
-    def terms(self, X: F64) -> F64:
-        """(n, 4) unweighted [J_s, J_AC, J_reg, J_pull] of each candidate row of X (n, N*L)."""
+    def _evaluate(self, X: F64) -> F64:
         X = self._as_population(X)
-        out = np.empty((X.shape[0], 4))
+        out = np.empty((X.shape[0], 5))
         terms_kernel(X, self._uav, self.target_pred, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
         return out
 
+    def terms(self, X: F64) -> F64:
+        """(n, 4) unweighted [J_s, J_AC, J_reg, J_pull] of each candidate row of X (n, N*L)."""
+        return self._evaluate(X)[:, :4]
+
     def cost(self, X: F64) -> F64:
         """(n,) total cost J of each candidate row of X (n, N*L). Same code for every optimizer."""
-        return self.terms(X) @ self.config.weights
+        return self._evaluate(X)[:, 4]
 
     __call__ = cost
 
     def cost_terms(self, x: F64) -> CostTerms:
         """The separate terms of one plan (for reports)."""
-        t = self.terms(x)[0]
-        return CostTerms(float(t[0]), float(t[1]), float(t[2]), float(t[3]), float(t @ self.config.weights))
+        t = self._evaluate(x)[0]
+        return CostTerms(float(t[0]), float(t[1]), float(t[2]), float(t[3]), float(t[4]))
 
     # ------------------------------------------------------------------ reference (numpy)
 
