@@ -15,6 +15,7 @@ import math
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -142,13 +143,25 @@ def test_mavproxy_lists_parameters_and_changes_mode(plane: tuple[SimProcess, int
         gcs.close()
 
 
-def test_mavsdk_reads_position_attitude_and_flight_mode(plane: tuple[SimProcess, int]) -> None:
-    _sim, port = plane
+@pytest.mark.parametrize("link", ["mavsdk-udpout", "sim-out-to-mavsdk-udpin"])
+def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
+    """MAVSDK either sends to the vehicle's port, or listens where ``--out`` pushes the stream."""
+    base = free_udp_port_block(1)
+    args = ["--scenario", "urban1", "--count", "1", "--base-port", str(base)]
+    if link == "mavsdk-udpout":
+        url = f"udpout://127.0.0.1:{base}"
+    else:
+        listen = base + 5  # between vehicle ports (base + 10 i); checked free just below
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", listen))
+        args += ["--out", f"udp:127.0.0.1:{listen}"]
+        url = f"udpin://127.0.0.1:{listen}"
+    sim = SimProcess(*args)
     sc = load_scenario("urban1")
-    gcs = gcs_client(port)
+    gcs = gcs_client(base)
     try:
         hb = wait_heartbeat_mode(gcs, LOITER)
-        with MavsdkProbe(f"udpout://127.0.0.1:{port}", duration_s=40.0) as sdk:
+        with MavsdkProbe(url, duration_s=40.0) as sdk:
             system = sdk.wait_event(30, event="system")
             assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
                               "vehicle": "FIXED_WING", "connected": True}
@@ -183,6 +196,7 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(plane: tuple[SimProcess,
             assert tel["connected"] is True
     finally:
         gcs.close()
+        sim.close()
 
 
 def test_mavproxy_with_signing_key(tmp_path: Path) -> None:
