@@ -12,7 +12,7 @@ from gcs_planner.optimizers.cro import CRO, CROConfig
 from gcs_planner.optimizers.ga import GA, GAConfig
 from gcs_planner.optimizers.pso import PSO, PSOConfig
 from gcs_planner.optimizers.random import RandomSearch, RandomSearchConfig
-from gcs_planner.optimizers.registry import OPTIMIZERS, make_optimizer, minimize, register
+from gcs_planner.optimizers.registry import OPTIMIZERS, init_rows, make_optimizer, minimize, register
 
 __all__ = [
     "OPTIMIZERS",
@@ -31,6 +31,7 @@ __all__ = [
     "RandomSearch",
     "RandomSearchConfig",
     "StopReason",
+    "init_rows",
     "make_optimizer",
     "minimize",
     "register",

@@ -374,6 +374,14 @@ class Optimizer(ABC):
             elapsed_s=time.perf_counter() - self._t0,
         )
 
+    @classmethod
+    def init_rows(cls, config: Any | None = None) -> int:
+        """How many ``init`` rows this optimizer accepts with ``config`` (its initial population size)."""
+        cfg = cls.config_type() if config is None else config
+        return int(getattr(cfg, cls._init_rows_field))
+
+    _init_rows_field: ClassVar[str] = "pop_size"
+
     # --- subclass hooks --------------------------------------------------------------
     @abstractmethod
     def _ask(self) -> F64:

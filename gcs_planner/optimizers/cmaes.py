@@ -71,6 +71,7 @@ class CMAES(Optimizer):
 
     name = "cmaes"
     config_type = CMAESConfig
+    _init_rows_field = "init_size"
     config: CMAESConfig
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:

@@ -76,6 +76,7 @@ class PSO(Optimizer):
 
     name = "pso"
     config_type = PSOConfig
+    _init_rows_field = "swarm_size"
     config: PSOConfig
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:

@@ -30,6 +30,7 @@ class RandomSearch(Optimizer):
 
     name = "random"
     config_type = RandomSearchConfig
+    _init_rows_field = "batch_size"
     config: RandomSearchConfig
 
     def _ask(self) -> F64:

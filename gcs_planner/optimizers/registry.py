@@ -19,7 +19,7 @@ from gcs_planner.optimizers.ga import GA
 from gcs_planner.optimizers.pso import PSO
 from gcs_planner.optimizers.random import RandomSearch
 
-__all__ = ["OPTIMIZERS", "make_optimizer", "minimize", "register"]
+__all__ = ["OPTIMIZERS", "init_rows", "make_optimizer", "minimize", "register"]
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {}
 
@@ -29,6 +29,15 @@ def register(name: str, cls: type[Optimizer]) -> None:
     if name in OPTIMIZERS and OPTIMIZERS[name] is not cls:
         raise ValueError(f"optimizer {name!r} already registered")
     OPTIMIZERS[name] = cls
+
+
+def init_rows(name: str, config: Any | None = None) -> int:
+    """Initial population size of optimizer ``name`` with ``config``: the most ``init`` rows it takes.
+
+    A caller building one shared initial population for several methods samples
+    ``max(init_rows(m, cfg_m))`` rows once and passes each method its first ``init_rows`` rows.
+    """
+    return OPTIMIZERS[name].init_rows(config)
 
 
 def make_optimizer(

@@ -187,3 +187,18 @@ def test_cmaes_writes_no_files(tmp_path, monkeypatch) -> None:
     p, _ = counting_problem(sphere)
     minimize(p, "cmaes", Budget(300), np.random.default_rng(0))
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_init_rows_is_the_most_rows_accepted(name: str) -> None:
+    from gcs_planner.optimizers import init_rows
+
+    p, _ = counting_problem(sphere)
+    m = init_rows(name)
+    assert m == 100
+    rows = np.random.default_rng(0).uniform(LOWER, UPPER, (m, DIM))
+    X = make_optimizer(name, p, np.random.default_rng(0), budget=Budget(500), init=rows).ask()
+    assert np.array_equal(X[:m], rows)
+    with pytest.raises(ValueError, match="rows"):
+        make_optimizer(name, p, np.random.default_rng(0), budget=Budget(500), init=np.vstack([rows, rows[:1]])).ask()
+    assert init_rows("cro", CROConfig(pop_size=20)) == 20
