@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.visibility import TARGET_HEIGHT_M, in_footprint, line_of_sight_clear, visible
@@ -139,3 +141,29 @@ def test_taller_building_occludes_more(height: float) -> None:
     assert vis((0.0, 0.0, 200.0), target, b) is False  # ray at x=140: z ~ 13.8 m < 20 m
     assert vis((150.0, 190.0, 200.0), target, b) is True  # from the north, not over the box
     assert vis((-10.0, 0.0, 1000.0), target, b, tan_fov=1.0) is expect_visible_high
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    sx=st.floats(-300, 300), sy=st.floats(-300, 300), sz=st.floats(20, 250),
+    fx=st.floats(-1.0, 2.0), fy=st.floats(-1.0, 2.0),
+    bx=st.floats(-150, 100), by=st.floats(-150, 100), w=st.floats(5, 120), d=st.floats(5, 120),
+    h=st.floats(5, 150),
+)
+def test_slab_test_agrees_with_dense_sampling(sx, sy, sz, fx, fy, bx, by, w, d, h) -> None:
+    """Oracle: a segment with a sample deep inside the box is blocked; one that never comes
+    within 0.5 m of it is clear (grazing cases in between are left to the hand-built tests).
+    The target is drawn around the box (fractions of its size) so that crossings are common."""
+    s = np.array([sx, sy, sz])
+    t = np.array([bx + fx * w, by + fy * d, TARGET_HEIGHT_M])
+    b = box(bx, by, bx + w, by + d, h)
+    pts = s + np.linspace(0.0, 1.0, 20001)[:, None] * (t - s)  # <= 0.05 m apart
+    lo = np.array([bx, by, 0.0])
+    hi = np.array([bx + w, by + d, h])
+    deep = np.all((pts > lo + 0.5) & (pts < hi - 0.5), axis=1).any()
+    near = np.all((pts >= lo - 0.5) & (pts <= hi + 0.5), axis=1).any()
+    clear = bool(line_of_sight_clear(s, t, b))
+    if deep:
+        assert not clear
+    if not near:
+        assert clear
