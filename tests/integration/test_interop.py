@@ -166,14 +166,19 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
             assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
                               "vehicle": "FIXED_WING", "connected": True}
             tel = sdk.wait_event(30, event="telemetry")
-            # Same instant through pymavlink, to compare with what MAVSDK decoded.
-            gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
-            att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
+            # The same instant through pymavlink (skip what queued up while MAVSDK started).
+            t_ms = tel["att_time_us"] / 1000.0
+            gp = att = None
+            deadline = time.monotonic() + 20
+            while (gp is None or gp.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
+                gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
+            while (att is None or att.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
+                att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
             assert gp is not None and att is not None
             # Near the scenario origin (the area is 1.5 km across), at the scenario altitude.
             assert abs(tel["lat"] - sc.origin.lat_deg) < 0.03 and abs(tel["lon"] - sc.origin.lon_deg) < 0.03
-            assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.002)  # <= 2 s of flight apart
-            assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.002)
+            assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.0006)  # < 1 s of flight apart
+            assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.0006)
             assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
             assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
             # Loitering: banked (positive roll = right bank on both sides), level pitch.
