@@ -47,12 +47,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
-from typing import Any, Callable, Literal, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from gcs_planner.optimizers.base import F64, Optimizer, StopReason, initial_population, reflect_clip
+from gcs_planner.optimizers.cro_config import CROConfig
+from gcs_planner.optimizers.cro_operators import half_total_change, uniform_crossover
 from gcs_planner.optimizers.cro_reactions import (
     decomposition,
     inter_ineffective,
@@ -60,7 +61,7 @@ from gcs_planner.optimizers.cro_reactions import (
     synthesis,
 )
 
-__all__ = ["CRO", "CROConfig", "REACTIONS", "ReactionHook"]
+__all__ = ["CRO", "CROConfig", "REACTIONS", "ReactionHook", "half_total_change", "uniform_crossover"]
 
 logger = logging.getLogger(__name__)
 
@@ -72,68 +73,6 @@ ReactionHook = Callable[["CRO", str, bool], None]
 """Called after every reaction as ``hook(cro, reaction_name, accepted)`` (debug/tests)."""
 
 _POOL = 2048  # uniforms drawn per refill of the scalar draw pool
-
-
-@dataclass(frozen=True)
-class CROConfig:
-    """CRO parameters; defaults are the seed's Table 1 (mapped in algorithms.md section 2).
-
-    Attributes:
-        pop_size: initial PopSize (the population varies during the run).
-        ke_loss_rate: KELossRate; on-wall ``q ~ U[ke_loss_rate, 1]``.
-        mole_coll: MoleColl, probability of an inter-molecular reaction.
-        initial_ke: InitialKE, every molecule's KE at start (cost units).
-        initial_buffer: the buffer at start.
-        alpha: decomposition threshold, ``NumHit - MinHit > alpha``.
-        beta: synthesis threshold (Table 1's "B"), both ``KE <= beta``.
-        c1: [ours] sigma of the on-wall / inter-molecular Gaussian step, in decision units
-            (rad for roll plans).
-        c2: [ours] ratio of the decomposition step to ``c1`` (``sigma_dec = c2 * c1``).
-        perturb: ``"one"`` coordinate per step (RCCRO) or ``"all"`` coordinates.
-        decomp_mode: ``"gaussian"`` (step ``c2 * c1``) or ``"uniform"`` new values for the
-            changed half of the coordinates.
-        bounds: ``"reflect"`` (then clip) or ``"clip"``.
-        max_batch: most reactions per ``ask()`` (1 = strictly one reaction per round).
-    """
-
-    pop_size: int = 100
-    ke_loss_rate: float = 0.2
-    mole_coll: float = 0.3
-    initial_ke: float = 200.0
-    initial_buffer: float = 0.0
-    alpha: float = 500.0
-    beta: float = 10.0
-    c1: float = 0.15
-    c2: float = 2.5
-    perturb: Literal["one", "all"] = "one"
-    decomp_mode: Literal["gaussian", "uniform"] = "gaussian"
-    bounds: Literal["reflect", "clip"] = "reflect"
-    max_batch: int = 64
-
-    def __post_init__(self) -> None:
-        if self.pop_size < 1:
-            raise ValueError("pop_size must be >= 1")
-        if not 0.0 <= self.ke_loss_rate <= 1.0:
-            raise ValueError("ke_loss_rate must be in [0, 1]")
-        if not 0.0 <= self.mole_coll <= 1.0:
-            raise ValueError("mole_coll must be in [0, 1]")
-        if self.initial_ke < 0 or self.initial_buffer < 0:
-            raise ValueError("initial_ke and initial_buffer must be >= 0")
-        if self.c1 <= 0 or self.c2 <= 0:
-            raise ValueError("c1 and c2 must be > 0")
-        if self.perturb not in ("one", "all"):
-            raise ValueError(f"perturb must be 'one' or 'all', got {self.perturb!r}")
-        if self.decomp_mode not in ("gaussian", "uniform"):
-            raise ValueError(f"decomp_mode must be 'gaussian' or 'uniform', got {self.decomp_mode!r}")
-        if self.bounds not in ("reflect", "clip"):
-            raise ValueError(f"bounds must be 'reflect' or 'clip', got {self.bounds!r}")
-        if self.max_batch < 1:
-            raise ValueError("max_batch must be >= 1")
-
-    @property
-    def sigma_dec(self) -> float:
-        """Decomposition step, ``c2 * c1``."""
-        return self.c2 * self.c1
 
 
 class CRO(Optimizer):
@@ -448,23 +387,18 @@ class CRO(Optimizer):
         self._npos = npos + n
 
     def _decompose(self, w: F64) -> F64:
-        """Two children: half-total-change of ``ceil(dim/2)`` random coordinates each."""
+        """Two children of ``w`` by :func:`half_total_change` (draws from the generator)."""
         dim = w.size
-        kids = np.tile(w, (2, 1))
         idx = np.argsort(self.rng.random((2, dim)), axis=1)[:, : self._ndec]
-        rows = np.repeat(np.arange(2), self._ndec)
-        cols = idx.reshape(-1)
         if self.config.decomp_mode == "gaussian":
-            kids[rows, cols] += self.config.sigma_dec * self.rng.standard_normal(rows.size)
+            new = w[idx] + self.config.sigma_dec * self.rng.standard_normal(idx.shape)
         else:
-            lo, span = self.problem.lower[cols], self.problem.span[cols]
-            kids[rows, cols] = lo + span * self.rng.random(rows.size)
-        return kids
+            new = self.problem.lower[idx] + self.problem.span[idx] * self.rng.random(idx.shape)
+        return half_total_change(w, idx, new)
 
     def _synthesise(self, w1: F64, w2: F64) -> F64:
-        """Uniform crossover: each coordinate from w1 or w2 with probability 1/2."""
-        mask = self.rng.random(w1.size) < 0.5
-        return np.where(mask, w1, w2).reshape(1, -1)
+        """One child of ``w1``, ``w2`` by :func:`uniform_crossover`."""
+        return uniform_crossover(w1, w2, self.rng.random(w1.size) < 0.5).reshape(1, -1)
 
     def _react(self, fl: list[float]) -> None:
         """Apply the batch's reactions in draw order (exact sequential bookkeeping).

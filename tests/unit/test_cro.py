@@ -264,3 +264,14 @@ def test_info_counts_reactions() -> None:
     assert info["reactions"]["on_wall"] > info["reactions"]["inter_molecular"] > 0  # MoleColl 0.3
     assert all(info["accepted"][k] <= info["reactions"][k] for k in info["reactions"])
     assert math.isfinite(info["energy_final"]) and info["pop_size_final"] >= 1
+
+
+def test_structure_operators_by_hand() -> None:
+    from gcs_planner.optimizers.cro import half_total_change, uniform_crossover
+
+    w = np.array([0.0, 1.0, 2.0, 3.0])
+    kids = half_total_change(w, np.array([[0, 2], [3, 1]]), np.array([[9.0, 8.0], [7.0, 6.0]]))
+    assert kids.tolist() == [[9.0, 1.0, 8.0, 3.0], [0.0, 6.0, 2.0, 7.0]]
+    assert w.tolist() == [0.0, 1.0, 2.0, 3.0]  # the parent is not modified
+    child = uniform_crossover(w, -w, np.array([True, False, True, False]))
+    assert child.tolist() == [0.0, -1.0, 2.0, -3.0]
