@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-
 from gcs_planner.optimizers.base import F64, Optimizer, initial_population
 
 __all__ = ["RandomSearch", "RandomSearchConfig"]
