@@ -258,6 +258,24 @@ class MavClient:
                 out.append(m)
         return out
 
+    def collect_until(self, stop: Callable[[Any], bool], msg_type: str | list[str] | None = None,
+                      timeout_s: float = 30.0) -> list[Any]:
+        """Messages (of ``msg_type``) up to and including the first one for which ``stop`` is true.
+
+        Use it to wait for *sim* time (e.g. ``lambda m: m.time_boot_ms >= 17000``) rather than
+        wall time, so a loaded machine that slows the simulator does not break the test.
+        """
+        out: list[Any] = []
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"stop condition not met within {timeout_s} s ({len(out)} messages)")
+            m = self.recv(msg_type, timeout_s=left)
+            out.append(m)
+            if stop(m):
+                return out
+
     def wait_heartbeat(self, timeout_s: float = 10.0) -> Any:
         return self.recv("HEARTBEAT", timeout_s, cond=lambda m: m.get_srcComponent() == 1)
 

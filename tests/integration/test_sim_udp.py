@@ -81,6 +81,7 @@ def test_commanded_roll_turn_rate_then_setpoint_timeout_loiter(fleet) -> None:
     with MavClient(fleet.vehicles[0]) as c:
         assert c.set_mode("GUIDED").result == 0
         c.set_message_interval(30, 20.0)  # ATTITUDE 20 Hz (sim)
+        c.param_set("GUID_TIMEOUT", 30.0)  # a stalled test process must not time the turn out
         times, yaws, rolls = [], [], []
         end = time.monotonic() + 1.5  # 15 s sim
         next_send = 0.0
@@ -99,11 +100,14 @@ def test_commanded_roll_turn_rate_then_setpoint_timeout_loiter(fleet) -> None:
         settled = [k for k, r in enumerate(rolls) if abs(r - roll) < 1e-3]
         assert len(settled) > 50, "commanded roll never reached"
         k0 = settled[0]
+        assert all(abs(r - roll) < 1e-3 for r in rolls[k0:])  # held while setpoints flowed
         rate = unwrap_rate(times[k0:], yaws[k0:])
         v = c.param_get("AIRSPEED_CRUISE")
         assert rate == pytest.approx(GRAVITY_MPS2 * math.tan(roll) / v, rel=0.02)
         # setpoints stop -> hold GUID_TIMEOUT (3 s sim) -> loiter where it is (still GUIDED)
-        t_last = times[-1]
+        assert c.param_set("GUID_TIMEOUT", 3.0) == 3.0
+        c.send_roll(roll)
+        t_last = c.recv("ATTITUDE").time_boot_ms / 1000.0
         text = c.recv("STATUSTEXT", timeout_s=10, cond=lambda m: "timeout" in m.text)
         att = c.recv("ATTITUDE", timeout_s=10, cond=lambda m: abs(m.roll - roll) > math.radians(2))
         assert att.time_boot_ms / 1000.0 - t_last >= 2.0
@@ -115,15 +119,16 @@ def test_gcs_failsafe_switches_to_rtl(fleet) -> None:
     with MavClient(fleet.vehicles[3]) as c:
         assert c.param_set("FS_LONG_TIMEOUT", 2.0) == 2.0
         assert c.param_set("FS_LONG_ACTN", 1) == 1
-        assert c.param_set("FS_GCS_ENABL", 1) == 1
         assert c.set_mode("GUIDED").result == 0
         c.heartbeat()  # the last GCS heartbeat: 2 s sim later the failsafe fires
-        t0 = time.monotonic()
+        t0 = c.recv("SYSTEM_TIME").time_boot_ms / 1000.0  # not later than the heartbeat's arrival
+        assert c.param_set("FS_GCS_ENABL", 1) == 1
         text = c.recv("STATUSTEXT", timeout_s=20, cond=lambda m: "failsafe on" in m.text)
+        t1 = c.recv("SYSTEM_TIME").time_boot_ms / 1000.0
         assert "RTL" in text.text
         hb = c.wait_mode("RTL")
         assert hb.system_status == 5  # MAV_STATE_CRITICAL while in failsafe
-        assert time.monotonic() - t0 >= 2.0 / SPEEDUP * 0.9
+        assert t1 - t0 >= 2.0  # FS_LONG_TIMEOUT in sim time
         c.heartbeat()
         c.recv("STATUSTEXT", timeout_s=10, cond=lambda m: "failsafe off" in m.text)
 
@@ -140,31 +145,43 @@ def test_malformed_flood_leaves_vehicle_healthy_and_counted(fleet) -> None:
     with MavClient(v) as c:
         before = c.recv("SYS_STATUS")
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sent = 0
         try:
-            for k in range(2000):
-                sock.sendto(junk[k % len(junk)], (v.host, v.port))
-                if k % 50 == 49:
-                    time.sleep(0.002)  # stay below the socket buffer: count, not drop
+            after = before
+            for _ in range(20):  # rounds of 400 bad datagrams until 300+ were counted
+                for k in range(400):
+                    sock.sendto(junk[k % len(junk)], (v.host, v.port))
+                    if k % 20 == 19:
+                        time.sleep(0.01)  # a starved simulator drops what overflows its socket
+                sent += 400
+                c.wait_heartbeat()  # the heartbeat keeps going
+                after = c.recv("SYS_STATUS", timeout_s=10)
+                after = c.recv("SYS_STATUS", timeout_s=10)  # one full status period later
+                if after.errors_comm >= before.errors_comm + 300:
+                    break
         finally:
             sock.close()
-        beats = c.collect(1.0, "HEARTBEAT")  # 10 s sim
-        assert len(beats) >= 6
-        after = c.recv("SYS_STATUS", timeout_s=10, cond=lambda m: m.errors_comm >= before.errors_comm + 500)
+        assert after.errors_comm >= before.errors_comm + 300, (sent, before.errors_comm, after.errors_comm)
         assert after.errors_count1 > before.errors_count1  # bad CRC
         assert after.errors_count2 > before.errors_count2  # garbage + truncated
+        for _ in range(3):
+            c.wait_heartbeat()
         assert c.command(400, 1).result == 0  # still answers
 
 
-def test_speedup_runs_sim_clock_faster_than_wall(fleet) -> None:
-    with MavClient(fleet.vehicles[2]) as c:
+def test_speedup_runs_sim_clock_faster_than_wall() -> None:
+    speedup = 5.0
+    with SimProcess(count=1, speedup=speedup) as sim, MavClient(sim.vehicles[0]) as c:
         a = c.recv("SYSTEM_TIME")
         w0 = time.monotonic()
-        beats = c.collect(2.0, "HEARTBEAT")
-        b = c.recv("SYSTEM_TIME")
+        msgs = c.collect_until(lambda m: m.get_type() == "SYSTEM_TIME" and m.time_boot_ms >= a.time_boot_ms + 15000,
+                               ["HEARTBEAT", "SYSTEM_TIME"])
         w1 = time.monotonic()
-    ratio = (b.time_boot_ms - a.time_boot_ms) / 1000.0 / (w1 - w0)
-    assert ratio == pytest.approx(SPEEDUP, rel=0.2)
-    assert len(beats) == pytest.approx(2.0 * SPEEDUP, abs=4)  # 1 Hz in sim time
+    b = msgs[-1]
+    sim_dt = (b.time_boot_ms - a.time_boot_ms) / 1000.0
+    assert sim_dt / (w1 - w0) == pytest.approx(speedup, rel=0.2)
+    beats = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert len(beats) == pytest.approx(sim_dt, abs=2)  # 1 Hz in sim time, not wall time
 
 
 def test_truth_log_rows_and_columns(fleet) -> None:
@@ -212,7 +229,8 @@ def test_link_outage_and_duration_end(tmp_path) -> None:
                      args=["--link-outage", "1:5:15", "--duration", "25", "--truth-log", str(log)])
     with sim:
         with MavClient(sim.vehicles[0]) as c:
-            stamps = [m.time_boot_ms / 1000.0 for m in c.collect(2.6, "SYSTEM_TIME")]
+            msgs = c.collect_until(lambda m: m.time_boot_ms >= 18000, "SYSTEM_TIME")
+            stamps = [m.time_boot_ms / 1000.0 for m in msgs]
         res = sim.wait(30)
     gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a > 5]
     assert len(gaps) == 1
@@ -238,7 +256,8 @@ def test_camera_reports_target_only_while_visible(tmp_path) -> None:
     with sim:
         with MavClient(sim.vehicles[2]) as c:  # UAV 3 starts 80 m from the target
             c.set_message_interval(30, 20.0)
-            msgs = c.collect(2.6, ["ATTITUDE", "CAMERA_TRACKING_GEO_STATUS"])
+            msgs = c.collect_until(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms >= 10000,
+                                   ["ATTITUDE", "CAMERA_TRACKING_GEO_STATUS"])
         sim.wait(30)
     with open(log, newline="") as fh:
         rows = list(csv.DictReader(fh))
