@@ -115,16 +115,21 @@ def polynomial_mutation(
     Returns:
         New (m, dim) array.
     """
-    span = upper - lower
-    d1 = (x - lower) / span
-    d2 = (upper - x) / span
+    y = x.copy()
+    rows, cols = np.nonzero(mutate)  # only ~1/n of the entries mutate: compute just those
+    if rows.size == 0:
+        return y
+    lo, hi = lower[cols], upper[cols]
+    span = hi - lo
+    xv, uv = x[rows, cols], u[rows, cols]
+    d1 = (xv - lo) / span
+    d2 = (hi - xv) / span
     p = 1.0 / (eta + 1.0)
-    left = u < 0.5
-    val_l = 2.0 * u + (1.0 - 2.0 * u) * (1.0 - d1) ** (eta + 1.0)
-    val_r = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * (1.0 - d2) ** (eta + 1.0)
-    dq = np.where(left, val_l ** p - 1.0, 1.0 - val_r ** p)
-    y = np.where(mutate, x + dq * span, x)
-    return np.clip(y, lower, upper)
+    val_l = 2.0 * uv + (1.0 - 2.0 * uv) * (1.0 - d1) ** (eta + 1.0)
+    val_r = 2.0 * (1.0 - uv) + 2.0 * (uv - 0.5) * (1.0 - d2) ** (eta + 1.0)
+    dq = np.where(uv < 0.5, val_l**p - 1.0, 1.0 - val_r**p)
+    y[rows, cols] = np.clip(xv + dq * span, lo, hi)
+    return y
 
 
 class GA(Optimizer):
