@@ -51,7 +51,7 @@ class _LineReader:
         self._proc = proc
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
-        self._seen = 0
+        self.after_match = 0  # index just past the last line wait_for matched
 
     def _run(self) -> None:
         assert self._proc.stdout is not None
@@ -84,7 +84,7 @@ class _LineReader:
             while i < len(self.lines):
                 m = rx.search(self.lines[i])
                 if m:
-                    self._seen = i + 1
+                    self.after_match = i + 1
                     return m
                 i += 1
             left = deadline - time.monotonic()
@@ -176,7 +176,7 @@ class MavsdkProbe:
                 self.out.wait_for(r"^\{", left, since=since)
             except TimeoutError:
                 continue
-            since = self.out._seen
+            since = self.out.after_match
             ev = json.loads(self.out.lines[since - 1])
             if all((v(ev.get(k)) if callable(v) else ev.get(k) == v) for k, v in match.items()):
                 return ev

@@ -143,6 +143,58 @@ def test_mavproxy_lists_parameters_and_changes_mode(plane: tuple[SimProcess, int
         gcs.close()
 
 
+def heartbeat_armed(conn: mavutil.mavfile, armed: bool, timeout_s: float = 15.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.5)
+        if hb is not None and hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1:
+            if bool(hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED) == armed:
+                return
+    raise AssertionError(f"heartbeat never showed armed={armed}")
+
+
+def test_mavproxy_mission_upload_readback_arm_and_auto(plane: tuple[SimProcess, int], tmp_path: Path) -> None:
+    _sim, port = plane
+    sc = load_scenario("urban1")
+    o = sc.origin
+    items = [(o.lat_deg, o.lon_deg, o.alt_m), (o.lat_deg + 0.003, o.lon_deg + 0.004, 200.0),
+             (o.lat_deg + 0.005, o.lon_deg - 0.002, 200.0)]
+    mission = tmp_path / "mission.txt"
+    rows = ["QGC WPL 110"]
+    for k, (lat, lon, alt) in enumerate(items):  # item 0 = home (absolute), then relative-alt waypoints
+        rows.append("\t".join(map(str, [k, int(k == 0), 0 if k == 0 else 3, 16, 0, 0, 0, 0, lat, lon, alt, 1])))
+    mission.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    gcs = gcs_client(port)
+    try:
+        with MavproxyProcess(f"udpout:127.0.0.1:{port}", tmp_path / "mavproxy", modules="wp,mode,arm") as mp:
+            mp.wait_for(r"Detected vehicle 1:1", 60)
+            mark = mp.send("wp list")
+            mp.wait_for(r"Requesting 0 waypoints", 20, since=mark)  # empty mission at start
+            mark = mp.send(f"wp load {mission}")
+            mp.wait_for(r"Sent all 3 waypoints", 20, since=mark)
+            mp.wait_for(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 20, since=mark)
+            mark = mp.send("wp list")
+            mp.wait_for(r"Requesting 3 waypoints", 20, since=mark)
+            got = []
+            for _ in items:
+                m = mp.wait_for(r"^16 (\d) ([-\d.]+) ([-\d.]+) ([-\d.]+) ", 20, since=mp.out.after_match)
+                got.append((float(m.group(2)), float(m.group(3)), float(m.group(4))))
+            for (lat, lon, alt), (glat, glon, galt) in zip(items, got):
+                assert (glat, glon) == pytest.approx((lat, lon), abs=2e-7)  # degE7 on the wire
+                assert galt == pytest.approx(alt, abs=1e-3)
+            mark = mp.send("disarm force")
+            mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 20, since=mark)
+            heartbeat_armed(gcs, False)
+            mark = mp.send("arm throttle")
+            mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 20, since=mark)
+            heartbeat_armed(gcs, True)
+            mark = mp.send("mode AUTO")
+            mp.wait_for(r"\bMode AUTO\b", 20, since=mark)
+            wait_heartbeat_mode(gcs, 10)
+    finally:
+        gcs.close()
+
+
 @pytest.mark.parametrize("link", ["mavsdk-udpout", "sim-out-to-mavsdk-udpin"])
 def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
     """MAVSDK either sends to the vehicle's port, or listens where ``--out`` pushes the stream."""
