@@ -36,6 +36,16 @@ Table 1's unexplained ``c1``, ``c2`` [ours]:
   parent with probability 1/2;
 * bounds: reflect at the violated bound then clip (``bounds="reflect"``) or clip only.
 
+Energy scale (measured, see tests/helpers/optim.py): CRO is *not* invariant to scaling or
+shifting the cost. KE, InitialKE and beta are in cost units, and a synthesis hands the
+merged molecule ``PE1 + PE2 - PE'`` (about one parent's PE) as kinetic energy, so a large
+positive cost level keeps molecules random-walking while a negative one makes syntheses
+fail. With Table 1 and 5000 evaluations CRO works well when the spread of the cost over
+random points is well below InitialKE (it first random-walks, loses KE to the buffer,
+then syntheses shrink the population and the survivors search locally); at spreads of
+O(10^2-10^3) it is barely better than random search. ``initial_ke`` and ``pop_size`` are
+the knobs that matter (ablations).
+
 Departures from the text: the seed says KE is "initialized randomly" but Table 1 gives
 ``InitialKE = 200``; every molecule starts with ``InitialKE`` as in Lam & Li. The global best
 is the best of every evaluated candidate (accepted or not), tracked by the base class.
