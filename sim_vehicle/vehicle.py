@@ -11,8 +11,9 @@ with MAV_TYPE_FIXED_WING and MAV_AUTOPILOT_ARDUPILOTMEGA, ArduPlane mode numbers
 base_mode flags. It starts armed and airborne in LOITER around its start point.
 
 Modes: MANUAL 0, CIRCLE 1, STABILIZE 2, FBWA 5, FBWB 6, CRUISE 7, AUTO 10, RTL 11,
-LOITER 12, GUIDED 15. MANUAL/STABILIZE/FBWA/FBWB/CRUISE fly wings level (no RC input is
-simulated); CIRCLE holds roll_limit/3 (as ArduPlane); LOITER circles where it was entered;
+LOITER 12, GUIDED 15. MANUAL/STABILIZE/FBWA/FBWB/CRUISE fly wings level, or bank by the roll
+stick (RC_CHANNELS_OVERRIDE channel 1 or MANUAL_CONTROL y, full stick = the roll limit,
+dropped after 1 s sim without input); CIRCLE holds roll_limit/3 (as ArduPlane); LOITER circles where it was entered;
 RTL circles home (RTL_RADIUS or WP_LOITER_RAD); AUTO flies the mission (item 0 = home, as
 ArduPilot; NAV_WAYPOINT, NAV_LOITER_UNLIM/TURNS/TIME, NAV_RETURN_TO_LAUNCH, others
 skipped) and loiters at the last waypoint when done; GUIDED takes SET_ATTITUDE_TARGET roll
@@ -76,6 +77,7 @@ MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
 ACCEPTED, UNSUPPORTED, FAILED = 0, 3, 4
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 QUAT_NORM_TOL = 1e-3
+RC_TIMEOUT_S = 1.0  # stick input older than this (sim s) is dropped: wings level
 CAPABILITIES = 1 | 2 | 4 | 8 | 64 | 256 | 8192  # MISSION_FLOAT PARAM_FLOAT MISSION_INT COMMAND_INT
 #                                               SET_ATTITUDE_TARGET SET_POSITION_TARGET_GLOBAL_INT MAVLINK2
 FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduPlane 4.5.0 official
@@ -160,6 +162,8 @@ class Vehicle:
         self._att_active = False
         self._last_reject_text_t = -math.inf
         self._gcs_hb_t: float | None = None
+        self._stick = 0.0
+        self._stick_t = -math.inf
         self.failsafe = False
         self.mission = MissionProtocol()
         self.auto = AutoExecutor(self.mission, self._item_position)
@@ -184,6 +188,8 @@ class Vehicle:
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "MISSION_ITEM_INT": self._on_mission,
             "MISSION_ITEM": self._on_mission,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
+            "MANUAL_CONTROL": self._on_manual_control,
         }
         for kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
                      "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
@@ -302,7 +308,10 @@ class Vehicle:
         """Write this vehicle's navigation target for its mode into the fleet's nav table."""
         i, nav, m = self.index, self.nav, self.mode
         if m in _LEVEL_MODES:
-            nav.level(i)
+            if t_s - self._stick_t <= RC_TIMEOUT_S:  # roll stick: fraction of the roll limit
+                nav.fixed_roll(i, self._stick * float(self.world.roll_limit[i]))
+            else:
+                nav.level(i)
         elif m == Mode.CIRCLE:
             sign = -1.0 if self.params["WP_LOITER_RAD"] < 0 else 1.0
             nav.fixed_roll(i, sign * float(self.world.roll_limit[i]) / 3.0)
@@ -477,6 +486,27 @@ class Vehicle:
         self._att_t = -math.inf
         self.apply_nav(t_s)
         return []
+
+    # ================================================================ stick input
+
+    def _stick_input(self, fraction: float, t_s: float) -> list[Any]:
+        self._stick = min(1.0, max(-1.0, fraction))
+        self._stick_t = t_s
+        self.apply_nav(t_s)
+        return []
+
+    def _on_rc_override(self, msg: Any, t_s: float) -> list[Any]:
+        """Channel 1 (roll) PWM 1000..2000 -> roll in MANUAL/STABILIZE/FBWA/FBWB/CRUISE."""
+        pwm = int(msg.chan1_raw)
+        if not 800 <= pwm <= 2200:  # 0 / 65535: channel released or unused
+            return []
+        return self._stick_input((pwm - 1500) / 500.0, t_s)
+
+    def _on_manual_control(self, msg: Any, t_s: float) -> list[Any]:
+        """MANUAL_CONTROL y (-1000..1000, roll axis) -> roll, as RC channel 1."""
+        if msg.target not in (0, self.sysid) or not -1000 <= msg.y <= 1000:
+            return []
+        return self._stick_input(msg.y / 1000.0, t_s)
 
     # ================================================================ streams & misc
 

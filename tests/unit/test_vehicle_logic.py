@@ -471,3 +471,18 @@ def test_camera_report_interval_is_settable() -> None:
     assert due == pytest.approx(10, abs=1)
     rig.cmd(511, 276, -1)
     assert not any(v.camera_due(w.t_s + k) for k in range(5))
+
+
+def test_roll_stick_in_fbwa_then_wings_level_when_it_stops() -> None:
+    rig = Rig()
+    rig.cmd(176, 1, 5)  # FBWA
+    rig.run(1.0)
+    assert rig.nav.kind[0] == NavKind.LEVEL
+    rig.send(mavlink.MAVLink_rc_channels_override_message(1, 1, 1750, 0, 0, 0, 0, 0, 0, 0))
+    rig.run(0.5)
+    assert rig.world.roll_cmd[0] == pytest.approx(0.5 * math.radians(45))
+    rig.send(mavlink.MAVLink_manual_control_message(1, 0, -1000, 500, 0, 0))
+    rig.run(0.5)
+    assert rig.world.roll_cmd[0] == pytest.approx(-math.radians(45))
+    rig.run(1.0)  # no more stick input
+    assert rig.nav.kind[0] == NavKind.LEVEL and rig.world.roll_cmd[0] == 0.0
