@@ -36,7 +36,8 @@ Table 1's unexplained ``c1``, ``c2`` [ours]:
   parent with probability 1/2;
 * bounds: reflect at the violated bound then clip (``bounds="reflect"``) or clip only.
 
-Energy scale (measured, see tests/helpers/optim.py): CRO is *not* invariant to scaling or
+Energy scale (measured on a shifted sphere and Rastrigin scaled by 1..1e4, and on urban1
+planner decisions): CRO is *not* invariant to scaling or
 shifting the cost. KE, InitialKE and beta are in cost units, and a synthesis hands the
 merged molecule ``PE1 + PE2 - PE'`` (about one parent's PE) as kinetic energy, so a large
 positive cost level keeps molecules random-walking while a negative one makes syntheses
