@@ -145,6 +145,8 @@ class BenchResult:
     lag_s: float = 0.0
     bad_frames: int = 0
     vehicles_heard: int = 0
+    peer_msgs_per_s: float | None = None
+    peer_attitude_hz: float | None = None
 
 
 def _free_port_block(count: int, spacing: int = 10) -> int:
@@ -166,8 +168,14 @@ def _free_port_block(count: int, spacing: int = 10) -> int:
 
 def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s: float = 3.0,
                 speedup: float = 1.0, core: int | None = 0, receiver_core: int | None = 1,
-                extra_args: tuple[str, ...] = ()) -> BenchResult:
-    """Run one fleet of ``n`` vehicles and measure it over ``duration_s`` wall seconds."""
+                extra_args: tuple[str, ...] = (), with_peer: bool = False) -> BenchResult:
+    """Run one fleet of ``n`` vehicles and measure it over ``duration_s`` wall seconds.
+
+    With ``with_peer`` a second loopback socket plays a ground station attached to every
+    vehicle (a GCS HEARTBEAT to each vehicle's port once a second), so every message goes to
+    two destinations, as with a planner plus QGroundControl. Unsigned: with a signing key
+    the vehicles ignore it.
+    """
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
     sock.bind(("127.0.0.1", 0))
@@ -175,6 +183,14 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
     counter = FrameCounter()
     rx = _Receiver(sock, counter, receiver_core)
     rx.start()
+    peer: _Receiver | None = None
+    peer_counter = FrameCounter()
+    if with_peer:
+        psock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        psock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
+        psock.bind(("127.0.0.1", 0))
+        peer = _Receiver(psock, peer_counter, receiver_core)
+        peer.start()
     base = _free_port_block(n)
     total_sim = (warmup_s + duration_s) * speedup + 5.0 * speedup
     cmd = [sys.executable, "-m", "sim_vehicle", "--scenario", scenario, "--count", str(n),
@@ -199,13 +215,20 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
             errlog.seek(0)
             raise RuntimeError(f"sim-vehicle exited before ready: {errlog.read()[-2000:]}")
         ready_wall = time.monotonic()
+        beat: threading.Thread | None = None
+        if peer is not None:
+            beat = threading.Thread(target=_gcs_heartbeats, args=(peer.sock, base, n, rx.stop),
+                                    name="bench.gcs_heartbeat", daemon=True)
+            beat.start()
         ps = psutil.Process(proc.pid)
         time.sleep(warmup_s)
         ct0 = ps.cpu_times()
         t0, c0, s0 = rx.snapshot()
+        p0 = peer.snapshot()[1] if peer is not None else {}
         time.sleep(duration_s)
         ct1 = ps.cpu_times()
         t1, c1, s1 = rx.snapshot()
+        p1 = peer.snapshot()[1] if peer is not None else {}
         window = t1 - t0
         cpu = (ct1.user + ct1.system) - (ct0.user + ct0.system)
         proc.send_signal(signal.SIGTERM)
@@ -216,6 +239,10 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
             proc.wait()
         rx.stop.set()
         rx.join(timeout=5)
+        if peer is not None:
+            peer.stop.set()
+            peer.join(timeout=5)
+            peer.sock.close()
         sock.close()
         errlog.close()
     run_rtf = None
@@ -238,8 +265,26 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
         rtf_min=min(rtfs) if rtfs else 0.0, run_rtf=run_rtf,
         cpu_per_vehicle_pct=100.0 * cpu / window / n, cpu_total_pct=100.0 * cpu / window,
         rates_mean=rates_mean, rates_min=rates_min, msgs_per_s=total / window, lag_s=lag,
-        bad_frames=counter.bad, vehicles_heard=len(rtfs),
+        bad_frames=counter.bad + peer_counter.bad, vehicles_heard=len(rtfs),
+        peer_msgs_per_s=(sum(p1.values()) - sum(p0.values())) / window if peer is not None else None,
+        peer_attitude_hz=(sum(p1.get((k, ATTITUDE_ID), 0) - p0.get((k, ATTITUDE_ID), 0) for k in sysids)
+                          / window / n) if peer is not None else None,
     )
+
+
+def _gcs_heartbeats(sock: socket.socket, base: int, n: int, stop: threading.Event) -> None:
+    """Send a GCS HEARTBEAT (sysid 255, compid 190) to every vehicle once a second."""
+    from pymavlink.dialects.v20 import common as v2
+
+    mav = v2.MAVLink(None, srcSystem=255, srcComponent=190)
+    while not stop.is_set():
+        frame = v2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav)  # GCS, INVALID autopilot
+        for k in range(n):
+            try:
+                sock.sendto(frame, ("127.0.0.1", base + 10 * k))
+            except OSError:
+                return
+        stop.wait(1.0)
 
 
 def machine_info() -> dict[str, object]:
@@ -262,12 +307,13 @@ def render(results: list[BenchResult], info: dict[str, object], cmdline: str) ->
              f"Machine: {info['cpu']}, {info['logical_cores']} logical cores, Python {info['python']}, "
              f"load average at start {tuple(round(x, 2) for x in info['loadavg'])}"
              f" / end {tuple(round(x, 2) for x in os.getloadavg())}", ""]
-    lines += ["| vehicles | RTF mean (min) | RTF whole run | max lag s | CPU / vehicle | sim core load | msgs/s rx | vehicles heard |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += ["| vehicles | RTF mean (min) | RTF whole run | max lag s | CPU / vehicle | sim core load | msgs/s rx (--out) | msgs/s rx (GCS peer) | vehicles heard |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
         run_rtf = f"{r.run_rtf:.3f}" if r.run_rtf is not None else "-"
         lines.append(f"| {r.n} | {r.rtf_mean:.3f} ({r.rtf_min:.3f}) | {run_rtf} | {r.lag_s:.2f} | "
                      f"{r.cpu_per_vehicle_pct:.2f} % | {r.cpu_total_pct:.1f} % | {r.msgs_per_s:.0f} | "
+                     f"{'-' if r.peer_msgs_per_s is None else f'{r.peer_msgs_per_s:.0f}'} | "
                      f"{r.vehicles_heard}/{r.n} |")
     lines += ["", "Achieved telemetry rate per vehicle, Hz: mean (min over vehicles); default in brackets", ""]
     head = "| message | default | " + " | ".join(f"N={r.n}" for r in results) + " |"
@@ -297,6 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--core", type=int, default=0, help="CPU core for the simulator (-1: no pinning)")
     ap.add_argument("--receiver-core", type=int, default=None,
                     help="CPU core for the receiver (default: another core if there is one; -1: none)")
+    ap.add_argument("--with-peer", action="store_true",
+                    help="also attach a GCS peer to every vehicle (two destinations per message)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ap.add_argument("sim_args", nargs="*", help="extra sim-vehicle arguments after --")
     a = ap.parse_args(argv)
@@ -311,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for n in (int(x) for x in a.vehicles.split(",") if x.strip()):
         r = bench_fleet(n, a.duration, scenario=a.scenario, warmup_s=a.warmup, speedup=a.speedup,
-                        core=core, receiver_core=rcore, extra_args=tuple(a.sim_args))
+                        core=core, receiver_core=rcore, extra_args=tuple(a.sim_args), with_peer=a.with_peer)
         print(f"N={n}: RTF {r.rtf_mean:.3f} (min {r.rtf_min:.3f}), CPU/vehicle {r.cpu_per_vehicle_pct:.2f} %, "
               f"core load {r.cpu_total_pct:.1f} %", file=sys.stderr, flush=True)
         results.append(r)

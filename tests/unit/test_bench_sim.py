@@ -38,5 +38,5 @@ def test_render_contains_every_fleet_and_message() -> None:
     r = BenchResult(n=10, window_s=30.0, rtf_mean=1.0, rtf_min=0.99, run_rtf=1.0, cpu_per_vehicle_pct=0.5,
                     cpu_total_pct=5.0, rates_mean={0: 1.0, 30: 9.9}, rates_min={0: 1.0, 30: 9.8})
     text = render([r], {"cpu": "X", "logical_cores": 2, "python": "3.11", "loadavg": (0.1, 0.2, 0.3)}, "cmd")
-    assert "| 10 | 1.000 (0.990) |" in text
+    assert "| 10 | 1.000 (0.990) |" in text and "| 0 | - | 0/10 |" in text
     assert "| ATTITUDE | 10 | 9.90 (9.80) |" in text and "| HEARTBEAT | 1 | 1.00 (1.00) |" in text
