@@ -39,6 +39,7 @@ from protocol.frames import GeoOrigin, quaternion_to_euler
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle import telemetry as tm
 from sim_vehicle._commands import COMMANDS
+from sim_vehicle._messages import BUILDABLE, build_vehicle_message
 from sim_vehicle.auto import AutoExecutor
 from sim_vehicle.guidance import FleetNav
 from sim_vehicle.mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem, MissionProtocol
@@ -70,20 +71,11 @@ _LEVEL_MODES = frozenset({Mode.MANUAL, Mode.STABILIZE, Mode.FBWA, Mode.FBWB, Mod
 _NAV_MODES = frozenset({Mode.AUTO, Mode.RTL, Mode.LOITER, Mode.GUIDED, Mode.CIRCLE})
 
 # MAVLink constants used here
-MAV_TYPE_FIXED_WING = 1
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-F_CUSTOM, F_AUTO, F_GUIDED, F_STABILIZE, F_MANUAL, F_ARMED = 1, 4, 8, 16, 64, 128
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+F_CUSTOM, F_GUIDED, F_STABILIZE, F_MANUAL, F_ARMED = 1, 8, 16, 64, 128
 ACCEPTED, UNSUPPORTED, FAILED = 0, 3, 4
-SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 QUAT_NORM_TOL = 1e-3
 RC_TIMEOUT_S = 1.0  # stick input older than this (sim s) is dropped: wings level
-CAPABILITIES = 1 | 2 | 4 | 8 | 64 | 256 | 8192  # MISSION_FLOAT PARAM_FLOAT MISSION_INT COMMAND_INT
-#                                               SET_ATTITUDE_TARGET SET_POSITION_TARGET_GLOBAL_INT MAVLINK2
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduPlane 4.5.0 official
-_SENSORS = 1 | 2 | 4 | 8 | 32 | 0x400 | 0x800 | 0x1000 | 0x4000 | 0x8000 | 0x100000 | 0x200000 | 0x10000000
-# 3D gyro/accel/mag, abs pressure, GPS, rate/attitude/yaw/xy control, motors, geofence (healthy:
-# MAVProxy reports "fence breach" otherwise), AHRS, prearm ok
 
 
 @dataclass
@@ -605,59 +597,12 @@ class Vehicle:
     @property
     def buildable(self) -> frozenset[int]:
         """Message ids this vehicle can build (stream or send on request)."""
-        return _BUILDABLE
+        return BUILDABLE
+
+    def snapshot(self) -> tm.FleetSnapshot:
+        """The fleet's state in MAVLink units now."""
+        return self._snapshot()
 
     def build_message(self, mid: int, t_s: float) -> Any | None:
         """Build message ``mid`` for now; None if this vehicle does not produce it."""
-        i = self.index
-        if mid == tm.MSG_HEARTBEAT:
-            status = MAV_STATE_CRITICAL if self.failsafe else (MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
-            return ml.MAVLink_heartbeat_message(MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                                self.base_mode(), int(self.mode), status, 3)
-        if mid == tm.MSG_SYS_STATUS:
-            rc = self.rx_counters
-            def sat(x: int) -> int:
-                return min(int(x), 65535)
-            errs = rc.rejected if rc is not None else 0
-            return ml.MAVLink_sys_status_message(
-                _SENSORS, _SENSORS, _SENSORS, 200, 12600, -1, 100, 0, sat(errs),
-                sat(rc.bad_crc if rc else 0), sat((rc.garbage + rc.truncated) if rc else 0),
-                sat((rc.unsigned + rc.bad_signature) if rc else 0), sat(self.counters.setpoints_rejected))
-        if mid == tm.MSG_SYSTEM_TIME:
-            return tm.build_system_time(self._snapshot(), self.boot_unix_s)
-        if mid == tm.MSG_EXTENDED_SYS_STATE:
-            return ml.MAVLink_extended_sys_state_message(0, 2)  # VTOL undefined, IN_AIR
-        if mid == tm.MSG_MISSION_CURRENT:
-            return self.mission.current_msg()
-        if mid == tm.MSG_HOME_POSITION:
-            lat, lon, alt = self.origin.enu_to_geodetic(self.home[0], self.home[1], 0.0)
-            return ml.MAVLink_home_position_message(
-                int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1000)),
-                self.home[1], self.home[0], 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                int(t_s * 1e6))
-        if mid == 49:  # GPS_GLOBAL_ORIGIN
-            o = self.origin
-            return ml.MAVLink_gps_global_origin_message(int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)),
-                                                        int(round(o.alt_m * 1000)), int(t_s * 1e6))
-        if mid == 148:
-            custom = list(b"cotrack\x00")
-            return ml.MAVLink_autopilot_version_message(
-                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, self.sysid)
-        builder = _SNAPSHOT_BUILDERS.get(mid)
-        if builder is None:
-            return None
-        return builder(self._snapshot(), i)
-
-
-_SNAPSHOT_BUILDERS: dict[int, Callable[[tm.FleetSnapshot, int], Any]] = {
-    tm.MSG_GPS_RAW_INT: tm.build_gps_raw_int,
-    tm.MSG_GLOBAL_POSITION_INT: tm.build_global_position_int,
-    tm.MSG_LOCAL_POSITION_NED: tm.build_local_position_ned,
-    tm.MSG_ATTITUDE: tm.build_attitude,
-    tm.MSG_VFR_HUD: tm.build_vfr_hud,
-}
-_BUILDABLE = frozenset({
-    tm.MSG_HEARTBEAT, tm.MSG_SYS_STATUS, tm.MSG_SYSTEM_TIME, tm.MSG_EXTENDED_SYS_STATE,
-    tm.MSG_MISSION_CURRENT, tm.MSG_HOME_POSITION, 49, 148, *_SNAPSHOT_BUILDERS,
-})
-
+        return build_vehicle_message(self, mid, t_s)
