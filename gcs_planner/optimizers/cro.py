@@ -268,6 +268,9 @@ class CRO(Optimizer):
     def _prepare(self) -> None:
         """Draw the next batch of reactions and build their candidates (module docstring)."""
         P = len(self._pe)
+        if P == 1 and self._carry is None and self._perturb_one:
+            self._prepare_single()
+            return
         mole_coll, alpha, beta = self._mole_coll, self._alpha, self._beta
         nh, mh, ke = self._nh, self._mh, self._ke
         room = self.budget.max_evals - self.nfev
@@ -357,6 +360,47 @@ class CRO(Optimizer):
             reflect_clip(extra, self.problem.lower, self.problem.upper, reflect=self._reflect)
             Xb = np.concatenate((Xb, extra)) if n_src else extra
         self._batch = batch
+        self._batch_X = Xb
+
+    def _prepare_single(self) -> None:
+        """Fast path of :meth:`_prepare` for a one-molecule container (common late in a solve).
+
+        Same process: with one molecule every reaction is uni-molecular on it (decomposition
+        if ``NumHit - MinHit > alpha``, else on-wall) and a second reaction would always
+        touch the same molecule, so a batch is exactly one reaction and the selection draws
+        are not needed.
+        """
+        if self._nh[0] - self._mh[0] > self._alpha:
+            if self.budget.max_evals - self.nfev < 2:
+                self._exhausted = True
+                self._batch = []
+                self._batch_X = None
+                return
+            self._batch = [(_DEC, 0, -1, 0)]
+            extra = self._decompose(self._X[0])
+            self._batch_X = reflect_clip(extra, self.problem.lower, self.problem.upper, reflect=self._reflect)
+            return
+        if self._pos + 1 > len(self._pool):
+            self._need(1)
+        if self._npos + 1 > len(self._npool):
+            self._need_normal(1)
+        X = self._X
+        c = int(self._pool[self._pos] * X.shape[1])
+        self._pos += 1
+        v = X.item(0, c) + self.config.c1 * self._npool[self._npos]
+        self._npos += 1
+        lo, hi = self._lo[c], self._hi[c]
+        reflect = self._reflect
+        if v > hi:
+            v = 2.0 * hi - v if reflect else hi
+        if v < lo:
+            v = 2.0 * lo - v if reflect else lo
+        if v > hi:
+            v = hi
+        Xb = X[0:1].copy()
+        Xb[0, c] = v
+        self._step_c, self._step_v = [c], [v]
+        self._batch = [(_WALL, 0, -1, 0)]
         self._batch_X = Xb
 
     def _step_one(self, Y: F64, src: list[int]) -> None:
