@@ -77,14 +77,14 @@ def build_vehicle_message(v: Vehicle, mid: int, t_s: float) -> Any | None:
 
 
 SNAPSHOT_BUILDERS: dict[int, Callable[[tm.FleetSnapshot, int], Any]] = {
-tm.MSG_GPS_RAW_INT: tm.build_gps_raw_int,
-tm.MSG_GLOBAL_POSITION_INT: tm.build_global_position_int,
-tm.MSG_LOCAL_POSITION_NED: tm.build_local_position_ned,
-tm.MSG_ATTITUDE: tm.build_attitude,
-tm.MSG_VFR_HUD: tm.build_vfr_hud,
+    tm.MSG_GPS_RAW_INT: tm.build_gps_raw_int,
+    tm.MSG_GLOBAL_POSITION_INT: tm.build_global_position_int,
+    tm.MSG_LOCAL_POSITION_NED: tm.build_local_position_ned,
+    tm.MSG_ATTITUDE: tm.build_attitude,
+    tm.MSG_VFR_HUD: tm.build_vfr_hud,
 }
 BUILDABLE = frozenset({
-tm.MSG_HEARTBEAT, tm.MSG_SYS_STATUS, tm.MSG_SYSTEM_TIME, tm.MSG_EXTENDED_SYS_STATE,
-tm.MSG_MISSION_CURRENT, tm.MSG_HOME_POSITION, 49, 148, *SNAPSHOT_BUILDERS,
+    tm.MSG_HEARTBEAT, tm.MSG_SYS_STATUS, tm.MSG_SYSTEM_TIME, tm.MSG_EXTENDED_SYS_STATE,
+    tm.MSG_MISSION_CURRENT, tm.MSG_HOME_POSITION, 49, 148, *SNAPSHOT_BUILDERS,
 })
 
