@@ -5,8 +5,9 @@ Usage::
     python -m tools.experiment --scenario urban1 [--scenario urban2|PATH ...]
         --method cro,lgvf [--method ga ...] --seeds 0-9 --out DIR
         [--duration S] [--workers N | --dask tcp://HOST:8786]
-        [--max-evals N] [--set KEY=VALUE ...]
-        [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]]
+        [--max-evals N] [--set KEY=VALUE ...] [--time-guard]
+        [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]
+         [--convergence-methods cro,ga,pso,cmaes]]
 
 Every (scenario, method, seed) is one run of :func:`tools.closed_loop.run_one`; see that
 module for the loop, the seeding and the truth-row convention (rows at t = Ts .. duration,
@@ -23,6 +24,13 @@ exactly duration / Ts rows). Outputs in DIR:
   evaluations of every optimizer re-solving the same problem at the chosen instants.
 * ``scenarios/<name>.toml``: the scenario files used.
 * ``manifest.json``: the command line, the run list and failures.
+
+Budgets: by default each solve stops on its evaluation budget only (the planner's wall-clock
+guard ``max_time_s`` is switched off), so every optimizer gets exactly the same number of
+evaluations and a run is identical on any machine; ``--time-guard`` restores the guard
+(``time_guard_stops`` in the summary then counts the solves it cut). ``--set`` overrides the
+planner config (``tools.planner_config``), e.g. ``--set cro.c1=0.3 --set cost.w_ac=50``;
+``--max-evals N`` is ``--set max_evals=N``.
 
 Decision times are wall times measured around ``planner.decide``; with ``--workers`` > 1 or a
 loaded machine they include contention, so the benchmark (``tools.bench_planner``) is the

@@ -62,6 +62,10 @@ def _pair_dist(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return out
 
 
+def _ms(v: float) -> str:
+    return f"{v:.0f}" if v >= 100 else f"{v:.3g}"
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -189,7 +193,9 @@ def cost(camp: Campaign, sc: str, runs: list[RunRow], out: Path) -> Path | None:
         on = np.isin(np.round(d["t"], 6), np.round(unseen_t, 6))
         ax.plot(d["t"][on], d["cost"][on], "x", color=_mcolor(run.method, k), ms=6)
     ax.set_ylabel("cost J of the chosen plan")
-    ax.set_title(f"{sc}: cost per decision (x: target unseen at the next sample)", fontsize=9)
+    seeds = sorted({r.seed for r, _ in series})
+    same = f"seed {seeds[0]}, same world for every method" if len(seeds) == 1 else "representative runs"
+    ax.set_title(f"{sc}: cost per decision, {same} (x: target unseen at the next sample)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     if terms:
@@ -200,7 +206,7 @@ def cost(camp: Campaign, sc: str, runs: list[RunRow], out: Path) -> Path | None:
         ax2.set_ylabel("cost terms")
         ax2.set_yscale("symlog", linthresh=1.0)
         ax2.set_title(f"{label(run.method)} seed {run.seed}: terms of the chosen plan "
-                      "(J_s observation, J_AC anti-collision, J_reg smoothness)", fontsize=9)
+                      "(J_s observation, J_AC anti-collision, J_reg smoothness, J_pull approach)", fontsize=9)
         ax2.grid(alpha=0.3)
         ax2.legend(fontsize=8, ncol=len(terms))
     axes[-1, 0].set_xlabel("decision time t (s)")
@@ -282,7 +288,7 @@ def decision_time(camp: Campaign, sc: str, methods: list[str], out: Path) -> Pat
     ax.boxplot([d for _, d in keep], tick_labels=[label(m) for m, _ in keep], widths=0.5, whis=(5, 95),
                showfliers=False)
     for k, (m, d) in enumerate(keep):
-        ax.annotate(f"p50 {np.percentile(d, 50):.3g}\np95 {np.percentile(d, 95):.3g}", (k + 1.28, np.percentile(d, 50)),
+        ax.annotate(f"p50 {_ms(np.percentile(d, 50))}\np95 {_ms(np.percentile(d, 95))}", (k + 1.28, np.percentile(d, 50)),
                     fontsize=7, va="center")
     ax.set_xlim(0.5, len(keep) + 0.95)
     ax.set_yscale("log")
@@ -300,12 +306,15 @@ def make_figures(camp: Campaign, out: Path) -> dict[str, list[Path]]:
         methods = [m for m in camp.methods if camp.runs(sc, m)]
         reps = [r for r in (camp.representative(sc, m) for m in methods) if r is not None]
         main = next((r for r in reps if r.method == "cro"), reps[0])
+        # cost curves are only comparable on one world: every method's run on main's seed
+        same_seed = [r for r in (next((x for x in camp.runs(sc, m) if x.seed == main.seed), None)
+                                 for m in methods) if r is not None]
         paths: list[Path | None] = []
         for fn, args in (
             (visibility, (methods,)),
             (separation, (reps,)),
             (undetected, (methods,)),
-            (cost, (reps,)),
+            (cost, (same_seed,)),
             (roll, (main,)),
             (convergence, ()),
             (decision_time, (methods,)),
