@@ -89,9 +89,17 @@ class TargetRoute:
         return i, j
 
     def _nearest_free_cell(self, p: NDArray[np.float64]) -> tuple[int, int]:
+        """Nearest free cell that ``p`` reaches in a straight line without crossing a building.
+
+        ``p`` (a start given in the scenario) may lie inside the street margin, where the
+        plain nearest free cell can be on the far side of a building corner.
+        """
         ii, jj = np.nonzero(self._free)
         d = (self._xs[ii] - p[0]) ** 2 + (self._ys[jj] - p[1]) ** 2
-        k = int(np.argmin(d))
+        order = np.argsort(d, kind="stable")[:2000]
+        ends = np.column_stack([self._xs[ii[order]], self._ys[jj[order]], np.full(order.size, _Z)])
+        clear = line_of_sight_clear(np.array([p[0], p[1], _Z]), ends, self._buildings)
+        k = int(order[int(np.argmax(clear))]) if clear.any() else int(order[0])
         return int(ii[k]), int(jj[k])
 
     def _random_free_point(self) -> NDArray[np.float64]:
@@ -160,11 +168,14 @@ class TargetRoute:
             gi, gj = self._cell(goal)
             if not self._free[gi, gj]:
                 continue
-            start_cell = self._cell(cur) if self._free[self._cell(cur)] else self._nearest_free_cell(cur)
+            on_grid = bool(self._free[self._cell(cur)])
+            start_cell = self._cell(cur) if on_grid else self._nearest_free_cell(cur)
             cells = self._astar(start_cell, (gi, gj))
             if cells is None or len(cells) < 2:
                 continue
-            pts = [cur] + [np.array([self._xs[i], self._ys[j]]) for i, j in cells[1:]]
+            # Off the grid (a start inside the street margin) the entry cell stays on the route:
+            # only the straight segment to it is known to clear the buildings.
+            pts = [cur] + [np.array([self._xs[i], self._ys[j]]) for i, j in (cells[1:] if on_grid else cells)]
             for p in self._string_pull(pts)[1:]:
                 seg = float(np.linalg.norm(p - self._points[-1]))
                 if seg < 1e-9:
