@@ -93,3 +93,38 @@ def test_start_is_the_scenario_start_and_out_of_order_queries_agree() -> None:
     fresh = TargetRoute(sc, np.random.default_rng(3))
     assert np.array_equal(fresh.state_at(50.0)[0], early)
     assert np.array_equal(fresh.state_at(200.0)[0], late)
+
+
+def inside_any(pos: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return ((b[None, :, 0] < pos[:, None, 0]) & (pos[:, None, 0] < b[None, :, 2])
+            & (b[None, :, 1] < pos[:, None, 1]) & (pos[:, None, 1] < b[None, :, 3])).any(axis=1)
+
+
+def margin_starts(sc: Scenario, count: int, rng: np.random.Generator) -> list[tuple[float, float]]:
+    """Start points 0.2-9.5 m from a building wall (inside the 10 m street margin)."""
+    b = sc.buildings
+    out: list[tuple[float, float]] = []
+    while len(out) < count:
+        x0, y0, x1, y1, _ = b[rng.integers(len(b))]
+        d = rng.uniform(0.2, 9.5)
+        side = rng.integers(4)
+        p = [(x0 - d, rng.uniform(y0 - 5, y1 + 5)), (x1 + d, rng.uniform(y0 - 5, y1 + 5)),
+             (rng.uniform(x0 - 5, x1 + 5), y0 - d), (rng.uniform(x0 - 5, x1 + 5), y1 + d)][side]
+        a = sc.area
+        if a.x_min < p[0] < a.x_max and a.y_min < p[1] < a.y_max and not inside_any(np.array([p]), b)[0]:
+            out.append((float(p[0]), float(p[1])))
+    return out
+
+
+def test_start_inside_the_street_margin_never_cuts_through_a_building() -> None:
+    sc = load_scenario("urban1")
+    # A start 1.3 m north of building 27, near the area's north edge: no grid cell north of
+    # it is free, so the route has to leave around the corner (it used to cut through it).
+    starts = [(513.2314503301402, 1479.8688734895122)]
+    starts += margin_starts(sc, 40, np.random.default_rng(2024))
+    for k, (x, y) in enumerate(starts):
+        s2 = replace(sc, target=replace(sc.target, start_x=x, start_y=y))
+        route = TargetRoute(s2, np.random.default_rng(k))
+        pos, _ = sample(route, 20.0, 0.05)
+        assert tuple(pos[0]) == (x, y)
+        assert not inside_any(pos, sc.buildings).any(), f"start {(x, y)} (seed {k}) enters a building"
