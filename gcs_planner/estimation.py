@@ -28,6 +28,12 @@ IMM option (``model="imm"``): ``filterpy.kalman.IMMEstimator`` over two 6-state 
 a near-constant-velocity model (CV embedded in the 6-state form: acceleration rows zero,
 tiny acceleration noise) and a manoeuvre model (constant acceleration, high noise).
 ``tools/bench_estimator.py`` measures both against the simulator's true route.
+
+Default (measured, see the report of issue 3): CA with ``sigma_a = 0.5 m/s^2`` and the fixes'
+velocity fused. Against sigma_a = 1.5 without velocity it cuts the 5-step forecast RMSE from
+62 to 40-43 m, and in closed loop (CRO, 10 seeds x 100 s) it raises the mean visibility from
+93.9/94.4 s to 97.4/97.9 s on urban1/urban2. The IMM (CV + manoeuvre) is not measurably
+better on the turning target, so it stays an option.
 """
 
 from __future__ import annotations
@@ -106,7 +112,8 @@ class EstimatorConfig:
 
     Attributes:
         model: "ca" (constant-acceleration KF, the paper's state) or "imm" (CV + manoeuvre).
-        sigma_a_mps2: process noise std of the CA model, m/s^2.
+        sigma_a_mps2: process noise std of the CA model, m/s^2 (algorithms.md proposes 1.5;
+            0.5 measured better, see the module docstring).
         imm_cv_sigma_a_mps2: CV-mode acceleration noise std, m/s^2 (IMM only).
         imm_man_sigma_a_mps2: manoeuvre-mode (CA) noise std, m/s^2 (IMM only).
         imm_p_stay: IMM Markov probability of staying in a mode per update.
@@ -116,12 +123,13 @@ class EstimatorConfig:
         max_speed_factor: clip the mean speed to this times the nominal speed.
         gap_zero_acc_steps: after this many sample times without a fix, zero the mean acceleration.
         sample_time_s: the planner's sample time (for counting the gap in steps).
-        use_fix_velocity: also fuse the velocity a fix reports (H = [0, I, 0]).
+        use_fix_velocity: also fuse the velocity a fix reports (H = [0, I, 0]); the camera
+            message CAMERA_TRACKING_GEO_STATUS carries it, so the live GCS has it too.
         min_h_acc_m: floor on the reported accuracy (guards against 0 or NaN claims).
     """
 
     model: Literal["ca", "imm"] = "ca"
-    sigma_a_mps2: float = 1.5
+    sigma_a_mps2: float = 0.5
     imm_cv_sigma_a_mps2: float = 0.3
     imm_man_sigma_a_mps2: float = 4.0
     imm_p_stay: float = 0.95
@@ -132,7 +140,7 @@ class EstimatorConfig:
     max_speed_factor: float = 1.5
     gap_zero_acc_steps: int = 3
     sample_time_s: float = 1.0
-    use_fix_velocity: bool = False
+    use_fix_velocity: bool = True
     min_h_acc_m: float = 0.5
 
     def __post_init__(self) -> None:

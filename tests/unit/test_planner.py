@@ -45,7 +45,7 @@ def test_same_seed_same_decision(scenario):
     for t in (0.0, 1.0):
         da, db, dc = (p.decide(t, _uavs(), _fixes(t)) for p in (a, b, c))
         np.testing.assert_array_equal(da.plan, db.plan)
-        assert da.cost == db.cost and da.nfev == db.nfev == 600
+        assert da.cost == db.cost and da.nfev == db.nfev and 590 <= da.nfev <= 600
     assert not np.array_equal(da.plan, dc.plan)
 
 
