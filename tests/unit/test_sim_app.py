@@ -1,0 +1,127 @@
+"""sim_vehicle.app / __main__ without sockets: CLI parsing, the fleet tick, determinism."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from protocol.mavlink_codec import MavlinkCodec, signing_key
+from sim_vehicle.__main__ import parse_args
+from sim_vehicle.app import Fleet, LinkOutage, SimConfig
+from sim_vehicle.scenario import load_scenario
+from sim_vehicle.truth_log import TruthLogWriter
+
+PEER = ("127.0.0.1", 9)
+
+
+class FakeTransport:
+    """Records what the fleet sends instead of using a socket."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[bytes, tuple[str, int]]] = []
+
+    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.sent.append((data, addr))
+
+
+def make_fleet(seed: int = 0, count: int = 3, **kw) -> tuple[Fleet, list[FakeTransport]]:
+    cfg = SimConfig(scenario=load_scenario("urban1"), count=count, seed=seed, **kw)
+    fleet = Fleet(cfg, boot_unix_s=1_800_000_000.0)
+    trs = []
+    for i in range(count):
+        tr = FakeTransport()
+        fleet.transports[i] = tr
+        fleet.peers[i][PEER] = None
+        trs.append(tr)
+    return fleet, trs
+
+
+def run(fleet: Fleet, seconds: float) -> None:
+    fleet.start()
+    for _ in range(int(round(seconds / fleet.world.dt_phys))):
+        fleet.tick()
+
+
+def decode(tr: FakeTransport, sysid: int, key: bytes | None = None) -> list:
+    rx = MavlinkCodec(255, 190, key=key)
+    out = []
+    for data, _ in tr.sent:
+        out += rx.parse(data)
+    assert all(m.get_srcSystem() == sysid for m in out)
+    return out
+
+
+def test_cli_builds_config_and_rejects_bad_arguments(tmp_path) -> None:
+    cfg = parse_args(["--scenario", "urban2", "--count", "4", "--base-port", "15000", "--speedup", "8",
+                      "--seed", "3", "--out", "udp:127.0.0.1:14550", "--out", "127.0.0.1:14551",
+                      "--signing-key", "pw", "--truth-log", str(tmp_path / "t.csv"), "--duration", "30",
+                      "--param", "fs_gcs_enabl=1", "--link-outage", "2:10:20"])
+    assert (cfg.count, cfg.base_port, cfg.speedup, cfg.seed) == (4, 15000, 8.0, 3)
+    assert cfg.scenario.name == "urban2"
+    assert cfg.outs == (("127.0.0.1", 14550), ("127.0.0.1", 14551))
+    assert cfg.signing_key == signing_key("pw")
+    assert cfg.params == {"FS_GCS_ENABL": 1.0}
+    assert cfg.link_outages == (LinkOutage(2, 10.0, 20.0),)
+    assert parse_args([]).count == 3  # the scenario's fleet
+    for bad in (["--out", "nowhere"], ["--link-outage", "1:5"], ["--scenario", str(tmp_path / "no.toml")],
+                ["--speedup", "0"], ["--count", "0"], ["--base-port", "65530", "--count", "3"]):
+        with pytest.raises(SystemExit) as exc:
+            parse_args(bad)
+        assert exc.value.code == 2
+
+
+def test_fleet_streams_at_sim_rates_to_every_peer() -> None:
+    fleet, trs = make_fleet()
+    run(fleet, 10.0)
+    for i, tr in enumerate(trs):
+        msgs = decode(tr, i + 1)
+        kinds = [m.get_type() for m in msgs]
+        assert kinds.count("HEARTBEAT") == pytest.approx(10, abs=1)
+        assert kinds.count("ATTITUDE") == pytest.approx(100, abs=1)
+        assert kinds.count("GLOBAL_POSITION_INT") == pytest.approx(50, abs=1)
+        assert all(addr == PEER for _, addr in tr.sent)
+    cams = [m for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS"]
+    assert 1 <= len(cams) <= 21  # UAV 3 starts next to the target; at most 2 Hz
+
+
+def test_same_seed_same_bytes_different_seed_different_detections() -> None:
+    a, ta = make_fleet(seed=5)
+    b, tb = make_fleet(seed=5)
+    c, tc = make_fleet(seed=6)
+    for f in (a, b, c):
+        run(f, 8.0)
+    assert [d for d, _ in ta[2].sent] == [d for d, _ in tb[2].sent]
+    cam = [[(m.lat, m.lon) for m in decode(t[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS"]
+           for t in (ta, tc)]
+    assert cam[0] and cam[1] and cam[0] != cam[1]
+
+
+def test_out_addresses_get_the_stream_once_and_signing_applies() -> None:
+    key = signing_key("k")
+    fleet, trs = make_fleet(count=1, outs=(("localhost", 14550), PEER), signing_key=key)
+    run(fleet, 2.0)
+    addrs = {addr for _, addr in trs[0].sent}
+    assert addrs == {PEER, ("127.0.0.1", 14550)}  # PEER is both a peer and an --out: sent once
+    n_peer = sum(1 for _, a in trs[0].sent if a == PEER)
+    n_out = sum(1 for _, a in trs[0].sent if a != PEER)
+    assert n_peer == n_out
+    assert all(d[2] & 0x01 for d, _ in trs[0].sent)  # every frame signed
+    rx = MavlinkCodec(255, 190, key=key)
+    assert sum(len(rx.parse(d)) for d, a in trs[0].sent if a == PEER) == n_peer  # all verify
+    assert rx.counters.bad_signature == 0
+
+
+def test_link_outage_silences_a_vehicle_and_truth_log_rows(tmp_path) -> None:
+    fleet, trs = make_fleet(count=2, link_outages=(LinkOutage(2, 2.0, 6.0),))
+    fleet.truth = TruthLogWriter(tmp_path / "t.csv", 2)
+    run(fleet, 8.0)
+    fleet.truth.close()
+    times = [m.time_boot_ms / 1000.0 for m in decode(trs[1], 2) if m.get_type() == "SYSTEM_TIME"]
+    assert times and not any(2.0 <= t < 6.0 for t in times)
+    assert any(t >= 6.0 for t in times)
+    other = [m.time_boot_ms / 1000.0 for m in decode(trs[0], 1) if m.get_type() == "SYSTEM_TIME"]
+    assert any(2.0 <= t < 6.0 for t in other)
+    with open(tmp_path / "t.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [float(r["t"]) for r in rows] == [float(k) for k in range(9)]
