@@ -10,7 +10,10 @@ Clock: sim time advances ``speedup`` times faster than the wall clock, in whole 
 ticks (scenario ``physics_rate_hz``); guidance runs every ``physics_rate / nav_rate`` ticks,
 telemetry schedules and camera reports are checked every tick, the truth log writes a row
 every ``timing.sample_time_s``. Everything (rates, timeouts, timestamps) is sim time, except
-MAVLink signing timestamps, which follow the wall clock as the signing spec requires.
+MAVLink signing timestamps, which follow the wall clock as the signing spec requires. (So
+with ``--speedup`` below 1 the heartbeat is slower than 1 Hz of wall time and a GCS's
+link-loss timer, 3-3.5 s wall, may fire.) A starved process runs late and then catches up in
+whole ticks; ``rtf`` on the ``done`` line says how well it kept up.
 
 Standard output (flushed line by line; parse it, e.g. with ``tests.helpers.sim``)::
 
