@@ -42,7 +42,7 @@ def _bin(name: str) -> str:
     return found
 
 
-class _LineReader:
+class LineReader:
     """Collect a child's output lines on a thread; wait for patterns without sleeping blindly."""
 
     def __init__(self, proc: subprocess.Popen[str]) -> None:
@@ -73,6 +73,11 @@ class _LineReader:
                 item = self._q.get_nowait()
             except queue.Empty:
                 return True
+
+    def drain(self) -> list[str]:
+        """Every line received so far (without waiting)."""
+        self._drain(0.0)
+        return self.lines
 
     def wait_for(self, pattern: str, timeout_s: float, *, since: int = 0) -> re.Match[str]:
         """First line at index >= ``since`` matching ``pattern`` (regex search)."""
@@ -109,12 +114,12 @@ class MavproxyProcess:
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, bufsize=1, cwd=state_dir, env=env, start_new_session=True,
         )
-        self.out = _LineReader(self.proc)
+        self.out = LineReader(self.proc)
 
     @property
     def lines(self) -> list[str]:
         """Every output line so far (drains what the reader thread has queued)."""
-        self.out._drain(0.0)
+        self.out.drain()
         return self.out.lines
 
     def send(self, command: str) -> int:
@@ -162,7 +167,7 @@ class MavsdkProbe:
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
             cwd=REPO, env=env, start_new_session=True,
         )
-        self.out = _LineReader(self.proc)
+        self.out = LineReader(self.proc)
 
     def wait_event(self, timeout_s: float, **match: Any) -> dict[str, Any]:
         """First JSON event (from the start) whose fields equal ``match`` (a callable tests a field)."""

@@ -28,7 +28,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim_vehicle.scenario import load_scenario  # noqa: E402
-from tests.helpers.interop import REPO, MavproxyProcess, MavsdkProbe  # noqa: E402
+from tests.helpers.interop import REPO, MavproxyProcess, MavsdkProbe, LineReader  # noqa: E402
 from tests.helpers.net import free_udp_port_block  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.interop, pytest.mark.timeout(120)]
@@ -37,35 +37,42 @@ LOITER, RTL, GUIDED = 12, 11, 15
 
 
 class SimProcess:
-    """``python -m sim_vehicle`` in a child process, ready once it prints ``ready``."""
+    """``python -m sim_vehicle`` in a child process, ready once it prints ``ready``.
+
+    Its output (stdout and stderr) is drained by a thread, so a chatty run never blocks on a
+    full pipe; :meth:`close` stops it with SIGTERM and returns everything it printed.
+    """
 
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sim_vehicle", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, cwd=REPO, env=dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1"),
+            text=True, bufsize=1, cwd=REPO, env=dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1"),
         )
-        self.lines: list[str] = []
-        assert self.proc.stdout is not None
-        deadline = time.monotonic() + 30
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-            if line.startswith("ready"):
-                break
-            if time.monotonic() > deadline:
-                break
-        if not self.lines or not self.lines[-1].startswith("ready"):
+        self.out = LineReader(self.proc)
+        try:
+            self.out.wait_for(r"^ready ", 60)
+        except TimeoutError:
             self.close()
-            raise RuntimeError("sim-vehicle did not become ready:\n" + "\n".join(self.lines))
+            raise
+
+    @property
+    def lines(self) -> list[str]:
+        self.out.drain()
+        return self.out.lines
 
     def close(self) -> str:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            rest, _ = self.proc.communicate(timeout=15)
+            self.proc.wait(timeout=15)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            rest, _ = self.proc.communicate()
-        return rest or ""
+            self.proc.wait()
+        try:
+            self.out.wait_for(r"^done ", 5, since=0)
+        except TimeoutError:
+            pass
+        return "\n".join(self.lines)
 
 
 @pytest.fixture
@@ -73,7 +80,7 @@ def plane() -> Iterator[tuple[SimProcess, int]]:
     base = free_udp_port_block(1)
     sim = SimProcess("--scenario", "urban1", "--count", "1", "--base-port", str(base), "--speedup", "1")
     try:
-        assert sim.lines[0] == f"vehicle 1 sysid=1 udp:127.0.0.1:{base}"
+        assert f"vehicle 1 sysid=1 udp:127.0.0.1:{base}" in sim.lines
         yield sim, base
     finally:
         sim.close()
