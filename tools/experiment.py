@@ -23,7 +23,10 @@ exactly duration / Ts rows). Outputs in DIR:
 * ``convergence/<scenario>_<method>_seed<k>.csv`` (with ``--convergence-at``): best cost vs
   evaluations of every optimizer re-solving the same problem at the chosen instants.
 * ``scenarios/<name>.toml``: the scenario files used.
-* ``manifest.json``: the command line, the run list and failures.
+* ``manifest.json``: the command line, the run list, resumed runs and failures.
+
+``--resume`` re-uses the runs already in ``DIR/summary.csv`` (with their files) and runs only
+the missing ones, e.g. after an interrupted campaign or to add seeds or methods.
 
 Budgets: by default each solve stops on its evaluation budget only (the planner's wall-clock
 guard ``max_time_s`` is switched off), so every optimizer gets exactly the same number of
@@ -198,24 +201,53 @@ def _iter_results(specs: Sequence[RunSpec], workers: int, dask: str | None) -> I
                 yield fmap[fut], exc
 
 
+def _finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[str, dict[str, Any]]:
+    """Summary rows already in ``out/summary.csv`` whose run files exist (for ``--resume``)."""
+    path = out / "summary.csv"
+    if not path.is_file():
+        return {}
+    wanted = {s.run_name: s for s in specs}
+    done: dict[str, dict[str, Any]] = {}
+    with open(path, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            name = f"{row.get('scenario')}_{row.get('method')}_seed{row.get('seed')}"
+            spec = wanted.get(name)
+            if spec is None:
+                continue
+            files = [out / "runs" / f"{name}.csv", out / "runs" / f"{name}_decisions.csv"]
+            if spec.convergence_at:
+                files.append(out / "convergence" / f"{name}.csv")
+            if all(f.is_file() for f in files):
+                row["seed"] = int(row["seed"])
+                done[name] = row
+    return done
+
+
 def run_campaign(
     specs: Sequence[RunSpec], out: str | Path, *, workers: int = 1, dask: str | None = None,
-    progress: bool = True, manifest: dict[str, Any] | None = None,
+    progress: bool = True, manifest: dict[str, Any] | None = None, resume: bool = False,
 ) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
-    """Run every spec, write the outputs; returns (summary rows in spec order, failures)."""
+    """Run every spec, write the outputs; returns (summary rows in spec order, failures).
+
+    With ``resume``, runs already recorded in ``out/summary.csv`` (with their files) are kept
+    and not run again; the caller must use the same options as the first invocation.
+    """
     from tqdm import tqdm
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     order = {s.run_name: i for i, s in enumerate(specs)}
+    kept = _finished_runs(out, specs) if resume else {}
+    todo = [s for s in specs if s.run_name not in kept]
     (out / "scenarios").mkdir(exist_ok=True)
     for s in specs:  # the exact scenario files, so the report can draw any map
         (out / "scenarios" / f"{s.scenario_name}.toml").write_text(s.scenario_toml, encoding="utf-8")
-    summaries: list[dict[str, Any]] = []
+    summaries: list[dict[str, Any]] = list(kept.values())
     failures: list[tuple[str, str]] = []
-    bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)
+    bar = tqdm(total=len(specs), initial=len(kept), desc="runs", unit="run", disable=not progress,
+               file=sys.stderr)
     try:
-        for spec, res in _iter_results(specs, workers, dask):
+        for spec, res in _iter_results(todo, workers, dask) if todo else ():
             if isinstance(res, BaseException):
                 log.error("run %s failed: %s: %s", spec.run_name, type(res).__name__, res)
                 failures.append((spec.run_name, f"{type(res).__name__}: {res}"))
@@ -232,6 +264,7 @@ def run_campaign(
     doc = dict(manifest or {})
     doc.update({
         "runs": [s.run_name for s in specs],
+        "resumed": sorted(kept),
         "failures": [{"run": n, "error": e} for n, e in failures],
     })
     (out / "manifest.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
@@ -274,6 +307,8 @@ def make_parser() -> argparse.ArgumentParser:
                     help="keep the planner's per-solve wall-clock guard (default: evaluations only, "
                          "so results do not depend on machine load or --workers)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
+    ap.add_argument("--resume", action="store_true",
+                    help="keep runs already in DIR/summary.csv (same options as before) and run the rest")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -308,12 +343,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(str(exc))
     manifest = {"argv": list(sys.argv if argv is None else argv), "scenarios": scenarios, "methods": methods,
                 "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides]}
-    print(f"{len(specs)} runs -> {args.out}", flush=True)
+    print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
-                                       progress=not args.no_progress, manifest=manifest)
+                                       progress=not args.no_progress, manifest=manifest,
+                                       resume=args.resume)
     for s in summaries:
-        print(f"{s['scenario']:>10} {s['method']:>6} seed {s['seed']:>3}: visible {s['visible_s']:6.1f} s, "
-              f"sep [{s['min_sep_m']:.0f}, {s['max_sep_m']:.0f}] m, decide p50 {s['decision_ms_p50']:.1f} ms")
+        print(f"{s['scenario']:>10} {s['method']:>6} seed {s['seed']:>3}: visible {float(s['visible_s']):6.1f} s, "
+              f"sep [{float(s['min_sep_m']):.0f}, {float(s['max_sep_m']):.0f}] m, "
+              f"decide p50 {float(s['decision_ms_p50']):.1f} ms")
     print(f"summary: {Path(args.out) / 'summary.csv'}")
     if failures:
         for name, err in failures:

@@ -305,6 +305,15 @@ def seed_matrix(camp: Campaign, scenario: str) -> list[str]:
     return lines
 
 
+#: The seed paper's Tables 2-3 (10 runs each; LGVF max/min printed swapped, corrected here).
+PAPER_TABLES = {
+    "urban1": ("Table 2, scenario 1", "CRO mean 95 s, max 96, min 91, variation 4, distances [51, 588] m; "
+               "LGVF mean 82 s, max 84, min 79, variation 3, distances [11, 548] m"),
+    "urban2": ("Table 3, scenario 2", "CRO mean 94 s, max 97, min 91, variation 4, distances [54, 608] m; "
+               "LGVF mean 83 s, max 89, min 81, variation 7, distances [15, 611] m"),
+}
+
+
 def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Path) -> str:
     """The whole report.md text."""
     lines = [f"# Experiment report: {camp.root}", ""]
@@ -317,6 +326,9 @@ def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Pat
     for sc in camp.scenarios:
         lines += [f"## Scenario {sc}", "", f"### Table: tracking performance ({sc})", ""]
         lines += scenario_table(camp, sc)
+        if sc in PAPER_TABLES:
+            title, text = PAPER_TABLES[sc]
+            lines += ["", f"Paper ({title}, its own map; ours is a reproduction of the setup, not of the map): {text}."]
         lines += ["", f"### Paired Wilcoxon signed-rank on visibility time ({sc})", ""]
         lines += wilcoxon_table(camp, sc)
         lines += ["", f"### Per-seed results ({sc})", ""]
@@ -324,6 +336,8 @@ def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Pat
         reps = [f"{label(m)}: seed {camp.representative(sc, m).seed}" for m in camp.methods  # type: ignore[union-attr]
                 if camp.representative(sc, m) is not None]
         lines += ["", "Representative runs (median visibility): " + ", ".join(reps), ""]
+        if figures and not any(p.stem.startswith("convergence_") for p in figures.get(sc, [])):
+            lines += ["_No convergence figure: run the experiment with `--convergence-at T[,T...]`._", ""]
         for p in figures.get(sc, []):
             lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})", ""]
     if figures.get(""):

@@ -214,3 +214,17 @@ def test_real_planner_pool_matches_serial(real_run: Path, tmp_path: Path) -> Non
         if not f.name.endswith("_decisions.csv"):
             assert f.read_bytes() == (real_run / "runs" / f.name).read_bytes(), f.name
     assert len(list((out / "runs").glob("*_decisions.csv"))) == 4
+
+
+def test_resume_keeps_finished_runs(tmp_path: Path) -> None:
+    base = ["--scenario", "urban1", "--method", "p1", "--duration", "3", "--planner-factory", TEST_FACTORY,
+            "--no-progress", "--out", str(tmp_path)]
+    assert experiment.main(base + ["--seeds", "0"]) == 0
+    first = tmp_path / "runs" / "urban1_p1_seed0.csv"
+    first.write_text(first.read_text() + "", encoding="utf-8")
+    stamp = first.stat().st_mtime_ns
+    assert experiment.main(base + ["--seeds", "0-1", "--resume"]) == 0
+    assert first.stat().st_mtime_ns == stamp  # not run again
+    _, rows = _read(tmp_path / "summary.csv")
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    assert (tmp_path / "runs" / "urban1_p1_seed1.csv").is_file()
