@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall seconds per decision (default 0.6 * sample time / speed-up)")
     p.add_argument("--idle-exit", type=float, default=10.0,
                    help="exit when no vehicle was heard for this many wall seconds (default 10)")
+    p.add_argument("--planner-executor", choices=("process", "thread"), default="process",
+                   help="where decisions run: a worker process (default) or a worker thread")
     p.add_argument("--timeout", type=float, default=None,
                    help="stop after this many wall seconds whatever happens (default: none)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
@@ -77,7 +79,7 @@ def config_from_args(args: argparse.Namespace, n_default: int) -> AppConfig:
         summary_path=args.summary, tlog_path=args.tlog, rerun_sinks=tuple(args.rerun),
         recording_id=args.recording_id, mqtt_url=args.mqtt, fleet_id=args.fleet_id,
         max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
-        timeout_s=args.timeout,
+        timeout_s=args.timeout, planner_executor=args.planner_executor,
     )
 
 
@@ -113,7 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - e.g. a bad --rerun sink: say so and stop
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
         return 2
-    print(f"gcs-planner: {cfg.method} on {scenario.name}, vehicles {', '.join(cfg.vehicles)}", flush=True)
+    warm = gs.prepare()  # the planner is loaded before any vehicle is engaged
+    print(f"gcs-planner: {cfg.method} on {scenario.name}, vehicles {', '.join(cfg.vehicles)} "
+          f"(planner ready in {warm:.1f} s)", flush=True)
     try:
         asyncio.run(_amain(gs))
     except (KeyboardInterrupt, asyncio.CancelledError):

@@ -5,10 +5,11 @@ bring-up sub-tasks, see :mod:`gcs_planner.link`), ``planner.tick`` (decisions ev
 time of sim time), ``router[<url>]`` per ``--out``, ``run.stop`` (duration / idle guard), and
 the optional ``mqtt.bridge`` / Rerun logging.
 
-Planning is CPU-heavy; :meth:`Planner.decide` runs in a single worker thread
-(``ThreadPoolExecutor(1)``) so the event loop keeps heartbeats and setpoints flowing. A
-decision only blocks the loop while it holds the GIL between numpy calls; Python switches
-threads every 5 ms (``sys.getswitchinterval``), far below the 100 ms setpoint period.
+Planning is CPU-heavy; :meth:`Planner.decide` runs off the loop in
+:class:`~gcs_planner.planner_host.PlannerHost`: by default one spawned worker process
+(``--planner-executor process``), or one worker thread (``thread``), so the event loop keeps
+heartbeats and setpoints flowing whatever a decision costs (the summary records each link's
+largest gap between two setpoints as evidence).
 
 Timing. Decisions are scheduled on the fleet's sim clock (see :mod:`gcs_planner.fleet`) at
 every multiple of the scenario's sample time. Decision latency is compensated: the UAV states
@@ -26,7 +27,6 @@ import logging
 import math
 import statistics
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +35,7 @@ import numpy as np
 from gcs_planner.api import Decision, TargetFix
 from gcs_planner.fleet import Fleet
 from gcs_planner.link import LinkConfig, LinkState, VehicleLink
+from gcs_planner.planner_host import PlannerHost
 from gcs_planner.router import Router
 from gcs_planner.summary import LinkEvent, RunSummary, build_summary, format_summary, write_summary
 from gcs_planner.tlog import TlogWriter
@@ -68,6 +69,7 @@ class AppConfig:
     max_evals: int | None = None
     solve_guard_s: float | None = None
     idle_exit_s: float = 10.0
+    planner_executor: str = "process"
     timeout_s: float | None = None
     silence_s: float = 2.5
     link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
@@ -102,17 +104,22 @@ class GroundStation:
         self.events: list[LinkEvent] = []
         self.decision_s: list[float] = []
         self.skipped_decisions = 0
+        self.solve_inner_s: list[float] = []
         self.decisions: list[Decision] = []
-        self.planner: Any = None
         self.observers: list[Any] = []
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self.host = PlannerHost(cfg.planner_executor)
         self._t_start_wall = time.monotonic()
         self._last_t: float | None = None
         self._ever_heard = False
         self._was_lost: set[int] = set()
         self.exit_reason = ""
         self.paused = False
-        import gcs_planner.planner  # noqa: F401 - heavy import (numba) before the loop runs
+        if cfg.planner_executor == "thread":
+            import gcs_planner.planner  # noqa: F401 - heavy import (numba) before the loop runs
+
+    def prepare(self) -> float:
+        """Start the planner worker and warm it up (blocking; call before :meth:`run`)."""
+        return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
 
     # ------------------------------------------------------------------ callbacks
 
@@ -162,27 +169,11 @@ class GroundStation:
         return {lk.sysid for lk in self.links
                 if lk.sysid is not None and lk.state is not LinkState.LOST and lk.state is not LinkState.CONNECTING}
 
-    def _build_planner(self, rate: float) -> Any:
-        from gcs_planner.planner import default_config, make_planner
-
-        cfg = default_config(self.cfg.method, self.scenario)
-        guard = self.cfg.solve_guard_s if self.cfg.solve_guard_s is not None \
-            else 0.6 * self.sample_time_s / max(1.0, rate)
-        cfg = dataclasses.replace(cfg, max_time_s=guard)
-        if self.cfg.max_evals is not None:
-            cfg = dataclasses.replace(cfg, max_evals=self.cfg.max_evals)
-        rng = np.random.default_rng(np.random.SeedSequence(self.cfg.seed))
-        log.info("planner %s: seed %d, max_evals %d, solve guard %.3f s wall (sim rate %.2f)",
-                 self.cfg.method, self.cfg.seed, cfg.max_evals, guard, rate)
-        return make_planner(self.cfg.method, self.scenario, rng, cfg)
-
     async def _planner_loop(self) -> None:
-        loop = asyncio.get_running_loop()
         Ts = self.sample_time_s
         next_t: float | None = None
         try:
-            warm = await loop.run_in_executor(self._executor, _warm_up, self.cfg.method, self.scenario,
-                                              self.cfg.max_evals)
+            warm = await self.host.warm_up(self.cfg.method, self.scenario, self.cfg.max_evals)
             log.info("planner %s warmed up in %.2f s", self.cfg.method, warm)
         except Exception:  # noqa: BLE001 - the real decisions will report the problem
             log.exception("planner warm-up failed")
@@ -203,8 +194,13 @@ class GroundStation:
             active = sorted(lk.sysid for lk in self.links if lk.plannable)  # type: ignore[type-var]
             if self.paused or not active:
                 continue
-            if self.planner is None:
-                self.planner = self._build_planner(clk.rate)
+            if not self.host.built:
+                guard = self.cfg.solve_guard_s if self.cfg.solve_guard_s is not None \
+                    else 0.6 * Ts / max(1.0, clk.rate)
+                info = await self.host.build(self.cfg.method, self.scenario, self.cfg.seed,
+                                             self.cfg.max_evals, guard)
+                log.info("planner %s (%s executor): seed %d, %s (sim rate %.2f)", self.cfg.method,
+                         self.host.kind, self.cfg.seed, info, clk.rate)
             recent = self.decision_s[-5:]
             latency = min(0.5 * Ts, statistics.median(recent) * clk.rate) if recent else 0.0
             t_plan = t + latency
@@ -214,28 +210,31 @@ class GroundStation:
             fixes = self.fleet.drain_fixes()
             t0 = time.perf_counter()
             try:
-                decision = await loop.run_in_executor(
-                    self._executor, self.planner.decide, t_plan, uavs, fixes)
+                decision, solve_inner = await self.host.decide(t_plan, uavs, fixes)
             except Exception:  # noqa: BLE001 - a failed decision must not stop the links
                 log.exception("planner.decide failed at t=%.2f", t_plan)
                 self.skipped_decisions += 1
                 continue
-            solve = time.perf_counter() - t0
+            solve = time.perf_counter() - t0  # as the loop sees it (includes the hand-off)
             self.decision_s.append(solve)
+            self.solve_inner_s.append(solve_inner)
             self.decisions.append(decision)
             by_sysid = {lk.sysid: lk for lk in self.links}
-            for sysid, roll in zip(decision.sysids, np.asarray(decision.roll_cmd, dtype=float)):
+            plan = np.asarray(decision.plan, dtype=float).reshape(len(decision.sysids), -1)
+            for i, sysid in enumerate(decision.sysids):
                 lk = by_sysid.get(sysid)
-                if lk is not None and lk.plannable and math.isfinite(roll):
-                    lk.roll_cmd = float(roll)
-                    lk.send_setpoint(float(roll))
+                if lk is not None and lk.plannable:
+                    lk.set_plan(t_plan, Ts, plan[i])
+                    if lk.roll_cmd is not None:
+                        lk.send_setpoint(lk.roll_cmd)
             # a decision that overran one or more sample times
             t_after = clk.now(time.monotonic())
             if t_after >= next_t + Ts:
                 missed = int((t_after - next_t) // Ts)
                 self.skipped_decisions += missed
-                log.warning("decision at t=%.2f took %.0f ms (%.2f s sim): %d sample(s) skipped",
-                            t_plan, 1000 * solve, solve * clk.rate, missed)
+                log.warning("decision at t=%.2f took %.0f ms (%.0f ms in the worker, %.2f s sim, "
+                            "%d evals, %d fixes): %d sample(s) skipped", t_plan, 1000 * solve,
+                            1000 * solve_inner, solve * clk.rate, decision.nfev, len(fixes), missed)
             for ob in self.observers:
                 _safe(ob, "on_decision", decision, uavs, fixes)
 
@@ -284,7 +283,7 @@ class GroundStation:
             self.exit_reason = self.exit_reason or "interrupted"
             raise
         finally:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+            self.host.shutdown()
             self.summary = self.build_summary()
             self._finish()
         return self.summary
@@ -328,30 +327,15 @@ class GroundStation:
             exit_reason=self.exit_reason,
             extra={"routers": [{"url": r.url, "to_client": r.to_client, "from_client": r.from_client,
                                 "undeliverable": r.undeliverable} for r in self.routers],
-                   "source": self.scenario.source},
+                   "source": self.scenario.source, "planner_executor": self.host.kind,
+                   "cpu_s_main_process": time.process_time(),
+                   "solve_ms_in_worker_median": 1000 * float(np.median(self.solve_inner_s))
+                   if self.solve_inner_s else None},
         )
 
 
 class _Stop(Exception):
     """Internal: the run is over (raised inside the TaskGroup to cancel its tasks)."""
-
-
-def _warm_up(method: str, scenario: Scenario, max_evals: int | None) -> float:
-    """One throwaway decision so compiled kernels and caches load before the first real one."""
-    from gcs_planner.api import UavObs
-    from gcs_planner.planner import default_config, make_planner
-
-    t0 = time.perf_counter()
-    cfg = dataclasses.replace(default_config(method, scenario), max_evals=min(200, max_evals or 200))
-    planner = make_planner(method, scenario, np.random.default_rng(0), cfg)
-    cx, cy = scenario.area.center
-    v = scenario.vehicle
-    uavs = [UavObs(i + 1, cx + 60.0 * i, cy, v.altitude_m, 0.0, 0.0, v.airspeed_mps,
-                   math.radians(v.roll_limit_deg), scenario.sensor.tan_fov) for i in range(2)]
-    fix = TargetFix(1, 0.0, np.array([cx, cy]), None, 5.0)
-    planner.decide(0.0, uavs, [fix])
-    planner.decide(scenario.timing.sample_time_s, uavs, [])
-    return time.perf_counter() - t0
 
 
 def _safe(obj: Any, method: str, *args: Any) -> None:

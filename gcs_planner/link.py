@@ -116,7 +116,7 @@ class LinkConfig:
     param_roll_limit: str = "ROLL_LIMIT_DEG"
     param_fov_half: str = "CAM_FOV_HALF_DEG"
     #: message id -> rate (Hz, sim time) to request.
-    rates_hz: tuple[tuple[int, float], ...] = ((33, 10.0), (30, 20.0), (2, 2.0), (276, 2.0))
+    rates_hz: tuple[tuple[int, float], ...] = ((33, 10.0), (30, 10.0), (2, 1.0), (276, 2.0))
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -172,6 +172,8 @@ class VehicleLink:
         self.frames_rx = 0
         self.socket_errors = 0
         self.max_setpoint_gap_s = 0.0
+        self.plan_steps_followed = 0
+        self._plan: tuple[float, float, list[float]] | None = None
         self._last_setpoint_wall: float | None = None
         self.history: list[tuple[float, str, LinkState]] = []
         self._on_frame = on_frame
@@ -198,6 +200,7 @@ class VehicleLink:
         self.state = new
         if new is not LinkState.ACTIVE:
             self.roll_cmd = None
+            self._plan = None
             self._last_setpoint_wall = None  # never stream a stale roll after a hand-back or a loss
         self.history.append((time.monotonic(), event, new))
         self._state_changed.set()
@@ -385,10 +388,38 @@ class VehicleLink:
             self.send(hb)
             await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.heartbeat_hz * self._rate()))
 
+    def set_plan(self, t0_s: float, step_s: float, rolls: Any) -> None:
+        """Follow a decision's planned roll sequence from sim time ``t0_s``, ``step_s`` per step.
+
+        Until the next decision replaces it, the setpoint stream walks along the plan (the
+        open-loop RHC fallback when a decision is late); after its last step the stream
+        stops and the vehicle's own GUIDED timeout takes over.
+        """
+        seq = [float(r) for r in rolls]
+        if not seq or not all(math.isfinite(r) for r in seq):
+            log.error("%s: refusing a plan with non-finite rolls", self.name)
+            return
+        self._plan = (t0_s, step_s, seq)
+        self.roll_cmd = seq[0]
+
+    def _current_roll(self) -> float | None:
+        if self._plan is None:
+            return self.roll_cmd
+        t0, step, seq = self._plan
+        now = self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
+        k = max(0, int(math.floor((now - t0) / step)))
+        if k >= len(seq):
+            return None
+        if k > 0:
+            self.plan_steps_followed = max(self.plan_steps_followed, k)
+        return seq[k]
+
     async def _setpoint_loop(self) -> None:
         while True:
-            if self.state is LinkState.ACTIVE and self.roll_cmd is not None:
-                self.send_setpoint(self.roll_cmd)
+            if self.state is LinkState.ACTIVE:
+                roll = self._current_roll()
+                if roll is not None:
+                    self.send_setpoint(roll)
             await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.setpoint_hz * self._rate()))
 
     def send_setpoint(self, roll_rad: float) -> None:

@@ -14,10 +14,10 @@ pytestmark = pytest.mark.integration
 KEY = "cotrack test passphrase"
 
 
-def _run(tmp_path, *, sim_extra=(), gcs_extra=(), duration=20.0, speedup=10.0, tlog=False):
+def _run(tmp_path, *, sim_extra=(), gcs_extra=(), duration=20.0, speedup=10.0, tlog=False, timeout=60.0):
     base = free_udp_port_block(3)
     summary = tmp_path / "run.json"
-    extra = ["--duration", str(duration), "--summary", str(summary), "--timeout", "60"] + list(gcs_extra)
+    extra = ["--duration", str(duration), "--summary", str(summary), "--timeout", str(timeout)] + list(gcs_extra)
     if tlog:
         extra += ["--tlog", str(tmp_path / "run.tlog")]
     gcs = start_planner(base, method="cro", max_evals=300, extra=extra)
@@ -55,14 +55,20 @@ def test_signed_both_sides_flies(tmp_path):
     msgs = read_tlog(tmp_path / "run.tlog")
     ours = [m for m in msgs if m.get_srcSystem() == 255]
     theirs = [m for m in msgs if m.get_srcSystem() in (1, 2, 3)]
-    assert ours and all(m.get_signed() for m in ours)
-    assert theirs and all(m.get_signed() for m in theirs)
+
+    def signed(m) -> bool:  # MAVLink 2 incompat flag 0x01 and the 13-byte signature block
+        buf = m.get_msgbuf()
+        return buf[0] == 0xFD and bool(buf[2] & 0x01) and len(buf) == 12 + buf[1] + 13
+
+    assert ours and all(signed(m) for m in ours)
+    assert theirs and all(signed(m) for m in theirs)
 
 
 def test_unsigned_planner_against_signed_sim_flies_nothing(tmp_path):
-    s, sim = _run(tmp_path, sim_extra=["--signing-key", KEY], duration=10)
+    s, sim = _run(tmp_path, sim_extra=["--signing-key", KEY], duration=10, timeout=8)
     assert s["setpoints_sent"] == 0 and s["decisions"] == 0
-    assert all(v["state"] in ("configuring", "engaging") for v in s["vehicles"])
+    # the signed vehicles never accepted us as a peer: nothing engaged, nothing commanded
+    assert all(v["state"] in ("connecting", "configuring", "engaging") for v in s["vehicles"]), s["vehicles"]
     # the simulator rejected and counted our unsigned frames
     unsigned = [int(m.group(1)) for line in sim.lines if (m := re.search(r"\bunsigned=(\d+)", line))]
     assert unsigned and all(n > 0 for n in unsigned), sim.output()

@@ -1,0 +1,285 @@
+"""The quick start: ``gcs-planner demo`` (also ``python -m gcs_planner.launch``).
+
+Starts the ground station and the simulator as two separate processes talking MAVLink over
+loopback UDP, runs the scenario (default ``urban1``, 3 UAVs, CRO, the full 100 s of sim
+time at speed-up 4, i.e. about 25 s of wall time), records to Rerun, and prints the
+summary. No broker is needed.
+
+Run directory (default ``runs/<scenario>-<method>-seed<K>-<UTC time>/``)::
+
+    summary.json    the ground station's --summary
+    truth.csv       the simulator's --truth-log (ground truth, one row per sample time)
+    run.tlog        every MAVLink frame the ground station sent and received
+    run.rrd         one Rerun recording: planner side + simulator truth (merged parts)
+    planner.log, sim.log   the two processes' output
+
+Rerun: a native viewer is spawned when there is a display (``DISPLAY`` or
+``WAYLAND_DISPLAY``) unless ``--no-viewer``; the ``.rrd`` file is always written. Both
+processes log into one recording id; each saves its part and the parts are merged into
+``run.rrd`` at the end (see :mod:`sim_vehicle.rerun_sinks`). When the simulator's CLI has
+no ``--rerun`` option, the recording holds the planner side only (said at the end).
+
+Seeds follow ``tools.experiment``: for ``--seed K`` the simulator's world seed is the first
+child of ``SeedSequence(K)`` and the planner's generator the second, so a demo run sees the
+same world (target route, detection noise) as the in-process experiment with the same seed.
+
+The visible time is reported twice: by the ground station (sample intervals with at least one
+camera fix received) and by the simulator's truth log (``Ts x`` rows with ``visible = 1``,
+the ``tools.experiment`` convention), with the minimum true separation from the same log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main", "truth_metrics", "world_seed_for"]
+
+
+def world_seed_for(seed: int) -> int:
+    """The simulator's world seed for run seed ``seed`` (as ``tools.closed_loop.seed_streams``)."""
+    world_ss, _ = np.random.SeedSequence(int(seed)).spawn(2)
+    return int(world_ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float) -> dict[str, Any]:
+    """Visible time and true separations from a ``--truth-log`` CSV (rows with t <= duration)."""
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            try:
+                if 0.0 < float(row["t"]) <= duration_s + 1e-6:
+                    rows.append(row)
+            except (KeyError, ValueError):
+                continue
+    if not rows:
+        return {"rows": 0, "visible_s": 0.0, "min_sep_m": None, "max_sep_m": None}
+    n = sum(1 for k in rows[0] if k.startswith("uav") and k.endswith("_x"))
+    seps: list[float] = []
+    for row in rows:
+        pos = [(float(row[f"uav{i}_x"]), float(row[f"uav{i}_y"]), float(row[f"uav{i}_z"])) for i in range(1, n + 1)]
+        d = [math.dist(a, b) for i, a in enumerate(pos) for b in pos[i + 1:]]
+        if d:
+            seps.append(min(d))
+    return {
+        "rows": len(rows),
+        "visible_s": sample_time_s * sum(int(r["visible"]) for r in rows),
+        "min_sep_m": min(seps) if seps else None,
+        "max_sep_m": max(seps) if seps else None,
+    }
+
+
+def _free_block(base: int, count: int) -> int:
+    import socket
+
+    def ok(b: int) -> bool:
+        socks = []
+        try:
+            for i in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", b + 10 * i))
+            return True
+        except OSError:
+            return False
+        finally:
+            for s in socks:
+                s.close()
+
+    for b in range(base, base + 2000, 100):
+        if ok(b):
+            return b
+    raise RuntimeError(f"no free UDP port block near {base}")
+
+
+class _Child:
+    """A child process with its output copied to a log file (and optionally echoed)."""
+
+    def __init__(self, name: str, args: list[str], log_path: Path, echo_prefixes: tuple[str, ...] = ()) -> None:
+        env = dict(os.environ)
+        env.setdefault("MAVLINK20", "1")
+        self.name = name
+        self.log_path = log_path
+        self.lines: list[str] = []
+        self._echo = echo_prefixes
+        self._ready = threading.Event()
+        self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  bufsize=1, env=env)
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def _pump(self) -> None:
+        assert self.p.stdout is not None
+        with open(self.log_path, "w", encoding="utf-8") as fh:
+            for line in self.p.stdout:
+                fh.write(line)
+                fh.flush()
+                line = line.rstrip("\n")
+                self.lines.append(line)
+                if line.startswith(("ready", "gcs-planner: ")):
+                    self._ready.set()
+                if self._echo and line.startswith(self._echo):
+                    print(line, flush=True)
+        self._ready.set()
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        return self._ready.wait(timeout_s) and self.p.poll() is None
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGTERM)
+            try:
+                self.p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        self._t.join(5)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gcs-planner demo", description=__doc__.split("\n")[0])
+    p.add_argument("--scenario", default="urban1", help="built-in name or scenario TOML (default urban1)")
+    p.add_argument("--count", type=int, default=None, help="UAVs (default: the scenario's, 3)")
+    p.add_argument("--method", default="cro", help="planner (default cro)")
+    p.add_argument("--speedup", type=float, default=4.0,
+                   help="sim speed-up (default 4: the 100 s scenario in ~25 s; use 1 to watch in real time)")
+    p.add_argument("--seed", type=int, default=0, help="run seed, as tools.experiment (default 0)")
+    p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's)")
+    p.add_argument("--base-port", type=int, default=14560, help="first vehicle port (a free block is picked)")
+    p.add_argument("--run-dir", default=None, help="output directory (default runs/<name>-<time>)")
+    p.add_argument("--no-viewer", action="store_true", help="never spawn a Rerun viewer")
+    p.add_argument("--no-rerun", action="store_true", help="no Rerun recording at all")
+    p.add_argument("--max-evals", type=int, default=None, help="planner budget per decision")
+    p.add_argument("--link-outage", action="append", default=[], metavar="SYSID:T0:T1",
+                   help="pass to the simulator: silence one vehicle's link for a while (repeatable)")
+    return p
+
+
+def _sim_supports(option: str) -> bool:
+    try:
+        from sim_vehicle.__main__ import build_parser as sim_parser
+
+        return any(option in a.option_strings for a in sim_parser()._actions)
+    except Exception:  # noqa: BLE001 - an older simulator: just do without the option
+        return False
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from sim_vehicle.rerun_sinks import has_display, merge_recordings, new_recording_id, part_path
+    from sim_vehicle.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"gcs-planner demo: {exc}", file=sys.stderr)
+        return 2
+    count = args.count or scenario.n_uavs
+    duration = args.duration if args.duration is not None else scenario.timing.duration_s
+    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    run_dir = Path(args.run_dir or f"runs/{scenario.name}-{args.method}-seed{args.seed}-{stamp}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    base = _free_block(args.base_port, count)
+    wseed = world_seed_for(args.seed)
+    rrd = run_dir / "run.rrd"
+    rid = new_recording_id()
+    sim_rerun = _sim_supports("--rerun") and not args.no_rerun
+    viewer = has_display() and not args.no_viewer and not args.no_rerun
+
+    py = sys.executable
+    gcs_args = [py, "-m", "gcs_planner", "--scenario", args.scenario, "--fleet", str(count),
+                "--base-port", str(base), "--method", args.method, "--duration", str(duration),
+                "--seed", str(args.seed), "--sim-seed", str(wseed), "--summary", str(run_dir / "summary.json"),
+                "--tlog", str(run_dir / "run.tlog"), "--timeout", str(duration / args.speedup * 3 + 60)]
+    if args.max_evals is not None:
+        gcs_args += ["--max-evals", str(args.max_evals)]
+    if not args.no_rerun:
+        gcs_args += ["--recording-id", rid, "--rerun", f"save={part_path(rrd, 'planner')}"]
+        if viewer:
+            gcs_args.append("spawn")
+    sim_args = [py, "-m", "sim_vehicle", "--scenario", args.scenario, "--count", str(count),
+                "--base-port", str(base), "--speedup", str(args.speedup), "--seed", str(wseed),
+                "--duration", str(duration + 10.0), "--truth-log", str(run_dir / "truth.csv")]
+    for o in args.link_outage:
+        sim_args += ["--link-outage", o]
+    if sim_rerun:
+        sim_args += ["--rerun-recording-id", rid, "--rerun", f"save={part_path(rrd, 'sim')}"]
+        if viewer:
+            sim_args.append("connect")
+
+    print(f"cotrack demo: {scenario.name}, {count} UAVs, {args.method}, {duration:.0f} s of sim time at "
+          f"speed-up {args.speedup:g}, seed {args.seed} (world seed {wseed}), ports {base}..{base + 10 * (count - 1)}",
+          flush=True)
+    print(f"  run directory: {run_dir}", flush=True)
+    if not args.no_rerun and not viewer:
+        print("  Rerun: no display (or --no-viewer): no viewer spawned; recording to " + str(rrd), flush=True)
+    t0 = time.monotonic()
+    # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
+    gcs = _Child("gcs-planner", gcs_args, run_dir / "planner.log", echo_prefixes=("gcs-planner: [",))
+    sim: _Child | None = None
+    rc = 1
+    try:
+        if not gcs.wait_ready(120):
+            print("gcs-planner failed to start:\n" + "\n".join(gcs.lines[-20:]), file=sys.stderr)
+            return 1
+        sim = _Child("sim-vehicle", sim_args, run_dir / "sim.log")
+        if not sim.wait_ready(60):
+            print("sim-vehicle failed to start:\n" + "\n".join(sim.lines[-20:]), file=sys.stderr)
+            return 1
+        print(f"  simulator and ground station running (logs: {run_dir}/sim.log, planner.log)", flush=True)
+        rc = gcs.p.wait()
+    except KeyboardInterrupt:
+        print("  interrupted: stopping (the summary is still written)", flush=True)
+    finally:
+        gcs.stop()
+        if sim is not None:
+            sim.stop()
+    wall = time.monotonic() - t0
+
+    # --- results
+    for line in gcs.lines:
+        if line.startswith(("cotrack gcs-planner:", "  ")):
+            print(line)
+    summary_path = run_dir / "summary.json"
+    result: dict[str, Any] = {"run_dir": str(run_dir), "wall_s": wall, "speedup": args.speedup,
+                              "seed": args.seed, "world_seed": wseed}
+    if summary_path.exists():
+        s = json.loads(summary_path.read_text(encoding="utf-8"))
+        result["planner"] = {k: s.get(k) for k in ("decisions", "decision_ms_median", "decision_ms_p95",
+                                                   "target_detected_s", "min_separation_m", "vehicles_lost",
+                                                   "vehicles_regained", "setpoints_sent", "rejected_frames")}
+    truth = run_dir / "truth.csv"
+    if truth.exists():
+        tm = truth_metrics(truth, scenario.timing.sample_time_s, duration)
+        result["truth"] = tm
+        sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
+        print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {duration:.0f} s, "
+              f"minimum true separation {sep} (limit {scenario.vehicle.min_separation_m:.0f} m)")
+    if not args.no_rerun:
+        parts = [part_path(rrd, "planner")] + ([part_path(rrd, "sim")] if sim_rerun else [])
+        try:
+            merge_recordings(parts, rrd, remove_parts=True)
+            note = "" if sim_rerun else " (planner side only: this simulator has no --rerun option)"
+            print(f"  Rerun recording: {rrd}{note}  (view: rerun {rrd})")
+            result["rrd"] = str(rrd)
+        except (FileNotFoundError, RuntimeError) as exc:
+            print(f"  Rerun recording could not be written: {exc}")
+    (run_dir / "demo.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0 if rc == 0 else rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
