@@ -5,7 +5,8 @@ Usage::
     sim-vehicle --scenario urban1|PATH [--count N] [--base-port 14560] [--bind 127.0.0.1]
                 [--speedup S] [--seed K] [--out udp:HOST:PORT ...] [--signing-key KEY]
                 [--truth-log PATH] [--duration S] [--param NAME=VALUE ...]
-                [--link-outage SYSID:T_START:T_END ...] [--nav-rate-hz HZ] [--log-level LEVEL]
+                [--link-outage SYSID:T_START:T_END ...] [--nav-rate-hz HZ] [--peer-timeout S]
+                [--log-level LEVEL]
 
 Vehicle i (0-based) is system id i+1 on UDP port base-port + 10*i. Connect with pymavlink
 ``udpout:127.0.0.1:14560``, MAVProxy ``--master=udpout:127.0.0.1:14560``, or receive the
@@ -80,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--link-outage", type=_outage, action="append", default=[], metavar="SYSID:T0:T1",
                    help="vehicle SYSID's link is silent (no rx, no tx) during sim time [T0, T1)")
     p.add_argument("--nav-rate-hz", type=float, default=10.0, help="guidance rate (default 10)")
+    p.add_argument("--peer-timeout", type=float, default=0.0, metavar="S",
+                   help="forget a peer after S wall seconds without a valid frame (default 0: never)")
     p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
     return p
 
@@ -101,6 +104,7 @@ def parse_args(argv: list[str] | None = None) -> SimConfig:
             base_port=a.base_port, bind=a.bind, speedup=a.speedup, seed=a.seed, outs=tuple(a.out),
             signing_key=key, truth_log=a.truth_log, duration_s=a.duration,
             link_outages=tuple(a.link_outage), params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
+            peer_timeout_s=a.peer_timeout,
         )
     except ValueError as exc:
         parser.exit(2, f"sim-vehicle: {exc}\n")

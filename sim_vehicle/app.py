@@ -3,7 +3,9 @@
 Composition root of the simulator (the only module here with sockets and clocks). Vehicle i
 (0-based) is system id i+1 and owns one UDP socket bound to ``bind:base_port + 10*i``. It
 answers every peer that sends it a valid frame (up to 16 at once, least recently heard
-dropped first: planner, MAVProxy and QGroundControl together) and also pushes its whole
+dropped first: planner, MAVProxy and QGroundControl together; with ``--peer-timeout S`` a
+peer silent for S wall seconds is forgotten, a transport matter and so wall time; GCS tools
+heartbeat at 1 Hz) and also pushes its whole
 stream to every ``--out`` address, from the same socket so replies come back to it.
 
 Clock: sim time advances ``speedup`` times faster than the wall clock, in whole physics
@@ -88,6 +90,7 @@ class SimConfig:
     link_outages: tuple[LinkOutage, ...] = ()
     params: dict[str, float] = field(default_factory=dict)
     nav_rate_hz: float = 10.0
+    peer_timeout_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -98,6 +101,10 @@ class SimConfig:
             raise ValueError("--base-port + 10*(count-1) must be a valid UDP port")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ValueError("--duration must be > 0")
+        if not (self.nav_rate_hz > 0 and math.isfinite(self.nav_rate_hz)):
+            raise ValueError("--nav-rate-hz must be a positive number")
+        if not self.peer_timeout_s >= 0:
+            raise ValueError("--peer-timeout must be >= 0")
         if self.count > 254:
             raise ValueError("--count must be <= 254 (system ids 1..254)")
 
@@ -141,7 +148,8 @@ class Fleet:
             for i in range(cfg.count)
         ]
         self.transports: list[Any] = [None] * cfg.count
-        self.peers: list[OrderedDict[tuple[str, int], None]] = [OrderedDict() for _ in range(cfg.count)]
+        # peer address -> wall time (monotonic s) of its last valid frame, least recent first
+        self.peers: list[OrderedDict[tuple[str, int], float]] = [OrderedDict() for _ in range(cfg.count)]
         # numeric addresses, so a --out that also talks back is recognised as the same peer
         self.outs = [(_numeric_host(h), p) for h, p in cfg.outs]
         self.nav_every = max(1, int(round(sc.timing.physics_rate_hz / cfg.nav_rate_hz)))
@@ -180,16 +188,24 @@ class Fleet:
         peers = self.peers[index]
         if addr in peers:
             peers.move_to_end(addr)
-        else:
-            peers[addr] = None
-            if len(peers) > MAX_PEERS:
-                peers.popitem(last=False)
+        elif len(peers) >= MAX_PEERS:
+            peers.popitem(last=False)
+        peers[addr] = time.monotonic()
         v = self.vehicles[index]
         out: list[Any] = []
         for m in msgs:
             out += v.handle(m, t)
         if out:
             self.send(index, out)
+
+    def prune_peers(self, now_wall_s: float) -> None:
+        """Forget peers silent for more than ``--peer-timeout`` wall seconds (0: never)."""
+        timeout = self.cfg.peer_timeout_s
+        if timeout <= 0:
+            return
+        for peers in self.peers:
+            while peers and next(iter(peers.values())) < now_wall_s - timeout:
+                peers.popitem(last=False)
 
     def has_destinations(self, index: int) -> bool:
         return bool(self.peers[index]) or bool(self.outs)
@@ -300,6 +316,7 @@ async def run(cfg: SimConfig, *, emit: Any = print) -> int:
         emit(f"vehicle {i + 1} sysid={i + 1} udp:{cfg.bind}:{cfg.base_port + 10 * i}")
     emit(f"ready count={cfg.count} speedup={cfg.speedup:g} scenario={cfg.scenario.name}")
     wall0 = time.monotonic()
+    next_prune = wall0 + 1.0
     dt = fleet.world.dt_phys
     try:
         fleet.start()
@@ -314,6 +331,10 @@ async def run(cfg: SimConfig, *, emit: Any = print) -> int:
                     break
             if stop.is_set():
                 break
+            now = time.monotonic()
+            if now >= next_prune:
+                fleet.prune_peers(now)
+                next_prune = now + 1.0
             delay = wall0 + (fleet.world.t_s + dt) / cfg.speedup - time.monotonic()
             try:
                 await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay)) if delay > 0.002 \

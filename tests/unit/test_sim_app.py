@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import time
 
 import pytest
 
@@ -32,7 +33,7 @@ def make_fleet(seed: int = 0, count: int = 3, **kw) -> tuple[Fleet, list[FakeTra
     for i in range(count):
         tr = FakeTransport()
         fleet.transports[i] = tr
-        fleet.peers[i][PEER] = None
+        fleet.peers[i][PEER] = time.monotonic()
         trs.append(tr)
     return fleet, trs
 
@@ -125,3 +126,20 @@ def test_link_outage_silences_a_vehicle_and_truth_log_rows(tmp_path) -> None:
     with open(tmp_path / "t.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [float(r["t"]) for r in rows] == [float(k) for k in range(9)]
+
+
+def test_peers_are_remembered_lru_and_optionally_expire() -> None:
+    from protocol.mavlink_codec import mavlink
+
+    fleet, _ = make_fleet(count=1, peer_timeout_s=5.0)
+    hb = MavlinkCodec(255, 190).encode(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    for port in range(20000, 20020):
+        fleet.on_datagram(0, hb, ("127.0.0.1", port))
+    fleet.on_datagram(0, b"garbage", ("127.0.0.1", 30000))  # invalid: never a peer
+    peers = fleet.peers[0]
+    assert len(peers) == 16 and ("127.0.0.1", 20019) in peers and ("127.0.0.1", 30000) not in peers
+    assert ("127.0.0.1", 20003) not in peers  # least recently heard dropped first
+    fleet.prune_peers(time.monotonic() + 4.0)
+    assert len(peers) == 16
+    fleet.prune_peers(time.monotonic() + 6.0)
+    assert not peers
