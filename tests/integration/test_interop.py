@@ -13,11 +13,7 @@ from __future__ import annotations
 
 import math
 import os
-import re
-import signal
 import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,62 +24,21 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim_vehicle.scenario import load_scenario  # noqa: E402
-from tests.helpers.interop import REPO, MavproxyProcess, MavsdkProbe, LineReader  # noqa: E402
+from tests.helpers.interop import MavproxyProcess, MavsdkProbe  # noqa: E402
 from tests.helpers.net import free_udp_port_block  # noqa: E402
+from tests.helpers.sim import SimProcess  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.interop, pytest.mark.timeout(120)]
 
 LOITER, RTL, GUIDED = 12, 11, 15
 
 
-class SimProcess:
-    """``python -m sim_vehicle`` in a child process, ready once it prints ``ready``.
-
-    Its output (stdout and stderr) is drained by a thread, so a chatty run never blocks on a
-    full pipe; :meth:`close` stops it with SIGTERM and returns everything it printed.
-    """
-
-    def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sim_vehicle", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, bufsize=1, cwd=REPO, env=dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1"),
-        )
-        self.out = LineReader(self.proc)
-        try:
-            self.out.wait_for(r"^ready ", 60)
-        except TimeoutError:
-            self.close()
-            raise
-
-    @property
-    def lines(self) -> list[str]:
-        self.out.drain()
-        return self.out.lines
-
-    def close(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        try:
-            self.out.wait_for(r"^done ", 5, since=0)
-        except TimeoutError:
-            pass
-        return "\n".join(self.lines)
-
-
 @pytest.fixture
 def plane() -> Iterator[tuple[SimProcess, int]]:
-    base = free_udp_port_block(1)
-    sim = SimProcess("--scenario", "urban1", "--count", "1", "--base-port", str(base), "--speedup", "1")
-    try:
-        assert f"vehicle 1 sysid=1 udp:127.0.0.1:{base}" in sim.lines
-        yield sim, base
-    finally:
-        sim.close()
+    """One vehicle at speed-up 1 (the tools' own timers run on the wall clock)."""
+    with SimProcess(count=1, speedup=1.0) as sim:
+        assert sim.vehicles[0].sysid == 1
+        yield sim, sim.vehicles[0].port
 
 
 def gcs_client(port: int) -> mavutil.mavfile:
@@ -206,7 +161,7 @@ def test_mavproxy_mission_upload_readback_arm_and_auto(plane: tuple[SimProcess, 
 def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
     """MAVSDK either sends to the vehicle's port, or listens where ``--out`` pushes the stream."""
     base = free_udp_port_block(1)
-    args = ["--scenario", "urban1", "--count", "1", "--base-port", str(base)]
+    args: list[str] = []
     if link == "mavsdk-udpout":
         url = f"udpout://127.0.0.1:{base}"
     else:
@@ -215,60 +170,57 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
             probe.bind(("127.0.0.1", listen))
         args += ["--out", f"udp:127.0.0.1:{listen}"]
         url = f"udpin://127.0.0.1:{listen}"
-    sim = SimProcess(*args)
     sc = load_scenario("urban1")
-    gcs = gcs_client(base)
-    try:
-        hb = wait_heartbeat_mode(gcs, LOITER)
-        with MavsdkProbe(url, duration_s=40.0) as sdk:
-            system = sdk.wait_event(30, event="system")
-            assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
-                              "vehicle": "FIXED_WING", "connected": True}
-            tel = sdk.wait_event(30, event="telemetry")
-            # The same instant through pymavlink (skip what queued up while MAVSDK started).
-            t_ms = tel["att_time_us"] / 1000.0
-            gp = att = None
-            deadline = time.monotonic() + 20
-            while (gp is None or gp.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
-                gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
-            while (att is None or att.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
-                att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
-            assert gp is not None and att is not None
-            # Near the scenario origin (the area is 1.5 km across), at the scenario altitude.
-            assert abs(tel["lat"] - sc.origin.lat_deg) < 0.03 and abs(tel["lon"] - sc.origin.lon_deg) < 0.03
-            assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.0006)  # < 1 s of flight apart
-            assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.0006)
-            assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
-            assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
-            # Loitering: banked (positive roll = right bank on both sides), level pitch.
-            assert abs(tel["roll_deg"]) > 5.0 and abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
-            assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
-            assert abs(tel["pitch_deg"]) < 1.0
-            assert -180.0 <= tel["yaw_deg"] <= 360.0
-            assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
-            # Health from SYS_STATUS / HOME_POSITION, armed and airborne, typed parameters.
-            health = sdk.wait_event(20, event="health")
-            assert all(health[k] for k in health if k.startswith("is_")), health
-            assert health["armed"] is True and health["in_air"] is True
-            assert health["roll_limit_deg"] == pytest.approx(sc.vehicle.roll_limit_deg)
-            assert health["sysid_thismav"] == 1
-            # A mode change made by another GCS shows up in MAVSDK's flight mode.
-            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                      hb.base_mode | mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                      RTL, 0, 0, 0, 0, 0)
-            tel = sdk.wait_event(20, event="telemetry", mode="RETURN_TO_LAUNCH")
-            assert tel["connected"] is True
-    finally:
-        gcs.close()
-        sim.close()
+    with SimProcess(count=1, speedup=1.0, args=args, base_port=base):
+        gcs = gcs_client(base)
+        try:
+            hb = wait_heartbeat_mode(gcs, LOITER)
+            with MavsdkProbe(url, duration_s=40.0) as sdk:
+                system = sdk.wait_event(30, event="system")
+                assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
+                                  "vehicle": "FIXED_WING", "connected": True}
+                tel = sdk.wait_event(30, event="telemetry")
+                # The same instant through pymavlink (skip what queued up while MAVSDK started).
+                t_ms = tel["att_time_us"] / 1000.0
+                gp = att = None
+                deadline = time.monotonic() + 20
+                while (gp is None or gp.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
+                    gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
+                while (att is None or att.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
+                    att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
+                assert gp is not None and att is not None
+                # Near the scenario origin (the area is 1.5 km across), at the scenario altitude.
+                assert abs(tel["lat"] - sc.origin.lat_deg) < 0.03 and abs(tel["lon"] - sc.origin.lon_deg) < 0.03
+                assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.0006)  # < 1 s of flight apart
+                assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.0006)
+                assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
+                assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
+                # Loitering: banked (positive roll = right bank on both sides), level pitch.
+                assert abs(tel["roll_deg"]) > 5.0 and abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
+                assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
+                assert abs(tel["pitch_deg"]) < 1.0
+                assert -180.0 <= tel["yaw_deg"] <= 360.0
+                assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
+                # Health from SYS_STATUS / HOME_POSITION, armed and airborne, typed parameters.
+                health = sdk.wait_event(20, event="health")
+                assert all(health[k] for k in health if k.startswith("is_")), health
+                assert health["armed"] is True and health["in_air"] is True
+                assert health["roll_limit_deg"] == pytest.approx(sc.vehicle.roll_limit_deg)
+                assert health["sysid_thismav"] == 1
+                # A mode change made by another GCS shows up in MAVSDK's flight mode.
+                gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                          hb.base_mode | mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                          RTL, 0, 0, 0, 0, 0)
+                tel = sdk.wait_event(20, event="telemetry", mode="RETURN_TO_LAUNCH")
+                assert tel["connected"] is True
+        finally:
+            gcs.close()
 
 
 def test_mavproxy_with_signing_key(tmp_path: Path) -> None:
     """MAVProxy's ``signing key <passphrase>`` (SHA-256 of it) talks to ``--signing-key <passphrase>``."""
-    base = free_udp_port_block(1)
-    sim = SimProcess("--scenario", "urban1", "--count", "1", "--base-port", str(base),
-                     "--signing-key", "cotrack-interop")
-    try:
+    with SimProcess(count=1, speedup=1.0, args=["--signing-key", "cotrack-interop"]) as sim:
+        base = sim.vehicles[0].port
         with MavproxyProcess(f"udpout:127.0.0.1:{base}", tmp_path / "mavproxy", modules="signing,mode") as mp:
             mp.wait_for(r"Waiting for heartbeat", 60)
             # Unsigned heartbeats from MAVProxy are rejected, so the vehicle does not answer it.
@@ -280,8 +232,6 @@ def test_mavproxy_with_signing_key(tmp_path: Path) -> None:
             mp.wait_for(r"\bMode LOITER\b|^LOITER>", 20, since=mark)
             mark = mp.send("mode GUIDED")
             mp.wait_for(r"\bMode GUIDED\b", 20, since=mark)
-    finally:
-        rest = sim.close()
-    stats = re.search(r"stats sysid=1 .*\bunsigned=(\d+).*\bbad_signature=(\d+)", rest)
-    assert stats is not None, rest
-    assert int(stats.group(1)) >= 1  # MAVProxy's unsigned frames before the key was set
+    result = sim.result
+    assert result is not None
+    assert result.stats[1]["unsigned"] >= 1, result.stats  # MAVProxy's frames before the key was set
