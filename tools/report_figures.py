@@ -90,6 +90,9 @@ def topview(camp: Campaign, sc: str, run: RunRow, out: Path) -> Path | None:
     for i in range(1, n + 1):
         c = UAV_COLORS[(i - 1) % len(UAV_COLORS)]
         x, y = cols[f"uav{i}_x"], cols[f"uav{i}_y"]
+        if scenario is not None and i <= len(scenario.uavs):  # the t = 0 start (rows begin at Ts)
+            x = np.r_[scenario.uavs[i - 1].x, x]
+            y = np.r_[scenario.uavs[i - 1].y, y]
         ax.plot(x, y, color=c, lw=1.3, label=f"UAV {i}", zorder=3)
         ax.plot(x[0], y[0], "o", color=c, ms=6, zorder=4)
         ax.plot(x[-1], y[-1], ">", color=c, ms=7, zorder=4)

@@ -228,3 +228,20 @@ def test_resume_keeps_finished_runs(tmp_path: Path) -> None:
     _, rows = _read(tmp_path / "summary.csv")
     assert [r["seed"] for r in rows] == ["0", "1"]
     assert (tmp_path / "runs" / "urban1_p1_seed1.csv").is_file()
+
+
+def test_any_scenario_file(tmp_path: Path) -> None:
+    """A generated scenario file (4 UAVs, 10 buildings) runs and reports like the built-ins."""
+    from tools import scenario_gen
+
+    path = tmp_path / "town.toml"
+    assert scenario_gen.main(["--seed", "7", "--out", str(path), "--name", "town", "--buildings", "10",
+                              "--uavs", "4", "--size", "1000"]) == 0
+    out = tmp_path / "exp"
+    assert experiment.main(["--scenario", str(path), "--method", "p1", "--seeds", "0", "--duration", "4",
+                            "--planner-factory", TEST_FACTORY, "--no-progress", "--out", str(out)]) == 0
+    cols, rows = _read(out / "runs" / "town_p1_seed0.csv")
+    assert cols == truth_log_header(4) and len(rows) == 4
+    assert (out / "scenarios" / "town.toml").read_text(encoding="utf-8") == path.read_text(encoding="utf-8")
+    assert report.main([str(out)]) == 0
+    assert (out / "report" / "topview_town_p1.png").is_file()
