@@ -29,11 +29,14 @@ a near-constant-velocity model (CV embedded in the 6-state form: acceleration ro
 tiny acceleration noise) and a manoeuvre model (constant acceleration, high noise).
 ``tools/bench_estimator.py`` measures both against the simulator's true route.
 
-Default (measured, see the report of issue 3): CA with ``sigma_a = 0.5 m/s^2`` and the fixes'
-velocity fused. Against sigma_a = 1.5 without velocity it cuts the 5-step forecast RMSE from
-62 to 40-43 m, and in closed loop (CRO, 10 seeds x 100 s) it raises the mean visibility from
-93.9/94.4 s to 97.4/97.9 s on urban1/urban2. The IMM (CV + manoeuvre) is not measurably
-better on the turning target, so it stays an option.
+Default (measured with ``python -m tools.bench_estimator --seeds 0-9`` and in closed loop):
+the IMM with the fixes' velocity fused. On urban1/urban2 (CRO loop, 10 seeds x 100 s) its
+position RMSE is 4.3/2.4 m (CA sigma_a=0.5 +vel: 4.8/4.1 m; CA sigma_a=1.5 without velocity,
+algorithms.md's proposal: 7.2/8.7 m), 17/3.6 m in gaps (19.8/14.3; 27/33), the 5-step forecast
+RMSE 38.1/37.7 m (38.6/37.6; 57.4/57.5) and 56.7/59.5 m before a turn (57.2/60.9; 71/78). In
+closed loop the mean visibility is 98.7/99.4 s, worst run 93/96 s (CA +vel: 97.4/97.9 s,
+worst 80/93 s; CA 1.5 no velocity: 93.9/94.4 s, worst 85/82 s). ``model="ca"`` remains the
+paper's single-model filter.
 """
 
 from __future__ import annotations
@@ -111,7 +114,8 @@ class EstimatorConfig:
     """Target estimator settings ([ours] values from algorithms.md §5 unless noted).
 
     Attributes:
-        model: "ca" (constant-acceleration KF, the paper's state) or "imm" (CV + manoeuvre).
+        model: "imm" (CV + manoeuvre, default, measured better) or "ca" (the paper's
+            single constant-acceleration KF).
         sigma_a_mps2: process noise std of the CA model, m/s^2 (algorithms.md proposes 1.5;
             0.5 measured better, see the module docstring).
         imm_cv_sigma_a_mps2: CV-mode acceleration noise std, m/s^2 (IMM only).
@@ -128,7 +132,7 @@ class EstimatorConfig:
         min_h_acc_m: floor on the reported accuracy (guards against 0 or NaN claims).
     """
 
-    model: Literal["ca", "imm"] = "ca"
+    model: Literal["ca", "imm"] = "imm"
     sigma_a_mps2: float = 0.5
     imm_cv_sigma_a_mps2: float = 0.3
     imm_man_sigma_a_mps2: float = 4.0

@@ -46,7 +46,7 @@ def test_converges_on_constant_velocity_track(model):
 
 def test_predicts_through_a_gap_with_growing_covariance():
     rng = np.random.default_rng(2)
-    est = TargetEstimator(EstimatorConfig(sigma_a_mps2=0.2))
+    est = TargetEstimator(EstimatorConfig(model="ca", sigma_a_mps2=0.2))
     _straight_track(est, rng, 30)
     traces = [np.trace(est.P[:2, :2])]
     for k in range(1, 6):
@@ -59,9 +59,10 @@ def test_predicts_through_a_gap_with_growing_covariance():
     assert est.gap_steps(34.0) >= 3 and np.all(est.x[4:6] == 0.0)
 
 
-def test_two_simultaneous_fixes_shrink_covariance_more_than_one():
+@pytest.mark.parametrize("model", ["ca", "imm"])
+def test_two_simultaneous_fixes_shrink_covariance_more_than_one(model):
     rng = np.random.default_rng(3)
-    one, two = TargetEstimator(), TargetEstimator()
+    one, two = TargetEstimator(EstimatorConfig(model=model)), TargetEstimator(EstimatorConfig(model=model))
     for k in range(10):
         z1, z2 = rng.normal(0, 5, 2), rng.normal(0, 5, 2)
         one.update([fix(k, z1)], k)
@@ -69,17 +70,19 @@ def test_two_simultaneous_fixes_shrink_covariance_more_than_one():
     assert np.trace(two.P[:2, :2]) < 0.75 * np.trace(one.P[:2, :2])
 
 
-def test_h_acc_sets_measurement_noise():
-    a, b = TargetEstimator(), TargetEstimator()
+@pytest.mark.parametrize("model", ["ca", "imm"])
+def test_h_acc_sets_measurement_noise(model):
+    a, b = TargetEstimator(EstimatorConfig(model=model)), TargetEstimator(EstimatorConfig(model=model))
     for k in range(5):
         a.update([fix(k, [0, 0], h_acc=2.0)], k)
         b.update([fix(k, [0, 0], h_acc=20.0)], k)
     assert np.trace(a.P[:2, :2]) < np.trace(b.P[:2, :2])
 
 
-def test_horizon_shapes_growth_and_speed_clip():
+@pytest.mark.parametrize("model", ["ca", "imm"])
+def test_horizon_shapes_growth_and_speed_clip(model):
     rng = np.random.default_rng(4)
-    est = TargetEstimator(EstimatorConfig(nominal_speed_mps=15.0, max_speed_factor=1.5))
+    est = TargetEstimator(EstimatorConfig(model=model, nominal_speed_mps=15.0, max_speed_factor=1.5))
     _straight_track(est, rng, 20)
     xs, Ps = est.horizon(5, 1.0)
     assert xs.shape == (5, 6) and Ps.shape == (5, 6, 6)
@@ -87,10 +90,22 @@ def test_horizon_shapes_growth_and_speed_clip():
     assert all(b > a for a, b in zip(tr, tr[1:]))
     assert xs[4, 0] == pytest.approx(est.x[0] + 5 * 15.0, abs=8.0)
     # A track at 40 m/s is clipped to 1.5 x 15 = 22.5 m/s in the forecast and the filter.
-    fast = TargetEstimator()
+    fast = TargetEstimator(EstimatorConfig(model=model))
     _straight_track(fast, rng, 20, v=(40.0, 0.0), sigma=1.0)
     xs, _ = fast.horizon(5, 1.0)
     assert np.all(np.hypot(xs[:, 2], xs[:, 3]) <= 22.5 + 1e-9)
+
+
+def test_velocity_fusion_speeds_up_convergence():
+    rng = np.random.default_rng(6)
+    errs = []
+    for use in (False, True):
+        est = TargetEstimator(EstimatorConfig(model="ca", use_fix_velocity=use))
+        for k in range(6):
+            truth = np.array([15.0 * k, 0.0])
+            est.update([fix(k, truth + rng.normal(0, 5, 2), vel=[15.0, 0.0] + rng.normal(0, 1, 2))], k)
+        errs.append(np.hypot(*(est.x[2:4] - [15.0, 0.0])))
+    assert errs[1] < errs[0] and errs[1] < 1.5
 
 
 def test_malformed_fix_is_rejected_and_counted():
