@@ -164,10 +164,17 @@ class MavsdkProbe:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         cmd = [sys.executable, "-m", "tests.helpers.interop", "mavsdk", url, str(duration_s), str(period_s)]
         self.proc: subprocess.Popen[str] = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-            cwd=REPO, env=env, start_new_session=True,
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            bufsize=1, cwd=REPO, env=env, start_new_session=True,
         )
         self.out = LineReader(self.proc)
+
+    def action(self, name: str, timeout_s: float = 20.0) -> dict[str, Any]:
+        """Run a MAVSDK action in the child (see ``_ACTIONS``); returns its ``action`` event."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(name + "\n")
+        self.proc.stdin.flush()
+        return self.wait_event(timeout_s, event="action", name=name)
 
     def wait_event(self, timeout_s: float, **match: Any) -> dict[str, Any]:
         """First JSON event (from the start) whose fields equal ``match`` (a callable tests a field)."""
@@ -202,13 +209,31 @@ class MavsdkProbe:
         self.close()
 
 
+#: Actions the MAVSDK child runs when it reads their name on stdin (plugin, method, args).
+_ACTIONS: dict[str, tuple[str, str, tuple[float, ...]]] = {
+    "rtl": ("action", "return_to_launch", ()),
+    "hold": ("action", "hold", ()),
+    "position_rate_2hz": ("telemetry", "set_rate_position", (2.0,)),
+    "attitude_rate_4hz": ("telemetry", "set_rate_attitude_euler", (4.0,)),
+}
+
+
 def _mavsdk_main(url: str, duration_s: float, period_s: float) -> int:
     """Child side of :class:`MavsdkProbe`."""
     import math
 
     from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import Telemetry
+
+    requests: queue.Queue[str] = queue.Queue()
+
+    def read_stdin() -> None:
+        for line in sys.stdin:
+            requests.put(line.strip())
+
+    threading.Thread(target=read_stdin, daemon=True).start()
 
     def emit(**kw: Any) -> None:
         print(json.dumps(kw, allow_nan=False, default=str), flush=True)
@@ -225,11 +250,20 @@ def _mavsdk_main(url: str, duration_s: float, period_s: float) -> int:
          vehicle=system.vehicle_type().name, connected=system.is_connected())
     tel = Telemetry(system)
     param = Param(system)
+    plugins = {"telemetry": tel, "action": Action(system)}
     end = time.monotonic() + duration_s
     reported_health = False
     health_deadline = time.monotonic() + min(duration_s, 10.0)
     try:
         while time.monotonic() < end:
+            while not requests.empty():
+                name = requests.get()
+                plugin, method, call_args = _ACTIONS[name]
+                try:
+                    result: object = getattr(plugins[plugin], method)(*call_args)
+                except Exception as exc:  # noqa: BLE001 - reported to the test as the result
+                    result = f"{type(exc).__name__}: {exc}"
+                emit(event="action", name=name, result=getattr(result, "name", str(result)))
             h = tel.health()
             flags = {k: getattr(h, k) for k in vars(h) if k.startswith("is_")}
             armed, in_air = tel.armed(), tel.in_air()

@@ -6,7 +6,8 @@
   With ``--signing-key`` MAVProxy is ignored until it uses the same passphrase
   (``signing key``), then works normally.
 - MAVSDK 4.1.0 (native libcmavsdk binding) finds the autopilot, reads position, attitude,
-  flight mode, health and two parameters, and follows a mode change made by another client.
+  flight mode, health and two parameters, follows a mode change made by another client, and
+  its own Action (hold, RTL) and telemetry-rate requests take effect on the vehicle.
 """
 
 from __future__ import annotations
@@ -60,6 +61,21 @@ def wait_heartbeat_mode(conn: mavutil.mavfile, custom_mode: int, timeout_s: floa
         if hb.custom_mode == custom_mode:
             return hb
     raise AssertionError(f"heartbeat never showed custom_mode {custom_mode}; last: {last}")
+
+
+def median_interval_ms(conn: mavutil.mavfile, msg_type: str, samples: int = 6, timeout_s: float = 20.0) -> float:
+    """Median spacing of fresh ``msg_type`` messages in the vehicle's own clock (time_boot_ms)."""
+    while conn.recv_match(blocking=False) is not None:  # drop what was queued before the change
+        pass
+    deadline = time.monotonic() + timeout_s
+    stamps: list[int] = []
+    while len(stamps) < samples + 1 and time.monotonic() < deadline:
+        m = conn.recv_match(type=msg_type, blocking=True, timeout=2.0)
+        if m is not None:
+            stamps.append(m.time_boot_ms)
+    assert len(stamps) == samples + 1, f"only {len(stamps)} {msg_type} in {timeout_s} s"
+    gaps = sorted(b - a for a, b in zip(stamps[1:], stamps[2:]))  # skip the first (may predate it)
+    return float(gaps[len(gaps) // 2])
 
 
 def read_param(conn: mavutil.mavfile, name: str, timeout_s: float = 10.0) -> object:
@@ -213,6 +229,14 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
                                           RTL, 0, 0, 0, 0, 0)
                 tel = sdk.wait_event(20, event="telemetry", mode="RETURN_TO_LAUNCH")
                 assert tel["connected"] is True
+                # MAVSDK's own commands (Action -> DO_SET_MODE with ArduPlane numbers, telemetry
+                # rate -> SET_MESSAGE_INTERVAL), checked through the other client.
+                assert sdk.action("hold")["result"] == "SUCCESS"
+                wait_heartbeat_mode(gcs, LOITER)
+                assert sdk.action("rtl")["result"] == "SUCCESS"
+                wait_heartbeat_mode(gcs, RTL)
+                assert sdk.action("position_rate_2hz")["result"] == "SUCCESS"
+                assert median_interval_ms(gcs, "GLOBAL_POSITION_INT") == pytest.approx(500.0, abs=25.0)
         finally:
             gcs.close()
 
