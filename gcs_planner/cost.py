@@ -315,7 +315,14 @@ class HorizonProblem:
 
     def cost(self, X: F64) -> F64:
         """(n,) total cost J of each candidate row of X (n, N*L). Same code for every optimizer."""
-        return self._evaluate(X)[:, 4]
+        if not (type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64
+                and X.shape[1] == self.dim and X.flags.c_contiguous):
+            X = self._as_population(X)
+        # Hot path (CRO calls this with 1-2 rows thousands of times per decision).
+        out = np.empty((X.shape[0], 5))
+        terms_kernel(X, self._uav, self.target_pred, self._boxes, self._nbox, self._rasters,
+                     self._rorigin, self._consts, out)
+        return out[:, 4]
 
     __call__ = cost
 
