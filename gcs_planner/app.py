@@ -90,7 +90,8 @@ class GroundStation:
         self.origin = GeoOrigin(sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.alt_m)
         self.sample_time_s = sc.timing.sample_time_s
         self.duration_s = cfg.duration_s if cfg.duration_s is not None else sc.timing.duration_s
-        self.fleet = Fleet(self.origin, self.sample_time_s, cfg.silence_s)
+        self.fleet = Fleet(self.origin, self.sample_time_s, cfg.silence_s,
+                           (sc.wind.east_mps, sc.wind.north_mps))
         key = signing_key(cfg.signing_key) if cfg.signing_key else None
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
         self.routers = [Router(u, self._resolve) for u in cfg.out]
@@ -105,6 +106,7 @@ class GroundStation:
         self.decision_s: list[float] = []
         self.skipped_decisions = 0
         self.solve_inner_s: list[float] = []
+        self.decision_rows: list[dict[str, Any]] = []
         self.decisions: list[Decision] = []
         self.observers: list[Any] = []
         self.host = PlannerHost(cfg.planner_executor)
@@ -187,10 +189,14 @@ class GroundStation:
             t = clk.now(wall)
             if next_t is None or t < next_t - 2 * Ts:  # first decision or a restarted sim clock
                 next_t = math.ceil(t / Ts) * Ts
-            if t < next_t:
-                await asyncio.sleep(max(0.001, min(0.05, clk.wall_for(next_t, wall))))
+            # Start early by the expected decision latency, so the plan is ready at next_t.
+            recent = self.decision_s[-5:]
+            lead = min(0.7 * Ts, (statistics.median(recent) + 0.01) * clk.rate) if recent else 0.0
+            if t < next_t - lead:
+                await asyncio.sleep(max(0.001, min(0.05, clk.wall_for(next_t - lead, wall))))
                 continue
-            next_t = math.floor(t / Ts) * Ts + Ts
+            t_plan = next_t
+            next_t = max(next_t + Ts, math.floor(t / Ts) * Ts + Ts)
             active = sorted(lk.sysid for lk in self.links if lk.plannable)  # type: ignore[type-var]
             if self.paused or not active:
                 continue
@@ -201,10 +207,8 @@ class GroundStation:
                                              self.cfg.max_evals, guard)
                 log.info("planner %s (%s executor): seed %d, %s (sim rate %.2f)", self.cfg.method,
                          self.host.kind, self.cfg.seed, info, clk.rate)
-            recent = self.decision_s[-5:]
-            latency = min(0.5 * Ts, statistics.median(recent) * clk.rate) if recent else 0.0
-            t_plan = t + latency
-            uavs = self.fleet.observations(t_plan, active)
+            by_sysid = {lk.sysid: lk for lk in self.links}
+            uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt))
             if not uavs:
                 continue
             fixes = self.fleet.drain_fixes()
@@ -216,17 +220,25 @@ class GroundStation:
                 self.skipped_decisions += 1
                 continue
             solve = time.perf_counter() - t0  # as the loop sees it (includes the hand-off)
+            t = clk.now(time.monotonic())
             self.decision_s.append(solve)
             self.solve_inner_s.append(solve_inner)
             self.decisions.append(decision)
-            by_sysid = {lk.sysid: lk for lk in self.links}
+            self.decision_rows.append({
+                "t_s": round(float(t_plan), 3), "t_done_s": round(float(t), 3), "solve_ms": round(1000 * solve, 2),
+                "nfev": int(decision.nfev), "cost": float(decision.cost) if math.isfinite(decision.cost) else None,
+                "n_fixes": len(fixes), "sysids": list(decision.sysids),
+                "roll_cmd_deg": [round(math.degrees(float(r)), 2) for r in decision.roll_cmd],
+                "stop": str(decision.info.get("stop_reason", "")) if isinstance(decision.info, dict) else "",
+            })
             plan = np.asarray(decision.plan, dtype=float).reshape(len(decision.sysids), -1)
             for i, sysid in enumerate(decision.sysids):
                 lk = by_sysid.get(sysid)
                 if lk is not None and lk.plannable:
                     lk.set_plan(t_plan, Ts, plan[i])
-                    if lk.roll_cmd is not None:
-                        lk.send_setpoint(lk.roll_cmd)
+                    roll = lk.current_roll()
+                    if roll is not None:
+                        lk.send_setpoint(roll)
             # a decision that overran one or more sample times
             t_after = clk.now(time.monotonic())
             if t_after >= next_t + Ts:
@@ -329,6 +341,7 @@ class GroundStation:
                                 "undeliverable": r.undeliverable} for r in self.routers],
                    "source": self.scenario.source, "planner_executor": self.host.kind,
                    "cpu_s_main_process": time.process_time(),
+                   "decision_log": self.decision_rows,
                    "solve_ms_in_worker_median": 1000 * float(np.median(self.solve_inner_s))
                    if self.solve_inner_s else None},
         )

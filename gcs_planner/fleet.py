@@ -34,12 +34,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs_planner.api import TargetFix, UavObs
 from protocol.frames import GeoOrigin
+from sim_vehicle.dynamics import dubins_step, roll_autopilot_step
 
 __all__ = ["Fleet", "SimClock", "VehicleTrack", "TRACKING_ACTIVE"]
 
@@ -104,6 +106,8 @@ class VehicleTrack:
     airspeed_mps: float | None = None
     roll_limit_rad: float | None = None
     tan_fov: float | None = None
+    roll_tau_s: float | None = None  # optional: only for latency compensation
+    roll_rate_rps: float | None = None
     # position (GLOBAL_POSITION_INT)
     pos_t_s: float | None = None
     east: float = 0.0
@@ -149,8 +153,10 @@ class Fleet:
         silence_s: sim seconds of silence after which a vehicle counts as lost.
     """
 
-    def __init__(self, origin: GeoOrigin, sample_time_s: float = 1.0, silence_s: float = 2.5) -> None:
+    def __init__(self, origin: GeoOrigin, sample_time_s: float = 1.0, silence_s: float = 2.5,
+                 wind_en_mps: tuple[float, float] = (0.0, 0.0)) -> None:
         self.origin = origin
+        self.wind = (float(wind_en_mps[0]), float(wind_en_mps[1]))
         self.sample_time_s = sample_time_s
         self.silence_s = silence_s
         self.tracks: dict[int, VehicleTrack] = {}
@@ -277,6 +283,47 @@ class Fleet:
                 roll_rad=tr.roll_rad, airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
                 roll_limit_rad=float(tr.roll_limit_rad),  # type: ignore[arg-type]
                 tan_fov=float(tr.tan_fov),  # type: ignore[arg-type]
+            ))
+        return out
+
+    def predict(self, t_s: float, sysids: list[int],
+                roll_at: Callable[[int, float], float | None] | None = None,
+                step_s: float = 0.02) -> list[UavObs]:
+        """UavObs of ``sysids`` predicted to sim time ``t_s`` with the vehicle model.
+
+        Latency compensation for a decision made for a slightly later instant: from the last
+        reported position (GLOBAL_POSITION_INT time) the Dubins model
+        (:func:`sim_vehicle.dynamics.dubins_step`, the scenario's wind) is integrated in
+        ``step_s`` steps, the roll following ``roll_at(sysid, t)`` (the roll the ground
+        station is commanding then) through the first-order roll response read from the
+        vehicle (RLL2SRV_TCONST / RLL2SRV_RMAX) when known, else held at the reported roll.
+        At most :data:`MAX_EXTRAPOLATION_S` ahead.
+        """
+        out = []
+        for sysid in sysids:
+            tr = self.tracks.get(sysid)
+            if tr is None or not tr.params_known or not tr.state_known:
+                continue
+            t0 = float(tr.pos_t_s)  # type: ignore[arg-type]
+            yaw = tr.yaw_rad + tr.yaw_rate * (t0 - float(tr.att_t_s))  # type: ignore[arg-type]
+            e, n, roll = tr.east, tr.north, tr.roll_rad
+            horizon = min(MAX_EXTRAPOLATION_S, max(0.0, t_s - t0))
+            k = int(math.ceil(horizon / step_s)) if horizon > 0 else 0
+            dt = horizon / k if k else 0.0
+            lim = float(tr.roll_limit_rad)  # type: ignore[arg-type]
+            for i in range(k):
+                t = t0 + i * dt
+                cmd = roll_at(sysid, t) if roll_at is not None else None
+                if cmd is not None and tr.roll_tau_s is not None and tr.roll_rate_rps is not None:
+                    roll = float(roll_autopilot_step(roll, cmd, dt, tr.roll_tau_s, tr.roll_rate_rps, lim))
+                ee, nn, yy = dubins_step(e, n, yaw, roll, float(tr.airspeed_mps), dt,  # type: ignore[arg-type]
+                                         self.wind[0], self.wind[1])
+                e, n, yaw = float(ee), float(nn), float(yy)
+            yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+            out.append(UavObs(
+                sysid=sysid, east=e, north=n, alt_m=tr.alt_m, yaw_rad=yaw, roll_rad=roll,
+                airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
+                roll_limit_rad=lim, tan_fov=float(tr.tan_fov),  # type: ignore[arg-type]
             ))
         return out
 

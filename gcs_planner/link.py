@@ -110,11 +110,14 @@ class LinkConfig:
     setpoint_hz: float = 10.0
     heartbeat_hz: float = 1.0
     max_wall_hz: float = 100.0
+    probe_interval_s: float = 0.1
     request_timeout_s: float = 0.5
     request_retries: int = 10
     param_airspeed: str = "AIRSPEED_CRUISE"
     param_roll_limit: str = "ROLL_LIMIT_DEG"
     param_fov_half: str = "CAM_FOV_HALF_DEG"
+    param_roll_tau: str = "RLL2SRV_TCONST"
+    param_roll_rate: str = "RLL2SRV_RMAX"
     #: message id -> rate (Hz, sim time) to request.
     rates_hz: tuple[tuple[int, float], ...] = ((33, 10.0), (30, 10.0), (2, 1.0), (276, 2.0))
 
@@ -174,6 +177,7 @@ class VehicleLink:
         self.max_setpoint_gap_s = 0.0
         self.plan_steps_followed = 0
         self._plan: tuple[float, float, list[float]] | None = None
+        self._prev_plan: tuple[float, float, list[float]] | None = None
         self._last_setpoint_wall: float | None = None
         self.history: list[tuple[float, str, LinkState]] = []
         self._on_frame = on_frame
@@ -200,7 +204,7 @@ class VehicleLink:
         self.state = new
         if new is not LinkState.ACTIVE:
             self.roll_cmd = None
-            self._plan = None
+            self._plan = self._prev_plan = None
             self._last_setpoint_wall = None  # never stream a stale roll after a hand-back or a loss
         self.history.append((time.monotonic(), event, new))
         self._state_changed.set()
@@ -312,19 +316,20 @@ class VehicleLink:
         return mavlink.MAVLink_command_long_message(self.sysid, AUTOPILOT_COMPID, command, 0, *p)
 
     async def _command_ack(self, command: int, *params: float) -> int | None:
+        """Send COMMAND_LONG until its COMMAND_ACK arrives; the result, or None."""
         def pred(m: Any) -> bool:
             return m.get_type() == "COMMAND_ACK" and m.command == command and \
                 getattr(m, "target_system", GCS_SYSID) in (0, GCS_SYSID)
         ack = await self._request(lambda: self.send(self._command(command, *params)), pred)
         return None if ack is None else int(ack.result)
 
-    async def read_param(self, name: str) -> float | None:
+    async def read_param(self, name: str, retries: int | None = None) -> float | None:
         """PARAM_REQUEST_READ by name; the value, or None if the vehicle never answered."""
         def pred(m: Any) -> bool:
             return m.get_type() == "PARAM_VALUE" and m.param_id == name
         msg = mavlink.MAVLink_param_request_read_message(
             self.sysid, AUTOPILOT_COMPID, name.encode("ascii"), -1)
-        ans = await self._request(lambda: self.send(msg), pred)
+        ans = await self._request(lambda: self.send(msg), pred, retries)
         return None if ans is None else float(ans.param_value)
 
     # ------------------------------------------------------------------ bring-up
@@ -338,10 +343,10 @@ class VehicleLink:
     async def _bring_up(self) -> None:
         tr = self.fleet.track(self.sysid)  # type: ignore[arg-type]
         c = self.cfg
-        while True:  # parameters: keep asking until every one is known
-            values = {}
-            for name in (c.param_airspeed, c.param_roll_limit, c.param_fov_half):
-                values[name] = await self.read_param(name)
+        while True:  # parameters: keep asking until every one is known (reads in parallel)
+            names = (c.param_airspeed, c.param_roll_limit, c.param_fov_half)
+            got = await asyncio.gather(*(self.read_param(n) for n in names))
+            values = dict(zip(names, got))
             if all(v is not None and math.isfinite(v) for v in values.values()):
                 break
             log.warning("%s: parameters not readable yet: %s", self.name,
@@ -351,7 +356,12 @@ class VehicleLink:
         tr.tan_fov = math.tan(math.radians(float(values[c.param_fov_half])))  # type: ignore[arg-type]
         log.info("%s: airspeed %.1f m/s, roll limit %.1f deg, FOV half angle %.1f deg", self.name,
                  tr.airspeed_mps, values[c.param_roll_limit], values[c.param_fov_half])
-        for msg_id, hz in c.rates_hz:
+        # Optional (latency compensation only): the roll response; absent -> hold the roll.
+        tau, rmax = await asyncio.gather(self.read_param(c.param_roll_tau, retries=3),
+                                         self.read_param(c.param_roll_rate, retries=3))
+        if tau is not None and rmax is not None and tau > 0 and rmax > 0:
+            tr.roll_tau_s, tr.roll_rate_rps = float(tau), math.radians(float(rmax))
+        for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
             res = await self._command_ack(MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
             if res != MAV_RESULT_ACCEPTED:
                 log.warning("%s: SET_MESSAGE_INTERVAL(%d, %.1f Hz) -> %s", self.name, msg_id, hz, res)
@@ -386,38 +396,60 @@ class VehicleLink:
         hb = mavlink.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
         while True:
             self.send(hb)
-            await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.heartbeat_hz * self._rate()))
+            if self.state is LinkState.CONNECTING or self.state is LinkState.LOST:
+                # Probing: a vehicle that answers every peer starts talking once it hears us.
+                await asyncio.sleep(self.cfg.probe_interval_s)
+            else:
+                await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.heartbeat_hz * self._rate()))
 
     def set_plan(self, t0_s: float, step_s: float, rolls: Any) -> None:
         """Follow a decision's planned roll sequence from sim time ``t0_s``, ``step_s`` per step.
 
-        Until the next decision replaces it, the setpoint stream walks along the plan (the
-        open-loop RHC fallback when a decision is late); after its last step the stream
-        stops and the vehicle's own GUIDED timeout takes over.
+        Until ``t0_s`` the previous plan goes on (a decision started early, so that it is
+        ready at its sample instant); after ``t0_s`` the setpoint stream walks along the new
+        plan until the next decision replaces it (the open-loop RHC fallback when a decision
+        is late). After the plan's last step the stream stops and the vehicle's own GUIDED
+        timeout takes over.
         """
         seq = [float(r) for r in rolls]
         if not seq or not all(math.isfinite(r) for r in seq):
             log.error("%s: refusing a plan with non-finite rolls", self.name)
             return
+        self._prev_plan = self._plan
         self._plan = (t0_s, step_s, seq)
-        self.roll_cmd = seq[0]
 
-    def _current_roll(self) -> float | None:
-        if self._plan is None:
-            return self.roll_cmd
-        t0, step, seq = self._plan
-        now = self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
-        k = max(0, int(math.floor((now - t0) / step)))
-        if k >= len(seq):
+    @staticmethod
+    def _roll_in(plan: tuple[float, float, list[float]], t_s: float) -> float | None:
+        t0, step, seq = plan
+        k = int(math.floor((t_s - t0) / step + 1e-9))
+        return seq[k] if 0 <= k < len(seq) else None
+
+    def roll_at(self, t_s: float) -> float | None:
+        """The roll this link commands at sim time ``t_s`` (None: no plan / plan exhausted)."""
+        if self.state is not LinkState.ACTIVE or self._plan is None:
             return None
-        if k > 0:
-            self.plan_steps_followed = max(self.plan_steps_followed, k)
-        return seq[k]
+        if t_s < self._plan[0]:
+            return None if self._prev_plan is None else self._roll_in(self._prev_plan, t_s)
+        return self._roll_in(self._plan, t_s)
+
+    def current_roll(self) -> float | None:
+        """The roll to stream now (see :meth:`roll_at`); also kept as ``roll_cmd``."""
+        if self._plan is None:
+            return None
+        now = self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
+        roll = self.roll_at(now)
+        if roll is None and now < self._plan[0]:
+            roll = self._plan[2][0]  # no earlier plan to follow: start the new one now
+        if now >= self._plan[0] + self._plan[1]:
+            self.plan_steps_followed = max(self.plan_steps_followed,
+                                           int((now - self._plan[0]) // self._plan[1]))
+        self.roll_cmd = roll
+        return roll
 
     async def _setpoint_loop(self) -> None:
         while True:
             if self.state is LinkState.ACTIVE:
-                roll = self._current_roll()
+                roll = self.current_roll()
                 if roll is not None:
                     self.send_setpoint(roll)
             await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.setpoint_hz * self._rate()))
