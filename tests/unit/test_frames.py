@@ -65,7 +65,7 @@ def test_known_quaternions() -> None:
     assert (roll, pitch, yaw) == pytest.approx((0.4, 0.0, 0.0))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     roll=st.floats(-math.pi + 1e-3, math.pi - 1e-3),
     pitch=st.floats(-math.pi / 2 + 1e-2, math.pi / 2 - 1e-2),

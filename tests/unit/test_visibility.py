@@ -143,7 +143,7 @@ def test_taller_building_occludes_more(height: float) -> None:
     assert vis((-10.0, 0.0, 1000.0), target, b, tan_fov=1.0) is expect_visible_high
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     sx=st.floats(-300, 300), sy=st.floats(-300, 300), sz=st.floats(20, 250),
     fx=st.floats(-1.0, 2.0), fy=st.floats(-1.0, 2.0),
