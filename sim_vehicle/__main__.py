@@ -83,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nav-rate-hz", type=float, default=10.0, help="guidance rate (default 10)")
     p.add_argument("--peer-timeout", type=float, default=0.0, metavar="S",
                    help="forget a peer after S wall seconds without a valid frame (default 0: never)")
+    p.add_argument("--rerun", nargs="+", default=[], metavar="SINK",
+                   help="log the ground truth to Rerun: spawn, connect[=URL], save=PATH.rrd, serve")
+    p.add_argument("--rerun-recording-id", default=None, metavar="ID",
+                   help="Rerun recording id shared with the ground station (one recording per run)")
     p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
     return p
 
@@ -103,7 +107,8 @@ def parse_args(argv: list[str] | None = None) -> SimConfig:
             scenario=scenario, count=a.count if a.count is not None else scenario.n_uavs,
             base_port=a.base_port, bind=a.bind, speedup=a.speedup, seed=a.seed, outs=tuple(a.out),
             signing_key=key, truth_log=a.truth_log, duration_s=a.duration,
-            link_outages=tuple(a.link_outage), params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
+            link_outages=tuple(a.link_outage), rerun_sinks=tuple(a.rerun),
+            rerun_recording_id=a.rerun_recording_id, params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
             peer_timeout_s=a.peer_timeout,
         )
     except ValueError as exc:

@@ -91,6 +91,8 @@ class SimConfig:
     params: dict[str, float] = field(default_factory=dict)
     nav_rate_hz: float = 10.0
     peer_timeout_s: float = 0.0
+    rerun_sinks: tuple[str, ...] = ()
+    rerun_recording_id: str | None = None
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -160,6 +162,7 @@ class Fleet:
         self._sample_dt = sc.timing.sample_time_s
         self._next_sample = 0.0
         self.truth: TruthLogWriter | None = None
+        self.rerun: Any = None  # sim_vehicle.rerun_truth.TruthRecorder when --rerun is given
         self.tx_frames = [0] * cfg.count
         self._outages = cfg.link_outages
 
@@ -239,8 +242,11 @@ class Fleet:
 
     def _sample(self) -> None:
         t = self.world.t_s
-        if self.truth is not None and t + 1e-9 >= self._next_sample:
-            self.truth.write(self.world)
+        if t + 1e-9 >= self._next_sample:
+            if self.truth is not None:
+                self.truth.write(self.world)
+            if self.rerun is not None:
+                self.rerun.log_truth(self.world)
         while self._next_sample <= t + 1e-9:
             self._next_sample += self._sample_dt
 
@@ -312,6 +318,18 @@ async def run(cfg: SimConfig, *, emit: Any = print) -> int:
             pass
     if cfg.truth_log is not None:
         fleet.truth = TruthLogWriter(cfg.truth_log, cfg.count)
+    if cfg.rerun_sinks:
+        from sim_vehicle.rerun_sinks import RerunSinkError, new_recording_id
+        from sim_vehicle.rerun_truth import TruthRecorder
+
+        try:
+            fleet.rerun = TruthRecorder.from_specs(list(cfg.rerun_sinks),
+                                                   cfg.rerun_recording_id or new_recording_id())
+        except RerunSinkError as exc:
+            emit(f"error: --rerun: {exc}")
+            return 2
+        for note in fleet.rerun.notices:
+            emit(f"rerun: {note}")
     for i in range(cfg.count):
         emit(f"vehicle {i + 1} sysid={i + 1} udp:{cfg.bind}:{cfg.base_port + 10 * i}")
     emit(f"ready count={cfg.count} speedup={cfg.speedup:g} scenario={cfg.scenario.name}")
@@ -345,6 +363,8 @@ async def run(cfg: SimConfig, *, emit: Any = print) -> int:
         wall = time.monotonic() - wall0
         if fleet.truth is not None:
             fleet.truth.close()
+        if fleet.rerun is not None:
+            fleet.rerun.close()
         for tr in transports:
             tr.close()
         for sig in (signal.SIGINT, signal.SIGTERM):
