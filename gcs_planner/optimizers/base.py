@@ -62,12 +62,18 @@ class Problem:
         lower: (dim,) lower bounds.
         upper: (dim,) upper bounds, ``upper > lower`` element-wise.
         name: optional label for logs.
+        kernel: optional compiled form of the same cost, ``(cfunc, args)``: a ``numba.cfunc``
+            with an explicit signature ``void(float64[:, ::1] X, float64[::1] f, *arg types)``
+            that writes ``fun(X)`` into ``f``, and the tuple of its extra arguments
+            (C-contiguous, writable arrays). Optimizers with a compiled engine (CRO) call it
+            from nopython code instead of ``fun``; it must give exactly ``fun``'s values.
     """
 
     fun: Callable[[F64], F64]
     lower: F64
     upper: F64
     name: str = ""
+    kernel: tuple[Any, tuple[Any, ...]] | None = None
 
     def __post_init__(self) -> None:
         lo = np.array(self.lower, dtype=np.float64).reshape(-1)
@@ -84,6 +90,11 @@ class Problem:
         object.__setattr__(self, "upper", hi)
         if not callable(self.fun):
             raise TypeError("fun must be callable")
+        if self.kernel is not None:
+            if not (isinstance(self.kernel, tuple) and len(self.kernel) == 2 and isinstance(self.kernel[1], tuple)):
+                raise TypeError("kernel must be a (numba cfunc, args tuple) pair or None")
+            if not hasattr(self.kernel[0], "address"):
+                raise TypeError("kernel[0] must be a numba cfunc (compiled with an explicit signature)")
 
     @property
     def dim(self) -> int:
@@ -381,6 +392,16 @@ class Optimizer(ABC):
         return int(getattr(cfg, cls._init_rows_field))
 
     _init_rows_field: ClassVar[str] = "pop_size"
+
+    def solve_native(self) -> None:
+        """Advance the solve without the caller's cost calls, if this optimizer can.
+
+        Optimizers with a compiled engine (CRO when ``problem.kernel`` is set) run their
+        loop to a stop here and leave the state as ask/tell would have; the default does
+        nothing. :func:`~gcs_planner.optimizers.registry.minimize` calls it before its
+        ask/tell loop.
+        """
+        return None
 
     # --- subclass hooks --------------------------------------------------------------
     @abstractmethod

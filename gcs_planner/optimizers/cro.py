@@ -140,6 +140,11 @@ class CRO(Optimizer):
         self._max_batch = int(self.config.max_batch)
         self._sigma_all = self.config.c1 / math.sqrt(dim)
         self._ndec = (dim + 1) // 2
+        self._defer_prepare = False  # set by the compiled driver around the initial tell
+        self._native: dict[str, Any] = {"engine": "python"}
+        self.check_energy = False  # compiled engine: track the energy invariant (tests)
+        if self.config.engine == "compiled" and self.problem.kernel is None:
+            raise ValueError("CROConfig(engine='compiled') needs a Problem with a compiled kernel")
 
     # --- state inspection (tests, logs) ----------------------------------------------
     @property
@@ -209,8 +214,29 @@ class CRO(Optimizer):
             self._start(X, f)
         else:
             self._react(fl)
-        if self.remaining_evals > 0:
+        if self.remaining_evals > 0 and not self._defer_prepare:
             self._prepare()
+
+    def solve_native(self) -> None:
+        """Run the whole solve in the compiled engine when the problem allows it.
+
+        Used when ``problem.kernel`` is set, ``config.engine`` is not ``"python"``, no
+        reaction hook is set and the solve has not started; otherwise nothing happens and
+        the caller's ask/tell loop runs the Python engine. See
+        :mod:`gcs_planner.optimizers.cro_native` (same process as ``max_batch=1``,
+        bit-identical for one seed; the wall-clock guard is checked every
+        ``CHUNK_REACTIONS`` reactions).
+        """
+        if (self.problem.kernel is None or self.config.engine == "python" or self._started
+                or self._pending is not None):
+            return
+        if self.reaction_hook is not None:
+            if self.config.engine == "compiled":
+                raise ValueError("the compiled CRO engine cannot call a reaction hook")
+            return
+        from gcs_planner.optimizers.cro_native import solve_compiled
+
+        solve_compiled(self, check_energy=self.check_energy)
 
     def _own_stop(self) -> str | None:
         return StopReason.MAX_EVALS if self._exhausted else None
@@ -236,6 +262,7 @@ class CRO(Optimizer):
             "energy_rel_drift": abs(e - e0) / max(1.0, abs(e0)),
             "unused_evals": self.remaining_evals if self._exhausted else 0,
             "config": self.config,
+            **self._native,
         }
 
     def _start(self, X: F64, f: F64) -> None:

@@ -36,6 +36,12 @@ class CROConfig:
             changed half of the coordinates.
         bounds: ``"reflect"`` (then clip) or ``"clip"``.
         max_batch: most reactions per ``ask()`` (1 = strictly one reaction per round).
+            Python engine only; the compiled engine is sequential.
+        engine: ``"auto"`` (the compiled engine when the problem carries a compiled
+            ``kernel`` and no reaction hook is set, else Python), ``"python"`` (the
+            reference ask/tell engine) or ``"compiled"`` (error without a kernel). The
+            compiled engine is the same process as the Python one with ``max_batch=1`` and
+            gives bit-identical results for one seed (same reactions, same draws).
     """
 
     pop_size: int = 100
@@ -51,6 +57,7 @@ class CROConfig:
     decomp_mode: Literal["gaussian", "uniform"] = "gaussian"
     bounds: Literal["reflect", "clip"] = "reflect"
     max_batch: int = 64
+    engine: Literal["auto", "python", "compiled"] = "auto"
 
     def __post_init__(self) -> None:
         if self.pop_size < 1:
@@ -71,6 +78,8 @@ class CROConfig:
             raise ValueError(f"bounds must be 'reflect' or 'clip', got {self.bounds!r}")
         if self.max_batch < 1:
             raise ValueError("max_batch must be >= 1")
+        if self.engine not in ("auto", "python", "compiled"):
+            raise ValueError(f"engine must be 'auto', 'python' or 'compiled', got {self.engine!r}")
 
     @property
     def sigma_dec(self) -> float:

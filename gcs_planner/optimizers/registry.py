@@ -99,6 +99,7 @@ def minimize(
         if rng is None:
             raise TypeError("minimize() needs an explicit numpy Generator")
         opt = make_optimizer(method, problem, rng, budget=budget, init=init, config=config)
+    opt.solve_native()  # compiled engines (CRO with problem.kernel); no-op otherwise
     fun = opt.problem.fun
     ask, tell = opt.ask, opt.tell
     while opt.stop_reason is None:
