@@ -33,6 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner._cost_cfunc import horizon_kernel
 from gcs_planner.api import Decision, TargetFix, UavObs
 from gcs_planner.cost import CostConfig, CostTerms, FleetState, HorizonProblem
 from gcs_planner.estimation import EstimatorConfig, TargetEstimator
@@ -222,7 +223,9 @@ class RhcPlanner:
         self.last_problem = problem
         init = self._initial_population(problem, fleet)
         res = minimize(
-            Problem(problem.cost, problem.lower, problem.upper, name=f"rhc@{t_s:g}"),
+            # kernel: the same cost as a numba cfunc, for compiled optimizers (CRO's engine)
+            Problem(problem.cost, problem.lower, problem.upper, name=f"rhc@{t_s:g}",
+                    kernel=horizon_kernel(problem)),
             self.method,
             Budget(max_evals=cfg.max_evals, max_time_s=cfg.max_time_s),
             self._opt_rng,
