@@ -279,6 +279,22 @@ def _check_optimizers(names: Sequence[str]) -> None:
         raise ValueError(f"--convergence-methods: unknown optimizer(s) {unknown}; registered: {sorted(OPTIMIZERS)}")
 
 
+def _git_provenance() -> dict[str, Any]:
+    """Commit and dirty files of the code that ran (best effort; empty outside a git tree)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "gcs_planner", "sim_vehicle", "tools"], cwd=root, capture_output=True,
+                               text=True, timeout=10, check=True).stdout.split("\n")
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"git_commit": rev, "git_modified": sorted(x[3:] for x in dirty if x.strip())}
+
+
 def make_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m tools.experiment", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", action="append", required=True,
@@ -341,8 +357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     except ValueError as exc:  # includes ScenarioError
         ap.error(str(exc))
-    manifest = {"argv": list(sys.argv if argv is None else argv), "scenarios": scenarios, "methods": methods,
-                "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides]}
+    manifest = {"argv": list(sys.argv[1:] if argv is None else argv), "scenarios": scenarios, "methods": methods,
+                "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides],
+                "time_guard": args.time_guard, **_git_provenance()}
     print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
                                        progress=not args.no_progress, manifest=manifest,

@@ -317,6 +317,24 @@ PAPER_TABLES = {
 def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Path) -> str:
     """The whole report.md text."""
     lines = [f"# Experiment report: {camp.root}", ""]
+    man = camp.root / "manifest.json"
+    if man.is_file():
+        import json
+        import shlex
+
+        try:
+            doc = json.loads(man.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            doc = {}
+        argv = doc.get("argv") or []
+        if argv:
+            lines += ["Command (last invocation): `python -m tools.experiment " + shlex.join(argv) + "`", ""]
+        if doc.get("git_commit"):
+            mod = doc.get("git_modified") or []
+            lines += [f"Code: commit `{doc['git_commit'][:12]}`"
+                      + (f", with uncommitted changes in {', '.join(mod)}" if mod else ", clean"), ""]
+        if doc.get("failures"):
+            lines += [f"**Failed runs: {len(doc['failures'])}** (see manifest.json)", ""]
     lines += ["Visibility time = sample time x number of truth-log rows (t = Ts .. duration) in which at "
               "least one UAV sees the true target by the camera model. Std uses ddof = 1; range = max - min "
               "(the paper's \"variation\" is undefined). Distances are horizontal inter-UAV distances at the "
