@@ -315,7 +315,9 @@ def render(results: list[BenchResult], info: dict[str, object], cmdline: str) ->
                      f"{r.cpu_per_vehicle_pct:.2f} % | {r.cpu_total_pct:.1f} % | {r.msgs_per_s:.0f} | "
                      f"{'-' if r.peer_msgs_per_s is None else f'{r.peer_msgs_per_s:.0f}'} | "
                      f"{r.vehicles_heard}/{r.n} |")
-    lines += ["", "Achieved telemetry rate per vehicle, Hz: mean (min over vehicles); default in brackets", ""]
+    window = results[0].window_s if results else 0.0
+    lines += ["", "Achieved telemetry rate per vehicle, Hz: mean (min over vehicles), counted over the "
+              f"{window:.1f} s window (one message more or less is {100.0 / max(window, 1e-9):.1f} % at 1 Hz)", ""]
     head = "| message | default | " + " | ".join(f"N={r.n}" for r in results) + " |"
     lines += [head, "|---|---:|" + "---:|" * len(results)]
     ids = sorted(set().union(*(r.rates_mean for r in results)) if results else set())
