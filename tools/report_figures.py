@@ -75,7 +75,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 def topview(camp: Campaign, sc: str, run: RunRow, out: Path) -> Path | None:
     scenario = camp.scenario(sc)
     cols = read_csv_columns(camp.truth_path(run))
-    fig, ax = plt.subplots(figsize=(7.2, 6.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(8.4, 6.6), constrained_layout=True)
     if scenario is not None:
         b = scenario.buildings
         hmax = float(b[:, 4].max()) if len(b) else 1.0
@@ -102,12 +102,24 @@ def topview(camp: Campaign, sc: str, run: RunRow, out: Path) -> Path | None:
     unseen = cols["visible"] < 0.5
     if unseen.any():
         ax.plot(tx[unseen], ty[unseen], "x", color="red", ms=7, mew=2, label="target unseen", zorder=7)
+    # the area, widened to any path that leaves it
+    xs = [cols[f"uav{i}_x"] for i in range(1, n + 1)] + [tx]
+    ys = [cols[f"uav{i}_y"] for i in range(1, n + 1)] + [ty]
+    x0, x1 = ax.get_xlim() if scenario is not None else (np.inf, -np.inf)
+    y0, y1 = ax.get_ylim() if scenario is not None else (np.inf, -np.inf)
+    pad = 20.0
+    ax.set_xlim(min(x0, min(float(np.nanmin(v)) for v in xs) - pad), max(x1, max(float(np.nanmax(v)) for v in xs) + pad))
+    ax.set_ylim(min(y0, min(float(np.nanmin(v)) for v in ys) - pad), max(y1, max(float(np.nanmax(v)) for v in ys) + pad))
+    if scenario is not None:
+        a = scenario.area
+        ax.add_patch(Rectangle((a.x_min, a.y_min), a.width_m, a.height_m, fill=False, edgecolor="0.5",
+                               linestyle=":", linewidth=1.0, zorder=0))
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_title(f"{sc}: {label(run.method)} seed {run.seed}, visible {run['visible_s']:.0f} s "
                  f"(o start, > end; buildings darker = taller)", fontsize=9)
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.grid(alpha=0.2)
     return _save(fig, out / f"topview_{sc}_{run.method}.png")
 
@@ -267,7 +279,7 @@ def convergence(camp: Campaign, sc: str, out: Path) -> Path | None:
 def visibility(camp: Campaign, sc: str, methods: list[str], out: Path) -> Path:
     data = [np.array([r["visible_s"] for r in camp.runs(sc, m)]) for m in methods]
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(methods), 3.8), constrained_layout=True)
-    ax.boxplot(data, tick_labels=[label(m) for m in methods], widths=0.5, showmeans=True,
+    ax.boxplot(data, tick_labels=[label(m) for m in methods], widths=0.5, showmeans=True, showfliers=False,
                meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black"})
     jit = np.random.default_rng(0)  # fixed jitter: the figure is the same on every run
     for k, (m, v) in enumerate(zip(methods, data, strict=True)):
