@@ -67,13 +67,42 @@ def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
 
 
 @njit(cache=True)
+def _uniform(rng) -> float:
+    """One ``rng.random()`` (every uniform of the engine goes through here: one compiled copy)."""
+    return rng.random()
+
+
+@njit(cache=True)
+def _normal(rng) -> float:
+    """One ``rng.standard_normal()``."""
+    return rng.standard_normal()
+
+
+@njit(cache=True)
+def _argsort_into(key, order) -> None:
+    """``order[:] = np.argsort(key)`` (insertion sort; keys are distinct uniforms, so the order
+    is unique and equal to numpy's)."""
+    n = key.shape[0]
+    for a in range(n):
+        order[a] = a
+    for a in range(1, n):
+        cur = order[a]
+        kc = key[cur]
+        b = a - 1
+        while b >= 0 and key[order[b]] > kc:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = cur
+
+
+@njit(cache=True)
 def _refill_uniform(rng, pool, pos: int, plen: int) -> int:
     """``CRO._need``: keep ``pool[pos:plen]`` in front and append ``POOL`` fresh uniforms; new length."""
     m = plen - pos
     for k in range(m):
         pool[k] = pool[pos + k]
-    fresh = rng.random(POOL)
-    pool[m : m + POOL] = fresh
+    for k in range(POOL):  # scalar draws: the same stream as rng.random(POOL), less to compile
+        pool[m + k] = _uniform(rng)
     return m + POOL
 
 
@@ -83,8 +112,8 @@ def _refill_normal(rng, pool, pos: int, plen: int) -> int:
     m = plen - pos
     for k in range(m):
         pool[k] = pool[pos + k]
-    fresh = rng.standard_normal(POOL)
-    pool[m : m + POOL] = fresh
+    for k in range(POOL):
+        pool[m + k] = _normal(rng)
     return m + POOL
 
 
@@ -135,6 +164,9 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
     Y2 = np.empty((2, dim))
     f1 = np.empty(1)
     f2 = np.empty(2)
+    rkey = np.empty((2, dim))
+    zdec = np.empty((2, max(ndec, 1)))
+    order = np.empty(dim, dtype=np.int64)
     done_here = 0
     status = DONE
     while True:
@@ -227,35 +259,36 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                         Y[k, c] = _bound(v, lo[c], hi[c], reflect)
                     pos += n_src
                     npos += n_src
-                else:
-                    z = rng.standard_normal((n_src, dim))
+                else:  # rng.standard_normal((n_src, dim)), row-major
                     for k in range(n_src):
                         for d in range(dim):
-                            Y[k, d] = _bound(Y[k, d] + sigma_all * z[k, d], lo[d], hi[d], reflect)
+                            Y[k, d] = _bound(Y[k, d] + sigma_all * _normal(rng), lo[d], hi[d], reflect)
         if kind == _DEC:
-            # half-total-change (cro_operators.half_total_change) with CRO._decompose's draws
-            r = rng.random((2, dim))
-            if dec_gauss:
-                z = rng.standard_normal((2, ndec))
-            else:
-                z = rng.random((2, ndec))
+            # half-total-change (cro_operators.half_total_change) with CRO._decompose's draws:
+            # rng.random((2, dim)) -> argsort per row -> first ndec coordinates, then
+            # rng.standard_normal((2, ndec)) (or rng.random for "uniform"), all row-major.
             for k in range(2):
                 for d in range(dim):
+                    rkey[k, d] = _uniform(rng)
+            for k in range(2):
+                for m in range(ndec):
+                    zdec[k, m] = _normal(rng) if dec_gauss else _uniform(rng)
+            for k in range(2):
+                _argsort_into(rkey[k], order)
+                for d in range(dim):
                     Y2[k, d] = X[i, d]
-                order = np.argsort(r[k])
                 for m in range(ndec):
                     c = order[m]
                     if dec_gauss:
-                        Y2[k, c] = X[i, c] + sigma_dec * z[k, m]
+                        Y2[k, c] = X[i, c] + sigma_dec * zdec[k, m]
                     else:
-                        Y2[k, c] = lo[c] + (hi[c] - lo[c]) * z[k, m]
+                        Y2[k, c] = lo[c] + (hi[c] - lo[c]) * zdec[k, m]
                 for d in range(dim):
                     Y2[k, d] = _bound(Y2[k, d], lo[d], hi[d], reflect)
         elif kind == _SYN:
             # uniform crossover (cro_operators.uniform_crossover) with CRO._synthesise's draws
-            u = rng.random(dim)
-            for d in range(dim):
-                Y1[0, d] = _bound(X[i, d] if u[d] < 0.5 else X[j, d], lo[d], hi[d], reflect)
+            for d in range(dim):  # rng.random(dim) < 0.5
+                Y1[0, d] = _bound(X[i, d] if _uniform(rng) < 0.5 else X[j, d], lo[d], hi[d], reflect)
         # ---- evaluate (the compiled cost, no Python) and the base class's bookkeeping
         two = kind == _DEC or kind == _INTER
         if two:
