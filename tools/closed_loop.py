@@ -98,6 +98,8 @@ class RunSpec:
         convergence_reps: independent optimizer seeds per optimizer in that study.
         time_guard: keep the planner's per-solve wall-clock guard (default off: solves stop
             on their evaluation budget only, so results do not depend on machine load).
+        planner_method: for a variant (``--variant LABEL=BASE:...``), the factory's method;
+            ``method`` is then the label used in outputs.
     """
 
     scenario_toml: str
@@ -111,6 +113,12 @@ class RunSpec:
     convergence_methods: tuple[str, ...] = ("cro", "ga", "pso", "cmaes")
     convergence_reps: int = 1
     time_guard: bool = False
+    planner_method: str | None = None
+
+    @property
+    def base_method(self) -> str:
+        """The planner method built by the factory (``method`` is the label of a variant)."""
+        return self.planner_method or self.method
 
     @property
     def run_name(self) -> str:
@@ -356,9 +364,9 @@ def run_one(spec: RunSpec) -> RunResult:
     scenario = spec.scenario()
     world_seed, planner_rng = seed_streams(spec.seed)
     factory = load_factory(spec.planner_factory)
-    config = build_config(spec.planner_factory, spec.method, scenario, spec.config,
+    config = build_config(spec.planner_factory, spec.base_method, scenario, spec.config,
                           time_guard=spec.time_guard)
-    planner = factory(spec.method, scenario, planner_rng, config)
+    planner = factory(spec.base_method, scenario, planner_rng, config)
     hook = None
     if spec.convergence_at:
         from tools.convergence import make_convergence_hook

@@ -63,6 +63,8 @@ def _optimizer_config(spec: Any, opt: str, scenario: Scenario) -> Any:
 
     cfg = default_config(opt, scenario)
     if spec.config:
+        # method-scoped keys reach their optimizer; a variant's own overrides are scoped to its
+        # base method by tools.experiment, so they too apply only to that optimizer
         cfg = apply_overrides(cfg, spec.config, opt)
     return cfg.optimizer
 

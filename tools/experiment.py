@@ -5,7 +5,7 @@ Usage::
     python -m tools.experiment --scenario urban1 [--scenario urban2|PATH ...]
         --method cro,lgvf [--method ga ...] --seeds 0-9 --out DIR
         [--duration S] [--workers N | --dask tcp://HOST:8786]
-        [--max-evals N] [--set KEY=VALUE ...] [--time-guard]
+        [--max-evals N] [--set KEY=VALUE ...] [--variant LABEL=METHOD:KEY=VALUE,...] [--time-guard]
         [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]
          [--convergence-methods cro,ga,pso,cmaes]]
 
@@ -33,7 +33,9 @@ guard ``max_time_s`` is switched off), so every optimizer gets exactly the same 
 evaluations and a run is identical on any machine; ``--time-guard`` restores the guard
 (``time_guard_stops`` in the summary then counts the solves it cut). ``--set`` overrides the
 planner config (``tools.planner_config``), e.g. ``--set cro.c1=0.3 --set cost.w_ac=50``;
-``--max-evals N`` is ``--set max_evals=N``.
+``--max-evals N`` is ``--set max_evals=N``. ``--variant cro-ke20=cro:initial_ke=20`` adds a
+method column "cro-ke20" (CRO with that override) next to the others, on the same seeds, for
+ablations in one report.
 
 Decision times are wall times measured around ``planner.decide``; with ``--workers`` > 1 or a
 loaded machine they include contention, so the benchmark (``tools.bench_planner``) is the
@@ -105,11 +107,30 @@ def _split_list(values: Iterable[str]) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def parse_variant(text: str) -> tuple[str, str, tuple[tuple[str, str], ...]]:
+    """``"cro-ke20=cro:initial_ke=20,c1=0.3"`` -> ``("cro-ke20", "cro", (("initial_ke", "20"), ...))``.
+
+    The overrides are scoped to the base method (``cro.initial_ke``...) so they apply to its
+    optimizer config first (see ``tools.planner_config``).
+    """
+    label, sep, rest = text.partition("=")
+    base, _, sets = rest.partition(":")
+    label, base = label.strip(), base.strip()
+    if not sep or not label or not base or not label.replace("-", "").replace("_", "").isalnum():
+        raise ValueError(f"--variant expects LABEL=METHOD[:KEY=VALUE,...], got {text!r}")
+    if label in METHODS:
+        raise ValueError(f"--variant label {label!r} is a method name; pick another label")
+    pairs = parse_set_args([x for x in sets.split(",") if x.strip()])
+    scoped = tuple((k if k.split(".")[0] == base else f"{base}.{k}", v) for k, v in pairs)
+    return label, base, scoped
+
+
 def build_specs(
     scenarios: Sequence[str],
     methods: Sequence[str],
     seeds: Sequence[int],
     *,
+    variants: Sequence[tuple[str, str, tuple[tuple[str, str], ...]]] = (),
     duration_s: float | None = None,
     planner_factory: str = DEFAULT_PLANNER_FACTORY,
     overrides: Sequence[tuple[str, Any]] = (),
@@ -126,17 +147,21 @@ def build_specs(
     ``convergence_seeds`` (default: the first seed).
     """
     conv_seeds = set(convergence_seeds if convergence_seeds is not None else seeds[:1])
+    var = {label: (base, sets) for label, base, sets in variants}
+    labels = list(dict.fromkeys(list(methods) + [v[0] for v in variants]))
     specs = []
     for sc in scenarios:
         name, text = read_scenario_text(sc)
-        for m in methods:
+        for m in labels:
+            base, extra = var.get(m, (None, ()))
             for s in seeds:
                 conv = tuple(convergence_at) if (m == convergence_method and s in conv_seeds) else ()
                 specs.append(RunSpec(
                     scenario_toml=text, scenario_name=name, method=m, seed=int(s),
                     duration_s=duration_s, planner_factory=planner_factory,
-                    config=tuple(overrides), convergence_at=conv, convergence_reps=convergence_reps,
-                    convergence_methods=tuple(convergence_methods), time_guard=time_guard,
+                    config=tuple(overrides) + tuple(extra), convergence_at=conv,
+                    convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
+                    time_guard=time_guard, planner_method=base,
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):
@@ -311,6 +336,9 @@ def make_parser() -> argparse.ArgumentParser:
                     help="cost evaluations per decision for the optimizer methods (config key max_evals)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="planner config override, e.g. cro.c1=0.3 (repeatable)")
+    ap.add_argument("--variant", action="append", default=[], metavar="LABEL=METHOD[:KEY=VALUE,...]",
+                    help="an extra method column: METHOD with config overrides, e.g. "
+                         "cro-ke20=cro:initial_ke=20 (ablations side by side; repeatable)")
     ap.add_argument("--convergence-at", type=parse_times, default=(), metavar="T[,T...]",
                     help="decision instants (s) at which CRO runs re-solve the problem with every optimizer")
     ap.add_argument("--convergence-seeds", type=parse_seeds, default=None,
@@ -349,8 +377,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             _check_optimizers(conv_methods)
         if args.convergence_reps < 1:
             raise ValueError("--convergence-reps must be >= 1")
+        variants = [parse_variant(v) for v in args.variant]
+        if args.planner_factory == DEFAULT_PLANNER_FACTORY:
+            from gcs_planner.planner import METHODS as known
+
+            bad = [m for m in methods + [v[1] for v in variants] if m not in known]
+            if bad:
+                raise ValueError(f"unknown method(s) {bad}; known: {', '.join(known)}")
         specs = build_specs(
-            scenarios, methods, seeds, duration_s=args.duration, planner_factory=args.planner_factory,
+            scenarios, methods, seeds, variants=variants, duration_s=args.duration, planner_factory=args.planner_factory,
             overrides=overrides, convergence_at=args.convergence_at,
             convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
             convergence_methods=conv_methods, time_guard=args.time_guard,
@@ -359,6 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(str(exc))
     manifest = {"argv": list(sys.argv[1:] if argv is None else argv), "scenarios": scenarios, "methods": methods,
                 "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides],
+                "variants": [[lab, base, [list(x) for x in sets]] for lab, base, sets in variants],
                 "time_guard": args.time_guard, **_git_provenance()}
     print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,

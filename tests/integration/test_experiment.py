@@ -74,7 +74,7 @@ def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     rc = experiment.main(["--scenario", "urban1", "--method", "lgvf,cro", "--seeds", "0-1", "--out", str(out),
                           "--duration", str(DURATION_S), "--max-evals", "200", "--no-progress",
                           "--convergence-at", "3", "--convergence-methods", "cro,random",
-                          "--convergence-reps", "2"])
+                          "--convergence-reps", "2", "--variant", "cro-c1=cro:c1=0.4"])
     assert rc == 0
     return out
 
@@ -82,7 +82,8 @@ def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_summary_contract(real_run: Path) -> None:
     cols, rows = _read(real_run / "summary.csv")
     assert tuple(cols[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    assert [(r["method"], r["seed"]) for r in rows] == [("lgvf", "0"), ("lgvf", "1"), ("cro", "0"), ("cro", "1")]
+    assert [(r["method"], r["seed"]) for r in rows] == [("lgvf", "0"), ("lgvf", "1"), ("cro", "0"), ("cro", "1"),
+                                                         ("cro-c1", "0"), ("cro-c1", "1")]
     for r in rows:
         assert r["scenario"] == "urban1"
         assert int(r["rows"]) == int(DURATION_S)
@@ -90,6 +91,10 @@ def test_summary_contract(real_run: Path) -> None:
         assert (nfev == 0.0) if r["method"] == "lgvf" else (0 < nfev <= 200)
         assert 0 < float(r["min_sep_m"]) <= float(r["max_sep_m"])
         assert float(r["decision_ms_p50"]) <= float(r["decision_ms_p95"])
+    # the variant is CRO with c1 = 0.4: same world, other plans
+    _, a = _read(real_run / "runs" / "urban1_cro_seed0_decisions.csv")
+    _, b = _read(real_run / "runs" / "urban1_cro-c1_seed0_decisions.csv")
+    assert [r["cost"] for r in a] != [r["cost"] for r in b]
 
 
 def test_truth_logs_match_camera_model(real_run: Path) -> None:
@@ -142,12 +147,12 @@ def test_report_tables_and_figures(real_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "rep"
     assert report.main([str(real_run), "--out", str(out)]) == 0
     md = (out / "report.md").read_text(encoding="utf-8")
-    assert "| Performance | CRO | LGVF |" in md
+    assert "| Performance | CRO | LGVF | cro-c1 |" in md
     for row in ("Mean visibility time (s)", "Maximum visibility time (s)", "Minimum visibility time (s)",
                 "Std of visibility time (s)", "Range of visibility time", "Range of relative distances (m)",
                 "Runs ever closer than 50 m", "Decision time p95 (ms)"):
         assert f"| {row}" in md
-    assert "Paired Wilcoxon signed-rank" in md and "| LGVF | 2 |" in md
+    assert "Paired Wilcoxon signed-rank" in md and "| LGVF | 2 |" in md and "| cro-c1 | 2 |" in md
     expected = {"visibility_urban1.png", "separation_urban1.png", "undetected_urban1.png", "cost_urban1.png",
                 "roll_urban1.png", "convergence_urban1.png", "decision_time_urban1.png",
                 "topview_urban1_cro.png", "topview_urban1_lgvf.png"}
@@ -200,6 +205,12 @@ def test_cli_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str
     with pytest.raises(SystemExit):
         experiment.main(["--scenario", str(tmp_path / "nope.toml"), "--method", "cro", "--out", str(tmp_path)])
     assert "no such scenario file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        experiment.main(["--scenario", "urban1", "--method", "croo", "--out", str(tmp_path)])
+    assert "unknown method" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        experiment.main(["--scenario", "urban1", "--method", "cro", "--variant", "cro=ga", "--out", str(tmp_path)])
+    assert "is a method name" in capsys.readouterr().err
     assert experiment.parse_seeds("0-2,5,7") == [0, 1, 2, 5, 7]
     assert report.main([str(tmp_path / "empty")]) == 2
 
