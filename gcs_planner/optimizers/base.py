@@ -270,7 +270,8 @@ class Optimizer(ABC):
         self.n_tell = 0
         self._best_x = np.full(problem.dim, np.nan)
         self._best_f = math.inf
-        self._history: list[tuple[int, float]] = []
+        self._history: list[tuple[int, float]] = []  # rows since the last block
+        self._history_blocks: list[F64] = []  # (k, 2) arrays (compiled engines), before _history
         self._pending: F64 | None = None
         self._max_evals = int(budget.max_evals)
         self._max_time_s = budget.max_time_s
@@ -372,6 +373,8 @@ class Optimizer(ABC):
             else f"{self.name}: still running after {self.nfev} evaluations"
         )
         hist = np.array(self._history, dtype=np.float64).reshape(-1, 2)
+        if self._history_blocks:
+            hist = np.concatenate(self._history_blocks + [hist])
         return OptimizeResult(
             x=self._best_x.copy(),
             fun=self._best_f,
@@ -402,6 +405,13 @@ class Optimizer(ABC):
         ask/tell loop.
         """
         return None
+
+    def _append_history_block(self, block: F64) -> None:
+        """Append (k, 2) ``(nfev, best)`` rows at once (a compiled engine's history, no tuples)."""
+        if self._history:
+            self._history_blocks.append(np.array(self._history, dtype=np.float64).reshape(-1, 2))
+            self._history = []
+        self._history_blocks.append(np.asarray(block, dtype=np.float64).reshape(-1, 2))
 
     # --- subclass hooks --------------------------------------------------------------
     @abstractmethod

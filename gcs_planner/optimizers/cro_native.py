@@ -152,7 +152,7 @@ def solve_compiled(opt: "CRO", *, check_energy: bool = False) -> None:
     opt.nfev = int(ist[eng.I_NFEV])
     opt.n_tell += n_new
     nhist = int(ist[eng.I_NHIST])
-    opt._history.extend((int(a), b) for a, b in hist[:nhist].tolist())
+    opt._append_history_block(hist[:nhist].copy())  # an array, not thousands of tuples (GC)
     if float(fs[eng.F_BEST]) < opt._best_f:
         opt._best_f = float(fs[eng.F_BEST])
         opt._best_x = best_x.copy()
