@@ -116,7 +116,7 @@ class Budget:
             Never exceeded, not by one evaluation.
         max_time_s: optional wall-clock guard in seconds (``time.perf_counter`` from the
             optimizer's construction). Checked between ask/tell rounds, so a solve may run
-            over by one round.
+            over by one round (CRO's compiled engine: by one chunk of reactions).
         target: optional cost; the solve stops as soon as a cost ``<= target`` was seen.
     """
 

@@ -21,6 +21,19 @@ evaluation round (same distribution, the same invariants after every reaction); 
 order in which the generator's numbers are consumed differs. ``max_batch=1`` gives one
 reaction per ``ask()``.
 
+Compiled engine. When the problem carries a compiled cost (``Problem.kernel``, a numba
+cfunc; the planner's horizon cost does), :meth:`CRO.solve_native` (called by
+:func:`~gcs_planner.optimizers.registry.minimize`) runs the whole reaction loop in numba
+nopython code (:mod:`gcs_planner.optimizers.cro_engine`, driven by
+:mod:`gcs_planner.optimizers.cro_native`): one reaction at a time, the cost kernel called
+directly for its one or two candidates, with the draws consumed exactly as this class does
+with ``max_batch=1``, so the two engines give bit-identical results for one seed
+(``tests/unit/test_cro_compiled.py``). It removes the ~7 us of Python bookkeeping and the
+~5 us cost-call overhead per reaction (urban1, N=3, L=5, 5000 evaluations: 48 -> 13 ms CPU
+median per decision, measured with ``python -m tools.bench_planner``). The wall-clock guard
+is checked every ``cro_native.CHUNK_REACTIONS`` reactions; a reaction hook or
+``CROConfig(engine="python")`` selects this Python engine (the reference).
+
 Operators (RCCRO, Lam, Li & Yu 2012; algorithms.md 1.6) and the documented reading of
 Table 1's unexplained ``c1``, ``c2`` [ours]:
 

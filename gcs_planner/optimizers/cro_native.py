@@ -30,8 +30,10 @@ __all__ = ["CHUNK_REACTIONS", "solve_compiled"]
 
 logger = logging.getLogger(__name__)
 
-#: Reactions per engine call when a wall-clock guard is set (about 1-2 ms at N=3, L=5).
-CHUNK_REACTIONS = 256
+#: Reactions per engine call when a wall-clock guard is set: about 1.5 ms at N=3, L=5 and
+#: 6 ms at N=10, L=10 (the guard's worst overrun); an engine call costs ~50 us (numba
+#: unboxes the Generator), so a 5000-evaluation decision makes about 8 calls.
+CHUNK_REACTIONS = 512
 
 
 def _grow(a: np.ndarray, cap: int) -> np.ndarray:
