@@ -70,6 +70,7 @@ class AppConfig:
     solve_guard_s: float | None = None
     idle_exit_s: float = 10.0
     planner_executor: str = "process"
+    pilot_obstacles: bool = True
     timeout_s: float | None = None
     silence_s: float = 2.5
     link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
@@ -211,6 +212,7 @@ class GroundStation:
             uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt))
             if not uavs:
                 continue
+            uavs += self._obstacles(t_plan)
             fixes = self.fleet.drain_fixes()
             t0 = time.perf_counter()
             try:
@@ -249,6 +251,23 @@ class GroundStation:
                             1000 * solve_inner, solve * clk.rate, decision.nfev, len(fixes), missed)
             for ob in self.observers:
                 _safe(ob, "on_decision", decision, uavs, fixes)
+
+    def _obstacles(self, t_plan: float) -> list[Any]:
+        """Vehicles a pilot has taken over, as obstacles for the anti-collision term.
+
+        The planner contract has no obstacle input, so a piloted vehicle goes in as a
+        :class:`UavObs` the optimizer can neither steer nor see with: roll limit
+        :data:`OBSTACLE_ROLL_LIMIT_RAD` (its predicted path is the straight line from its
+        reported state, predicted to the decision instant), current roll 0 (no smoothness
+        cost) and a footprint of zero size (``tan_fov`` :data:`OBSTACLE_TAN_FOV`: it never
+        counts as seeing the target). Its plan is never sent (it is not ACTIVE). Lost
+        vehicles are *not* included: their position is unknown.
+        """
+        if not self.cfg.pilot_obstacles:
+            return []
+        pilots = sorted(lk.sysid for lk in self.links if lk.state is LinkState.PILOT)  # type: ignore[type-var]
+        return [dataclasses.replace(u, roll_rad=0.0, roll_limit_rad=OBSTACLE_ROLL_LIMIT_RAD, tan_fov=OBSTACLE_TAN_FOV)
+                for u in self.fleet.predict(t_plan, pilots)]
 
     async def _stop_guard(self) -> None:
         """Return when the run is over: sim duration reached, or the fleet went silent."""
@@ -345,6 +364,12 @@ class GroundStation:
                    "solve_ms_in_worker_median": 1000 * float(np.median(self.solve_inner_s))
                    if self.solve_inner_s else None},
         )
+
+
+#: Roll limit given to a piloted vehicle in the plan (rad): it is predicted flying straight.
+OBSTACLE_ROLL_LIMIT_RAD = 1e-4
+#: Its camera cone (tan of the half angle): a zero-size footprint, so it never "sees".
+OBSTACLE_TAN_FOV = 1e-9
 
 
 class _Stop(Exception):

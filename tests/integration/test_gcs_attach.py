@@ -122,6 +122,9 @@ def test_pilot_takeover_on_the_vehicles_own_port_is_left_alone_then_resumed(tmp_
     t_pilot = next(e["t_s"] for e in s["events"] if e["kind"] == "pilot")
     t_back = next(e["t_s"] for e in s["events"] if e["kind"] == "handed_back")
     assert t_back - t_pilot > 5.0
+    # planned around: in the pilot's hands vehicle 2 stays in the plan as an obstacle
+    window = [r for r in s["extra"]["decision_log"] if t_pilot + 1.5 < r["t_s"] < t_back - 1.5]
+    assert window and all(2 in r["sysids"] for r in window)
     msgs = read_tlog(tlog)
     sp2 = [m.time_boot_ms / 1000.0 for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET" and m.target_system == 2]
     during = [t for t in sp2 if t_pilot + 0.5 < t < t_back - 0.5]
