@@ -37,7 +37,7 @@ HORIZON_COST_SIGNATURE = types.void(
 
 
 @cfunc(HORIZON_COST_SIGNATURE, cache=True)
-def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):  # type: ignore[no-untyped-def]
+def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):  # type: ignore
     """f[r] = J(X[r]) (the weighted total of ``terms_kernel``)."""
     n = X.shape[0]
     out = np.empty((n, 5))
@@ -53,7 +53,7 @@ def horizon_kernel(problem: "HorizonProblem") -> tuple[Any, tuple[Any, ...]]:
         a = np.ascontiguousarray(a, dtype=dtype)
         return a if a.flags.writeable else a.copy()
 
-    args = (c(problem._uav, np.float64), c(problem.target_pred, np.float64), c(problem._boxes, np.float64),
-            c(problem._nbox, np.int64), c(problem._rasters, np.uint8), c(problem._rorigin, np.float64),
-            c(problem._consts, np.float64))
+    args = (c(problem._uav, np.float64), c(problem.target_pred, np.float64),
+            c(problem._boxes, np.float64), c(problem._nbox, np.int64), c(problem._rasters, np.uint8),
+            c(problem._rorigin, np.float64), c(problem._consts, np.float64))
     return horizon_cost_cfunc, args

@@ -37,7 +37,8 @@ POOL = 2048  # draws per pool refill (must equal cro._POOL)
 POOL_CAP = POOL + 16  # leftover kept on refill is < 4 draws
 
 # float scalars
-F_MOLE_COLL, F_ALPHA, F_BETA, F_KEL, F_C1, F_SIGMA_ALL, F_SIGMA_DEC, F_TARGET = 0, 1, 2, 3, 4, 5, 6, 7
+F_MOLE_COLL, F_ALPHA, F_BETA, F_KEL = 0, 1, 2, 3
+F_C1, F_SIGMA_ALL, F_SIGMA_DEC, F_TARGET = 4, 5, 6, 7
 F_BUFFER, F_BEST, F_ENERGY0, F_MAX_DRIFT, F_MIN_KE, F_MIN_BUFFER = 8, 9, 10, 11, 12, 13
 N_F = 14
 # int scalars
@@ -97,7 +98,7 @@ def _argsort_into(key, order) -> None:
 
 @njit(cache=True)
 def _refill_uniform(rng, pool, pos: int, plen: int) -> int:
-    """``CRO._need``: keep ``pool[pos:plen]`` in front and append ``POOL`` fresh uniforms; new length."""
+    """``CRO._need``: keep ``pool[pos:plen]`` in front, append ``POOL`` uniforms; new length."""
     m = plen - pos
     for k in range(m):
         pool[k] = pool[pos + k]
@@ -262,7 +263,8 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 else:  # rng.standard_normal((n_src, dim)), row-major
                     for k in range(n_src):
                         for d in range(dim):
-                            Y[k, d] = _bound(Y[k, d] + sigma_all * _normal(rng), lo[d], hi[d], reflect)
+                            v = Y[k, d] + sigma_all * _normal(rng)
+                            Y[k, d] = _bound(v, lo[d], hi[d], reflect)
         if kind == _DEC:
             # half-total-change (cro_operators.half_total_change) with CRO._decompose's draws:
             # rng.random((2, dim)) -> argsort per row -> first ndec coordinates, then
@@ -288,7 +290,8 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
         elif kind == _SYN:
             # uniform crossover (cro_operators.uniform_crossover) with CRO._synthesise's draws
             for d in range(dim):  # rng.random(dim) < 0.5
-                Y1[0, d] = _bound(X[i, d] if _uniform(rng) < 0.5 else X[j, d], lo[d], hi[d], reflect)
+                v = X[i, d] if _uniform(rng) < 0.5 else X[j, d]
+                Y1[0, d] = _bound(v, lo[d], hi[d], reflect)
         # ---- evaluate (the compiled cost, no Python) and the base class's bookkeeping
         two = kind == _DEC or kind == _INTER
         if two:
