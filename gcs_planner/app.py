@@ -117,6 +117,9 @@ class GroundStation:
         self._was_lost: set[int] = set()
         self.exit_reason = ""
         self.paused = False
+        self.method = cfg.method
+        self._pending_weights: dict[str, float] | None = None
+        self.commands: list[dict[str, Any]] = []
         if cfg.planner_executor == "thread":
             import gcs_planner.planner  # noqa: F401 - heavy import (numba) before the loop runs
 
@@ -125,6 +128,35 @@ class GroundStation:
         return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
 
     # ------------------------------------------------------------------ callbacks
+
+    def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]:
+        """A validated remote command (MQTT): pause / resume / method / weights."""
+        name = cmd["cmd"]
+        t = self._now_sim()
+        self.commands.append({"t_s": t, **cmd})
+        if name == "pause":
+            self.paused = True
+            for lk in self.links:
+                lk.hold()
+            result: dict[str, Any] = {"paused": True}
+        elif name == "resume":
+            self.paused = False
+            result = {"paused": False}
+        elif name == "method":
+            if cmd["method"] != self.method:
+                self.method = cmd["method"]
+                self.host.built = False  # rebuilt at the next decision (fresh estimator)
+            result = {"method": self.method}
+        elif name == "weights":
+            w = {k: float(v) for k, v in cmd.items() if k in ("w1", "w2", "w3")}
+            self._pending_weights = {**(self._pending_weights or {}), **w}
+            result = {"weights": w, "applied_from": "next decision"}
+        else:  # parse_command only lets the known ones through
+            raise ValueError(f"unknown command {name!r}")
+        log.warning("command %s -> %s", cmd, result)
+        for ob in self.observers:
+            _safe(ob, "on_event", LinkEvent("command", 0, t, time.monotonic() - self._t_start_wall, str(cmd)))
+        return result
 
     def _resolve(self, target: int) -> list[VehicleLink]:
         if target == 0:
@@ -200,19 +232,27 @@ class GroundStation:
             next_t = max(next_t + Ts, math.floor(t / Ts) * Ts + Ts)
             active = sorted(lk.sysid for lk in self.links if lk.plannable)  # type: ignore[type-var]
             if self.paused or not active:
+                if self.paused:
+                    self.fleet.drain_fixes()  # stale by the time planning resumes
                 continue
             if not self.host.built:
                 guard = self.cfg.solve_guard_s if self.cfg.solve_guard_s is not None \
                     else 0.6 * Ts / max(1.0, clk.rate)
-                info = await self.host.build(self.cfg.method, self.scenario, self.cfg.seed,
+                info = await self.host.build(self.method, self.scenario, self.cfg.seed,
                                              self.cfg.max_evals, guard)
-                log.info("planner %s (%s executor): seed %d, %s (sim rate %.2f)", self.cfg.method,
+                log.info("planner %s (%s executor): seed %d, %s (sim rate %.2f)", self.method,
                          self.host.kind, self.cfg.seed, info, clk.rate)
             by_sysid = {lk.sysid: lk for lk in self.links}
             uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt))
             if not uavs:
                 continue
             uavs += self._obstacles(t_plan)
+            if self._pending_weights is not None:
+                w, self._pending_weights = self._pending_weights, None
+                try:
+                    log.info("cost weights now %s", await self.host.set_weights(w))
+                except Exception:  # noqa: BLE001 - e.g. a planner without weights
+                    log.exception("could not change the cost weights")
             fixes = self.fleet.drain_fixes()
             t0 = time.perf_counter()
             try:
@@ -343,7 +383,7 @@ class GroundStation:
             })
         t_end = self._last_t
         return build_summary(
-            method=self.cfg.method, scenario=self.scenario.name, seed=self.cfg.seed,
+            method=self.method, scenario=self.scenario.name, seed=self.cfg.seed,
             duration_s=self.duration_s, sim_time_s=t_end,
             wall_time_s=time.monotonic() - self._t_start_wall, decision_s=self.decision_s,
             target_detected_s=self.fleet.detected_time_s(self.duration_s),
@@ -360,7 +400,8 @@ class GroundStation:
                                 "undeliverable": r.undeliverable} for r in self.routers],
                    "source": self.scenario.source, "planner_executor": self.host.kind,
                    "cpu_s_main_process": time.process_time(),
-                   "decision_log": self.decision_rows,
+                   "decision_log": self.decision_rows, "commands": self.commands,
+                   "method_at_start": self.cfg.method,
                    "solve_ms_in_worker_median": 1000 * float(np.median(self.solve_inner_s))
                    if self.solve_inner_s else None},
         )

@@ -426,16 +426,24 @@ class VehicleLink:
 
     def roll_at(self, t_s: float) -> float | None:
         """The roll this link commands at sim time ``t_s`` (None: no plan / plan exhausted)."""
-        if self.state is not LinkState.ACTIVE or self._plan is None:
+        if self.state is not LinkState.ACTIVE:
             return None
+        if self._plan is None:
+            return self.roll_cmd
         if t_s < self._plan[0]:
             return None if self._prev_plan is None else self._roll_in(self._prev_plan, t_s)
         return self._roll_in(self._plan, t_s)
 
+    def hold(self) -> None:
+        """Planning paused: keep streaming the roll commanded now (the vehicle circles)."""
+        roll = self.current_roll() if self._plan is not None else self.roll_cmd
+        self._plan = self._prev_plan = None
+        self.roll_cmd = roll
+
     def current_roll(self) -> float | None:
         """The roll to stream now (see :meth:`roll_at`); also kept as ``roll_cmd``."""
         if self._plan is None:
-            return None
+            return self.roll_cmd  # None, or the held roll while planning is paused
         now = self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
         roll = self.roll_at(now)
         if roll is None and now < self._plan[0]:

@@ -14,7 +14,7 @@ from typing import Any
 
 from gcs_planner.summary import LinkEvent
 
-__all__ = ["RerunObserver", "attach_observers"]
+__all__ = ["MqttObserver", "RerunObserver", "attach_observers"]
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,60 @@ class RerunObserver:
         self.rr.close()
 
 
+class MqttObserver:
+    """Feeds :class:`gcs_planner.adapters.mqtt_bridge.MqttBridge` and serves its commands.
+
+    Vehicle states at ``state_hz`` of sim time; plan, estimate and metrics per decision;
+    link events. Commands (see :mod:`protocol.mqtt_topics`) go to the ground station:
+    ``pause`` / ``resume`` planning (while paused each vehicle holds its current roll),
+    ``method`` (the planner is rebuilt with the new method at the next decision: a fresh
+    target estimate), ``weights`` (w1/w2/w3 of the cost, applied in the planner from the
+    next decision on).
+    """
+
+    task_name = "mqtt.bridge"
+
+    def __init__(self, gs: Any, url: str, fleet_id: str, state_hz: float = 2.0) -> None:
+        from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
+
+        self.gs = gs
+        self.bridge = MqttBridge(BridgeConfig.from_url(url, fleet=fleet_id), handler=gs.handle_command)
+        self.state_hz = state_hz
+
+    async def run(self) -> None:
+        self.bridge.start()
+        try:
+            last_t = -1.0
+            while True:
+                clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+                if clk is not None:
+                    t = clk.now(time.monotonic())
+                    if t - last_t >= 1.0 / self.state_hz or t < last_t:
+                        for lk in self.gs.links:
+                            if lk.sysid is None:
+                                continue
+                            obs = self.gs.fleet.predict(t, [lk.sysid])
+                            if obs:
+                                self.bridge.publish_state(t, obs[0], link=lk.state.value,
+                                                          mode=self.gs.fleet.track(lk.sysid).custom_mode)
+                        last_t = t
+                    await asyncio.sleep(min(0.25, 1.0 / (self.state_hz * max(1.0, clk.rate))))
+                else:
+                    await asyncio.sleep(0.1)
+        finally:
+            await self.bridge.stop()
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+        self.bridge.publish_decision(decision, self.gs.method)
+        self.bridge.publish_metrics(decision.t_s, cost=decision.cost, decision_time_s=decision.solve_s,
+                                    nfev=decision.nfev, fixes=len(fixes), uavs_planned=len(decision.sysids))
+
+    def on_event(self, ev: LinkEvent) -> None:
+        level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
+        self.bridge.publish_event(ev.t_s if ev.t_s is not None else 0.0,
+                                  f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
+
+
 def attach_observers(gs: Any) -> list[str]:
     """Attach the observers the ground station's config asks for (Rerun, MQTT).
 
@@ -87,7 +141,6 @@ def attach_observers(gs: Any) -> list[str]:
         notices += logger.notices
         gs.observers.append(RerunObserver(gs, logger))
     if cfg.mqtt_url:
-        from gcs_planner.mqtt_observer import MqttObserver
-
         gs.observers.append(MqttObserver(gs, cfg.mqtt_url, cfg.fleet_id))
+        notices.append(f"MQTT: bridging to {cfg.mqtt_url} (topics cotrack/{cfg.fleet_id}/...)")
     return notices

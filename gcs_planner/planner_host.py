@@ -44,6 +44,22 @@ def _build(key: int, method: str, scenario: Scenario, seed: int, max_evals: int 
     return f"max_evals {cfg.max_evals}, solve guard {guard_s if guard_s is not None else float('nan'):.3f} s"
 
 
+def _set_weights(key: int, weights: dict[str, float]) -> dict[str, float]:
+    """Change the cost weights of the hosted planner (w1 obs, w2 anti-collision, w3 smoothness)."""
+    names = {"w1": "w_obs", "w2": "w_ac", "w3": "w_reg"}
+    planner = _PLANNERS[key]
+    repl = {names[k]: float(v) for k, v in weights.items() if k in names}
+    if hasattr(planner, "config") and hasattr(planner.config, "cost"):
+        planner.config = dataclasses.replace(planner.config, cost=dataclasses.replace(planner.config.cost, **repl))
+        cost = planner.config.cost
+    elif hasattr(planner, "cost_config"):
+        planner.cost_config = dataclasses.replace(planner.cost_config, **repl)
+        cost = planner.cost_config
+    else:
+        raise ValueError("this planner has no cost weights")
+    return {"w1": cost.w_obs, "w2": cost.w_ac, "w3": cost.w_reg}
+
+
 def _plain(value: Any) -> Any:
     """Builtins/numpy only, so unpickling a Decision in the ground station imports nothing.
 
@@ -125,6 +141,9 @@ class PlannerHost:
         """(decision, solve seconds measured inside the worker)."""
         d, solve = await self._call(_decide, self._key, t_s, list(uavs), list(fixes))
         return d, float(solve)
+
+    async def set_weights(self, weights: dict[str, float]) -> dict[str, float]:
+        return dict(await self._call(_set_weights, self._key, dict(weights)))
 
     def shutdown(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)

@@ -23,7 +23,6 @@ def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["MAVLINK20"] = "1"
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("RERUN", "off")
     return env
 
 

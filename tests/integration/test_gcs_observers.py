@@ -1,0 +1,88 @@
+"""The ground station with its optional outputs: Rerun recording + MQTT bridge, and the demo."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.helpers.gcs import ROOT, _env, read_summary, start_planner, start_sim
+from tests.helpers.mqtt import Collector, Mosquitto, mosquitto_broker  # noqa: F401
+from tests.helpers.net import free_udp_port_block
+
+pytestmark = pytest.mark.integration
+
+
+def _entities(path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return {str(p) for p in RrdReader(str(path)).store().schema().entity_paths()}
+
+
+async def test_rerun_and_mqtt_with_commands(tmp_path, mosquitto_broker: Mosquitto):
+    base = free_udp_port_block(3)
+    rrd, summary = tmp_path / "planner.rrd", tmp_path / "run.json"
+    async with Collector(mosquitto_broker.port) as sub:
+        gcs = start_planner(base, max_evals=300, extra=[
+            "--rerun", f"save={rrd}", "--mqtt", mosquitto_broker.url, "--fleet-id", "t1",
+            "--duration", "60", "--summary", str(summary), "--timeout", "120"])
+        sim = start_sim(base, speedup=4, duration_s=100)
+        try:
+            await sub.wait_for(lambda t, d, r: t == "cotrack/t1/status" and d["status"] == "online", 30, "online")
+            for sysid in (1, 2, 3):
+                await sub.wait_for(lambda t, d, r, s=sysid: t == f"cotrack/t1/vehicle/{s}/state", 30, f"state {sysid}")
+            await sub.wait_for(lambda t, d, r: t == "cotrack/t1/plan" and d.get("cost") is not None
+                               and d.get("method") == "cro", 40, "a CRO plan with a cost")
+            await sub.wait_for(lambda t, d, r: t == "cotrack/t1/target/estimate", 30, "estimate")
+
+            async def command(cid: int, body: dict) -> dict:
+                await sub._client.publish("cotrack/t1/cmd", json.dumps({"id": cid, **body}), qos=1)
+                return await sub.wait_for(lambda t, d, r: t == "cotrack/t1/cmd/reply" and d.get("id") == cid,
+                                          20, f"reply {cid}")
+
+            rep = await command(1, {"cmd": "pause"})
+            assert rep["ok"] and rep["result"]["paused"] is True
+            n_plans = len(sub.on("cotrack/t1/plan"))
+            await asyncio.sleep(1.5)  # ~6 s of sim time: no decision while paused
+            assert len(sub.on("cotrack/t1/plan")) <= n_plans + 1
+            assert (await command(2, {"cmd": "resume"}))["ok"]
+            assert (await command(3, {"cmd": "weights", "w3": 0.5}))["ok"]
+            rep = await command(4, {"cmd": "method", "method": "lgvf"})
+            assert rep["ok"] and rep["result"]["method"] == "lgvf"
+            bad = await command(5, {"cmd": "method", "method": "nope"})
+            assert not bad["ok"] and bad["error"]
+            await sub.wait_for(lambda t, d, r: t == "cotrack/t1/plan" and d.get("method") == "lgvf", 30, "lgvf plan")
+            rc = await asyncio.to_thread(gcs.wait, 120)
+            assert rc == 0, gcs.output()
+            await sub.wait_for(lambda t, d, r: t == "cotrack/t1/status" and d["status"] == "offline", 10, "offline")
+        finally:
+            sim.stop()
+            gcs.stop()
+    s = read_summary(summary)
+    assert s["method"] == "lgvf" and s["extra"]["method_at_start"] == "cro"
+    assert [c["cmd"] for c in s["extra"]["commands"]] == ["pause", "resume", "weights", "method"]
+    ents = _entities(rrd)
+    for e in ("/world/buildings", "/world/uav/1/pose", "/world/uav/2/plan", "/world/target/estimate",
+              "/metrics/cost", "/events/planner"):
+        assert e in ents, sorted(ents)
+
+
+def test_demo_launcher_runs_sim_and_planner_and_reports_truth(tmp_path):
+    run_dir = tmp_path / "demo"
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_planner", "demo", "--duration", "20", "--speedup", "8", "--no-viewer",
+         "--max-evals", "300", "--run-dir", str(run_dir), "--base-port", str(free_udp_port_block(3))],
+        cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = proc.stdout
+    assert "time with the target in view" in out and "minimum separation" in out and "decisions:" in out
+    assert "simulator truth log: target visible" in out
+    d = json.loads((run_dir / "demo.json").read_text())
+    assert d["truth"]["rows"] == 20 and d["planner"]["decisions"] >= 10
+    ents = _entities(run_dir / "run.rrd")  # one recording: planner side and simulator truth
+    assert {"/world/uav/1/pose", "/world/target/estimate", "/world/target/truth", "/world/truth/uav/1"} <= ents
+    for f in ("summary.json", "truth.csv", "run.tlog", "planner.log", "sim.log"):
+        assert (run_dir / f).is_file()
