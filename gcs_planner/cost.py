@@ -27,8 +27,11 @@ observation, anti-collision and approach terms are also summed over E further st
 each UAV holds its last planned roll (a circle, or a straight line). The decision variables
 stay N x L. With L = 5 s the paper's cost is myopic: a plan that overflies the target at the
 end of the horizon looks as good as one that turns to keep it, and the fleet can overshoot
-together and lose the target; E = 0 gives the paper's cost. Measured with CRO, urban1, seeds
-0-4, 100 s: mean visibility 93.6 s with E = 0 and 98.6 s with E = 5 (default).
+together and lose the target; E = 0 gives the paper's cost. Measured with CRO, 5000
+evaluations, 10 seeds x 100 s (``python -m tools.experiment --scenario urban1|urban2 --method cro
+--seeds 0-9 --set cost.terminal_hold_steps=E``), mean visibility urban1/urban2 in s:
+E=2 97.6/99.9, E=3 99.1/97.0 (default; worst runs 94/92 s), E=4 98.6/97.8, E=5 98.3/95.3,
+E=8 -/93.8; E=0 gave 93.6 on urban1 seeds 0-4 with the older CA estimator, against 98.6 for E=5.
 
 Decision variables: for N UAVs and L steps, a vector of N*L roll commands in radians,
 **row-major N x L** (the CRO molecule layout): ``x[i*L + l]`` is the roll UAV i holds over
@@ -90,7 +93,7 @@ class CostConfig:
     w_ac: float = 100.0
     w_reg: float = 5.0
     w_pull: float = 10.0
-    terminal_hold_steps: int = 5
+    terminal_hold_steps: int = 3
     terminal_weight: float = 1.0
     visibility: Literal["exact", "raster"] = "exact"
     raster_cell_m: float = 5.0
