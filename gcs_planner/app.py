@@ -337,20 +337,21 @@ class GroundStation:
         """Run until the duration (sim time) is reached, the fleet is silent, or cancelled."""
         self._t_start_wall = time.monotonic()
         try:
-            async with asyncio.TaskGroup() as tg:
-                for lk in self.links:
-                    tg.create_task(lk.run(), name=f"link[{lk.url}]")
-                for r in self.routers:
-                    tg.create_task(r.run(), name=f"router[{r.url}]")
-                for ob in self.observers:
-                    if hasattr(ob, "run"):
-                        tg.create_task(ob.run(), name=getattr(ob, "task_name", type(ob).__name__))
-                tg.create_task(self._planner_loop(), name="planner.tick")
-                await tg.create_task(self._stop_guard(), name="run.stop")
-                raise _Stop
-        except* _Stop:
-            pass
-        except* asyncio.CancelledError:
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    for lk in self.links:
+                        tg.create_task(lk.run(), name=f"link[{lk.url}]")
+                    for r in self.routers:
+                        tg.create_task(r.run(), name=f"router[{r.url}]")
+                    for ob in self.observers:
+                        if hasattr(ob, "run"):
+                            tg.create_task(ob.run(), name=getattr(ob, "task_name", type(ob).__name__))
+                    tg.create_task(self._planner_loop(), name="planner.tick")
+                    await tg.create_task(self._stop_guard(), name="run.stop")
+                    raise _Stop
+            except* _Stop:
+                pass
+        except asyncio.CancelledError:  # Ctrl-C / SIGTERM: the summary is still written
             self.exit_reason = self.exit_reason or "interrupted"
             raise
         finally:

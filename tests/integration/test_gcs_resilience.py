@@ -89,3 +89,27 @@ def test_signed_planner_rejects_unsigned_sim(tmp_path):
     assert s["rejected_frames"] > 50 and s["frames_rx"] == 0
     assert s["setpoints_sent"] == 0 and s["decisions"] == 0
     assert all(v["sysid"] is None and v["rejected"]["unsigned"] > 0 for v in s["vehicles"])
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_summary_is_written_on_signal(tmp_path, sig):
+    import signal
+    import time
+
+    base = free_udp_port_block(3)
+    summary = tmp_path / "run.json"
+    gcs = start_planner(base, max_evals=300, extra=["--duration", "100", "--summary", str(summary), "--timeout", "60"])
+    sim = start_sim(base, speedup=4, duration_s=100)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any("planner cro (process executor)" in ln for ln in gcs.lines):
+            time.sleep(0.1)
+        time.sleep(1.0)  # a few decisions
+        gcs.p.send_signal(getattr(signal, sig))
+        assert gcs.wait(30) == 0, gcs.output()
+    finally:
+        gcs.stop()
+        sim.stop()
+    s = read_summary(summary)
+    assert s["exit_reason"] == "interrupted" and s["decisions"] > 0 and s["sim_time_s"] < 90
+    assert any("time with the target in view" in ln for ln in gcs.lines)  # the human summary too
