@@ -160,7 +160,9 @@ class Fleet:
         self._snap_tick = -1
         self._prev_roll = self.world.roll.copy()
         self._sample_dt = sc.timing.sample_time_s
-        self._next_sample = 0.0
+        # Truth rows at t = Ts, 2 Ts, ..., duration (the tools.experiment convention: exactly
+        # duration / Ts rows, each the state after one sample step; t = 0 is only the start).
+        self._next_sample = self._sample_dt
         self.truth: TruthLogWriter | None = None
         self.rerun: Any = None  # sim_vehicle.rerun_truth.TruthRecorder when --rerun is given
         self.tx_frames = [0] * cfg.count
@@ -235,10 +237,11 @@ class Fleet:
     # ---------------------------------------------------------------- time
 
     def start(self) -> None:
-        """Sim time 0: boot messages, first truth row."""
+        """Sim time 0: boot messages; the Rerun truth recording starts here too."""
         for i, v in enumerate(self.vehicles):
             self.send(i, v.boot_messages())
-        self._sample()
+        if self.rerun is not None:
+            self.rerun.log_truth(self.world)
 
     def _sample(self) -> None:
         t = self.world.t_s

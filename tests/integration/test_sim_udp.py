@@ -185,9 +185,14 @@ def test_speedup_runs_sim_clock_faster_than_wall() -> None:
 
 
 def test_truth_log_rows_and_columns(fleet) -> None:
-    time.sleep(0.3)
-    with open(fleet.truth_log, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    deadline = time.monotonic() + 15.0
+    rows: list[dict[str, str]] = []
+    while time.monotonic() < deadline:  # rows are flushed as the run goes
+        with open(fleet.truth_log, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        if len(rows) >= 3:
+            break
+        time.sleep(0.05)
     assert len(rows) >= 3
     cols = rows[0].keys()
     for k in ("t", "target_x", "target_y", "visible"):
@@ -196,7 +201,7 @@ def test_truth_log_rows_and_columns(fleet) -> None:
         for k in ("x", "y", "z", "roll_deg"):
             assert f"uav{i}_{k}" in cols
     ts = [float(r["t"]) for r in rows]
-    assert ts[:3] == [0.0, 1.0, 2.0]
+    assert ts[:3] == [1.0, 2.0, 3.0]  # one row per sample step, first at t = Ts
     assert float(rows[1]["uav1_z"]) == pytest.approx(200.0)
 
 
@@ -239,7 +244,7 @@ def test_link_outage_and_duration_end(tmp_path) -> None:
     assert res.returncode == 0 and res.done["reason"] == "duration"
     assert float(res.done["sim_time"]) == pytest.approx(25.0)
     with open(log) as fh:
-        assert sum(1 for _ in fh) == 1 + 26  # header + t = 0..25
+        assert sum(1 for _ in fh) == 1 + 25  # header + t = 1..25
 
 
 def test_camera_reports_target_only_while_visible(tmp_path) -> None:

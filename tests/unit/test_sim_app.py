@@ -125,7 +125,7 @@ def test_link_outage_silences_a_vehicle_and_truth_log_rows(tmp_path) -> None:
     assert any(2.0 <= t < 6.0 for t in other)
     with open(tmp_path / "t.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert [float(r["t"]) for r in rows] == [float(k) for k in range(9)]
+    assert [float(r["t"]) for r in rows] == [float(k) for k in range(1, 9)]  # t = Ts .. duration
 
 
 def test_peers_are_remembered_lru_and_optionally_expire() -> None:
