@@ -163,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="never spawn a Rerun viewer")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording at all")
     p.add_argument("--max-evals", type=int, default=None, help="planner budget per decision")
+    p.add_argument("--planner-executor", choices=("process", "thread"), default="process",
+                   help="where the ground station runs its decisions (default: a worker process)")
     p.add_argument("--link-outage", action="append", default=[], metavar="SYSID:T0:T1",
                    help="pass to the simulator: silence one vehicle's link for a while (repeatable)")
     return p
@@ -206,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
                 "--tlog", str(run_dir / "run.tlog"), "--timeout", str(duration / args.speedup * 3 + 60)]
     if args.max_evals is not None:
         gcs_args += ["--max-evals", str(args.max_evals)]
+    gcs_args += ["--planner-executor", args.planner_executor]
     if not args.no_rerun:
         gcs_args += ["--recording-id", rid, "--rerun", f"save={part_path(rrd, 'planner')}"]
         if viewer:
