@@ -30,7 +30,7 @@ import numpy as np
 from gcs_planner.api import Decision, Planner, UavObs
 from sim_vehicle.scenario import Scenario
 
-__all__ = ["make_convergence_hook", "shared_initial_rows"]
+__all__ = ["lead_rows", "make_convergence_hook", "shared_initial_rows"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +54,17 @@ def shared_initial_rows(lower: np.ndarray, upper: np.ndarray, hold: np.ndarray, 
     for i, r in enumerate(lead):
         pop[i] = np.clip(r, lower, upper)
     return pop
+
+
+def lead_rows(uavs: Sequence[UavObs], prev_plans: dict[int, np.ndarray],
+              L: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """(hold, warm) rows of a decision: "hold the roll now applied", and the previous plan
+    shifted one step (last element repeated) when every UAV has one, else None."""
+    hold = np.repeat(np.array([u.roll_rad for u in uavs])[:, None], L, axis=1).reshape(-1)
+    warm = None
+    if prev_plans and all(u.sysid in prev_plans for u in uavs):
+        warm = np.concatenate([np.r_[prev_plans[u.sysid][1:], prev_plans[u.sysid][-1]] for u in uavs])
+    return hold, warm
 
 
 def _optimizer_config(spec: Any, opt: str, scenario: Scenario) -> Any:
@@ -93,10 +104,7 @@ def make_convergence_hook(spec: Any, scenario: Scenario):  # type: ignore[no-unt
             init_rows = int(getattr(cfg, "init_rows", 100))
             lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
             L = problem.horizon
-            hold = np.repeat(np.array([u.roll_rad for u in uavs])[:, None], L, axis=1).reshape(-1)
-            warm = None
-            if prev_plans and all(u.sysid in prev_plans for u in uavs):
-                warm = np.concatenate([np.r_[prev_plans[u.sysid][1:], prev_plans[u.sysid][-1]] for u in uavs])
+            hold, warm = lead_rows(uavs, prev_plans, L)
             prob = Problem(problem.cost, lower, upper, name=f"convergence@{t_s:g}")
             for rep in range(spec.convergence_reps):
                 pop_rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k, rep, 1]))

@@ -124,7 +124,7 @@ class CRO(Optimizer):
         self._nh: list[int] = []
         self._mh: list[int] = []
         self._mpe: list[float] = []
-        self._buffer = float(self.config.initial_buffer)
+        self._buffer = float(self.config.initial_buffer) * self.config.energy_unit
         self._energy0 = math.nan
         self._started = False
         self._pool: list[float] = []
@@ -149,7 +149,7 @@ class CRO(Optimizer):
         self._perturb_one = self.config.perturb == "one"
         self._mole_coll = float(self.config.mole_coll)
         self._alpha = float(self.config.alpha)
-        self._beta = float(self.config.beta)
+        self._beta = float(self.config.beta) * self.config.energy_unit
         self._max_batch = int(self.config.max_batch)
         self._sigma_all = self.config.c1 / math.sqrt(dim)
         self._ndec = (dim + 1) // 2
@@ -284,7 +284,7 @@ class CRO(Optimizer):
         self._X[:n] = X
         self._minX[:n] = X
         fl = f.tolist()
-        ke0 = float(self.config.initial_ke)
+        ke0 = float(self.config.initial_ke) * self.config.energy_unit
         self._pe = list(fl)
         self._ke = [ke0] * n
         self._nh = [0] * n

@@ -26,6 +26,10 @@ class CROConfig:
         mole_coll: MoleColl, probability of an inter-molecular reaction.
         initial_ke: InitialKE, every molecule's KE at start (cost units).
         initial_buffer: the buffer at start.
+        energy_unit: [ours] the cost units in one unit of CRO energy: ``initial_ke``,
+            ``initial_buffer`` and ``beta`` are multiplied by it, which is exactly CRO on the
+            cost divided by ``energy_unit`` (every reaction's bookkeeping is homogeneous of
+            degree one in energy). Only CRO reads it.
         alpha: decomposition threshold, ``NumHit - MinHit > alpha``.
         beta: synthesis threshold (Table 1's "B"), both ``KE <= beta``.
         c1: [ours] sigma of the on-wall / inter-molecular Gaussian step, in decision units
@@ -49,6 +53,7 @@ class CROConfig:
     mole_coll: float = 0.3
     initial_ke: float = 200.0
     initial_buffer: float = 0.0
+    energy_unit: float = 1.0
     alpha: float = 500.0
     beta: float = 10.0
     c1: float = 0.15
@@ -68,6 +73,8 @@ class CROConfig:
             raise ValueError("mole_coll must be in [0, 1]")
         if self.initial_ke < 0 or self.initial_buffer < 0:
             raise ValueError("initial_ke and initial_buffer must be >= 0")
+        if not (self.energy_unit > 0 and self.energy_unit < float("inf")):
+            raise ValueError("energy_unit must be a finite number > 0")
         if self.c1 <= 0 or self.c2 <= 0:
             raise ValueError("c1 and c2 must be > 0")
         if self.perturb not in ("one", "all"):

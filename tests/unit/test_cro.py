@@ -275,3 +275,41 @@ def test_structure_operators_by_hand() -> None:
     assert w.tolist() == [0.0, 1.0, 2.0, 3.0]  # the parent is not modified
     child = uniform_crossover(w, -w, np.array([True, False, True, False]))
     assert child.tolist() == [0.0, -1.0, 2.0, -3.0]
+
+
+# --- energy unit: CRO is not invariant to the cost's scale; GA/PSO/random are ---------------
+
+_POW2 = 8.0  # a power of two: f / 8 and KE * 8 are exact, so the equivalence is bit-exact
+
+
+def _scaled_problem(scale: float) -> Problem:
+    return Problem(lambda X: rastrigin(X) * 30.0 / scale, LOWER, UPPER)
+
+
+def test_energy_unit_is_exactly_cro_on_the_cost_divided_by_the_unit() -> None:
+    budget = Budget(3000)
+    for engine_cfg in ({"max_batch": 1}, {}):
+        base = CROConfig(**engine_cfg)
+        a = minimize(_scaled_problem(1.0), "cro", budget, np.random.default_rng(3),
+                     config=CROConfig(energy_unit=_POW2, **engine_cfg))
+        b = minimize(_scaled_problem(_POW2), "cro", budget, np.random.default_rng(3), config=base)
+        assert np.array_equal(a.x, b.x) and a.fun == b.fun * _POW2
+        assert a.info["reactions"] == b.info["reactions"] and a.info["pop_size_final"] == b.info["pop_size_final"]
+        assert a.info["buffer_final"] == b.info["buffer_final"] * _POW2
+        # ... and the unit matters: the same cost with Table 1 in raw units runs differently.
+        c = minimize(_scaled_problem(1.0), "cro", budget, np.random.default_rng(3), config=base)
+        assert not np.array_equal(a.x, c.x)
+
+
+@pytest.mark.parametrize("name", ["ga", "pso", "random"])
+def test_comparison_based_optimizers_ignore_the_cost_scale(name: str) -> None:
+    # Why the energy unit is CRO's business only: same seed, cost / 8 -> the identical plan.
+    a = minimize(_scaled_problem(1.0), name, Budget(2000), np.random.default_rng(5))
+    b = minimize(_scaled_problem(_POW2), name, Budget(2000), np.random.default_rng(5))
+    assert np.array_equal(a.x, b.x) and a.fun == b.fun * _POW2
+
+
+def test_energy_unit_validation() -> None:
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="energy_unit"):
+            CROConfig(energy_unit=bad)

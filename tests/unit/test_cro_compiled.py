@@ -47,6 +47,7 @@ CONFIGS = {
     "decompositions_gauss": CROConfig(alpha=2.0, beta=-1.0, pop_size=20),
     "syntheses": CROConfig(beta=1e9, mole_coll=0.6),
     "growing": CROConfig(pop_size=3, alpha=0.0, initial_ke=1e4),  # the container outgrows its arrays
+    "energy_unit": CROConfig(energy_unit=100.0, initial_buffer=5.0, alpha=50.0),  # beta, KE, buffer scaled
 }
 
 
