@@ -111,6 +111,8 @@ class _Child:
     def __init__(self, name: str, args: list[str], log_path: Path, echo_prefixes: tuple[str, ...] = ()) -> None:
         env = dict(os.environ)
         env.setdefault("MAVLINK20", "1")
+        # the Rerun viewer binary sits next to the interpreter in a venv that may not be active
+        env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
         self.name = name
         self.log_path = log_path
         self.lines: list[str] = []
