@@ -68,6 +68,12 @@ F64 = NDArray[np.float64]
 class CostConfig:
     """Cost constants and weights (algorithms.md §6, all [ours] because the paper is silent).
 
+    Scale: with these defaults J ranges over about -200..+700 per decision (one unseen step
+    costs P = 100). GA, PSO, CMA-ES and random search only compare costs, so the scale is
+    irrelevant to them; CRO's energies are not, and the planner reads Table 1's energies in
+    units of 100 cost units (``gcs_planner.planner.CRO_ENERGY_UNIT``, ``CROConfig.energy_unit``;
+    measured in ``gcs_planner.optimizers.cro``). The cost itself is not rescaled.
+
     Attributes:
         sigma_m: Gaussian width of the centring reward in s_j, metres.
         c_visible: reward C per visible UAV-step.

@@ -42,6 +42,7 @@ from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
 from sim_vehicle.scenario import Scenario
 
 __all__ = [
+    "CRO_ENERGY_UNIT",
     "METHODS",
     "PlannerConfig",
     "RhcPlanner",
@@ -58,6 +59,19 @@ F64 = NDArray[np.float64]
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
 
 _POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_size")
+
+#: [ours] CRO's energy unit for the planner's cost (``CROConfig.energy_unit``): Table 1's
+#: energies (InitialKE 200, beta 10, buffer 0) are read in units of 100 cost units, i.e. one
+#: unit of energy = the penalty P = 100 of one step with the target unseen (``CostConfig``).
+#: The paper gives neither the cost's constants nor its scale, and CRO is the only one of the
+#: optimizers whose behaviour depends on that scale (GA, PSO, CMA-ES and random search compare
+#: costs only), so this changes CRO alone. Measured with ``python -m tools.ablation_cro
+#: --scenario urban1,urban2 --seeds 0-2 --at 10,25,40,55,70,85 --reps 3`` (36 decisions x 3
+#: reps, 5000 evaluations, same problem and initial population; gap 0 = best of all methods,
+#: 1 = random search): mean/median gap CRO u=1 0.63/0.69, u=10 0.36/0.17, u=100 0.25/0.06,
+#: u=1000 0.26/0.06, u=1e4 0.30/0.07, u=0.1 0.88/0.96; GA 0.23/0.11, PSO 0.09/0.002,
+#: CMA-ES 0.06/0.000. ``--set cro.energy_unit=1`` gives Table 1 in raw cost units.
+CRO_ENERGY_UNIT = 100.0
 
 
 @dataclass(frozen=True)
@@ -104,13 +118,16 @@ def default_config(method: str, scenario: Scenario) -> PlannerConfig:
     """The default config for ``method`` on ``scenario`` (what ``--set`` overrides apply to).
 
     Sample time and the target's nominal speed come from the scenario; the optimizer field
-    holds that optimizer's default config so its fields can be overridden by name.
+    holds that optimizer's default config so its fields can be overridden by name. CRO's
+    default is Table 1 with ``energy_unit = CRO_ENERGY_UNIT`` (see that constant).
     """
     ts = scenario.timing.sample_time_s
     opt_cfg = None
     if method in OPTIMIZERS:
         cfg_type = OPTIMIZERS[method].config_type
         opt_cfg = cfg_type() if cfg_type is not object else None
+        if method == "cro":
+            opt_cfg = dataclasses.replace(opt_cfg, energy_unit=CRO_ENERGY_UNIT)
     return PlannerConfig(
         sample_time_s=ts,
         max_time_s=0.8 * ts,

@@ -96,6 +96,12 @@ def _parse_extra(text: str) -> tuple[str, dict[str, Any]]:
             cfg[key] = value
     if not label or not (cfg or not warm):
         raise ValueError(f"--extra expects LABEL=KEY=VALUE[,KEY=VALUE...], got {text!r}")
+    from gcs_planner.optimizers import CROConfig
+
+    try:
+        CROConfig(**cfg)  # fail here, not in a worker
+    except TypeError as exc:
+        raise ValueError(f"--extra {text!r}: {exc} (the label may not contain '=')") from None
     return label, {"cfg": cfg, "warm": warm}
 
 
@@ -317,7 +323,7 @@ def make_parser() -> argparse.ArgumentParser:
                     help="planner config override of the closed loops (as tools.experiment)")
     ap.add_argument("--extra", action="append", default=[], metavar="LABEL=KEY=VALUE,...",
                     help="another CRO variant, e.g. u100-c1=energy_unit=100,c1=0.3 (warm=0 drops the warm row)")
-    ap.add_argument("--only", default=None, help="comma-separated CRO variant labels to keep (references always run)")
+    ap.add_argument("--only", default=None, help="comma-separated built-in CRO variant labels to keep (references and --extra always run)")
     return ap
 
 
@@ -325,10 +331,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    variants = default_variants() + [_parse_extra(e) for e in args.extra]
+    variants = default_variants()
     if args.only:
         keep = set(args.only.split(","))
         variants = [v for v in variants if v[0] in keep]
+    variants += [_parse_extra(e) for e in args.extra]
     overrides = tuple(tuple(o.split("=", 1)) for o in args.overrides)
     if any(len(o) != 2 for o in overrides):
         raise SystemExit("--set expects KEY=VALUE")

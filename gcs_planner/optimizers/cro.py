@@ -60,6 +60,45 @@ then syntheses shrink the population and the survivors search locally); at sprea
 O(10^2-10^3) it is barely better than random search. ``initial_ke`` and ``pop_size`` are
 the knobs that matter (ablations).
 
+Energy unit [ours] (``CROConfig.energy_unit`` = u): Table 1's energies are read in units of u
+cost units (InitialKE, beta and the initial buffer multiplied by u), exactly CRO on the cost
+divided by u (every reaction is homogeneous of degree one in energy; bit-exact for a power of
+two, ``tests/unit/test_cro.py``). The generic default is u = 1; the planner uses u = 100
+(``gcs_planner.planner.CRO_ENERGY_UNIT``: one energy unit = the penalty of one unseen step).
+Ablation on the planner's own decisions (``python -m tools.ablation_cro --scenario
+urban1,urban2 --seeds 0-2 --at 10,25,40,55,70,85 --reps 3``: 36 decisions x 3 reps, 5000
+evaluations, same problem and initial population for every variant; gap 0 = best of all
+methods, 1 = random search; share of decisions where the variant ends below GA):
+
+=====================  ==========  ============  =========  ==========
+variant                gap mean    gap median    rank       < GA
+=====================  ==========  ============  =========  ==========
+CRO Table 1, u = 1     0.63        0.69          11.6/19    10 %
+u = 10                 0.36        0.17          7.7
+u = 100 (planner)      0.25        0.06          5.8        65 %
+u = 1000               0.26        0.06          5.8        64 %
+InitialKE 2 / 20       0.46/0.58   0.39/0.66
+no synthesis (beta<0)  0.88        0.96
+alpha 50               0.76        0.89
+perturb "all"          0.79        0.97
+c1 0.05 / 0.3          0.70/0.73   0.86/0.91
+c2 1 / 5               0.63        0.69          (decomposition never fires: NumHit - MinHit <= 500)
+no warm-start row      1.08        0.92
+GA / PSO / CMA-ES      0.23/0.09/0.06  0.11/0.002/0.000
+=====================  ==========  ============  =========  ==========
+
+With u = 1 the cost levels are O(-200..+700) and the spread that matters near the optimum
+is O(10) (random search ends a median 12 cost units above the best): InitialKE = 200 keeps
+every molecule random-walking, and the synthesised molecule's KE ``PE1 + PE2 - PE'`` is
+about one (negative) parent PE, so 82 % of the syntheses fail (~360 wasted evaluations per
+solve) and ~23 molecules are still left at the end. With u = 100 syntheses succeed (99 per solve), the
+population collapses to one molecule after ~1000-2500 evaluations and it then searches
+locally from the best structures; the warm start matters (dropping it: gap 0.37). What is
+left: CRO's best cost is still flat over the first ~1000 evaluations (the random-walk phase
+InitialKE >> cost spread implies) and it ends behind PSO and CMA-ES (below PSO at 18 %,
+below CMA-ES at 7 % of the decisions); c1 = 0.05/0.3, perturb "all" and alpha = 50 at
+u = 100 do not close that gap (mean gap 0.28/0.31, 0.45, 0.37).
+
 Departures from the text: the seed says KE is "initialized randomly" but Table 1 gives
 ``InitialKE = 200``; every molecule starts with ``InitialKE`` as in Lam & Li. The global best
 is the best of every evaluated candidate (accepted or not), tracked by the base class.

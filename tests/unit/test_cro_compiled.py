@@ -174,7 +174,8 @@ def test_planner_decisions_use_the_compiled_engine_and_match_the_reference(scena
             uav_obs(3, 700.0, 500.0, yaw=2.0, roll=0.2)]
     fast = make_planner("cro", scenario, np.random.default_rng(7), base)
     ref = make_planner("cro", scenario, np.random.default_rng(7),
-                       dataclasses.replace(base, optimizer=CROConfig(max_batch=1, engine="python")))
+                       dataclasses.replace(base, optimizer=dataclasses.replace(
+                           base.optimizer, max_batch=1, engine="python")))
     for t in (0.0, 1.0, 2.0):  # the warm start and the generator carry over between decisions
         fixes = [fix(t, [700.0 + 15.0 * t, 600.0], vel=[15.0, 0.0])]
         a, b = fast.decide(t, uavs, fixes), ref.decide(t, uavs, fixes)

@@ -124,3 +124,25 @@ def test_lgvf_via_factory(scenario):
     p = make_planner("lgvf", scenario, np.random.default_rng(0))
     d = p.decide(0.0, _uavs(), _fixes())
     assert p.method == "lgvf" and d.nfev == 0 and d.plan.shape == (3, 5)
+
+
+def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_changes(scenario):
+    from gcs_planner.optimizers import OPTIMIZERS, CROConfig
+    from gcs_planner.planner import CRO_ENERGY_UNIT
+
+    cro = default_config("cro", scenario).optimizer
+    assert cro == dataclasses.replace(CROConfig(), energy_unit=CRO_ENERGY_UNIT) and CRO_ENERGY_UNIT == 100.0
+    for m in ("ga", "pso", "cmaes", "random"):  # the other optimizers keep their own defaults
+        assert default_config(m, scenario).optimizer == OPTIMIZERS[m].config_type()
+    # The unit changes CRO's decisions (same seed, same problem, same initial population) ...
+    raw = _cfg(scenario, optimizer=dataclasses.replace(cro, energy_unit=1.0))
+    d_new, d_raw = (make_planner("cro", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
+                    for c in (_cfg(scenario), raw))
+    assert not np.array_equal(d_new.plan, d_raw.plan)
+    # ... and a GA planner's decision is the same whatever CRO's unit is (scoped override).
+    from tools.planner_config import apply_overrides
+
+    ga_cfg = apply_overrides(_cfg(scenario, "ga"), (("cro.energy_unit", "1"),), "ga")
+    d1, d2 = (make_planner("ga", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
+              for c in (_cfg(scenario, "ga"), ga_cfg))
+    np.testing.assert_array_equal(d1.plan, d2.plan)
