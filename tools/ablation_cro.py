@@ -20,7 +20,9 @@ Variants: the references ``ga``, ``pso``, ``cmaes``, ``random``; ``cro`` (Table 
 unchanged); ``cro-ke2|ke20`` (InitialKE); ``cro-nosyn`` (beta = -1: no synthesis);
 ``cro-alpha50``; ``cro-all`` (perturb all coordinates); ``cro-c1=0.05|0.3``;
 ``cro-c2=1|5``; ``cro-nowarm`` (the warm-start row left out of the initial population);
-``--extra LABEL=KEY=VALUE,...`` adds more CRO variants.
+``--extra LABEL=KEY=VALUE,...`` adds more CRO variants (CROConfig fields; ``warm=0``;
+``cost_scale=S,cost_shift=C``: CRO, Python engine, on ``(J + C) / S``, to probe the cost's
+scale and level).
 
 Scores per (decision, rep): ``best`` = the lowest cost any variant reached at that decision
 (all reps); ``D`` = random search's mean final cost minus ``best``; normalised gap
@@ -85,16 +87,20 @@ def _parse_extra(text: str) -> tuple[str, dict[str, Any]]:
     label, _, rest = text.partition("=")
     cfg: dict[str, Any] = {}
     warm = True
+    extra: dict[str, float] = {}
     for item in filter(None, rest.split(",")):
         key, _, value = item.partition("=")
         if key == "warm":
             warm = value.lower() in ("1", "true", "yes")
             continue
+        if key in ("cost_scale", "cost_shift"):  # CRO (Python engine) on (J + shift) / scale
+            extra[key[5:]] = float(value)
+            continue
         try:
             cfg[key] = float(value)
         except ValueError:
             cfg[key] = value
-    if not label or not (cfg or not warm):
+    if not label or not (cfg or extra or not warm):
         raise ValueError(f"--extra expects LABEL=KEY=VALUE[,KEY=VALUE...], got {text!r}")
     from gcs_planner.optimizers import CROConfig
 
@@ -102,7 +108,7 @@ def _parse_extra(text: str) -> tuple[str, dict[str, Any]]:
         CROConfig(**cfg)  # fail here, not in a worker
     except TypeError as exc:
         raise ValueError(f"--extra {text!r}: {exc} (the label may not contain '=')") from None
-    return label, {"cfg": cfg, "warm": warm}
+    return label, {"cfg": cfg, "warm": warm, **extra}
 
 
 def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed: int, k: int,
@@ -125,28 +131,29 @@ def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed:
             rng = np.random.default_rng(np.random.SeedSequence([seed, k, rep, 1]))
             return shared_initial_rows(lower, upper, hold, warm if with_warm else None, init_rows_cap, rng)
 
-        jobs: list[tuple[str, str, Any, Problem, np.ndarray, int, float]] = []
+        jobs: list[tuple[Any, ...]] = []
         for name, j in REFERENCES.items():
             cfg = default_config(name, scenario).optimizer
-            jobs.append((name, name, cfg, prob, pop(True)[: min(init_rows_cap, init_rows(name, cfg))], j, 1.0))
+            jobs.append((name, name, cfg, prob, pop(True)[: min(init_rows_cap, init_rows(name, cfg))], j))
         for label, spec in variants:
             cfg = dataclasses.replace(cro_base, **spec.get("cfg", {}))
-            scale = float(spec.get("scale", 1.0))
+            scale, shift = float(spec.get("scale", 1.0)), float(spec.get("shift", 0.0))
             p = prob
-            if scale != 1.0:  # the cost divided by `scale`, Python engine (no kernel)
-                p = Problem(lambda X, s=scale: problem.cost(X) / s, lower, upper, name=prob.name)
+            if scale != 1.0 or shift != 0.0:  # CRO on (J + shift) / scale, Python engine (no kernel)
+                p = Problem(lambda X, s=scale, c=shift: (problem.cost(X) + c) / s, lower, upper, name=prob.name)
                 cfg = dataclasses.replace(cfg, max_batch=1, engine="python")
             init = pop(spec.get("warm", True))[: min(init_rows_cap, cfg.pop_size)]
-            jobs.append((label, "cro", cfg, p, init, 0, scale))
-        for label, method, cfg, p, init, j, scale in jobs:
+            jobs.append((label, "cro", cfg, p, init, 0, scale, shift))
+        for label, method, cfg, p, init, j, *affine in jobs:
+            scale, shift = affine if affine else (1.0, 0.0)
             rng = np.random.default_rng(np.random.SeedSequence([seed, k, rep, 2, j]))
             t0 = time.perf_counter()
             res = minimize(p, method, Budget(max_evals=max_evals), rng, init=init, config=cfg)
             hist = np.asarray(res.history, dtype=float).reshape(-1, 2).copy()
-            hist[:, 1] *= scale
+            hist[:, 1] = hist[:, 1] * scale - shift  # back to the planner's cost
             info = res.info
             row: dict[str, Any] = {
-                "variant": label, "rep": rep, "final": float(res.fun) * scale, "nfev": int(res.nfev),
+                "variant": label, "rep": rep, "final": float(res.fun) * scale - shift, "nfev": int(res.nfev),
                 "solve_ms": 1e3 * (time.perf_counter() - t0), "hist": hist,
             }
             if method == "cro":
