@@ -70,7 +70,9 @@ _POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_si
 #: reps, 5000 evaluations, same problem and initial population; gap 0 = best of all methods,
 #: 1 = random search): mean/median gap CRO u=1 0.63/0.69, u=10 0.36/0.17, u=100 0.25/0.06,
 #: u=1000 0.26/0.06, u=1e4 0.30/0.07, u=0.1 0.88/0.96; GA 0.23/0.11, PSO 0.09/0.002,
-#: CMA-ES 0.06/0.000. ``--set cro.energy_unit=1`` gives Table 1 in raw cost units.
+#: CMA-ES 0.06/0.000 (decisions of loops flown with u = 100: u=1 0.83, u=100 0.48, GA 0.15,
+#: PSO 0.05, CMA-ES 0.05 mean gap; CRO stays behind PSO and CMA-ES, see the CRO docstring).
+#: ``--set cro.energy_unit=1`` gives Table 1 in raw cost units.
 CRO_ENERGY_UNIT = 100.0
 
 

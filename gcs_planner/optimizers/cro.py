@@ -91,13 +91,29 @@ With u = 1 the cost levels are O(-200..+700) and the spread that matters near th
 is O(10) (random search ends a median 12 cost units above the best): InitialKE = 200 keeps
 every molecule random-walking, and the synthesised molecule's KE ``PE1 + PE2 - PE'`` is
 about one (negative) parent PE, so 82 % of the syntheses fail (~360 wasted evaluations per
-solve) and ~23 molecules are still left at the end. With u = 100 syntheses succeed (99 per solve), the
-population collapses to one molecule after ~1000-2500 evaluations and it then searches
+solve) and ~23 molecules are still left at the end. With u = 100 syntheses succeed (99 per
+solve), the population collapses to one molecule after ~1000-2500 evaluations and it then searches
 locally from the best structures; the warm start matters (dropping it: gap 0.37). What is
 left: CRO's best cost is still flat over the first ~1000 evaluations (the random-walk phase
 InitialKE >> cost spread implies) and it ends behind PSO and CMA-ES (below PSO at 18 %,
 below CMA-ES at 7 % of the decisions); c1 = 0.05/0.3, perturb "all" and alpha = 50 at
 u = 100 do not close that gap (mean gap 0.28/0.31, 0.45, 0.37).
+
+The table above re-solves decisions of closed loops flown with u = 1. On decisions of loops
+flown with u = 100 (better plans, so a better warm-start row) the ranking holds but CRO falls
+further behind: seeds 0-2, mean/median gap u = 1 0.83/1.00 (it ends exactly at the
+initial population's best in 63 % of the decisions, u = 100 in 31 %), u = 10 0.61/0.71,
+u = 100 0.48/0.35 (below GA in 33 %), u = 1000 0.48/0.35, GA 0.15/0.09, PSO 0.05/0.006,
+CMA-ES 0.05/0.000; seeds 3-5: u = 1 0.81, u = 100 0.41/0.22, GA 0.19/0.09. The cost's level
+matters too, not only its scale: CRO on (J - 1000)/100 (levels about -10 energy units)
+fails its syntheses again (gap 0.87), on (J + 1000)/100 it matches u = 100 (0.48). Why CRO
+loses: with InitialKE well above the cost differences that matter, every molecule (the
+warm-start one included) random-walks away from its start, and the best cost only moves
+once the KE has drained to the buffer and syntheses have merged the population (median
+gap at 2500 evaluations still 1.0 for every variant on these decisions), whereas GA
+(elitism), PSO (global best) and CMA-ES (started at the best row) exploit the initial best
+at once. Closed loop (10 seeds x 100 s, ``tools.experiment --variant cro-u1=cro:energy_unit=1``):
+mean visibility urban1 99.7 s (u = 100) vs 99.1 s (u = 1), urban2 99.8 vs 97.0 s.
 
 Departures from the text: the seed says KE is "initialized randomly" but Table 1 gives
 ``InitialKE = 200``; every molecule starts with ``InitialKE`` as in Lam & Li. The global best
