@@ -51,7 +51,7 @@ from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import MavlinkCodec
 from sim_vehicle.guidance import FleetNav, roll_commands
 from sim_vehicle.scenario import Scenario
-from sim_vehicle.telemetry import FleetSnapshot, fleet_snapshot
+from sim_vehicle.telemetry import MSG_HEARTBEAT, FleetSnapshot, fleet_snapshot
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.vehicle import Vehicle
 from sim_vehicle.world import World
@@ -191,15 +191,24 @@ class Fleet:
         if not msgs:
             return
         peers = self.peers[index]
-        if addr in peers:
+        new_peer = addr not in peers
+        if not new_peer:
             peers.move_to_end(addr)
         elif len(peers) >= MAX_PEERS:
             peers.popitem(last=False)
         peers[addr] = time.monotonic()
         v = self.vehicles[index]
+        mode_before = v.mode
         out: list[Any] = []
         for m in msgs:
             out += v.handle(m, t)
+        # Besides the 1 Hz stream, a HEARTBEAT goes out at once to a newly heard peer and after
+        # a mode change, so a ground station identifies the vehicle and sees its new mode
+        # without waiting up to a second of sim time (extra heartbeats are harmless to GCSs).
+        if new_peer or v.mode != mode_before:
+            hb = v.build_message(MSG_HEARTBEAT, t)
+            if hb is not None:
+                out.append(hb)
         if out:
             self.send(index, out)
 
