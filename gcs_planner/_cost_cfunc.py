@@ -6,6 +6,10 @@ Private to the planner core. :func:`horizon_kernel` returns ``(cfunc, args)`` fo
 ``HorizonProblem.cost`` returns, and ``args`` are that problem's kernel inputs. A cfunc is
 typed by its signature, so the CRO engine that calls it compiles once and caches on disk
 (see :mod:`gcs_planner.optimizers.cro_engine`). Compiled on first use (import of this module).
+
+Numba's on-disk cache is keyed on *this* file: after changing ``terms_kernel`` (in
+``_cost_kernel``), touch this file (or edit this note) so the cached cfunc is rebuilt.
+Last kernel change: obstacle rows (J_AC only, current roll held; see gcs_planner.cost).
 """
 
 from __future__ import annotations

@@ -19,11 +19,16 @@ from numba import njit
 
 from sim_vehicle.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
-__all__ = ["UAV_FIELDS", "terms_kernel", "rollout_kernel", "los_clear_kernel"]
+__all__ = ["OBSTACLE_REACH2_M2", "UAV_FIELDS", "terms_kernel", "rollout_kernel", "los_clear_kernel"]
 
 #: Column layout of the per-UAV parameter array passed to the kernels.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
               "roll_limit", "raster_index")
+
+#: A row whose squared footprint radius is below this (a footprint under 1 mm) is an
+#: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
+#: anti-collision term only, never J_s (it cannot see), J_pull or J_reg. See gcs_planner.cost.
+OBSTACLE_REACH2_M2 = 1e-6
 
 _EPS = 1e-9
 _G = GRAVITY_MPS2
@@ -159,9 +164,23 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     # erfc(kappa (dist - d)) < 3e-17 beyond this distance: skip the sqrt and the erfc.
     far2 = (d_safe + 6.0 / kappa) ** 2
     pos = np.empty((N, L_tot, 3))
+    # Obstacle rows (reach2 below OBSTACLE_REACH2_M2) ignore their decision variables and
+    # hold their current roll (roll_prev) over the whole horizon: rolled out from a copy.
+    n_obst = 0
+    for i in range(N):
+        if uav[i, 5] < OBSTACLE_REACH2_M2:
+            n_obst += 1
+    xb = np.empty(N * L)
     for k in range(n):
         x = X[k]
-        rollout_kernel(x, uav, L, L_tot, dt, wind_e, wind_n, pos)
+        if n_obst > 0:
+            for i in range(N):
+                fixed = uav[i, 5] < OBSTACLE_REACH2_M2
+                for l in range(L):
+                    xb[i * L + l] = uav[i, 6] if fixed else x[i * L + l]
+            rollout_kernel(xb, uav, L, L_tot, dt, wind_e, wind_n, pos)
+        else:
+            rollout_kernel(x, uav, L, L_tot, dt, wind_e, wind_n, pos)
         js = 0.0
         jac = 0.0
         jpull = 0.0
@@ -172,6 +191,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
             acc = 0.0
             seen = False
             for i in range(N):
+                if uav[i, 5] < OBSTACLE_REACH2_M2:
+                    continue  # an obstacle row (no camera): anti-collision only
                 ddx = pos[i, j, 0] - txj
                 ddy = pos[i, j, 1] - tyj
                 d2 = ddx * ddx + ddy * ddy
@@ -203,6 +224,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         jac += wj * math.erfc(kappa * (math.sqrt(q) - d_safe))
         jreg = 0.0
         for i in range(N):
+            if uav[i, 5] < OBSTACLE_REACH2_M2:
+                continue  # obstacle rows are never commanded: no smoothness cost
             prev = uav[i, 6]
             lim = uav[i, 8]
             for l in range(L):

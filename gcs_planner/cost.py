@@ -22,6 +22,13 @@ within the horizon (5 steps of 30 m/s against a 200 m footprint), so such a UAV 
 never brought back; this term gives it a gradient back towards the target. It is zero for any
 UAV whose footprint covers the predicted target, so it never competes with the tracking terms.
 
+[ours] obstacle rows: a UAV row whose camera footprint radius ``h tan(theta)`` is below 1 mm
+(:data:`OBSTACLE_REACH2_M2` on its square) is an obstacle the ground station does not command
+(a piloted or lost vehicle, see :mod:`gcs_planner.app`): it enters ``J_AC`` only; it never
+sees, and has no ``J_pull`` (which would be ~rho / 0 for it) and no ``J_reg``; its roll-out
+ignores its decision variables and holds its current roll (``UavObs.roll_rad``) over all L + E
+steps (a straight line for roll 0, a circle otherwise), so the optimizer cannot steer it.
+
 [ours] terminal extension (``terminal_hold_steps`` E, weight ``terminal_weight``): the
 observation, anti-collision and approach terms are also summed over E further steps in which
 each UAV holds its last planned roll (a circle, or a straight line). The decision variables
@@ -54,7 +61,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erfc
 
-from gcs_planner._cost_kernel import terms_kernel
+from gcs_planner._cost_kernel import OBSTACLE_REACH2_M2, terms_kernel
 from gcs_planner.api import UavObs
 from sim_vehicle.dynamics import dubins_step
 from sim_vehicle.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
@@ -350,6 +357,9 @@ class HorizonProblem:
         X = self._as_population(X)
         n, N, L, Lt = X.shape[0], self.n_uavs, self.horizon, self.n_steps
         U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
+        obst = self.fleet.reach_m**2 < OBSTACLE_REACH2_M2
+        if obst.any():  # obstacle rows hold their current roll, whatever x says
+            U[:, obst, :] = self.fleet.roll[None, obst, None]
         e = np.broadcast_to(self.fleet.east, (n, N)).copy()
         nn = np.broadcast_to(self.fleet.north, (n, N)).copy()
         psi = np.broadcast_to(self.fleet.yaw, (n, N)).copy()
@@ -387,7 +397,10 @@ class HorizonProblem:
         d = P[..., :2] - self.target_pred[None, None, :, :]
         rho2 = np.sum(d * d, axis=-1)
         reach = self.fleet.reach_m[None, :, None]
-        j_pull = np.sum(np.maximum(np.sqrt(rho2) - reach, 0.0) / reach * wj, axis=(1, 2))
+        cam = (self.fleet.reach_m**2 >= OBSTACLE_REACH2_M2)  # False: an obstacle row
+        j_pull = np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0) * wj,
+                        axis=(1, 2))
+        vis = vis & cam[None, :, None]
         reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
         s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
         j_s = (s * wj).sum(axis=1)
@@ -400,7 +413,7 @@ class HorizonProblem:
                 j_ac += (erfc(cfg.kappa_per_m * (dist - cfg.d_safe_m)) * wj).sum(axis=1)
         U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
         prev = np.concatenate([np.broadcast_to(self.fleet.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
-        du = (U - prev) / self.fleet.roll_limit[None, :, None]
+        du = (U - prev) / self.fleet.roll_limit[None, :, None] * cam[None, :, None]
         j_reg = np.sum(du * du, axis=(1, 2))
         return np.column_stack([j_s, j_ac, j_reg, j_pull])
 

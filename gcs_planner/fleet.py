@@ -28,6 +28,13 @@ measured as elapsed monotonic wall time times its clock's estimated sim rate. At
 that is 0.625 s of wall time; at speed-up 1 it is 2.5 s. A floor of 0.2 s wall guards
 against a loss declared on scheduling jitter at very high speed-ups. (Sim time cannot be
 read from a silent vehicle, hence its last observed rate.)
+
+A lost vehicle keeps flying: :meth:`Fleet.lost_path` predicts it from its last report, the
+roll setpoints sent to it (kept per track) and its GUID_TIMEOUT / WP_LOITER_RAD parameters
+(read at bring-up by :mod:`gcs_planner.link`, else ArduPlane's defaults
+:data:`DEFAULT_GUIDED_TIMEOUT_S` / :data:`DEFAULT_LOITER_RADIUS_M`) with ArduPlane's GUIDED
+fallback, so the ground station can keep the others clear of it (see
+:meth:`gcs_planner.app.GroundStation._obstacles`).
 """
 
 from __future__ import annotations
@@ -42,11 +49,16 @@ import numpy as np
 from gcs_planner.api import TargetFix, UavObs
 from protocol.frames import GeoOrigin
 from sim_vehicle.dynamics import dubins_step, roll_autopilot_step
+from sim_vehicle.guidance import loiter_roll
 
 __all__ = ["Fleet", "SimClock", "VehicleTrack", "TRACKING_ACTIVE"]
 
 #: CAMERA_TRACKING_STATUS_FLAGS_ACTIVE.
 TRACKING_ACTIVE = 1
+#: ArduPlane's defaults for GUID_TIMEOUT (s) and WP_LOITER_RAD (m, > 0 clockwise), used for a
+#: vehicle that does not have the parameters.
+DEFAULT_GUIDED_TIMEOUT_S = 3.0
+DEFAULT_LOITER_RADIUS_M = 150.0
 #: Extrapolate reported states at most this far (s of sim time) to a common instant.
 MAX_EXTRAPOLATION_S = 1.0
 
@@ -108,6 +120,13 @@ class VehicleTrack:
     tan_fov: float | None = None
     roll_tau_s: float | None = None  # optional: only for latency compensation
     roll_rate_rps: float | None = None
+    # ArduPlane's GUIDED fallback (GUID_TIMEOUT, WP_LOITER_RAD): defaults until read
+    guided_timeout_s: float = DEFAULT_GUIDED_TIMEOUT_S
+    loiter_radius_m: float = DEFAULT_LOITER_RADIUS_M
+    # the roll setpoints sent lately: (sim time stamped on it, roll rad)
+    setpoints: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=256))
+    # cache of lost_path(): (key, times (K,), states (K, 3))
+    _lost_cache: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
     # position (GLOBAL_POSITION_INT)
     pos_t_s: float | None = None
     east: float = 0.0
@@ -325,6 +344,93 @@ class Fleet:
                 airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
                 roll_limit_rad=lim, tan_fov=float(tr.tan_fov),  # type: ignore[arg-type]
             ))
+        return out
+
+    def last_heard_sim_s(self, sysid: int) -> float | None:
+        """The latest sim time this vehicle reported (position or attitude), None if never."""
+        tr = self.tracks.get(sysid)
+        if tr is None or not tr.state_known:
+            return None
+        return max(float(tr.pos_t_s), float(tr.att_t_s))  # type: ignore[arg-type]
+
+    def lost_path(self, sysid: int, span_s: float, step_s: float = 0.1) -> tuple[np.ndarray, np.ndarray] | None:
+        """Predicted path of a silent GUIDED vehicle: ArduPlane's GUIDED fallback (pure model).
+
+        What the ground station knows: the last report (position, yaw, roll at its time
+        ``t0``), the roll setpoints it sent, and the vehicle's GUID_TIMEOUT and WP_LOITER_RAD
+        (read at bring-up, else ArduPlane's defaults 3 s / 150 m). The vehicle is taken to have
+        received the last setpoint sent at or before ``t0`` (nothing after: a silent link is
+        taken to be silent both ways), so it **holds** that roll until ``t0 + GUID_TIMEOUT``
+        and then **loiters** around the point where it was then, radius ``|WP_LOITER_RAD|``,
+        clockwise for a positive radius, with the simulator's own loiter law
+        (:func:`sim_vehicle.guidance.loiter_roll`), its roll response (RLL2SRV_TCONST /
+        RLL2SRV_RMAX when read, else the roll jumps to the command) and
+        :func:`sim_vehicle.dynamics.dubins_step` in the scenario's wind.
+
+        Args:
+            sysid: the vehicle.
+            span_s: predict from ``t0`` to ``t0 + span_s`` (sim s).
+            step_s: integration step (sim s).
+
+        Returns:
+            (times (K,), states (K, 4) east, north, yaw, roll), or None when the vehicle's state or
+            parameters are unknown. Cached per last report.
+        """
+        tr = self.tracks.get(sysid)
+        t0 = self.last_heard_sim_s(sysid)
+        if tr is None or t0 is None or not tr.params_known:
+            return None
+        key = (float(tr.pos_t_s), float(tr.att_t_s), float(span_s), float(step_s))  # type: ignore[arg-type]
+        if tr._lost_cache is not None and tr._lost_cache[0] == key:
+            return tr._lost_cache[1], tr._lost_cache[2]
+        before = [sp for sp in tr.setpoints if sp[0] <= t0 + 1e-6]
+        hold_roll = before[-1][1] if before else None
+        t_hold_end = (before[-1][0] if before else -math.inf) + tr.guided_timeout_s
+        tp = float(tr.pos_t_s)  # type: ignore[arg-type]
+        e, n = tr.east, tr.north
+        yaw = tr.yaw_rad + tr.yaw_rate * (tp - float(tr.att_t_s))  # type: ignore[arg-type]
+        roll = tr.roll_rad
+        v = float(tr.airspeed_mps)  # type: ignore[arg-type]
+        lim = float(tr.roll_limit_rad)  # type: ignore[arg-type]
+        radius = tr.loiter_radius_m if tr.loiter_radius_m != 0 else DEFAULT_LOITER_RADIUS_M
+        k = max(1, int(math.ceil((t0 + span_s - tp) / step_s)))
+        times = tp + step_s * np.arange(k + 1)
+        states = np.empty((k + 1, 4))
+        states[0] = (e, n, yaw, roll)
+        centre: tuple[float, float] | None = None
+        a1 = np.zeros(1)
+        for i in range(k):
+            t = float(times[i])
+            if hold_roll is not None and t <= t_hold_end:
+                cmd = hold_roll
+            else:
+                if centre is None:
+                    centre = (e, n)
+                cmd = float(loiter_roll(a1 + e, a1 + n, a1 + yaw, a1 + v, a1 + centre[0], a1 + centre[1],
+                                        a1 + radius, a1 + lim)[0])
+            cmd = min(lim, max(-lim, cmd))
+            if tr.roll_tau_s is not None and tr.roll_rate_rps is not None:
+                roll = float(roll_autopilot_step(roll, cmd, step_s, tr.roll_tau_s, tr.roll_rate_rps, lim))
+            else:
+                roll = cmd
+            ee, nn, yy = dubins_step(e, n, yaw, roll, v, step_s, self.wind[0], self.wind[1])
+            e, n, yaw = float(ee), float(nn), float(yy)
+            states[i + 1] = (e, n, yaw, roll)
+        tr._lost_cache = (key, times, states)
+        return times, states
+
+    def lost_positions(self, sysid: int, times_s: np.ndarray, span_s: float) -> np.ndarray | None:
+        """(K, 4) east, north, yaw (unwrapped), roll of :meth:`lost_path` at ``times_s`` (clamped)."""
+        path = self.lost_path(sysid, span_s)
+        if path is None:
+            return None
+        t, st = path
+        ts = np.asarray(times_s, dtype=float)
+        out = np.empty((len(ts), 4))
+        out[:, 0] = np.interp(ts, t, st[:, 0])
+        out[:, 1] = np.interp(ts, t, st[:, 1])
+        out[:, 2] = np.interp(ts, t, np.unwrap(st[:, 2]))
+        out[:, 3] = np.interp(ts, t, st[:, 3])
         return out
 
     def detected_time_s(self, t_max: float | None = None) -> float:

@@ -10,7 +10,10 @@ network, not the simulation):
 
 1. **identify** the vehicle by its HEARTBEAT from component 1: system id, autopilot, type;
 2. **read parameters by name** (never assumed): ``AIRSPEED_CRUISE`` (m/s),
-   ``ROLL_LIMIT_DEG`` (deg), ``CAM_FOV_HALF_DEG`` (camera cone half angle, deg);
+   ``ROLL_LIMIT_DEG`` (deg), ``CAM_FOV_HALF_DEG`` (camera cone half angle, deg); optional:
+   ``RLL2SRV_TCONST`` / ``RLL2SRV_RMAX`` (roll response), ``GUID_TIMEOUT`` / ``WP_LOITER_RAD``
+   (ArduPlane's GUIDED fallback, to predict the vehicle once its link is lost; ArduPlane's
+   defaults 3 s / 150 m when absent, with a warning);
 3. **request telemetry rates** with MAV_CMD_SET_MESSAGE_INTERVAL (each acked);
 4. **switch to GUIDED** with MAV_CMD_DO_SET_MODE: the COMMAND_ACK must be ACCEPTED *and* a
    later HEARTBEAT must show custom_mode GUIDED (15).
@@ -41,7 +44,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from gcs_planner.fleet import Fleet
+from gcs_planner.fleet import DEFAULT_LOITER_RADIUS_M, Fleet
 from protocol.frames import euler_to_quaternion
 from protocol.mavlink_codec import MavlinkCodec, mavlink
 
@@ -118,6 +121,8 @@ class LinkConfig:
     param_fov_half: str = "CAM_FOV_HALF_DEG"
     param_roll_tau: str = "RLL2SRV_TCONST"
     param_roll_rate: str = "RLL2SRV_RMAX"
+    param_guided_timeout: str = "GUID_TIMEOUT"
+    param_loiter_radius: str = "WP_LOITER_RAD"
     #: message id -> rate (Hz, sim time) to request.
     rates_hz: tuple[tuple[int, float], ...] = ((33, 10.0), (30, 10.0), (2, 1.0), (276, 2.0))
 
@@ -361,6 +366,20 @@ class VehicleLink:
                                          self.read_param(c.param_roll_rate, retries=3))
         if tau is not None and rmax is not None and tau > 0 and rmax > 0:
             tr.roll_tau_s, tr.roll_rate_rps = float(tau), math.radians(float(rmax))
+        # Optional (predicting a lost vehicle, see gcs_planner.fleet): ArduPlane's GUIDED
+        # fallback. Absent or unusable -> ArduPlane's defaults, said once in the log.
+        gto, rad = await asyncio.gather(self.read_param(c.param_guided_timeout, retries=3),
+                                        self.read_param(c.param_loiter_radius, retries=3))
+        if gto is not None and math.isfinite(gto) and gto > 0:
+            tr.guided_timeout_s = float(gto)
+        else:
+            log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f s",
+                        self.name, c.param_guided_timeout, tr.guided_timeout_s)
+        if rad is not None and math.isfinite(rad):
+            tr.loiter_radius_m = float(rad) if rad != 0 else DEFAULT_LOITER_RADIUS_M
+        else:
+            log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f m",
+                        self.name, c.param_loiter_radius, tr.loiter_radius_m)
         for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
             res = await self._command_ack(MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
             if res != MAV_RESULT_ACCEPTED:
@@ -469,10 +488,12 @@ class VehicleLink:
             return
         tr = self.fleet.track(self.sysid)  # type: ignore[arg-type]
         q = euler_to_quaternion(roll_rad, 0.0, tr.yaw_rad)
-        t_ms = int(tr.clock.now(time.monotonic()) * 1000) & 0xFFFFFFFF
+        t_sim = tr.clock.now(time.monotonic())
+        t_ms = int(t_sim * 1000) & 0xFFFFFFFF
         self.send(mavlink.MAVLink_set_attitude_target_message(
             t_ms, self.sysid, AUTOPILOT_COMPID, ROLL_ONLY_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
         self.setpoints_sent += 1
+        tr.setpoints.append((t_sim, float(roll_rad)))  # what a lost vehicle is predicted to hold
         now = time.monotonic()
         if self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 1.0:
             self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - self._last_setpoint_wall)

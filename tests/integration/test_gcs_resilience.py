@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import csv
+import itertools
+import math
 import re
 
 import pytest
 
-from tests.helpers.gcs import read_summary, read_tlog, start_planner, start_sim
+from tests.helpers.gcs import ROOT, read_summary, read_tlog, start_planner, start_sim
 from tests.helpers.net import free_udp_port_block
 
 pytestmark = pytest.mark.integration
@@ -45,6 +48,60 @@ def test_vehicle_loss_and_return(tmp_path):
         assert any(lost["t_s"] + 1 < t < 20.0 for k, t in sp if k == sysid)
     assert any(t > back["t_s"] for k, t in sp if k == 2)
     assert s["decisions"] >= 25
+
+
+def _slow_target_scenario(tmp_path, speed_mps: float):
+    """urban1 with a slower target: the fleet keeps circling where the lost vehicle loiters."""
+    src = (ROOT / "sim_vehicle" / "scenarios" / "urban1.toml").read_text(encoding="utf-8")
+    text, n = re.subn(r"(?m)^speed_mps = 15\.0$", f"speed_mps = {speed_mps}", src)
+    assert n == 1
+    path = tmp_path / "urban1_slow.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _truth_min_separation(path, t_max: float) -> tuple[float, int]:
+    """(minimum over rows and pairs of the horizontal UAV distance, rows) of a --truth-log CSV, t <= t_max."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if float(r["t"]) <= t_max]
+    ids = sorted(int(k[3:-2]) for k in rows[0] if re.fullmatch(r"uav\d+_x", k))
+    d = min(math.hypot(float(r[f"uav{a}_x"]) - float(r[f"uav{b}_x"]), float(r[f"uav{a}_y"]) - float(r[f"uav{b}_y"]))
+            for r in rows for a, b in itertools.combinations(ids, 2))
+    return d, len(rows)
+
+
+def test_a_lost_vehicle_stays_an_obstacle_the_others_keep_clear_of(tmp_path):
+    """Vehicle 2's link goes silent for good at t = 3 s; it keeps flying (holds its last
+    setpoint GUID_TIMEOUT s, then loiters 150 m around where it is) next to a slow target
+    the other two circle. Before lost vehicles were kept as predicted obstacles the others
+    flew through its loiter circle (true separations 17.6 / 19.1 / 25.5 m in 3 of 5 runs of
+    this set-up); now the truth log keeps every pair >= 50 m apart while the planner flies."""
+    scenario = _slow_target_scenario(tmp_path, 3.0)
+    base = free_udp_port_block(3)
+    summary, truth = tmp_path / "run.json", tmp_path / "truth.csv"
+    duration, t_out = 40.0, 3.0
+    gcs = start_planner(base, scenario=str(scenario), method="cro", max_evals=300,
+                        extra=["--duration", str(duration), "--summary", str(summary), "--timeout", "80"])
+    # speed-up 2: bring-up (wall-time bound) is done well before the outage at t = 3 s
+    sim = start_sim(base, scenario=str(scenario), speedup=2, duration_s=duration + 20,
+                    extra=["--link-outage", f"2:{t_out}:1000", "--truth-log", str(truth)])
+    try:
+        assert gcs.wait(120) == 0, gcs.output()
+    finally:
+        gcs.stop()
+        sim.stop()
+    s = read_summary(summary)
+    assert s["exit_reason"] == "duration reached"
+    assert s["vehicles_lost"] == [2] and s["vehicles_regained"] == [], s["events"]
+    lost = next(e for e in s["events"] if e["kind"] == "lost")
+    assert t_out < lost["t_s"] <= t_out + 3.0 + 0.5
+    # it was flown in GUIDED by the planner before it went silent (else nothing to predict)
+    i_active = next(i for i, ln in enumerate(gcs.lines) if "uav2: engaging -> active" in ln)
+    i_lost = next(i for i, ln in enumerate(gcs.lines) if "uav2: active -> lost" in ln)
+    assert i_active < i_lost
+    d_min, rows = _truth_min_separation(truth, duration)  # while the planner flies them
+    assert rows >= duration - 1
+    assert d_min >= 50.0, f"true separation {d_min:.1f} m < 50 m"
 
 
 def test_signed_both_sides_flies(tmp_path):
