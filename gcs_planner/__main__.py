@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where decisions run: a worker process (default) or a worker thread")
     p.add_argument("--timeout", type=float, default=None,
                    help="stop after this many wall seconds whatever happens (default: none)")
+    p.add_argument("--lost-forget", type=float, default=60.0, metavar="S",
+                   help="keep a lost vehicle as a predicted obstacle for S s of sim time after it was "
+                        "last heard (0: never; default 60)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p
 
@@ -80,6 +83,7 @@ def config_from_args(args: argparse.Namespace, n_default: int) -> AppConfig:
         recording_id=args.recording_id, mqtt_url=args.mqtt, fleet_id=args.fleet_id,
         max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
         timeout_s=args.timeout, planner_executor=args.planner_executor,
+        lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget),
     )
 
 

@@ -108,3 +108,35 @@ def test_obstacle_rows_enter_the_anti_collision_term_only_and_hold_their_roll():
     d_into = prob.terms(np.hstack([into, pad]))[0, 1] - base.terms(into)[0, 1]
     d_away = prob.terms(np.hstack([away, pad]))[0, 1] - base.terms(away)[0, 1]
     assert d_into > 1.0 and d_into > 10 * d_away
+
+
+def test_ground_station_turns_a_lost_vehicle_into_obstacle_rows_then_forgets_it():
+    from gcs_planner.app import LOST_POINT_SYSID_BASE, AppConfig, GroundStation
+    from gcs_planner.link import MODE_GUIDED, LinkState
+
+    gs = GroundStation(AppConfig(scenario="urban1", vehicles=("udp:127.0.0.1:9",), planner_executor="thread"))
+    lk = gs.links[0]
+    lk.sysid, lk.state = 2, LinkState.LOST
+    src = _lost_fleet().tracks[2]
+    tr = gs.fleet.track(2)
+    for k in ("airspeed_mps", "roll_limit_rad", "tan_fov", "pos_t_s", "att_t_s", "east", "north", "yaw_rad",
+              "roll_rad", "guided_timeout_s", "loiter_radius_m"):
+        setattr(tr, k, getattr(src, k))
+    tr.setpoints.extend(src.setpoints)
+    tr.custom_mode = MODE_GUIDED
+    # just after the loss: the hold ends and the spiral out follows within the horizon -> points
+    rows = gs._obstacles(42.5)
+    assert len(rows) == 5 and all(r.airspeed_mps < 0.01 and r.tan_fov < 1e-6 for r in rows)
+    assert [r.sysid for r in rows] == [LOST_POINT_SYSID_BASE + 200 + k for k in range(5)]
+    # in its steady loiter: one time-matched row on the circle (clockwise: positive roll)
+    rows = gs._obstacles(90.0)
+    assert len(rows) == 1 and rows[0].airspeed_mps == 30.0
+    expect = math.atan(30.0**2 / (9.80665 * 150.0))
+    assert abs(rows[0].roll_rad - expect) < 0.05
+    # forgotten lost_forget_s after it was last heard (t = 40), and never predicted outside GUIDED
+    assert gs._obstacles(40.0 + 60.5) == []
+    tr.custom_mode = 12
+    assert gs._obstacles(42.5) == []
+    lk.state = LinkState.ACTIVE  # back: a normal vehicle again, no obstacle rows
+    tr.custom_mode = MODE_GUIDED
+    assert gs._obstacles(42.5) == []
