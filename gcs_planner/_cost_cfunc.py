@@ -7,24 +7,49 @@ Private to the planner core. :func:`horizon_kernel` returns ``(cfunc, args)`` fo
 typed by its signature, so the CRO engine that calls it compiles once and caches on disk
 (see :mod:`gcs_planner.optimizers.cro_engine`). Compiled on first use (import of this module).
 
-Numba's on-disk cache is keyed on *this* file: after changing ``terms_kernel`` (in
-``_cost_kernel``), touch this file (or edit this note) so the cached cfunc is rebuilt.
-Last kernel change: obstacle rows (J_AC only, current roll held; see gcs_planner.cost).
+Numba's on-disk cache is keyed on *this* file's modification time and size only, yet the
+cfunc compiles ``terms_kernel`` (in ``_cost_kernel``) into itself. So that a changed kernel
+(an edit, a ``git pull``) can never be served from a stale cache, importing this module bumps
+this file's modification time whenever ``_cost_kernel.py`` is newer, which makes numba rebuild
+the cfunc once (:func:`_invalidate_stale_cache`).
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import cfunc, types
 
+from gcs_planner import _cost_kernel
 from gcs_planner._cost_kernel import terms_kernel
 
 if TYPE_CHECKING:
     from gcs_planner.cost import HorizonProblem
 
 __all__ = ["HORIZON_COST_SIGNATURE", "horizon_cost_cfunc", "horizon_kernel"]
+
+
+
+def _invalidate_stale_cache() -> bool:
+    """Touch this file if ``_cost_kernel.py`` is newer (see the module docstring).
+
+    Returns True when the file was touched. A read-only install is left alone (then its
+    cache, if any, was built from the same files).
+    """
+    here, kernel = Path(__file__), Path(_cost_kernel.__file__)
+    try:
+        if kernel.stat().st_mtime > here.stat().st_mtime:
+            os.utime(here)
+            return True
+    except OSError:
+        pass
+    return False
+
+
+_invalidate_stale_cache()
 
 _f8 = types.float64
 HORIZON_COST_SIGNATURE = types.void(
