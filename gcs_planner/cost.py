@@ -66,9 +66,14 @@ from gcs_planner.api import UavObs
 from sim_vehicle.dynamics import dubins_step
 from sim_vehicle.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
 
-__all__ = ["CostConfig", "CostTerms", "FleetState", "HorizonProblem", "near_buildings"]
+__all__ = ["CostConfig", "CostTerms", "FleetState", "HorizonProblem", "is_obstacle", "near_buildings"]
 
 F64 = NDArray[np.float64]
+
+
+def is_obstacle(uav: UavObs) -> bool:
+    """True for an obstacle row (footprint under 1 mm): in J_AC only, never commanded."""
+    return (uav.alt_m * uav.tan_fov) ** 2 < OBSTACLE_REACH2_M2
 
 
 @dataclass(frozen=True)

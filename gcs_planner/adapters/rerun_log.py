@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_planner.api import Decision, TargetFix, UavObs
+from gcs_planner.cost import is_obstacle
 from sim_vehicle.rerun_sinks import (
     OpenedStream,
     RerunSinkError,
@@ -391,10 +392,13 @@ class RerunLogger:
         self._time(decision.t_s, self._n_decisions)
         self._n_decisions += 1
         alt = {u.sysid: (u.alt_m, (u.east, u.north)) for u in uavs}
+        obstacles = {u.sysid for u in uavs if is_obstacle(u)}  # predicted, never commanded
         paths = np.asarray(decision.predicted_paths, dtype=np.float64)
         for i, sid in enumerate(decision.sysids):
             if i >= len(paths):
                 break
+            if sid in obstacles:
+                continue
             z, start = alt.get(sid, (float("nan"), None))
             if not math.isfinite(z):
                 z = 200.0
