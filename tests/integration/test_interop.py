@@ -211,9 +211,13 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
                 assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.0006)
                 assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
                 assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
-                # Loitering: banked (positive roll = right bank on both sides), level pitch.
-                assert abs(tel["roll_deg"]) > 5.0 and abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
-                assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
+                # Roll agrees with pymavlink's ATTITUDE of about the same instant (the loiter roll
+                # varies while the vehicle flies out onto its circle, so no fixed bank is assumed);
+                # positive roll = right bank on both sides; level pitch.
+                assert abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
+                assert tel["roll_deg"] == pytest.approx(math.degrees(att.roll), abs=15.0)
+                if abs(tel["roll_deg"]) > 5.0:
+                    assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
                 assert abs(tel["pitch_deg"]) < 1.0
                 assert -180.0 <= tel["yaw_deg"] <= 360.0
                 assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
