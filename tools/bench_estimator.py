@@ -32,7 +32,7 @@ from gcs_planner.estimation import EstimatorConfig, TargetEstimator
 from gcs_planner.planner import make_planner
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
-from tools.closed_loop import detection_to_fix, uav_observations
+from tools.closed_loop import apply_roll_commands, detection_to_fix, step_sample, uav_observations
 
 HORIZON = 5
 MAX_GAP_STEPS = 5
@@ -62,21 +62,15 @@ def record(scenario_name: str, seed: int, duration_s: float, recorder: str = "cr
     batches: list[list[TargetFix]] = []
     truth_p, truth_v = [], []
     pending = [detection_to_fix(d) for d in world.detections()]
+    count = 0
     for _ in range(n):
         p, v = world.target_state()
         truth_p.append(p.copy())
         truth_v.append(v.copy())
         batches.append(pending)
         d = planner.decide(world.t_s, uav_observations(world), pending)
-        pending = []
-        cmd = np.zeros(world.n)
-        for s, r in zip(d.sysids, d.roll_cmd):
-            cmd[s - 1] = r
-        world.set_roll_commands(cmd)
-        for k in range(ticks):
-            world.tick()
-            if (k + 1) % per_report == 0:
-                pending.extend(detection_to_fix(x) for x in world.detections())
+        apply_roll_commands(world, d, planner.method)
+        pending, count = step_sample(world, ticks, per_report, count)
     return batches, np.array(truth_p), np.array(truth_v), ts
 
 

@@ -49,11 +49,13 @@ __all__ = [
     "RunResult",
     "RunSpec",
     "SUMMARY_COLUMNS",
+    "apply_roll_commands",
     "detection_to_fix",
     "load_factory",
     "run_closed_loop",
     "run_one",
     "seed_streams",
+    "step_sample",
     "uav_observations",
 ]
 
@@ -222,6 +224,44 @@ def _scalar_info(info: Mapping[str, Any]) -> dict[str, float]:
     return out
 
 
+def apply_roll_commands(world: World, decision: Decision, method: str = "planner") -> None:
+    """Apply the first roll command of each UAV's plan (``decision.roll_cmd``) to ``world``.
+
+    Raises:
+        ValueError: for a non-finite roll (a planner bug must not fly silently).
+    """
+    cmd = np.zeros(world.n)
+    for sysid, roll in zip(decision.sysids, np.asarray(decision.roll_cmd, dtype=float), strict=True):
+        if not math.isfinite(roll):
+            raise ValueError(f"planner {method!r} returned a non-finite roll at t={world.t_s}")
+        cmd[int(sysid) - 1] = roll
+    world.set_roll_commands(cmd)
+
+
+def step_sample(
+    world: World,
+    ticks_per_sample: int,
+    ticks_per_report: int,
+    tick_count: int = 0,
+    on_tick: Callable[[World], None] | None = None,
+) -> tuple[list[TargetFix], int]:
+    """Advance ``world`` by one sample time, collecting camera fixes as the endpoints emit them.
+
+    Fixes are taken every ``ticks_per_report`` physics ticks counted from the start of the run
+    (``tick_count`` ticks so far), i.e. at the sensor's report rate. ``on_tick`` runs after
+    every tick. Returns the new fixes and the updated tick count.
+    """
+    fixes: list[TargetFix] = []
+    for _ in range(ticks_per_sample):
+        world.tick()
+        tick_count += 1
+        if on_tick is not None:
+            on_tick(world)
+        if tick_count % ticks_per_report == 0:
+            fixes.extend(detection_to_fix(d) for d in world.detections())
+    return fixes, tick_count
+
+
 def run_closed_loop(
     scenario: Scenario,
     planner: Planner,
@@ -268,6 +308,11 @@ def run_closed_loop(
     tick_min_sep = math.inf
     ticks = 0
 
+    def track_sep(w: World) -> None:
+        nonlocal tick_min_sep
+        if w.n > 1:
+            tick_min_sep = min(tick_min_sep, float(_pair_distances(w).min()))
+
     with TruthLogWriter(truth_path, world.n) as log:
         for k in range(n_samples):
             t = world.t_s
@@ -276,12 +321,7 @@ def run_closed_loop(
             t0 = time.perf_counter()
             decision = planner.decide(t, uavs, fixes)
             elapsed_ms = (time.perf_counter() - t0) * 1e3
-            cmd = np.zeros(world.n)
-            for sysid, roll in zip(decision.sysids, np.asarray(decision.roll_cmd, dtype=float), strict=True):
-                if not math.isfinite(roll):
-                    raise ValueError(f"planner {planner.method!r} returned a non-finite roll at t={t}")
-                cmd[int(sysid) - 1] = roll
-            world.set_roll_commands(cmd)
+            apply_roll_commands(world, decision, planner.method)
             # Airspeed commands (only LGVF's "phase" variant sets them): applied to the world's
             # per-vehicle airspeed, as the endpoints' AIRSPEED parameter would; the live
             # MAVLink link does not send them.
@@ -321,13 +361,8 @@ def run_closed_loop(
             if hook is not None:
                 hook_rows.extend(hook(k, t, uavs, planner, decision))
 
-            for _ in range(ticks_per_sample):
-                world.tick()
-                ticks += 1
-                if world.n > 1:
-                    tick_min_sep = min(tick_min_sep, float(_pair_distances(world).min()))
-                if ticks % ticks_per_report == 0:
-                    pending.extend(detection_to_fix(d) for d in world.detections())
+            new_fixes, ticks = step_sample(world, ticks_per_sample, ticks_per_report, ticks, on_tick=track_sep)
+            pending.extend(new_fixes)
             visible_rows += int(log.write(world))
             if world.n > 1:
                 d = _pair_distances(world)

@@ -43,27 +43,24 @@ def fix(t, pos, vel=None, h_acc=5.0, sysid=1):
 def run_loop(scenario, planner, seconds, seed=0):
     """Closed loop on the sim World (as tools.closed_loop does): (visible rows, min separation)."""
     from sim_vehicle.world import World
-    from tools.closed_loop import detection_to_fix, uav_observations
+    from tools.closed_loop import apply_roll_commands, detection_to_fix, step_sample, uav_observations
 
     world = World(scenario, seed=seed)
     pending = [detection_to_fix(d) for d in world.detections()]
     ticks = int(round(scenario.timing.sample_time_s / world.dt_phys))
     per_report = max(1, int(round(1.0 / (scenario.sensor.report_rate_hz * world.dt_phys))))
-    visible_rows, min_sep = 0, math.inf
+    visible_rows, min_sep, count = 0, math.inf, 0
+
+    def track(w):
+        nonlocal min_sep
+        xy = w.positions[:, :2]
+        for a in range(w.n):
+            for b in range(a + 1, w.n):
+                min_sep = min(min_sep, float(np.hypot(*(xy[a] - xy[b]))))
+
     for _ in range(seconds):
         d = planner.decide(world.t_s, uav_observations(world), pending)
-        pending = []
-        cmd = np.zeros(world.n)
-        for s, r in zip(d.sysids, d.roll_cmd):
-            cmd[s - 1] = r
-        world.set_roll_commands(cmd)
-        for k in range(ticks):
-            world.tick()
-            if (k + 1) % per_report == 0:
-                pending.extend(detection_to_fix(x) for x in world.detections())
-            xy = world.positions[:, :2]
-            for a in range(world.n):
-                for b in range(a + 1, world.n):
-                    min_sep = min(min_sep, float(np.hypot(*(xy[a] - xy[b]))))
+        apply_roll_commands(world, d, planner.method)
+        pending, count = step_sample(world, ticks, per_report, count, on_tick=track)
         visible_rows += int(world.visibility().any())
     return visible_rows, min_sep
