@@ -47,6 +47,7 @@ from typing import Any
 from gcs_planner.fleet import DEFAULT_LOITER_RADIUS_M, Fleet
 from protocol.frames import euler_to_quaternion
 from protocol.mavlink_codec import MavlinkCodec, mavlink
+from protocol.udp_url import parse_udp_url
 
 __all__ = ["LinkConfig", "LinkState", "TRANSITIONS", "VehicleLink", "parse_udp_url"]
 
@@ -88,22 +89,6 @@ TRANSITIONS: dict[tuple[str, LinkState], LinkState] = {
     ("heard_again", LinkState.LOST): LinkState.CONFIGURING,
     **{("lost", s): LinkState.LOST for s in _IDENTIFIED},
 }
-
-
-def parse_udp_url(url: str) -> tuple[str, int]:
-    """``udp:HOST:PORT`` (also ``udpout:``) -> (host, port).
-
-    Raises:
-        ValueError: for anything else.
-    """
-    scheme, _, rest = url.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme not in ("udp", "udpout") or not host or not port.isdigit():
-        raise ValueError(f"expected a vehicle URL like udp:127.0.0.1:14560, got {url!r}")
-    p = int(port)
-    if not 0 < p < 65536:
-        raise ValueError(f"port out of range in {url!r}")
-    return host, p
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 from protocol.mavlink_codec import signing_key
+from protocol.udp_url import parse_udp_url
 from sim_vehicle.app import LinkOutage, SimConfig, run
 from sim_vehicle.scenario import ScenarioError, load_scenario
 
@@ -30,15 +31,10 @@ __all__ = ["main", "parse_args"]
 
 
 def _udp_address(text: str) -> tuple[str, int]:
-    spec = text
-    for prefix in ("udp:", "udpout:"):
-        if spec.startswith(prefix):
-            spec = spec[len(prefix):]
-            break
-    host, sep, port = spec.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
-    return host, int(port)
+    try:
+        return parse_udp_url(text, bare_ok=True)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _outage(text: str) -> LinkOutage:
