@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 
-
 from gcs_planner.planner import make_planner
 from sim_vehicle.guidance import FleetNav, roll_commands
 from sim_vehicle.scenario import load_scenario
