@@ -4,6 +4,15 @@ Private to :mod:`gcs_planner.cost`. One call scores a whole population of roll p
 its per-call overhead is a few microseconds, which matters because CRO scores one or two
 candidates per reaction.
 
+The weighted total is also compiled as a ``numba.cfunc`` (:data:`horizon_cost_cfunc`), which
+compiled optimizers call through a function pointer (CRO's engine). It lives in this file on
+purpose: numba (0.68) keys a cache entry on the SHA-256 of the *source file* of the decorated
+function, and a cfunc compiles ``terms_kernel`` into itself, so a cfunc in another file would be
+served from its cache after an edit of this one (it was, until this was fixed: an mtime bump did
+not help, numba hashes the content). Module-level constants imported from elsewhere
+(``GRAVITY_MPS2``, ``STRAIGHT_ROLL_RAD``) are frozen into the cache likewise; a change to them
+needs a change here (or a cleared ``__pycache__``).
+
 Two pieces mirror code in ``sim_vehicle`` because numba cannot compile those numpy
 broadcasting functions: the exact Dubins arc step (``sim_vehicle.dynamics.dubins_step``)
 and the slab line-of-sight test (``sim_vehicle.visibility.line_of_sight_clear``, closed boxes,
@@ -15,11 +24,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import cfunc, njit, types
 
 from sim_vehicle.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
-__all__ = ["OBSTACLE_REACH2_M2", "UAV_FIELDS", "terms_kernel", "rollout_kernel", "los_clear_kernel"]
+__all__ = ["HORIZON_COST_SIGNATURE", "OBSTACLE_REACH2_M2", "UAV_FIELDS", "horizon_cost_cfunc", "los_clear_kernel",
+           "rollout_kernel", "terms_kernel"]
 
 #: Column layout of the per-UAV parameter array passed to the kernels.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
@@ -138,15 +148,19 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
 
     consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term,
-    w1, w2, w3, w_pull].
-    X rows hold N*L rolls; tgt has L_tot >= L rows: steps j >= L are the terminal extension
-    (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
-    tgt: (L_tot, 2) predicted target; boxes: (L, B, 5) buildings near step j; nbox: (L,) counts;
-    rasters: (K, L, G, G) uint8 line-of-sight-clear cells; rorigin: (L, 2) raster corner.
+    w1, w2, w3, w_pull, H, q_0 .. q_{H-1}] (H target hypotheses, weights q_h summing to 1).
+    X rows hold N*L rolls; each hypothesis has L_tot >= L rows: steps j >= L are the terminal
+    extension (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
+    tgt: (H * L_tot, 2) predicted target, hypothesis h in rows h*L_tot .. (h+1)*L_tot - 1 (row
+    h*L_tot + j is a "virtual step"); s_j and the approach term are the q-weighted means over
+    the hypotheses, J_AC and J_reg do not depend on the target. boxes: (H*L_tot, B, 5)
+    buildings near each virtual step; nbox: (H*L_tot,) counts; rasters: (K, H*L_tot, G, G)
+    uint8 line-of-sight-clear cells; rorigin: (H*L_tot, 2) raster corners.
     """
     n = X.shape[0]
     N = uav.shape[0]
-    L_tot = tgt.shape[0]
+    H = int(consts[17])
+    L_tot = tgt.shape[0] // H
     L = int(consts[11])
     w_term = consts[12]
     dt = consts[0]
@@ -186,34 +200,37 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
         jpull = 0.0
         for j in range(L_tot):
             wj = 1.0 if j < L else w_term
-            txj = tgt[j, 0]
-            tyj = tgt[j, 1]
-            acc = 0.0
-            seen = False
-            for i in range(N):
-                if uav[i, 5] < OBSTACLE_REACH2_M2:
-                    continue  # an obstacle row (no camera): anti-collision only
-                ddx = pos[i, j, 0] - txj
-                ddy = pos[i, j, 1] - tyj
-                d2 = ddx * ddx + ddy * ddy
-                if d2 > uav[i, 5]:
-                    # [ours] approach term: distance beyond the footprint, in footprint radii.
-                    reach = math.sqrt(uav[i, 5])
-                    jpull += wj * (math.sqrt(d2) - reach) / reach
-                    continue
-                if use_raster:
-                    ix = int((pos[i, j, 0] - rorigin[j, 0]) / cell)
-                    iy = int((pos[i, j, 1] - rorigin[j, 1]) / cell)
-                    ix = min(max(ix, 0), G - 1)
-                    iy = min(max(iy, 0), G - 1)
-                    clear = rasters[int(uav[i, 9]), j, ix, iy] != 0
-                else:
-                    clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
-                                             boxes[j], nbox[j])
-                if clear:
-                    seen = True
-                    acc += math.exp(-d2 * inv2s2)
-            js += wj * (-C * acc if seen else P)
+            for h in range(H):
+                vj = h * L_tot + j
+                wq = wj * consts[18 + h]
+                txj = tgt[vj, 0]
+                tyj = tgt[vj, 1]
+                acc = 0.0
+                seen = False
+                for i in range(N):
+                    if uav[i, 5] < OBSTACLE_REACH2_M2:
+                        continue  # an obstacle row (no camera): anti-collision only
+                    ddx = pos[i, j, 0] - txj
+                    ddy = pos[i, j, 1] - tyj
+                    d2 = ddx * ddx + ddy * ddy
+                    if d2 > uav[i, 5]:
+                        # [ours] approach term: distance beyond the footprint, in footprint radii.
+                        reach = math.sqrt(uav[i, 5])
+                        jpull += wq * (math.sqrt(d2) - reach) / reach
+                        continue
+                    if use_raster:
+                        ix = int((pos[i, j, 0] - rorigin[vj, 0]) / cell)
+                        iy = int((pos[i, j, 1] - rorigin[vj, 1]) / cell)
+                        ix = min(max(ix, 0), G - 1)
+                        iy = min(max(iy, 0), G - 1)
+                        clear = rasters[int(uav[i, 9]), vj, ix, iy] != 0
+                    else:
+                        clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
+                                                 boxes[vj], nbox[vj])
+                    if clear:
+                        seen = True
+                        acc += math.exp(-d2 * inv2s2)
+                js += wq * (-C * acc if seen else P)
             for a in range(N):
                 for b in range(a + 1, N):
                     ex = pos[a, j, 0] - pos[b, j, 0]
@@ -242,3 +259,28 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
         out[k, 2] = jreg
         out[k, 3] = jpull
         out[k, 4] = consts[13] * js + consts[14] * jac + consts[15] * jreg + consts[16] * jpull
+
+
+_f8 = types.float64
+#: Signature of :data:`horizon_cost_cfunc` (what a compiled optimizer is compiled against).
+HORIZON_COST_SIGNATURE = types.void(
+    _f8[:, ::1],  # X (n, N*L)
+    _f8[::1],  # f (n,) out
+    _f8[:, ::1],  # uav (N, 10)
+    _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
+    _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
+    types.int64[::1],  # nbox (H * L_tot,)
+    types.uint8[:, :, :, ::1],  # rasters (K, H * L_tot, G, G)
+    _f8[:, ::1],  # raster origins (H * L_tot, 2)
+    _f8[::1],  # consts
+)
+
+
+@cfunc(HORIZON_COST_SIGNATURE, cache=True)
+def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):  # type: ignore
+    """f[r] = J(X[r]) (the weighted total of ``terms_kernel``)."""
+    n = X.shape[0]
+    out = np.empty((n, 5))
+    terms_kernel(X, uav, tgt, boxes, nbox, rasters, rorigin, consts, out)
+    for r in range(n):
+        f[r] = out[r, 4]

@@ -40,6 +40,14 @@ evaluations, 10 seeds x 100 s (``python -m tools.experiment --scenario urban1|ur
 E=2 97.6/99.9, E=3 99.1/97.0 (default; worst runs 94/92 s), E=4 98.6/97.8, E=5 98.3/95.3,
 E=8 -/93.8; E=0 gave 93.6 on urban1 seeds 0-4 with the older CA estimator, against 98.6 for E=5.
 
+[ours] target hypotheses (``HorizonProblem(..., target_pred=(H, L + E, 2), target_weights=q)``):
+J_s and J_pull are the q-weighted means of their values against each of H predicted target
+tracks (J_AC and J_reg do not depend on the target); H = 1 is the paper's cost on the predicted
+mean. The planner's default (``PlannerConfig.forecast = "turns"``, see
+:func:`gcs_planner.planner.target_hypotheses`) scores the mean and two tracks that turn left and
+right, so a plan is also judged by whether the fleet would keep a target that turns at the next
+corner.
+
 Decision variables: for N UAVs and L steps, a vector of N*L roll commands in radians,
 **row-major N x L** (the CRO molecule layout): ``x[i*L + l]`` is the roll UAV i holds over
 ``[t_k + l Ts, t_k + (l+1) Ts)``; UAV i's bounds are ``+-roll_limit_i``. The UAV paths are the
@@ -209,7 +217,10 @@ class HorizonProblem:
     Args:
         fleet: UAV states at the decision instant.
         target_pred: (L + E, 2) predicted target ground positions at t_k + j Ts, j = 1..L+E,
-            with E = ``config.terminal_hold_steps`` (the horizon L is the rest).
+            with E = ``config.terminal_hold_steps`` (the horizon L is the rest); or
+            (H, L + E, 2) for H target hypotheses, hypothesis 0 the nominal forecast.
+        target_weights: (H,) weights of the hypotheses (normalised; default equal). The
+            observation and approach terms are their weighted means.
         buildings: (B, 5) known building boxes.
         dt_s: sample time Ts (roll held over each step).
         config: cost constants.
@@ -217,12 +228,25 @@ class HorizonProblem:
     """
 
     def __init__(self, fleet: FleetState, target_pred: F64, buildings: F64, dt_s: float,
-                 config: CostConfig | None = None, wind_mps: tuple[float, float] = (0.0, 0.0)) -> None:
+                 config: CostConfig | None = None, wind_mps: tuple[float, float] = (0.0, 0.0),
+                 target_weights: F64 | None = None) -> None:
         self.fleet = fleet
         self.config = config or CostConfig()
-        self.target_pred = np.ascontiguousarray(np.asarray(target_pred, dtype=np.float64).reshape(-1, 2))
-        if not np.all(np.isfinite(self.target_pred)):
+        hyps = np.asarray(target_pred, dtype=np.float64)
+        hyps = hyps.reshape(-1, 2)[None] if hyps.ndim < 3 else hyps
+        if hyps.ndim != 3 or hyps.shape[2] != 2 or hyps.shape[0] < 1:
+            raise ValueError(f"target prediction must be (L, 2) or (H, L, 2), got shape {np.shape(target_pred)}")
+        if not np.all(np.isfinite(hyps)):
             raise ValueError("target prediction is not finite")
+        q = np.ones(hyps.shape[0]) if target_weights is None else np.asarray(target_weights, dtype=np.float64)
+        if q.shape != (hyps.shape[0],) or not np.all(np.isfinite(q)) or np.any(q < 0) or q.sum() <= 0:
+            raise ValueError(f"target_weights must be {hyps.shape[0]} finite non-negative numbers, not all 0")
+        #: (H, L + E, 2) target hypotheses and their (H,) normalised weights.
+        self.target_hyps = np.ascontiguousarray(hyps)
+        self.target_weights = q / q.sum()
+        #: (L + E, 2) the nominal forecast (hypothesis 0).
+        self.target_pred = self.target_hyps[0]
+        self._tgt_flat = np.ascontiguousarray(self.target_hyps.reshape(-1, 2))
         self.buildings = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
         self.dt_s = float(dt_s)
         self.wind = (float(wind_mps[0]), float(wind_mps[1]))
@@ -240,10 +264,11 @@ class HorizonProblem:
     # ------------------------------------------------------------------ setup
 
     def _build_kernel_inputs(self) -> None:
-        fl, cfg, L = self.fleet, self.config, self.n_steps
+        fl, cfg = self.fleet, self.config
+        L = self._tgt_flat.shape[0]  # virtual steps: H hypotheses x (L + E) steps
         reach = fl.reach_m
         r_max = float(reach.max())
-        near = [near_buildings(self.buildings, self.target_pred[j], r_max) for j in range(L)]
+        near = [near_buildings(self.buildings, self._tgt_flat[j], r_max) for j in range(L)]
         bmax = max(1, max(len(b) for b in near))
         self._boxes = np.zeros((L, bmax, 5))
         self._nbox = np.zeros(L, dtype=np.int64)
@@ -267,10 +292,11 @@ class HorizonProblem:
             cfg.target_height_m, 1.0 if cfg.visibility == "raster" else 0.0, cfg.raster_cell_m,
             self.wind[0], self.wind[1], float(self.horizon), cfg.terminal_weight,
             cfg.w_obs, cfg.w_ac, cfg.w_reg, cfg.w_pull,
+            float(len(self.target_weights)), *self.target_weights,
         ])
 
     def _build_rasters(self, alts: F64, r_max: float, near: list[F64]) -> tuple[NDArray[np.uint8], F64]:
-        """Line-of-sight rasters (K, L, G, G) over each step's footprint square, cell centres.
+        """Line-of-sight rasters (K, H*(L+E), G, G) over each virtual step's footprint square.
 
         Built with the reference slab test (``sim_vehicle.visibility.line_of_sight_clear``) on
         the cells inside the footprint disc (plus one cell) that have a nearby building.
@@ -278,16 +304,16 @@ class HorizonProblem:
         cell = self.config.raster_cell_m
         G = int(math.ceil(2.0 * r_max / cell))
         half = 0.5 * G * cell
-        L = self.n_steps
+        L = self._tgt_flat.shape[0]
         rasters = np.ones((len(alts), L, G, G), dtype=np.uint8)
-        origin = self.target_pred - half
+        origin = self._tgt_flat - half
         c = (np.arange(G) + 0.5) * cell - half
         DX, DY = np.meshgrid(c, c, indexing="ij")
         disc = DX * DX + DY * DY <= (r_max + cell) ** 2
         for j in range(L):
             if len(near[j]) == 0:
                 continue
-            t = self.target_pred[j]
+            t = self._tgt_flat[j]
             tgt3 = np.array([t[0], t[1], self.config.target_height_m])
             for k, h in enumerate(alts):
                 S = np.stack([t[0] + DX[disc], t[1] + DY[disc], np.full(int(disc.sum()), h)], axis=-1)
@@ -297,6 +323,8 @@ class HorizonProblem:
 
     def raster_clear(self, step: int, xy: F64, uav_index: int = 0) -> NDArray[np.bool_]:
         """Line-of-sight raster lookup for UAV positions ``xy`` (m, 2) at horizon ``step``.
+
+        ``step`` is a virtual step ``h * (L + E) + j`` (``j`` for the nominal forecast).
 
         Only meaningful with ``visibility="raster"`` (and inside the footprint square);
         the kernel uses the same cell arithmetic.
@@ -326,7 +354,7 @@ class HorizonProblem:
     def _evaluate(self, X: F64) -> F64:
         X = self._as_population(X)
         out = np.empty((X.shape[0], 5))
-        terms_kernel(X, self._uav, self.target_pred, self._boxes, self._nbox, self._rasters,
+        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
         return out
 
@@ -341,7 +369,7 @@ class HorizonProblem:
             X = self._as_population(X)
         # Hot path (CRO calls this with 1-2 rows thousands of times per decision).
         out = np.empty((X.shape[0], 5))
-        terms_kernel(X, self._uav, self.target_pred, self._boxes, self._nbox, self._rasters,
+        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
         return out[:, 4]
 
@@ -379,14 +407,15 @@ class HorizonProblem:
         """(N, L, 2) UAV ground positions over the horizon (without the extension) for one plan."""
         return self.rollout(x)[0, :, : self.horizon, :2]
 
-    def visibility_reference(self, X: F64) -> NDArray[np.bool_]:
-        """(n, N, L + E) exact visibility of the predicted target (``sim_vehicle.visibility.visible``)."""
+    def visibility_reference(self, X: F64, hypothesis: int = 0) -> NDArray[np.bool_]:
+        """(n, N, L + E) exact visibility of target hypothesis ``hypothesis`` (``sim_vehicle.visibility.visible``)."""
         P = self.rollout(X)
         n, N, L = P.shape[:3]
+        tgt = self.target_hyps[hypothesis]
         vis = np.zeros((n, N, L), dtype=bool)
         for i in range(N):
             xyz = np.concatenate([P[:, i, :, :2], np.full((n, L, 1), self.fleet.alt[i])], axis=-1)
-            vis[:, i, :] = visible(xyz, self.target_pred[None, :, :], self.buildings,
+            vis[:, i, :] = visible(xyz, tgt[None, :, :], self.buildings,
                                    float(self.fleet.tan_fov[i]), self.config.target_height_m)
         return vis
 
@@ -395,20 +424,23 @@ class HorizonProblem:
         X = self._as_population(X)
         cfg = self.config
         P = self.rollout(X)
-        vis = self.visibility_reference(X)
-        n, N, Lt = vis.shape
+        n, N, Lt = P.shape[:3]
         L = self.horizon
         wj = np.where(np.arange(Lt) < L, 1.0, cfg.terminal_weight)
-        d = P[..., :2] - self.target_pred[None, None, :, :]
-        rho2 = np.sum(d * d, axis=-1)
         reach = self.fleet.reach_m[None, :, None]
         cam = (self.fleet.reach_m**2 >= OBSTACLE_REACH2_M2)  # False: an obstacle row
-        j_pull = np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0) * wj,
-                        axis=(1, 2))
-        vis = vis & cam[None, :, None]
-        reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
-        s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
-        j_s = (s * wj).sum(axis=1)
+        j_s = np.zeros(n)
+        j_pull = np.zeros(n)
+        for h, q in enumerate(self.target_weights):
+            vis = self.visibility_reference(X, h)
+            d = P[..., :2] - self.target_hyps[h][None, None, :, :]
+            rho2 = np.sum(d * d, axis=-1)
+            j_pull += q * np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)
+                                 * wj, axis=(1, 2))
+            vis = vis & cam[None, :, None]
+            reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
+            s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
+            j_s += q * (s * wj).sum(axis=1)
         j_ac = np.zeros(n)
         for a in range(N):
             for b in range(a + 1, N):

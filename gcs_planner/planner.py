@@ -43,6 +43,7 @@ from sim_vehicle.scenario import Scenario
 
 __all__ = [
     "CRO_ENERGY_UNIT",
+    "FORECASTS",
     "METHODS",
     "PlannerConfig",
     "RhcPlanner",
@@ -50,10 +51,14 @@ __all__ = [
     "evaluate_plan_terms",
     "make_planner",
     "shift_plan",
+    "target_hypotheses",
 ]
 
 _log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
+
+#: Target forecasts the cost can average over (``PlannerConfig.forecast``).
+FORECASTS = ("mean", "sigma", "turns")
 
 #: Methods the factory knows; "lgvf" needs no optimizer.
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
@@ -93,6 +98,14 @@ class PlannerConfig:
             population size when its config declares one).
         optimizer: the optimizer's own config dataclass (None: its defaults).
         lgvf: settings of the LGVF baseline (method "lgvf").
+        forecast: target hypotheses the cost averages over (:func:`target_hypotheses`):
+            "mean" (the paper: the predicted mean only), "sigma" (the mean and 4 sigma points
+            of the predicted position covariance per step, algorithms.md §5's extension) or
+            "turns" (the mean and constant-turn forecasts that turn by +-each angle of
+            ``forecast_turns_deg`` over the whole window).
+        forecast_spread: sigma points at +-spread x the standard deviation along each axis.
+        forecast_turns_deg: total turn over L + E steps of each pair of turn hypotheses.
+        forecast_mean_weight: weight of the mean forecast; the other hypotheses share the rest.
     """
 
     horizon_steps: int = 5
@@ -106,8 +119,16 @@ class PlannerConfig:
     init_rows: int = 100
     optimizer: Any = None
     lgvf: LgvfConfig = field(default_factory=LgvfConfig)
+    forecast: str = "turns"
+    forecast_spread: float = 1.0
+    forecast_turns_deg: tuple[float, ...] = (90.0,)
+    forecast_mean_weight: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.forecast not in FORECASTS:
+            raise ValueError(f"PlannerConfig.forecast must be one of {FORECASTS}, not {self.forecast!r}")
+        if not (0.0 < self.forecast_mean_weight <= 1.0 and self.forecast_spread >= 0.0):
+            raise ValueError("PlannerConfig: forecast_mean_weight must be in (0, 1], forecast_spread >= 0")
         if self.horizon_steps < 1:
             raise ValueError("PlannerConfig.horizon_steps must be >= 1")
         if not self.sample_time_s > 0:
@@ -147,6 +168,67 @@ def shift_plan(plan: F64) -> F64:
 def evaluate_plan_terms(problem: HorizonProblem, plan: F64) -> CostTerms:
     """J_s, J_AC, J_reg and the weighted total of a (N, L) plan (for reports)."""
     return problem.cost_terms(np.asarray(plan, dtype=np.float64).reshape(-1))
+
+
+def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float) -> tuple[F64, F64]:
+    """(H, S, 2) target hypotheses over the S steps of ``xs`` and their (H,) weights.
+
+    [ours] The paper's cost scores the predicted mean only, so a plan that keeps the target
+    at a footprint's edge on the mean forecast looks as good as a robust one, and a turn of
+    the target at a street corner can leave the whole fleet behind it. "sigma" adds, per
+    step j, the points ``mean +- spread sqrt(lambda_k) e_k`` on the eigenvectors of the
+    predicted position covariance P_j (algorithms.md §5: "average visibility over 5 sigma
+    points"); "turns" adds constant-turn-rate forecasts from the current estimate ``x0``
+    (position and velocity) that turn by +-angle over the S steps. Hypothesis 0 is the mean
+    (weight ``forecast_mean_weight``), the others share the remaining weight equally.
+
+    Why "turns" (90°, mean weight 0.5) is the default, measured with CRO, 5000 evaluations,
+    100 s, urban1 + urban2 (``python -m tools.late_start --scenario urban1,urban2 --seeds 0-19
+    --late A,B --workers 2 --set forecast=...``): nearly every long loss of the target we looked
+    at began with all three UAVs past the target and heading away from it, often right after
+    it turned, which a mean-only 8 s look-ahead does not see coming. Mean visible seconds (runs
+    under 90 s) over 80 runs each, late starts 0/1 s and 0.5/1.5 s: "mean" 98.51 (1) and
+    97.97 (3); "turns" 98.61 (2) and 98.66 (0); "turns" 120° 98.90 (1) and 98.65 (1); 60°+120°
+    98.78 (1, 40 runs); "sigma" (spread 1) 98.00 (1, 40 runs). "mean" is the best only on the
+    unperturbed start its other defaults were tuned on (late 0: 99.40 against 98.65 for
+    "turns"); with any perturbation of the start "turns" is better by about 0.7 s and has the
+    shorter tail. A decision costs about 1.7x more (three tracks to test for visibility).
+
+    Args:
+        cfg: planner config (forecast fields).
+        xs: (S, >=4) predicted states [x, y, vx, vy, ...] at steps 1..S.
+        Ps: (S, >=2, >=2) their covariances.
+        x0: (>=4,) the current estimate.
+        dt_s: step length.
+    """
+    mean = np.asarray(xs, dtype=np.float64)[:, :2]
+    S = mean.shape[0]
+    hyps = [mean]
+    if cfg.forecast == "sigma":
+        cov = np.asarray(Ps, dtype=np.float64)[:, :2, :2]
+        lam, vec = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))  # (S, 2), (S, 2, 2)
+        half = cfg.forecast_spread * np.sqrt(np.maximum(lam, 0.0))  # (S, 2)
+        for k in range(2):
+            off = vec[:, :, k] * half[:, k : k + 1]
+            hyps += [mean + off, mean - off]
+    elif cfg.forecast == "turns":
+        p0 = np.asarray(x0[:2], dtype=np.float64)
+        v0 = np.asarray(x0[2:4], dtype=np.float64)
+        t = dt_s * np.arange(1, S + 1)
+        for ang in cfg.forecast_turns_deg:
+            for sign in (1.0, -1.0):
+                w = sign * math.radians(ang) / (S * dt_s)  # rad/s, counter-clockwise in ENU
+                if abs(w) < 1e-9:
+                    continue
+                c, s_ = np.cos(w * t), np.sin(w * t)
+                # integral of R(w tau) v0 from 0 to t
+                ix = (s_ * v0[0] - (1.0 - c) * v0[1]) / w
+                iy = ((1.0 - c) * v0[0] + s_ * v0[1]) / w
+                hyps.append(p0 + np.column_stack([ix, iy]))
+    H = len(hyps)
+    q = np.full(H, (1.0 - cfg.forecast_mean_weight) / max(H - 1, 1))
+    q[0] = cfg.forecast_mean_weight if H > 1 else 1.0
+    return np.stack(hyps), q
 
 
 def _nan_prediction(L: int) -> tuple[F64, F64, F64, F64]:
@@ -236,8 +318,11 @@ class RhcPlanner:
         if not self.estimator.initialised:
             return self._hold_decision(t_s, fleet, L, Ts, t0)
         E = cfg.cost.terminal_hold_steps
-        target_pred, target_cov, est, est_cov = self._prediction(L + E, Ts)
-        problem = HorizonProblem(fleet, target_pred, self.buildings, Ts, cfg.cost)
+        xs, Ps = self.estimator.horizon(L + E, Ts)
+        est, est_cov = self.estimator.x, self.estimator.P
+        target_pred, target_cov = xs[:, :2].copy(), Ps[:, :2, :2].copy()
+        hyps, weights = target_hypotheses(cfg, xs, Ps, est, Ts)
+        problem = HorizonProblem(fleet, hyps, self.buildings, Ts, cfg.cost, target_weights=weights)
         target_pred, target_cov = target_pred[:L], target_cov[:L]
         self.last_problem = problem
         init = self._initial_population(problem, fleet)

@@ -6,15 +6,21 @@ has identified it and switched it to GUIDED, about 1 s of sim time. ``tools.expe
 planning at t = 0 with wings level. This tool reproduces the live start in-process, to measure
 how much of the live/in-process visibility gap the start-up alone explains::
 
-    python -m tools.late_start --scenario urban1 --seeds 0-2 --late 0,1,2
+    python -m tools.late_start --scenario urban1,urban2 --seeds 0-19 --late 0,1 --workers 2
 
-It prints, per seed and late-start time, the visible seconds and the visibility string
-(``1`` seen, ``.`` unseen, one character per sample time).
+It prints, per run, the visible seconds and the visibility string (``1`` seen, ``.`` unseen,
+one character per sample time), then the mean, median and minimum and the number of runs under
+90 s and 95 s. ``--set KEY=VALUE`` overrides the planner's config as in ``tools.experiment``.
+The planner keeps its wall-clock guard (0.8 Ts per solve), as the live ground station does.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+from collections.abc import Iterable
+
+import numpy as np
 
 from gcs_planner.planner import make_planner
 from sim_vehicle.guidance import FleetNav, roll_commands
@@ -22,6 +28,7 @@ from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from tools.closed_loop import apply_roll_commands, detection_to_fix, seed_streams, step_sample, uav_observations
 from tools.experiment import parse_seeds
+from tools.planner_config import build_config, parse_set_args
 
 __all__ = ["late_start_run", "main"]
 
@@ -29,12 +36,16 @@ _NAV_EVERY_TICKS = 5  # the simulator's 10 Hz navigation rate at 50 Hz physics
 
 
 def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "cro",
-                   loiter_radius_m: float = 150.0) -> str:
-    """Visibility string of one 100 s run whose planner engages at ``late_s`` (sim seconds)."""
+                   loiter_radius_m: float = 150.0, overrides: tuple[tuple[str, str], ...] = ()) -> str:
+    """Visibility string of one 100 s run whose planner engages at ``late_s`` (sim seconds).
+
+    ``overrides`` are ``--set`` pairs (``tools.planner_config``) applied to the default config.
+    """
     sc = load_scenario(scenario_name)
     world_seed, planner_rng = seed_streams(seed)
     world = World(sc, seed=world_seed)
-    planner = make_planner(method, sc, planner_rng)
+    config = build_config("gcs_planner.planner:make_planner", method, sc, overrides) if overrides else None
+    planner = make_planner(method, sc, planner_rng, config)
     nav = FleetNav(world.n)
     for i in range(world.n):
         nav.loiter(i, float(world.east[i]), float(world.north[i]), loiter_radius_m)
@@ -62,18 +73,43 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
     return "".join("1" if v else "." for v in vis)
 
 
+def _run(job: tuple[str, int, float, str, tuple[tuple[str, str], ...]]) -> str:
+    scenario, seed, late, method, overrides = job
+    return late_start_run(scenario, seed, late, method, overrides=overrides)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.late_start", description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="urban1")
+    ap.add_argument("--scenario", default="urban1", help="scenario name or comma list")
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--late", default="0,1,2", help="comma list of late-start times, sim seconds")
     ap.add_argument("--method", default="cro")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="planner config override, as in tools.experiment (repeatable)")
+    ap.add_argument("--workers", type=int, default=1, help="worker processes")
     args = ap.parse_args(argv)
-    for seed in parse_seeds(args.seeds):
-        for late in (float(x) for x in args.late.split(",")):
-            v = late_start_run(args.scenario, seed, late, args.method)
-            print(f"{args.scenario} seed {seed} late {late:g} s: visible {v.count('1')} s  {v}")
+    overrides = parse_set_args(args.set)
+    jobs = [(sc, seed, float(late), args.method, overrides) for sc in args.scenario.split(",")
+            for seed in parse_seeds(args.seeds) for late in args.late.split(",")]
+    if args.workers > 1:
+        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+            results = pool.imap(_run, jobs)
+            visible = _report(jobs, results)
+    else:
+        visible = _report(jobs, map(_run, jobs))
+    v = np.array(visible)
+    print(f"{len(v)} runs: visible mean {v.mean():.2f} s, median {np.median(v):.0f}, min {v.min()}, "
+          f"runs < 90 s: {int((v < 90).sum())}, runs < 95 s: {int((v < 95).sum())}")
     return 0
+
+
+def _report(jobs: list[tuple[str, int, float, str, tuple[tuple[str, str], ...]]],
+            results: Iterable[str]) -> list[int]:
+    out = []
+    for (sc, seed, late, _m, _o), v in zip(jobs, results):
+        out.append(v.count("1"))
+        print(f"{sc} seed {seed} late {late:g} s: visible {v.count('1')} s  {v}", flush=True)
+    return out
 
 
 if __name__ == "__main__":

@@ -172,3 +172,49 @@ def test_bad_inputs_raise():
         p.cost(np.zeros((3, 5)))
     with pytest.raises(ValueError):
         CostConfig(visibility="magic")
+
+
+def test_target_hypotheses_average_the_observation_and_approach_terms():
+    # One UAV flying north over a target that goes straight (hypothesis 0, seen at every step)
+    # or east far out of the footprint (hypothesis 1, never seen): J_s and J_pull are the
+    # weighted means of the two single-hypothesis problems; J_AC and J_reg do not change.
+    fl = fleet([0.0], [0.0], [0.0])
+    L = 5
+    steps = np.arange(1, L + 1)
+    straight = np.column_stack([np.zeros(L), 30.0 * steps])
+    away = np.column_stack([400.0 + 15.0 * steps, np.zeros(L)])
+    cfg = dataclasses.replace(NO_EXT, w_pull=10.0)
+    both = HorizonProblem(fl, np.stack([straight, away]), NO_BUILDINGS, 1.0, cfg, target_weights=[3.0, 1.0])
+    np.testing.assert_allclose(both.target_weights, [0.75, 0.25])
+    np.testing.assert_array_equal(both.target_pred, straight)  # hypothesis 0 is the nominal forecast
+    x = np.full(L, 0.1)
+    t0 = _problem(fl, straight, cfg=cfg).cost_terms(x)
+    t1 = _problem(fl, away, cfg=cfg).cost_terms(x)
+    t = both.cost_terms(x)
+    assert t1.j_s == pytest.approx(100.0 * L) and t0.j_s < 0.0
+    assert t.j_s == pytest.approx(0.75 * t0.j_s + 0.25 * t1.j_s)
+    assert t.j_pull == pytest.approx(0.75 * t0.j_pull + 0.25 * t1.j_pull) and t1.j_pull > 0.0
+    assert t.j_reg == pytest.approx(t0.j_reg)
+    with pytest.raises(ValueError):
+        HorizonProblem(fl, np.stack([straight, away]), NO_BUILDINGS, 1.0, cfg, target_weights=[1.0])
+    with pytest.raises(ValueError):
+        HorizonProblem(fl, np.stack([straight, away]), NO_BUILDINGS, 1.0, cfg, target_weights=[0.0, 0.0])
+
+
+@pytest.mark.parametrize("visibility", ["exact", "raster"])
+def test_compiled_cost_equals_reference_with_three_hypotheses_among_buildings(visibility):
+    rng = np.random.default_rng(3)
+    cfg = CostConfig(visibility=visibility)
+    p1, sc = _urban_problem(cfg, rng)
+    S = p1.n_steps
+    hyps = np.stack([p1.target_pred, p1.target_pred + [[25.0, -10.0]], p1.target_pred + [[-40.0, 5.0]]])
+    p = HorizonProblem(p1.fleet, hyps, sc.buildings, 1.0, cfg, target_weights=[0.5, 0.25, 0.25])
+    assert p._tgt_flat.shape == (3 * S, 2)
+    X = rng.uniform(p.lower, p.upper, (300, p.dim))
+    fast = p.cost(X)
+    assert np.ptp(fast) > 10.0
+    if visibility == "exact":
+        np.testing.assert_allclose(fast, p.cost_reference(X), rtol=1e-9, atol=1e-9)
+    else:  # the raster of each virtual step agrees with the exact test for nearly every plan
+        exact = HorizonProblem(p1.fleet, hyps, sc.buildings, 1.0, CostConfig(), target_weights=[0.5, 0.25, 0.25])
+        assert np.mean(np.isclose(fast, exact.cost(X))) > 0.97

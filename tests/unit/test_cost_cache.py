@@ -1,32 +1,69 @@
-"""The compiled horizon cost is never served from a numba cache built for an older kernel."""
+"""The compiled horizon cost is never served from a numba cache built for an older kernel.
+
+numba (0.68) keys a cache entry on the SHA-256 of the decorated function's source file. The
+cfunc compiles ``terms_kernel`` into itself, so it must live in the kernel's own file: then any
+edit of the kernel (or a ``git pull`` that changes it) changes the key. This test edits a copy
+of ``_cost_kernel.py`` between two fresh processes sharing one cache directory and checks that
+the second process runs the edited code through the compiled cfunc.
+"""
 
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
-import gcs_planner._cost_cfunc as cf
+import gcs_planner._cost_kernel as kernel_module
+from gcs_planner._cost_cfunc import horizon_cost_cfunc
+
+ROOT = Path(__file__).resolve().parents[2]
+
+_PROBE = """
+import numpy as np
+from numba import njit
+from kcopy._cost_kernel import horizon_cost_cfunc
+
+@njit
+def call(k, X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):
+    k(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts)  # through the function pointer
+
+uav = np.array([[0.0, 0.0, 0.0, 30.0, 200.0, 200.0 ** 2, 0.0, 1.0, 0.785, 0.0]])
+tgt = np.array([[10.0, 30.0 * k] for k in range(1, 6)])
+consts = np.array([1.0, 10.0, 100.0, 100.0, 0.1, 60.0, 0.5, 0.0, 5.0, 0.0, 0.0, 5.0, 1.0,
+                   1.0, 100.0, 5.0, 10.0, 1.0, 1.0])
+X = np.zeros((1, 5)); f = np.zeros(1)
+call(horizon_cost_cfunc, X, f, uav, tgt, np.zeros((5, 1, 5)), np.zeros(5, dtype=np.int64),
+     np.ones((1, 5, 1, 1), dtype=np.uint8), np.zeros((5, 2)), consts)
+print(repr(float(f[0])))
+"""
 
 
-def test_newer_kernel_source_invalidates_the_cfunc_cache(tmp_path, monkeypatch) -> None:
-    here, kernel = tmp_path / "_cost_cfunc.py", tmp_path / "_cost_kernel.py"
-    here.write_text("# cfunc\n")
-    kernel.write_text("# kernel\n")
-    os.utime(here, (1_000_000, 1_000_000))
-    os.utime(kernel, (2_000_000, 2_000_000))  # the kernel changed after the cfunc's file
-    monkeypatch.setattr(cf, "__file__", str(here))
-    monkeypatch.setattr(cf._cost_kernel, "__file__", str(kernel))
-    assert cf._invalidate_stale_cache() is True
-    assert here.stat().st_mtime > kernel.stat().st_mtime  # numba's stamp for the cfunc changed
-    assert cf._invalidate_stale_cache() is False  # once only
+def _probe(pkg_parent: Path, cache_dir: Path) -> float:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir),
+               PYTHONPATH=os.pathsep.join([str(pkg_parent), str(ROOT)]))
+    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
 
 
-def test_unchanged_kernel_leaves_the_cache_alone(tmp_path, monkeypatch) -> None:
-    here, kernel = tmp_path / "_cost_cfunc.py", tmp_path / "_cost_kernel.py"
-    here.write_text("# cfunc\n")
-    kernel.write_text("# kernel\n")
-    os.utime(kernel, (1_000_000, 1_000_000))
-    os.utime(here, (2_000_000, 2_000_000))
-    monkeypatch.setattr(cf, "__file__", str(here))
-    monkeypatch.setattr(cf._cost_kernel, "__file__", str(kernel))
-    assert cf._invalidate_stale_cache() is False
-    assert here.stat().st_mtime == 2_000_000
+def test_the_cfunc_is_defined_in_the_kernel_file() -> None:
+    assert horizon_cost_cfunc.__wrapped__.__module__ == kernel_module.__name__
+
+
+def test_an_edited_kernel_is_recompiled_not_served_from_the_cache(tmp_path) -> None:
+    pkg = tmp_path / "kcopy"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    src = Path(kernel_module.__file__).read_text()
+    shutil.copy(kernel_module.__file__, pkg / "_cost_kernel.py")
+    cache = tmp_path / "numba_cache"
+    first = _probe(tmp_path, cache)
+    assert first < 0.0  # a straight pass over the target: seen at every step, a reward
+    assert any(cache.rglob("*horizon_cost_cfunc*.nbi"))  # it was cached
+    assert _probe(tmp_path, cache) == first  # same source: served from the cache, same value
+    needle = "out[k, 4] = consts[13] * js"
+    assert needle in src
+    (pkg / "_cost_kernel.py").write_text(src.replace(needle, "out[k, 4] = 1000.0 + consts[13] * js"))
+    assert _probe(tmp_path, cache) == first + 1000.0

@@ -14,6 +14,7 @@ from gcs_planner.planner import (
     evaluate_plan_terms,
     make_planner,
     shift_plan,
+    target_hypotheses,
 )
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.planner import fix, run_loop, uav_obs
@@ -146,3 +147,48 @@ def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_
     d1, d2 = (make_planner("ga", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
               for c in (_cfg(scenario, "ga"), ga_cfg))
     np.testing.assert_array_equal(d1.plan, d2.plan)
+
+
+def _straight_forecast(S=8, v=(15.0, 0.0), p0=(100.0, 200.0), pos_var=(400.0, 100.0)):
+    t = np.arange(1, S + 1)[:, None]
+    xs = np.zeros((S, 6))
+    xs[:, :2] = np.asarray(p0) + t * np.asarray(v)
+    xs[:, 2:4] = v
+    Ps = np.zeros((S, 6, 6))
+    Ps[:, 0, 0], Ps[:, 1, 1] = pos_var
+    x0 = np.array([*p0, *v, 0.0, 0.0])
+    return xs, Ps, x0
+
+
+def test_turn_hypotheses_keep_speed_and_turn_by_the_angle_over_the_window():
+    cfg = PlannerConfig(forecast="turns", forecast_turns_deg=(90.0,), forecast_mean_weight=0.5)
+    xs, Ps, x0 = _straight_forecast()
+    hyps, q = target_hypotheses(cfg, xs, Ps, x0, 1.0)
+    assert hyps.shape == (3, 8, 2)
+    np.testing.assert_array_equal(hyps[0], xs[:, :2])  # the mean forecast first
+    np.testing.assert_allclose(q, [0.5, 0.25, 0.25])
+    for h, sign in ((1, 1.0), (2, -1.0)):
+        path = np.vstack([x0[:2], hyps[h]])
+        steps = np.diff(path, axis=0)
+        # A constant-turn arc: every 1 s chord is 15 m x sinc, and the heading of the chord
+        # turns by 90/8 degrees per step (counter-clockwise for +, ENU), 90 - 90/16 in total.
+        np.testing.assert_allclose(np.hypot(*steps.T), 15.0 * np.sinc(np.radians(90 / 8) / (2 * np.pi)), rtol=1e-9)
+        heading = np.degrees(np.unwrap(np.arctan2(steps[:, 1], steps[:, 0])))
+        np.testing.assert_allclose(np.diff(heading), sign * 90.0 / 8, atol=1e-9)
+        assert heading[-1] - heading[0] == pytest.approx(sign * (90.0 - 90.0 / 8))
+    assert hyps[1, -1, 1] > 250.0 and hyps[2, -1, 1] < 150.0  # from y = 200 heading east: + goes north
+
+
+def test_sigma_hypotheses_sit_on_the_covariance_axes_and_mean_alone_is_the_paper():
+    xs, Ps, x0 = _straight_forecast()
+    hyps, q = target_hypotheses(PlannerConfig(forecast="sigma", forecast_spread=2.0), xs, Ps, x0, 1.0)
+    assert hyps.shape == (5, 8, 2) and q.sum() == pytest.approx(1.0)
+    offsets = np.sort(np.abs(hyps[1:] - hyps[0]).max(axis=(1, 2)))
+    np.testing.assert_allclose(offsets, [20.0, 20.0, 40.0, 40.0])  # 2 sigma: 2 x 10 m and 2 x 20 m
+    np.testing.assert_allclose(hyps[1:].mean(axis=0), hyps[0])  # symmetric about the mean
+    mean_only, q1 = target_hypotheses(PlannerConfig(forecast="mean"), xs, Ps, x0, 1.0)
+    assert mean_only.shape == (1, 8, 2) and q1.tolist() == [1.0]
+    with pytest.raises(ValueError):
+        PlannerConfig(forecast="oracle")
+    with pytest.raises(ValueError):
+        PlannerConfig(forecast_mean_weight=0.0)
