@@ -19,8 +19,9 @@ setpoint GUID_TIMEOUT s, then loiter radius WP_LOITER_RAD where it then is), for
 ``AppConfig.lost_forget_s`` (60 s of sim time) after it was last heard or until it is back;
 see :meth:`GroundStation._obstacles`.
 
-Timing. Decisions are scheduled on the fleet's sim clock (see :mod:`gcs_planner.fleet`) at
-every multiple of the scenario's sample time. Decision latency is compensated: the UAV states
+Timing. Decisions are scheduled on the fleet's sim clock (see :mod:`gcs_planner.fleet`) every
+sample time, the first one as soon as a vehicle is engaged and a target fix has arrived (the
+vehicles loiter on their own until then). Decision latency is compensated: the UAV states
 are extrapolated to ``t + latency`` (latency = median of the last solve times times the sim
 rate, capped at half a sample), the planner decides for that instant, and its first roll is
 streamed at once. The planner is built at the first decision, when the sim rate is known, so
@@ -229,6 +230,7 @@ class GroundStation:
     async def _planner_loop(self) -> None:
         Ts = self.sample_time_s
         next_t: float | None = None
+        engaged_t: float | None = None  # sim time the first vehicle was seen plannable
         try:
             warm = await self.host.warm_up(self.cfg.method, self.scenario, self.cfg.max_evals)
             log.info("planner %s warmed up in %.2f s", self.cfg.method, warm)
@@ -243,7 +245,21 @@ class GroundStation:
             wall = time.monotonic()
             t = clk.now(wall)
             if next_t is None or t < next_t - 2 * Ts:  # first decision or a restarted sim clock
-                next_t = math.ceil(t / Ts) * Ts
+                # Until then the vehicles loiter on their own, and every second of that costs
+                # tracking (tools.late_start), so the first decision is made as soon as one
+                # vehicle is engaged, the sim rate is measured (the solve guard depends on it)
+                # and a fix has arrived (or one sample after the engagement without any); the
+                # following ones every Ts from there.
+                if not clk.settled or not any(lk.plannable for lk in self.links):
+                    engaged_t = None
+                    await asyncio.sleep(0.005)
+                    continue
+                if engaged_t is None or t < engaged_t:
+                    engaged_t = t
+                if not self.fleet.has_fixes and t < engaged_t + Ts:
+                    await asyncio.sleep(0.005)
+                    continue
+                next_t = t
             # Start early by the expected decision latency, so the plan is ready at next_t.
             recent = self.decision_s[-5:]
             lead = min(0.7 * Ts, (statistics.median(recent) + 0.01) * clk.rate) if recent else 0.0

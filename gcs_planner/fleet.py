@@ -63,6 +63,11 @@ DEFAULT_LOITER_RADIUS_M = 150.0
 MAX_EXTRAPOLATION_S = 1.0
 
 
+#: Wall-time span of sim-time reports needed before the sim rate is measured (at speed-up 4
+#: that is about 0.2 s of sim time; report jitter on loopback is ~1 ms, a few % of it).
+_MIN_RATE_SPAN_S = 0.05
+
+
 class SimClock:
     """A vehicle's sim clock as seen from the ground station.
 
@@ -75,6 +80,7 @@ class SimClock:
         self._samples: deque[tuple[float, float]] = deque()
         self.rate = 1.0
         self.restarts = 0
+        self.settled = False  # the rate has been measured (not the initial guess of 1)
 
     @property
     def running(self) -> bool:
@@ -86,14 +92,16 @@ class SimClock:
             # The vehicle's clock went back: a restarted simulator. Start over.
             self._samples.clear()
             self.restarts += 1
+            self.settled = False
         if self._samples and boot_s < self._samples[-1][1]:
             return  # reordered datagram
         self._samples.append((wall_s, boot_s))
         while len(self._samples) > 2 and wall_s - self._samples[0][0] > self.window_s:
             self._samples.popleft()
         w0, b0 = self._samples[0]
-        if wall_s - w0 > 0.2 and boot_s > b0:
+        if wall_s - w0 > _MIN_RATE_SPAN_S and boot_s > b0:
             self.rate = min(1000.0, max(0.01, (boot_s - b0) / (wall_s - w0)))
+            self.settled = True
 
     def now(self, wall_s: float) -> float:
         """Sim time now, extrapolated from the last report at the estimated rate."""
@@ -282,6 +290,11 @@ class Fleet:
         return fix
 
     # ------------------------------------------------------------------ planner inputs
+
+    @property
+    def has_fixes(self) -> bool:
+        """True when target fixes are waiting for the next decision."""
+        return bool(self._fixes)
 
     def drain_fixes(self) -> list[TargetFix]:
         out, self._fixes = self._fixes, []

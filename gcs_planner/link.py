@@ -179,7 +179,7 @@ class VehicleLink:
         self._state_changed = asyncio.Event()
         self._bringup: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
-        self._engaging_mode_request = False
+        self._guided_heartbeats = 0  # autopilot heartbeats showing GUIDED, ever
 
     # ------------------------------------------------------------------ state machine
 
@@ -255,6 +255,8 @@ class VehicleLink:
         if mtype == "HEARTBEAT":
             if msg.get_srcComponent() == AUTOPILOT_COMPID:
                 self.fleet.on_heartbeat(src, msg)
+                if msg.custom_mode == MODE_GUIDED:
+                    self._guided_heartbeats += 1
                 self._check_mode(msg.custom_mode)
         elif mtype == "GLOBAL_POSITION_INT":
             self.fleet.on_global_position(src, msg, now)
@@ -372,6 +374,7 @@ class VehicleLink:
         self.transition("configured")
         while True:
             armed = tr.base_mode & MAV_MODE_FLAG_SAFETY_ARMED
+            seen = self._guided_heartbeats
             res = await self._command_ack(MAV_CMD_DO_SET_MODE,
                                           float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed),
                                           float(MODE_GUIDED))
@@ -379,7 +382,12 @@ class VehicleLink:
                 log.warning("%s: DO_SET_MODE GUIDED -> %s", self.name, res)
                 await asyncio.sleep(c.request_timeout_s)
                 continue
-            # The ack alone is not enough: a later heartbeat must show the mode.
+            # The ack alone is not enough: a later heartbeat must show the mode. One that
+            # arrived with the ack (ArduPilot and our simulator send one at once after a mode
+            # change) counts; waiting for the next one cost up to a heartbeat period (1 s of
+            # sim time) of the fleet loitering on its own before the first plan.
+            if self._guided_heartbeats > seen:
+                break
             hb = await self._request(
                 lambda: None,
                 lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == AUTOPILOT_COMPID

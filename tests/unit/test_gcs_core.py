@@ -21,13 +21,17 @@ ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 
 def test_sim_clock_estimates_the_speedup_and_extrapolates():
     c = SimClock()
+    assert not c.settled and c.rate == 1.0
+    c.update(boot_s=10.0, wall_s=100.0)
+    c.update(boot_s=10.04, wall_s=100.01)
+    assert not c.settled  # 10 ms of reports: too short to measure the rate
     for k in range(20):  # sim advances 4x faster than wall
         c.update(boot_s=10.0 + 0.4 * k, wall_s=100.0 + 0.1 * k)
-    assert c.rate == pytest.approx(4.0)
+    assert c.settled and c.rate == pytest.approx(4.0)
     assert c.now(100.0 + 1.9 + 0.5) == pytest.approx(10.0 + 7.6 + 2.0)
     assert c.wall_for(20.0, 100.0 + 1.9) == pytest.approx((20.0 - 17.6) / 4.0)
     c.update(boot_s=0.5, wall_s=103.0)  # a restarted simulator: clock starts over
-    assert c.restarts == 1 and c.now(103.0) == pytest.approx(0.5)
+    assert c.restarts == 1 and c.now(103.0) == pytest.approx(0.5) and not c.settled
 
 
 def _gpi(t_ms, e, n, up, ve=0.0, vn=30.0):
