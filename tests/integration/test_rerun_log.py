@@ -240,8 +240,8 @@ def test_connect_streams_to_a_running_viewer_and_skips_a_missing_one(tmp_path: P
             try:
                 if recv.is_file() and "/events/planner" in read_rrd(recv):
                     break
-            except (ValueError, OSError):  # a file still being written: no store yet
-                pass
+            except (ValueError, OSError, RuntimeError):  # a file still being written (no store
+                pass  # yet, or a frame cut short: rerun raises RuntimeError for that)
             time.sleep(0.1)
     finally:
         server.terminate()
