@@ -348,6 +348,8 @@ class RhcPlanner:
             "gap_steps": self.estimator.gap_steps(t_s), "n_fixes_fused": self.estimator.n_fixes,
             "warm_start_used": bool(self.config.warm_start and self.n_decisions > 1),
         }
+        if len(hyps) > 1:  # the extra target tracks the cost also scored (for the viewers)
+            info["target_hypotheses"] = hyps[1:].copy()
         mu = self.estimator.mode_probabilities
         if mu is not None:
             info["imm_mu_cv"] = float(mu[0])

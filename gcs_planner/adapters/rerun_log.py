@@ -107,6 +107,7 @@ UAV = "/world/uav"
 TARGET_EST = "/world/target/estimate"
 TARGET_COV = "/world/target/covariance"
 TARGET_PRED = "/world/target/prediction"
+TARGET_HYP = "/world/target/hypotheses"
 TARGET_FIXES = "/world/target/fixes"
 M_COST = "/metrics/cost"
 M_DT = "/metrics/decision_time_s"
@@ -426,6 +427,12 @@ class RerunLogger:
         if len(pred) >= 2:
             rec.log(TARGET_PRED, rr.LineStrips3D([np.column_stack([pred, np.full(len(pred), TARGET_HEIGHT_M)])],
                                                  radii=0.6, colors=[40, 90, 230]))
+        info = decision.info if isinstance(decision.info, dict) else {}
+        hyp = np.asarray(info.get("target_hypotheses", np.zeros((0, 0, 2))), dtype=np.float64)
+        if hyp.ndim == 3 and hyp.shape[0] > 0 and hyp.shape[2] == 2 and np.all(np.isfinite(hyp)):
+            z = np.full((hyp.shape[1], 1), TARGET_HEIGHT_M)  # the turning tracks the cost also scores
+            rec.log(TARGET_HYP, rr.LineStrips3D([np.hstack([h, z]) for h in hyp], radii=0.4,
+                                                colors=[120, 150, 240, 160]))
         self._scalar(M_COST, float(decision.cost), "cost")
         self._scalar(M_DT, float(decision.solve_s), "decision time (s)")
         self._scalar(M_NFEV, float(decision.nfev), "cost evaluations")

@@ -72,6 +72,7 @@ def _decision(world: World, rng: np.random.Generator, solve_s: float) -> Decisio
         target_cov=np.repeat(cov2[None], HORIZON, axis=0) * k.T[:, :, None],
         target_est=np.concatenate([est_pos, tvel, [0.0, 0.0]]), target_est_cov=est_cov,
         cost=float(rng.uniform(0.5, 2.0)), nfev=1200, solve_s=solve_s,
+        info={"target_hypotheses": np.stack([target_pred + [[20.0, 0.0]], target_pred - [[20.0, 0.0]]])},
     )
 
 
@@ -124,7 +125,7 @@ def test_two_processes_one_recording(tmp_path: Path) -> None:
     ents = read_rrd(out)
     expected = ["/world", "/world/buildings", "/world/area", "/world/target/truth", "/world/target/truth_trail",
                 "/world/target/estimate", "/world/target/covariance", "/world/target/prediction",
-                "/metrics/cost", "/metrics/decision_time_s", "/metrics/nfev", "/metrics/visibility/truth",
+                "/world/target/hypotheses", "/metrics/cost", "/metrics/decision_time_s", "/metrics/nfev", "/metrics/visibility/truth",
                 "/metrics/visibility/detected", "/metrics/separation/limit", "/metrics/separation/truth_min",
                 "/metrics/fixes_total", "/events/planner", "/events/sim"]
     for sysid in (1, 2, 3):

@@ -60,6 +60,9 @@ def test_decision_shapes_bounds_and_terms(scenario):
     assert d.plan.shape == (3, L) and d.predicted_paths.shape == (3, L, 2)
     assert d.target_pred.shape == (L, 2) and d.target_cov.shape == (L, 2, 2)
     assert d.target_est.shape == (6,) and d.target_est_cov.shape == (6, 6)
+    E = p.config.cost.terminal_hold_steps  # the default forecast: mean + two turning tracks
+    assert d.info["target_hypotheses"].shape == (2, L + E, 2)
+    np.testing.assert_array_equal(p.last_problem.target_hyps[1:], d.info["target_hypotheses"])
     np.testing.assert_array_equal(d.roll_cmd, d.plan[:, 0])
     lim = np.array([u.roll_limit_rad for u in uavs])[:, None]
     assert np.all(np.abs(d.plan) <= lim + 1e-12)
