@@ -267,7 +267,8 @@ class GroundStation:
                 await asyncio.sleep(max(0.001, min(0.05, clk.wall_for(next_t - lead, wall))))
                 continue
             t_plan = next_t
-            next_t = max(next_t + Ts, math.floor(t / Ts) * Ts + Ts)
+            # the next sample after now on this decision grid (its phase set by the first one)
+            next_t = next_t + Ts * (1 + max(0, math.floor((t - next_t) / Ts)))
             active = sorted(lk.sysid for lk in self.links if lk.plannable)  # type: ignore[type-var]
             if self.paused or not active:
                 if self.paused:
