@@ -409,9 +409,11 @@ class HorizonProblem:
 
     def visibility_reference(self, X: F64, hypothesis: int = 0) -> NDArray[np.bool_]:
         """(n, N, L + E) exact visibility of target hypothesis ``hypothesis`` (``sim_vehicle.visibility.visible``)."""
-        P = self.rollout(X)
+        return self._visibility(self.rollout(X), self.target_hyps[hypothesis])
+
+    def _visibility(self, P: F64, tgt: F64) -> NDArray[np.bool_]:
+        """Exact visibility of the target track ``tgt`` (L + E, 2) from the roll-out ``P``."""
         n, N, L = P.shape[:3]
-        tgt = self.target_hyps[hypothesis]
         vis = np.zeros((n, N, L), dtype=bool)
         for i in range(N):
             xyz = np.concatenate([P[:, i, :, :2], np.full((n, L, 1), self.fleet.alt[i])], axis=-1)
@@ -432,7 +434,7 @@ class HorizonProblem:
         j_s = np.zeros(n)
         j_pull = np.zeros(n)
         for h, q in enumerate(self.target_weights):
-            vis = self.visibility_reference(X, h)
+            vis = self._visibility(P, self.target_hyps[h])
             d = P[..., :2] - self.target_hyps[h][None, None, :, :]
             rho2 = np.sum(d * d, axis=-1)
             j_pull += q * np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)

@@ -320,10 +320,9 @@ class RhcPlanner:
         E = cfg.cost.terminal_hold_steps
         xs, Ps = self.estimator.horizon(L + E, Ts)
         est, est_cov = self.estimator.x, self.estimator.P
-        target_pred, target_cov = xs[:, :2].copy(), Ps[:, :2, :2].copy()
         hyps, weights = target_hypotheses(cfg, xs, Ps, est, Ts)
         problem = HorizonProblem(fleet, hyps, self.buildings, Ts, cfg.cost, target_weights=weights)
-        target_pred, target_cov = target_pred[:L], target_cov[:L]
+        target_pred, target_cov = xs[:L, :2].copy(), Ps[:L, :2, :2].copy()
         self.last_problem = problem
         init = self._initial_population(problem, fleet)
         res = minimize(
