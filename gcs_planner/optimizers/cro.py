@@ -154,6 +154,17 @@ ReactionHook = Callable[["CRO", str, bool], None]
 _POOL = 2048  # uniforms drawn per refill of the scalar draw pool
 
 
+def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
+    """``base.reflect_clip`` on one Python float (the compiled engine's ``_bound`` twin)."""
+    if v > hi:
+        v = 2.0 * hi - v if reflect else hi
+    if v < lo:
+        v = 2.0 * lo - v if reflect else lo
+    if v > hi:
+        v = hi
+    return v
+
+
 class CRO(Optimizer):
     """Chemical Reaction Optimization with exact energy bookkeeping (see module docstring).
 
@@ -484,14 +495,7 @@ class CRO(Optimizer):
         self._pos += 1
         v = X.item(0, c) + self.config.c1 * self._npool[self._npos]
         self._npos += 1
-        lo, hi = self._lo[c], self._hi[c]
-        reflect = self._reflect
-        if v > hi:
-            v = 2.0 * hi - v if reflect else hi
-        if v < lo:
-            v = 2.0 * lo - v if reflect else lo
-        if v > hi:
-            v = hi
+        v = _bound(v, self._lo[c], self._hi[c], self._reflect)
         Xb = X[0:1].copy()
         Xb[0, c] = v
         self._step_c, self._step_v = [c], [v]
@@ -521,14 +525,7 @@ class CRO(Optimizer):
         vs: list[float] = []
         for k in range(n):
             c = int(pool[pos + k] * dim)
-            v = X.item(src[k], c) + c1 * npool[npos + k]
-            lo, hi = lo_l[c], hi_l[c]
-            if v > hi:
-                v = 2.0 * hi - v if reflect else hi
-            if v < lo:
-                v = 2.0 * lo - v if reflect else lo
-            if v > hi:
-                v = hi
+            v = _bound(X.item(src[k], c) + c1 * npool[npos + k], lo_l[c], hi_l[c], reflect)
             Y[k, c] = v
             cs.append(c)
             vs.append(v)
