@@ -2,7 +2,8 @@
 
 Live runs (``gcs-planner demo``) start the way ``sim-vehicle`` starts: every vehicle loiters
 around its start point (the simulator's own loiter law, 150 m radius) until the ground station
-has identified it and switched it to GUIDED, about 1 s of sim time. ``tools.experiment`` starts
+has identified it and made its first decision (about 0.4 s of sim time; 1.1 s before the
+ground station took the heartbeat that comes with the mode ack). ``tools.experiment`` starts
 planning at t = 0 with wings level. This tool reproduces the live start in-process, to measure
 how much of the live/in-process visibility gap the start-up alone explains::
 
@@ -26,7 +27,14 @@ from gcs_planner.planner import make_planner
 from sim_vehicle.guidance import FleetNav, roll_commands
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
-from tools.closed_loop import apply_roll_commands, detection_to_fix, seed_streams, step_sample, uav_observations
+from tools.closed_loop import (
+    DEFAULT_PLANNER_FACTORY,
+    apply_roll_commands,
+    detection_to_fix,
+    seed_streams,
+    step_sample,
+    uav_observations,
+)
 from tools.experiment import parse_seeds
 from tools.planner_config import build_config, parse_set_args
 
@@ -44,7 +52,7 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
     sc = load_scenario(scenario_name)
     world_seed, planner_rng = seed_streams(seed)
     world = World(sc, seed=world_seed)
-    config = build_config("gcs_planner.planner:make_planner", method, sc, overrides) if overrides else None
+    config = build_config(DEFAULT_PLANNER_FACTORY, method, sc, overrides) if overrides else None
     planner = make_planner(method, sc, planner_rng, config)
     nav = FleetNav(world.n)
     for i in range(world.n):
