@@ -1,6 +1,6 @@
 """Why a run lost the target: each unseen second of the worst run per scenario and method, classified.
 
-    python -m tools.loss_analysis DIR [--methods cro] [--out FILE.md]
+    python -m tools.loss_analysis DIR [--methods cro] [--out FILE.md] [--episodes]
 
 ``DIR`` is a ``tools.experiment`` or ``tools.benchmark`` directory (``summary.csv``, ``runs/``,
 ``scenarios/``). For the worst run (lowest visible time, then lowest seed) of every scenario and
@@ -14,7 +14,10 @@ sample at which no UAV saw the target into:
   geometry lost it (the fleet behind a turning target, or kept away by separation);
 
 and reports the estimate error at those samples (from the decision log) and the longest run of
-unseen samples. Pure post-processing of files: it reruns nothing.
+unseen samples. With ``--episodes`` it adds, per worst run, each loss episode (a maximal run of
+unseen samples, :mod:`tools.loss_episodes`): its causes, the planner's mode, the estimate error, how
+far out of reach the target was and whether it had just turned, in a few sentences and a table.
+Pure post-processing of files: it reruns nothing.
 """
 
 from __future__ import annotations
@@ -23,13 +26,24 @@ import argparse
 import csv
 import math
 import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 from tools.cli_text import summary_line
+from tools.loss_episodes import (
+    TURN_DEG,
+    TURN_WINDOW_S,
+    episode_table,
+    episodes,
+    load_samples,
+    narrate,
+)
 from uavworld.map import load_map
 
-__all__ = ["RunLoss", "classify_run", "main", "worst_runs"]
+__all__ = ["EPISODE_CAP", "RunLoss", "classify_run", "main", "worst_runs"]
+
+EPISODE_CAP = 8  # episodes per run in the --episodes tables (the longest)
 
 
 @dataclass(frozen=True)
@@ -59,45 +73,21 @@ def worst_runs(summary_csv: Path, methods: set[str] | None) -> list[tuple[str, s
     return [(s, m, seed, vis) for (s, m), (vis, seed) in sorted(best.items())]
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
-
-
 def classify_run(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
                  scenario: str = "", method: str = "", seed: int = 0) -> RunLoss:
     """Classify the unseen samples of one run (see the module doc); ``reach_m`` = h tan theta."""
-    truth = _rows(truth_csv)
-    decisions = {round(float(r["t"]), 6): r for r in _rows(decisions_csv)} if decisions_csv else {}
-    n = sum(1 for k in truth[0] if k.startswith("uav") and k.endswith("_x")) if truth else 0
-    searching = occluded = out = longest = gap = 0
-    errs: list[float] = []
-    for r in truth:
-        if r["visible"] == "1":
-            gap = 0
-            continue
-        gap += 1
+    truth, samples = load_samples(truth_csv, decisions_csv, reach_m)
+    causes = Counter(s.cause for s in samples)
+    longest = gap = 0
+    for s in samples:
+        gap = 0 if s.cause == "seen" else gap + 1
         longest = max(longest, gap)
-        t = float(r["t"])
-        d = decisions.get(round(t - 1.0, 6)) or decisions.get(round(t, 6))  # the decision that flew it
-        no_est = d is not None and d.get("no_target_estimate") not in (None, "", "0", "0.0", "False")
-        if no_est:
-            searching += 1
-            continue
-        if d is not None and d.get("est_err_m") not in (None, "", "nan"):
-            errs.append(float(d["est_err_m"]))
-        tx, ty = float(r["target_x"]), float(r["target_y"])
-        in_cone = any(math.hypot(float(r[f"uav{i}_x"]) - tx, float(r[f"uav{i}_y"]) - ty) <= reach_m
-                      for i in range(1, n + 1))
-        if in_cone:
-            occluded += 1
-        else:
-            out += 1
-    errs.sort()
+    errs = sorted(s.est_err_m for s in samples
+                  if s.cause in ("occluded", "out_of_reach") and not math.isnan(s.est_err_m))
     med = errs[len(errs) // 2] if errs else math.nan
-    unseen = searching + occluded + out
-    return RunLoss(scenario, method, seed, float(len(truth) - unseen), unseen, searching, occluded, out,
-                   longest, med)
+    unseen = len(samples) - causes["seen"]
+    return RunLoss(scenario, method, seed, float(len(truth) - unseen), unseen, causes["searching"],
+                   causes["occluded"], causes["out_of_reach"], longest, med)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dir", help="tools.experiment or tools.benchmark output directory")
     p.add_argument("--methods", default="", help="comma list (default: all)")
     p.add_argument("--out", default=None, help="also write the Markdown table here")
+    p.add_argument("--episodes", action="store_true",
+                   help="after the table, each worst run's loss episodes: a narrative and a table "
+                        f"(the {EPISODE_CAP} longest)")
     a = p.parse_args(argv)
     root = Path(a.dir)
     if not (root / "summary.csv").is_file():
@@ -114,14 +107,31 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"Command: `python -m tools.loss_analysis {' '.join(sys.argv[1:] if argv is None else argv)}`", "",
              "| scenario | method | worst seed | visible s | unseen s | searching | occluded | out of reach | "
              "longest gap s | median estimate error m |", "|---|---|---|---|---|---|---|---|---|---|"]
+    sections: list[str] = []
     for sc, method, seed, _vis in worst_runs(root / "summary.csv", methods):
         city = load_map(root / "scenarios" / f"{sc}.toml")
         reach = city.vehicle.altitude_m * city.sensor.tan_fov
         truth = root / "runs" / f"{sc}_{method}_seed{seed}.csv"
-        dec = root / "runs" / f"{sc}_{method}_seed{seed}_decisions.csv"
-        loss = classify_run(truth, dec if dec.is_file() else None, reach, sc, method, seed)
+        dec_path = root / "runs" / f"{sc}_{method}_seed{seed}_decisions.csv"
+        dec = dec_path if dec_path.is_file() else None
+        try:
+            loss = classify_run(truth, dec, reach, sc, method, seed)
+            eps = episodes(truth, dec, reach) if a.episodes else []
+        except (OSError, ValueError) as e:
+            print(f"loss_analysis: error: {e}", file=sys.stderr)
+            return 2
+        if a.episodes:
+            sections += ["", f"### {sc} / {method}, seed {seed}", "", narrate(loss, eps)]
+            if dec is None:
+                sections += ["", "(no decision log: causes and planner mode without it)"]
+            if eps:
+                sections += [""] + episode_table(eps, EPISODE_CAP)
         lines.append(f"| {sc} | {method} | {seed} | {loss.visible_s:.0f} | {loss.unseen} | {loss.searching} | "
                      f"{loss.occluded} | {loss.out_of_reach} | {loss.longest_gap} | {loss.median_est_err_m:.1f} |")
+    if sections:
+        lines += ["", f"## Loss episodes of the worst runs (footprint radius h tan theta; a turn is a target "
+                      f"heading change >= {TURN_DEG:.0f} deg between {TURN_WINDOW_S:.0f} s before and after "
+                      f"an episode's start)"] + sections
     text = "\n".join(lines)
     print(text)
     if a.out:
