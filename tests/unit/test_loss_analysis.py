@@ -193,3 +193,21 @@ def test_a_log_without_a_needed_column_is_a_clear_error(tmp_path):
     _write(truth, ["t", "target_x", "visible"], [[1, 0, 0]])
     with pytest.raises(ValueError, match=r"bad\.csv: missing column\(s\) target_y"):
         episodes(truth, None, 200.0)
+
+
+def test_cli_reports_a_malformed_log_and_exits_2(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    from tools.loss_analysis import main
+
+    root = tmp_path / "bench"
+    (root / "runs").mkdir(parents=True)
+    (root / "scenarios").mkdir()
+    shutil.copy(Path(__file__).resolve().parents[2] / "uavworld" / "scenarios" / "sparse.toml",
+                root / "scenarios" / "sc.toml")
+    _write(root / "summary.csv", ["scenario", "method", "seed", "visible_s"], [["sc", "cro", 0, 9]])
+    _write(root / "runs" / "sc_cro_seed0.csv", ["t", "target_x", "target_y", "visible"], [[1, 0, 0, 1]])
+    _write(root / "runs" / "sc_cro_seed0_decisions.csv", ["est_err_m"], [[1.0]])
+    assert main([str(root), "--episodes"]) == 2
+    assert "sc_cro_seed0_decisions.csv: missing column(s) t" in capsys.readouterr().err
