@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from gcs_planner.api import Decision, TargetFix, UavObs
 from gcs_planner.cost import CostConfig, FleetState, HorizonProblem
 from gcs_planner.estimation import TargetEstimator
-from gcs_planner.search import search_rolls
+from gcs_planner.search import SearchConfig, Searcher, search_mode
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
 from uavworld.map import CityMap
 
@@ -232,7 +232,8 @@ class LgvfPlanner:
 
     def __init__(self, scenario: CityMap, config: LgvfConfig | None = None, *,
                  estimator: TargetEstimator | None = None, horizon_steps: int = 5,
-                 sample_time_s: float = 1.0, cost_config: CostConfig | None = None) -> None:
+                 sample_time_s: float = 1.0, cost_config: CostConfig | None = None,
+                 search: SearchConfig | None = None) -> None:
         cfg = config or LgvfConfig()
         #: The config flown: ``standoff_m`` resolved on this map (:func:`standoff_radius`).
         self.standoff_m = standoff_radius(cfg, scenario)
@@ -244,6 +245,8 @@ class LgvfPlanner:
         self.cost_config = dataclasses.replace(cost_config or CostConfig(), terminal_hold_steps=0)
         self.nominal_airspeed = scenario.vehicle.airspeed_mps
         self.city_map = scenario
+        self.search_config = search or SearchConfig()
+        self.searcher = Searcher(scenario, self.search_config, self.estimator.config.nominal_speed_mps, self.Ts)
 
     def decide(self, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> Decision:
         """Fuse fixes, then steer every UAV onto its LGVF course (see module docstring)."""
@@ -251,15 +254,29 @@ class LgvfPlanner:
         cfg, L, Ts = self.config, self.L, self.Ts
         self.estimator.update(fixes, t_s)
         fleet = FleetState.from_obs(uavs) if len(uavs) else None
-        if fleet is None or not self.estimator.initialised:
-            # no estimate yet: the same search loiter as the RHC planners (gcs_planner.search)
+        mode = search_mode(self.estimator, self.search_config, t_s)
+        if fleet is None or mode is not None:
+            # no usable estimate: the same search as the RHC planners (gcs_planner.search)
             n = 0 if fleet is None else fleet.n
-            roll = np.zeros(n) if fleet is None else search_rolls(self.city_map, fleet)
+            info: dict[str, object] = {"no_target_estimate": True} if mode == "prior" else {}
+            if fleet is None:
+                roll = np.zeros(n)
+            elif mode == "lost":
+                roll, sinfo = self.searcher.rolls(t_s, fleet, mode, self.estimator.x[:2], self.estimator.P[:2, :2])
+                info.update(sinfo)
+            else:
+                roll, sinfo = self.searcher.rolls(t_s, fleet, "prior")
+                info.update(sinfo)
             plan = np.repeat(roll[:, None], L, axis=1)
+            if mode == "lost":
+                xs, Ps = self.estimator.horizon(L, Ts)
+                tp, tc, x, P = xs[:, :2].copy(), Ps[:, :2, :2].copy(), self.estimator.x, self.estimator.P
+            else:
+                tp, tc, x, P = np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan), np.full(6, np.nan), np.full((6, 6), np.nan)
             return Decision(t_s, () if fleet is None else fleet.sysids, roll, plan,
-                            np.zeros((n, L, 2)), np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan),
-                            np.full(6, np.nan), np.full((6, 6), np.nan), cost=math.nan, nfev=0,
-                            solve_s=time.perf_counter() - t0, info={"no_target_estimate": True})
+                            np.zeros((n, L, 2)), tp, tc, x, P, cost=math.nan, nfev=0,
+                            solve_s=time.perf_counter() - t0, info=info)
+        self.searcher.stop()
         xs, Ps = self.estimator.horizon(L, Ts)
         est = self.estimator.x
         # Target at the start of each step: the estimate now, then the forecast.
@@ -278,7 +295,7 @@ class LgvfPlanner:
             plan[:, j] = lgvf_roll(e, nn, psi, v, fleet.roll_limit, tgt[j, :2], tgt[j, 2:4], cfg)
             e, nn, psi = dubins_step(e, nn, psi, plan[:, j], v, Ts)
             paths[:, j, 0], paths[:, j, 1] = e, nn
-        info: dict[str, object] = {"method": "lgvf", "variant": cfg.variant, "standoff_m": self.standoff_m}
+        info = {"method": "lgvf", "variant": cfg.variant, "standoff_m": self.standoff_m}
         try:
             problem = HorizonProblem(fleet, xs[:, :2], self.buildings, Ts, self.cost_config)
             terms = problem.cost_terms(plan.reshape(-1))

@@ -40,7 +40,7 @@ from gcs_planner.cost import CostConfig, CostTerms, FleetState, HorizonProblem, 
 from gcs_planner.estimation import EstimatorConfig, TargetEstimator
 from gcs_planner.lgvf import LgvfConfig, LgvfPlanner
 from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
-from gcs_planner.search import search_rolls
+from gcs_planner.search import SearchConfig, Searcher, search_mode
 from uavworld.map import CityMap
 
 __all__ = [
@@ -105,6 +105,8 @@ class PlannerConfig:
         forecast_spread: sigma points at +-spread x the standard deviation along each axis.
         forecast_turns_deg: total turn over L + E steps of each pair of turn hypotheses.
         forecast_mean_weight: weight of the mean forecast; the other hypotheses share the rest.
+        search: the search flown with no target estimate, or a stale one
+            (:mod:`gcs_planner.search`; the same for every method, LGVF included).
     """
 
     horizon_steps: int = 5
@@ -122,6 +124,7 @@ class PlannerConfig:
     forecast_spread: float = 1.0
     forecast_turns_deg: tuple[float, ...] = (90.0,)
     forecast_mean_weight: float = 0.5
+    search: SearchConfig = field(default_factory=SearchConfig)
 
     def __post_init__(self) -> None:
         if self.forecast not in FORECASTS:
@@ -283,6 +286,7 @@ class RhcPlanner:
         self.last_problem: HorizonProblem | None = None
         self.n_decisions = 0
         self._init_rows = self._population_rows()
+        self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
 
     def _population_rows(self) -> int:
         cfg = self.config.optimizer
@@ -336,8 +340,10 @@ class RhcPlanner:
                             *(pred if pred else self._prediction(L, Ts)), cost=math.nan, nfev=0,
                             solve_s=time.perf_counter() - t0, info={"no_uavs": True})
         fleet = FleetState.from_obs(uavs)
-        if not self.estimator.initialised:
-            return self._hold_decision(t_s, fleet, fleet_wind(uavs), L, Ts, t0)
+        mode = search_mode(self.estimator, cfg.search, t_s)
+        if mode is not None:
+            return self._search_decision(t_s, fleet, fleet_wind(uavs), L, Ts, t0, mode)
+        self.searcher.stop()
         E = cfg.cost.terminal_hold_steps
         xs, Ps = self.estimator.horizon(L + E, Ts)
         est, est_cov = self.estimator.x, self.estimator.P
@@ -386,16 +392,24 @@ class RhcPlanner:
         xs, Ps = self.estimator.horizon(L, Ts)
         return xs[:, :2].copy(), Ps[:, :2, :2].copy(), self.estimator.x, self.estimator.P
 
-    def _hold_decision(self, t_s: float, fleet: FleetState, wind: tuple[float, float], L: int, Ts: float,
-                       t0: float) -> Decision:
-        """No target estimate yet: the search loiter (:mod:`gcs_planner.search`), nothing to optimise."""
-        plan = np.repeat(search_rolls(self.city_map, fleet)[:, None], L, axis=1)
-        tp, tc, est, est_cov = _nan_prediction(L)
+    def _search_decision(self, t_s: float, fleet: FleetState, wind: tuple[float, float], L: int, Ts: float,
+                         t0: float, mode: str) -> Decision:
+        """No usable target estimate: the search (:mod:`gcs_planner.search`), nothing to optimise."""
+        est = self.estimator
+        if mode == "lost":
+            roll, info = self.searcher.rolls(t_s, fleet, mode, est.x[:2], est.P[:2, :2])
+            tp, tc, x, P = self._prediction(L, Ts)
+        else:
+            roll, info = self.searcher.rolls(t_s, fleet, mode)
+            tp, tc, x, P = _nan_prediction(L)
+            info["no_target_estimate"] = True
+        self._plans = {}  # a plan from before the search is no warm start after it
+        plan = np.repeat(roll[:, None], L, axis=1)
         E = self.config.cost.terminal_hold_steps
         dummy = HorizonProblem(fleet, np.zeros((L + E, 2)), np.zeros((0, 5)), Ts, self.config.cost, wind_mps=wind)
         return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
-                        tp, tc, est, est_cov, cost=math.nan, nfev=0,
-                        solve_s=time.perf_counter() - t0, info={"no_target_estimate": True, "search": True})
+                        tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info)
+
 
 
 def make_planner(method: str, city_map: CityMap, rng: np.random.Generator,
@@ -412,7 +426,7 @@ def make_planner(method: str, city_map: CityMap, rng: np.random.Generator,
     cfg = config if config is not None else default_config(method, city_map)
     if method == "lgvf":
         return LgvfPlanner(city_map, cfg.lgvf, estimator=TargetEstimator(cfg.estimator),
-                           horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s,
+                           horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s, search=cfg.search,
                            cost_config=dataclasses.replace(cfg.cost, terminal_hold_steps=0))
     if method not in OPTIMIZERS:
         raise KeyError(f"unknown planner method {method!r}; known: {sorted(set(OPTIMIZERS) | {'lgvf'})}")

@@ -79,16 +79,21 @@ def _decision_modes(decisions: list[dict[str, str]]) -> list[str]:
     """The planner mode of each decision, in time order.
 
     A decision is a search decision if ``search`` is true or it had no target estimate (both planners'
-    search loiter). Its mode is ``search_mode`` when the log has it; otherwise "prior" as long as no
-    earlier decision had an estimate (no fix yet, which is what prior means), else plain "search".
+    search loiter). Its mode is ``search_mode`` when the log has it, else "lost" / "prior" from the
+    numeric ``search_lost`` column (what the experiment logs write: numbers only); otherwise
+    "prior" as long as no earlier decision had an estimate (no fix yet, which is what prior
+    means), else plain "search".
     """
     modes, had_estimate = [], False
     for d in decisions:
         no_est = _truthy(d.get("no_target_estimate"))
         if _truthy(d.get("search")) or no_est:
             sm = (d.get("search_mode") or "").strip()
+            lost = (d.get("search_lost") or "").strip()
             if sm in ("prior", "lost"):
                 modes.append(f"search {sm}")
+            elif lost:
+                modes.append("search lost" if _truthy(lost) else "search prior")
             else:
                 modes.append("search" if had_estimate else "search prior")
         else:

@@ -114,12 +114,14 @@ def test_shared_initial_population_across_methods(scenario):
 
 def test_no_estimate_searches_and_unknown_method_raises(scenario):
     from gcs_planner.cost import FleetState
-    from gcs_planner.search import search_rolls
+    from gcs_planner.search import Searcher
 
-    p = make_planner("cro", scenario, np.random.default_rng(0), _cfg(scenario))
+    cfg = _cfg(scenario)
+    p = make_planner("cro", scenario, np.random.default_rng(0), cfg)
     uavs = _uavs()
     d = p.decide(0.0, uavs, [])
-    np.testing.assert_allclose(d.roll_cmd, search_rolls(scenario, FleetState.from_obs(uavs)))
+    fresh = Searcher(scenario, cfg.search, cfg.estimator.nominal_speed_mps, cfg.sample_time_s)
+    np.testing.assert_allclose(d.roll_cmd, fresh.rolls(0.0, FleetState.from_obs(uavs), "prior")[0])
     assert d.nfev == 0 and d.info["no_target_estimate"] and d.info["search"]
     with pytest.raises(KeyError):
         make_planner("simplex", scenario, np.random.default_rng(0))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from gcs_planner.api import UavObs
 from gcs_planner.cost import FleetState
 from gcs_planner.planner import default_config, make_planner
-from gcs_planner.search import MIN_RADIUS_FACTOR, search_circles, search_rolls
+from gcs_planner.search import MIN_RADIUS_FACTOR, Searcher, search_circles, search_rolls
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step, roll_autopilot_step
 from uavworld.map import load_map
 
@@ -68,5 +69,9 @@ def test_planners_search_until_the_first_fix():
         planner = make_planner(method, city, np.random.default_rng(0), cfg)
         d = planner.decide(0.0, uavs, [])
         assert d.info.get("no_target_estimate") and d.nfev == 0
-        np.testing.assert_allclose(d.roll_cmd, search_rolls(city, fleet))
-        assert np.any(np.abs(d.roll_cmd) > 0.05)  # wings-level UAVs are turned onto their circles
+        fresh = Searcher(city, cfg.search, cfg.estimator.nominal_speed_mps, cfg.sample_time_s)
+        np.testing.assert_allclose(d.roll_cmd, fresh.rolls(0.0, fleet, "prior")[0])
+        assert np.any(np.abs(d.roll_cmd) > 0.05)  # wings-level UAVs are turned towards their goals
+        ring = make_planner(method, city, np.random.default_rng(0),
+                            dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, mode="ring")))
+        np.testing.assert_allclose(ring.decide(0.0, uavs, []).roll_cmd, search_rolls(city, fleet))
