@@ -63,6 +63,8 @@ F64 = NDArray[np.float64]
 
 #: Ring of the search centres, as a fraction of the map's shorter side.
 RING_FRACTION = 0.3
+#: Richest belief cells a search decision hands to the viewers (``info["search_cells"]``).
+SHOWN_CELLS = 300
 #: Search circles are at least this many minimum turn radii.
 MIN_RADIUS_FACTOR = 1.2
 
@@ -205,6 +207,10 @@ class Searcher:
                                         np.array([self._loiter_radius(fleet, i)]), fleet.roll_limit[i:i + 1])[0])
         roll = self._guard(fleet, roll, active)
         info["search_goals"] = np.array([goals[fleet.sysids[i]] for i in active]).reshape(-1, 2)
+        top = np.argsort(b.p, axis=None)[::-1][:SHOWN_CELLS]  # for the viewers (Rerun)
+        ti, tj = np.unravel_index(top, b.p.shape)
+        keep = b.p[ti, tj] > 0
+        info["search_cells"] = np.column_stack([b.xs[ti], b.ys[tj], b.p[ti, tj]])[keep]
         return roll, info
 
     # ------------------------------------------------------------------ internals

@@ -111,6 +111,8 @@ TARGET_COV = "/world/target/covariance"
 TARGET_PRED = "/world/target/prediction"
 TARGET_HYP = "/world/target/hypotheses"
 TARGET_FIXES = "/world/target/fixes"
+#: The search (gcs_planner.search): the belief's richest cells and each UAV's goal; cleared on a fix.
+SEARCH = "/world/search"
 M_COST = "/metrics/cost"
 M_DT = "/metrics/decision_time_s"
 M_NFEV = "/metrics/nfev"
@@ -225,6 +227,7 @@ class RerunLogger:
         self._last_event_t = -math.inf
         self._n_decisions = 0
         self._styled: set[str] = set()
+        self._searching = False
         self.skipped_uavs = 0
 
     @classmethod
@@ -444,10 +447,32 @@ class RerunLogger:
             zcol = np.full((hyp.shape[1], 1), TARGET_HEIGHT_M)  # the turning tracks the cost also scores
             rec.log(TARGET_HYP, rr.LineStrips3D([np.hstack([h, zcol]) for h in hyp], radii=0.4,
                                                 colors=[120, 150, 240, 160]))
+        self._log_search(info)
         self._scalar(M_COST, float(decision.cost), "cost")
         self._scalar(M_DT, float(decision.solve_s), "decision time (s)")
         self._scalar(M_NFEV, float(decision.nfev), "cost evaluations")
         self._scalar(M_DETECTED, 1.0 if seen else 0.0, "detected (ground station)", [40, 90, 230])
+
+    def _log_search(self, info: Mapping[str, object]) -> None:
+        """The belief's richest cells (orange, radius by mass) and the search goals; cleared after."""
+        import rerun as rr
+
+        assert self._rec is not None
+        cells = np.asarray(info.get("search_cells", np.zeros((0, 3))), dtype=np.float64)
+        goals = np.asarray(info.get("search_goals", np.zeros((0, 2))), dtype=np.float64)
+        if not info.get("search"):
+            if self._searching:
+                self._rec.log(SEARCH, rr.Clear(recursive=True))
+            self._searching = False
+            return
+        self._searching = True
+        if cells.ndim == 2 and cells.shape[1] == 3 and len(cells) and np.all(np.isfinite(cells)):
+            r = 2.0 + 8.0 * np.sqrt(cells[:, 2] / max(float(cells[:, 2].max()), 1e-12))
+            self._rec.log(f"{SEARCH}/belief", rr.Points3D(np.column_stack([cells[:, :2], np.ones(len(cells))]),
+                                                          radii=r, colors=[250, 150, 30, 150]))
+        if goals.ndim == 2 and goals.shape[1] == 2 and len(goals) and np.all(np.isfinite(goals)):
+            self._rec.log(f"{SEARCH}/goals", rr.Points3D(np.column_stack([goals, np.ones(len(goals))]), radii=12.0,
+                                                         colors=[250, 90, 20], labels=[f"goal {k + 1}" for k in range(len(goals))]))
 
     def log_fix(self, fix: TargetFix) -> None:
         """A camera geolocation fix (the raw measurement, before filtering)."""

@@ -32,3 +32,25 @@ def test_obstacle_rows_are_not_logged_as_plans(tmp_path) -> None:
     paths_logged = set(RrdReader(str(out)).store().schema().entity_paths())
     assert "/world/uav/1/plan" in paths_logged
     assert not any("1200" in p for p in paths_logged)
+
+
+def test_a_search_decision_shows_the_belief_and_the_goals(tmp_path) -> None:
+    """The search's richest cells and goals are logged under /world/search while it searches."""
+    from rerun.chunk import RrdReader
+
+    from gcs_planner.planner import default_config, make_planner
+    from uavworld.map import load_map
+
+    city = load_map("urban1")
+    cx, cy = city.area.center
+    uavs = [UavObs(s, cx + 200.0 * s, cy, 200.0, 0.0, 0.0, 30.0, 0.78, city.sensor.tan_fov) for s in (1, 2)]
+    planner = make_planner("cro", city, np.random.default_rng(0), default_config("cro", city))
+    d = planner.decide(0.0, uavs, [])
+    assert d.info["search"] and d.info["search_cells"].shape[1] == 3 and d.info["search_goals"].shape == (2, 2)
+    out = tmp_path / "s.rrd"
+    log = RerunLogger.from_specs([f"save={out}"], "test-search", app="planner")
+    log.log_uavs(0.0, uavs)
+    log.log_decision(d, uavs)
+    log.close()
+    logged = set(RrdReader(str(out)).store().schema().entity_paths())
+    assert {"/world/search/belief", "/world/search/goals"} <= logged
