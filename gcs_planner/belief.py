@@ -35,15 +35,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.signal import fftconvolve
 
+from gcs_planner._cost_kernel import los_clear_kernel
 from gcs_planner.cost import FleetState
 from uavworld.map import CityMap
-from uavworld.visibility import visible
+from uavworld.visibility import TARGET_HEIGHT_M, visible
 
-__all__ = ["TargetBelief", "disc_kernel"]
+__all__ = ["TargetBelief", "ViewTable", "disc_kernel"]
 
 F64 = NDArray[np.float64]
 
@@ -53,6 +55,53 @@ def disc_kernel(radius_cells: float) -> F64:
     k = max(1, int(math.ceil(radius_cells)))
     i, j = np.mgrid[-k : k + 1, -k : k + 1]
     return ((i * i + j * j) <= max(radius_cells, 1.0) ** 2 + 1e-9).astype(np.float64)
+
+
+@njit(cache=True)
+def _view_table_kernel(gx: np.ndarray, gy: np.ndarray, cx: np.ndarray, cy: np.ndarray, alt: float, reach: float,
+                       tz: float, boxes: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    r2 = reach * reach
+    nb = boxes.shape[0]
+    for g in range(gx.shape[0]):
+        for m in range(cx.shape[0]):
+            dx = cx[m] - gx[g]
+            dy = cy[m] - gy[g]
+            if dx * dx + dy * dy <= r2:
+                out[g, m] = los_clear_kernel(gx[g], gy[g], alt, cx[m], cy[m], tz, boxes, nb)
+
+
+class ViewTable:
+    """Precomputed visibility: which support cells a camera above each goal point sees.
+
+    [ours] The goal score of the search needs the mass a UAV would see from a point, and in a
+    city of towers that is far less than the mass inside its footprint disc. The map does not
+    change, so the table is computed once per map (numba, the cost's own slab test): goal points
+    on a ``goal_step_m`` grid over the whole area (a UAV may loiter above buildings), and for
+    each the support cells inside the footprint radius ``altitude x tan(theta)`` with a clear
+    line of sight from the camera at the map's altitude. ``seen`` is a dense (G, M) boolean
+    table (a few MB for a 1.5 km map).
+    """
+
+    def __init__(self, belief: TargetBelief, city: CityMap, goal_step_m: float) -> None:
+        a = city.area
+        n_x = max(1, int(round(a.width_m / goal_step_m)))
+        n_y = max(1, int(round(a.height_m / goal_step_m)))
+        xs = a.x_min + (np.arange(n_x) + 0.5) * (a.width_m / n_x)
+        ys = a.y_min + (np.arange(n_y) + 0.5) * (a.height_m / n_y)
+        GX, GY = np.meshgrid(xs, ys, indexing="ij")
+        self.goals_xy = np.column_stack([GX.ravel(), GY.ravel()])
+        self.seen = np.zeros((len(self.goals_xy), belief.cells_xy.shape[0]), dtype=np.bool_)
+        boxes = np.ascontiguousarray(belief.buildings, dtype=np.float64).reshape(-1, 5)
+        _view_table_kernel(np.ascontiguousarray(self.goals_xy[:, 0]), np.ascontiguousarray(self.goals_xy[:, 1]),
+                           np.ascontiguousarray(belief.cells_xy[:, 0]), np.ascontiguousarray(belief.cells_xy[:, 1]),
+                           float(city.vehicle.altitude_m), float(city.footprint_radius_m), TARGET_HEIGHT_M,
+                           boxes, self.seen)
+        self._seen_f = self.seen.astype(np.float64)
+
+    def mass(self, p_support: F64) -> F64:
+        """(G,) the mass (of the support vector ``p_support``) a camera above each goal sees."""
+        out: F64 = self._seen_f @ p_support
+        return out
 
 
 class TargetBelief:

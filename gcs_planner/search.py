@@ -50,7 +50,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.belief import TargetBelief
+from gcs_planner.belief import TargetBelief, ViewTable
 from gcs_planner.cost import FleetState
 from gcs_planner.estimation import TargetEstimator
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
@@ -111,6 +111,11 @@ class SearchConfig:
         prior_std_m: std of the "fleet" prior, metres.
         cell_m, street_margin_m, p_miss, spread, floor: the belief grid
             (:class:`gcs_planner.belief.TargetBelief`).
+        goal_value: what a goal is worth: "view" (default) the belief mass a camera above it would
+            see past the buildings (:class:`gcs_planner.belief.ViewTable`, goal points every
+            ``goal_step_m``, computed once per map at the first search), or "disc" the mass
+            inside its footprint radius (belief cells as goal points; no occlusion).
+        goal_step_m: spacing of the "view" goal points, metres.
         travel_time_s: T of the goal score.
         keep_goal_ratio: keep the previous goal while it scores at least this share of the best.
         guard_steps, guard_factor: the separation guard (steps held, share of the minimum
@@ -126,6 +131,8 @@ class SearchConfig:
     p_miss: float = 0.2
     spread: float = 2.0
     floor: float = 0.2
+    goal_value: Literal["view", "disc"] = "view"
+    goal_step_m: float = 40.0
     travel_time_s: float = 10.0
     keep_goal_ratio: float = 0.7
     guard_steps: int = 6
@@ -134,6 +141,9 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("belief", "ring"):
             raise ValueError(f"SearchConfig.mode must be 'belief' or 'ring', not {self.mode!r}")
+        if self.goal_value not in ("view", "disc") or not self.goal_step_m > 0:
+            raise ValueError(f"SearchConfig.goal_value must be 'view' or 'disc' (not {self.goal_value!r}), "
+                             "goal_step_m > 0")
         if self.prior not in ("fleet", "uniform") or not self.prior_std_m > 0:
             raise ValueError(f"SearchConfig.prior must be 'fleet' or 'uniform' (not {self.prior!r}), prior_std_m > 0")
         if not (self.lost_after_s > 0 and self.travel_time_s > 0 and 0.0 <= self.keep_goal_ratio <= 1.0
@@ -165,6 +175,7 @@ class Searcher:
         self.mode: str | None = None
         self._t_s: float | None = None
         self._goals: dict[int, tuple[float, float]] = {}
+        self._view: ViewTable | None = None
 
     def stop(self) -> None:
         """Tracking again: the next search starts from a fresh prior."""
@@ -223,31 +234,44 @@ class Searcher:
         b = self.belief
         assert b is not None
         cfg = self.config
-        X, Y = np.meshgrid(b.xs, b.ys, indexing="ij")
-        remaining = b.p.copy()
+        if cfg.goal_value == "view":
+            if self._view is None:
+                self._view = ViewTable(b, self.city, cfg.goal_step_m)
+            gxy = self._view.goals_xy
+        else:
+            X, Y = np.meshgrid(b.xs, b.ys, indexing="ij")
+            gxy = np.column_stack([X.ravel(), Y.ravel()])
+        remaining = b.p[b.support].copy()  # (M,) the support's mass not yet given to a goal
         taken: list[tuple[float, float, float]] = []  # (x, y, exclusion radius)
         goals: dict[int, tuple[float, float]] = {}
-        order = sorted(range(fleet.n), key=lambda k: fleet.sysids[k])
-        for i in order:
+        for i in sorted(range(fleet.n), key=lambda k: fleet.sysids[k]):
             reach = float(fleet.alt[i] * fleet.tan_fov[i])
             if reach < 1e-3:
                 continue
-            mass = b.footprint_mass(reach, remaining)
-            d = np.hypot(X - fleet.east[i], Y - fleet.north[i])
+            if self._view is not None:
+                mass = self._view.mass(remaining)
+            else:
+                grid = np.zeros((b.nx, b.ny))
+                grid[b.support] = remaining
+                mass = b.footprint_mass(reach, grid).ravel()
+            d = np.hypot(gxy[:, 0] - fleet.east[i], gxy[:, 1] - fleet.north[i])
             score = mass / (1.0 + d / (float(fleet.airspeed[i]) * cfg.travel_time_s))
             excl = 2.0 * self._loiter_radius(fleet, i) + self.city.vehicle.min_separation_m
             for gx, gy, r in taken:
-                score[np.hypot(X - gx, Y - gy) < max(r, excl)] = 0.0
-            best = np.unravel_index(int(np.argmax(score)), score.shape)
-            goal = (float(X[best]), float(Y[best]))
+                score[np.hypot(gxy[:, 0] - gx, gxy[:, 1] - gy) < max(r, excl)] = 0.0
+            best = int(np.argmax(score))
             prev = self._goals.get(fleet.sysids[i])
             if prev is not None:
-                pc = b.cell_of(np.array(prev))
-                if score[pc] >= cfg.keep_goal_ratio * score[best] and score[pc] > 0:
-                    goal = (float(X[pc]), float(Y[pc]))
+                k = int(np.argmin(np.hypot(gxy[:, 0] - prev[0], gxy[:, 1] - prev[1])))
+                if score[k] > 0 and score[k] >= cfg.keep_goal_ratio * score[best]:
+                    best = k
+            goal = (float(gxy[best, 0]), float(gxy[best, 1]))
             goals[fleet.sysids[i]] = goal
             taken.append((goal[0], goal[1], excl))
-            remaining[np.hypot(X - goal[0], Y - goal[1]) <= reach] = 0.0
+            if self._view is not None:
+                remaining[self._view.seen[best]] = 0.0
+            else:
+                remaining[np.hypot(b.cells_xy[:, 0] - goal[0], b.cells_xy[:, 1] - goal[1]) <= reach] = 0.0
         self._goals = goals
         return goals
 

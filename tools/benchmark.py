@@ -134,6 +134,9 @@ def make_parser() -> argparse.ArgumentParser:
                     help="planner config override for every run (tools.planner_config), repeatable")
     ap.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap intervals (default 0)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
+    ap.add_argument("--oracle-fixes", action="store_true",
+                    help="DIAGNOSTIC, not a result: the planners get a noise-free fix of the true target every "
+                         "report, seen or not (what is lost then is lost to geometry, not to estimation or search)")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -166,16 +169,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError("--max-evals must be >= 1")
             overrides.append(("max_evals", args.max_evals))
         _check_options(out, {"duration_s": args.duration, "overrides": [list(o) for o in overrides],
-                             "planner_factory": args.planner_factory, "time_guard": False})
+                             "planner_factory": args.planner_factory, "time_guard": False,
+                             **({"oracle_fixes": True} if args.oracle_fixes else {})})
         maps = write_maps(out, families, args.maps_per_family)
         specs = build_specs([str(p) for p in maps], methods, seeds, duration_s=args.duration,
-                            planner_factory=args.planner_factory, overrides=overrides)
+                            planner_factory=args.planner_factory, overrides=overrides,
+                            oracle_fixes=args.oracle_fixes)
     except ValueError as exc:  # includes BenchmarkError and ScenarioError
         ap.error(str(exc))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     manifest = {"argv": argv_list, "families": families, "methods": methods, "seeds": seeds,
                 "maps_per_family": args.maps_per_family, "duration_s": args.duration,
-                "overrides": [list(o) for o in overrides], "time_guard": False, **_git_provenance()}
+                "overrides": [list(o) for o in overrides], "time_guard": False, "oracle_fixes": args.oracle_fixes,
+                **_git_provenance()}
     print(f"{len(specs)} runs ({len(maps)} maps x {len(methods)} methods x {len(seeds)} seeds) -> {out}", flush=True)
     _, failures = run_campaign(specs, out, workers=args.workers, dask=args.dask, progress=not args.no_progress,
                                manifest=manifest, resume=True)
@@ -183,6 +189,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     budget = _budget_line(args.planner_factory, maps[0], overrides)
     header = ["# Benchmark leaderboard", "",
               "Command: `python -m tools.benchmark " + " ".join(argv_list) + "`", ""]
+    if args.oracle_fixes:
+        header += ["**DIAGNOSTIC (`--oracle-fixes`), not a result:** every planner was handed a noise-free fix of "
+                   "the true target at every report instant, seen or not. It knew where the target was and how "
+                   "fast it moved, never where it would go; what it still lost is lost to the fleet's geometry, "
+                   "the horizon and occlusion.", ""]
     if doc.get("git_commit"):
         mod = doc.get("git_modified") or []
         header += [f"Code: commit `{doc['git_commit'][:12]}`" + (f", uncommitted changes in {', '.join(mod)}" if mod else ", clean"), ""]

@@ -62,7 +62,9 @@ __all__ = [
     "SUMMARY_COLUMNS",
     "WindReports",
     "apply_roll_commands",
+    "camera_fixes",
     "detection_to_fix",
+    "oracle_fixes",
     "load_factory",
     "run_closed_loop",
     "run_one",
@@ -116,6 +118,11 @@ class RunSpec:
             ``method`` is then the label used in outputs.
         roll_lag_s: hidden first-order lag of the vehicles' roll response, seconds (0: the
             planner's model exactly); ``World(..., roll_lag_s=...)``.
+        oracle_fixes: a DIAGNOSTIC, never a result: the planner gets a noise-free fix of the true
+            target at every report instant, seen or not (:func:`oracle_fixes`), so it always
+            knows where the target is and how fast it moves, but not where it will go. What
+            such a planner still loses is lost to geometry, the horizon and occlusion, not to
+            estimation or search.
     """
 
     scenario_toml: str
@@ -131,6 +138,7 @@ class RunSpec:
     time_guard: bool = False
     planner_method: str | None = None
     roll_lag_s: float = 0.0
+    oracle_fixes: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0.0):
@@ -292,18 +300,31 @@ def apply_roll_commands(world: World, decision: Decision, method: str = "planner
     world.set_roll_commands(cmd)
 
 
+def camera_fixes(world: World) -> list[TargetFix]:
+    """The fixes the cameras report now (what the live endpoints send)."""
+    return [detection_to_fix(d) for d in world.detections()]
+
+
+def oracle_fixes(world: World) -> list[TargetFix]:
+    """DIAGNOSTIC only (``RunSpec.oracle_fixes``): one noise-free fix of the true target now, seen or not."""
+    xy, v = world.target_state()
+    return [TargetFix(sysid=1, t_s=world.t_s, position=np.asarray(xy, dtype=float).copy(),
+                      velocity=np.asarray(v, dtype=float).copy(), h_acc_m=1.0, vel_acc_mps=0.5)]
+
+
 def step_sample(
     world: World,
     ticks_per_sample: int,
     ticks_per_report: int,
     tick_count: int = 0,
     on_tick: Callable[[World], None] | None = None,
+    report: Callable[[World], list[TargetFix]] = camera_fixes,
 ) -> tuple[list[TargetFix], int]:
     """Advance ``world`` by one sample time, collecting camera fixes as the endpoints emit them.
 
     Fixes are taken every ``ticks_per_report`` physics ticks counted from the start of the run
-    (``tick_count`` ticks so far), i.e. at the sensor's report rate. ``on_tick`` runs after
-    every tick. Returns the new fixes and the updated tick count.
+    (``tick_count`` ticks so far), i.e. at the sensor's report rate, from ``report``. ``on_tick``
+    runs after every tick. Returns the new fixes and the updated tick count.
     """
     fixes: list[TargetFix] = []
     for _ in range(ticks_per_sample):
@@ -312,7 +333,7 @@ def step_sample(
         if on_tick is not None:
             on_tick(world)
         if tick_count % ticks_per_report == 0:
-            fixes.extend(detection_to_fix(d) for d in world.detections())
+            fixes.extend(report(world))
     return fixes, tick_count
 
 
@@ -324,6 +345,7 @@ def run_closed_loop(
     duration_s: float | None = None,
     hook: DecisionHook | None = None,
     roll_lag_s: float = 0.0,
+    oracle: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
     """Run one closed loop and write its truth log.
 
@@ -335,6 +357,7 @@ def run_closed_loop(
         duration_s: sim duration (default: the scenario's).
         hook: optional per-decision hook (the convergence study).
         roll_lag_s: hidden roll lag of the world's vehicles, seconds (0: none).
+        oracle: DIAGNOSTIC: :func:`oracle_fixes` instead of the cameras' (``RunSpec.oracle_fixes``).
 
     Returns:
         (metrics, decision rows, hook rows). Metrics hold the summary figures except the
@@ -350,7 +373,8 @@ def run_closed_loop(
     ticks_per_report = max(1, int(round(1.0 / (scenario.sensor.report_rate_hz * world.dt_phys))))
     min_sep_limit = scenario.vehicle.min_separation_m
 
-    pending: list[TargetFix] = [detection_to_fix(d) for d in world.detections()]
+    report = oracle_fixes if oracle else camera_fixes
+    pending: list[TargetFix] = report(world)
     decisions: list[dict[str, Any]] = []
     hook_rows: list[dict[str, Any]] = []
     solve_ms: list[float] = []
@@ -421,7 +445,8 @@ def run_closed_loop(
             if hook is not None:
                 hook_rows.extend(hook(k, t, uavs, planner, decision))
 
-            new_fixes, ticks = step_sample(world, ticks_per_sample, ticks_per_report, ticks, on_tick=track_sep)
+            new_fixes, ticks = step_sample(world, ticks_per_sample, ticks_per_report, ticks, on_tick=track_sep,
+                                           report=report)
             pending.extend(new_fixes)
             visible_rows += int(log.write(world))
             if world.n > 1:
@@ -473,7 +498,8 @@ def run_one(spec: RunSpec) -> RunResult:
     with tempfile.TemporaryDirectory(prefix="cotrack-run-") as tmp:
         path = Path(tmp) / "truth.csv"
         metrics, decisions, conv = run_closed_loop(scenario, planner, world_seed, path,
-                                                    spec.duration_s, hook, roll_lag_s=spec.roll_lag_s)
+                                                    spec.duration_s, hook, roll_lag_s=spec.roll_lag_s,
+                                                    oracle=spec.oracle_fixes)
         truth_csv = path.read_text(encoding="utf-8")
     summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
     summary.update(metrics)

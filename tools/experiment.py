@@ -151,6 +151,7 @@ def build_specs(
     convergence_methods: Sequence[str] = ("cro", "ga", "pso", "cmaes"),
     time_guard: bool = False,
     roll_lag_s: float = 0.0,
+    oracle_fixes: bool = False,
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -173,6 +174,7 @@ def build_specs(
                     config=tuple(overrides) + tuple(extra), convergence_at=conv,
                     convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
                     time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s,
+                    oracle_fixes=oracle_fixes,
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):

@@ -95,3 +95,19 @@ def test_occlusion_gaps_and_reacquisition() -> None:
     assert occlusion_gaps([1, 1, 1], 0.5) == (0.0, [], 0)
     assert occlusion_gaps([0, 0], 1.0) == (2.0, [], 0)  # never seen: a gap, not a loss
     assert family_of("downtown-m3") == "downtown" and family_of("urban1") == "urban1"
+
+
+def test_oracle_fixes_are_a_labelled_diagnostic_that_always_knows_the_target(tmp_path: Path) -> None:
+    """--oracle-fixes: a noise-free fix every report, seen or not; the leaderboard says it is no result."""
+    out = tmp_path / "oracle"
+    args = ["--families", "dense", "--methods", "cro", "--seeds", "0", "--duration", "6", "--max-evals", "40",
+            "--no-progress", "--no-figures"]
+    assert benchmark.main(args + ["--oracle-fixes", "--out", str(out)]) == 0
+    _, dec = read_rows(out / "runs" / "dense-m0_cro_seed0_decisions.csv")
+    _, truth = read_rows(out / "runs" / "dense-m0_cro_seed0.csv")
+    assert all(int(r["n_fixes"]) >= 1 for r in dec)  # dense seed 0 starts unseen: cameras give nothing
+    assert all(float(r["est_err_m"]) < 5.0 for r in dec)
+    assert not any(r["visible"] == "1" for r in truth[:2])
+    assert "DIAGNOSTIC (`--oracle-fixes`), not a result" in (out / "leaderboard.md").read_text(encoding="utf-8")
+    with pytest.raises(SystemExit):  # the same directory without the flag is another benchmark
+        benchmark.main(args + ["--out", str(out)])
