@@ -36,11 +36,13 @@ from numpy.typing import NDArray
 
 from gcs_planner._cost_cfunc import horizon_kernel
 from gcs_planner.api import Decision, TargetFix, UavObs
+from gcs_planner.belief import TargetBelief
 from gcs_planner.cost import CostConfig, CostTerms, FleetState, HorizonProblem, is_obstacle
 from gcs_planner.estimation import EstimatorConfig, TargetEstimator
 from gcs_planner.lgvf import LgvfConfig, LgvfPlanner
 from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
 from gcs_planner.search import SearchConfig, Searcher, search_mode
+from gcs_planner.streets import StreetMap
 from uavworld.map import CityMap
 
 __all__ = [
@@ -61,7 +63,7 @@ _log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 
 #: Target forecasts the cost can average over (``PlannerConfig.forecast``).
-FORECASTS = ("mean", "sigma", "turns")
+FORECASTS = ("mean", "sigma", "turns", "streets")
 
 #: Methods the factory knows; "lgvf" needs no optimizer.
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
@@ -198,7 +200,8 @@ def evaluate_plan_terms(problem: HorizonProblem, plan: F64) -> CostTerms:
     return problem.cost_terms(np.asarray(plan, dtype=np.float64).reshape(-1))
 
 
-def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float) -> tuple[F64, F64]:
+def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float,
+                      streets: StreetMap | None = None) -> tuple[F64, F64]:
     """(H, S, 2) target hypotheses over the S steps of ``xs`` and their (H,) weights.
 
     [ours] The paper's cost scores the predicted mean only, so a plan that keeps the target
@@ -207,7 +210,9 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
     step j, the points ``mean +- spread sqrt(lambda_k) e_k`` on the eigenvectors of the
     predicted position covariance P_j (docs/method.md §5: "average visibility over 5 sigma
     points"); "turns" adds constant-turn-rate forecasts from the current estimate ``x0``
-    (position and velocity) that turn by +-angle over the S steps. Hypothesis 0 is the mean
+    (position and velocity) that turn by +-angle over the S steps; "streets" adds the next left
+    and right turn along the map's free ground (:class:`gcs_planner.streets.StreetMap`, given as
+    ``streets``), or the "turns" tracks when there is no opening ahead. Hypothesis 0 is the mean
     (weight ``forecast_mean_weight``), the others share the remaining weight equally.
 
     Why "turns" (90°, mean weight 0.5) is the default: nearly every long loss of the target we
@@ -235,7 +240,10 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
         for k in range(2):
             off = vec[:, :, k] * half[:, k : k + 1]
             hyps += [mean + off, mean - off]
-    elif cfg.forecast == "turns":
+    street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets is not None) else []
+    if street:  # the next left and right turns along the street network (gcs_planner.streets)
+        hyps += street
+    elif cfg.forecast in ("turns", "streets"):  # "streets" with no opening ahead: the constant-rate turns
         p0 = np.asarray(x0[:2], dtype=np.float64)
         v0 = np.asarray(x0[2:4], dtype=np.float64)
         t = dt_s * np.arange(1, S + 1)
@@ -287,6 +295,11 @@ class RhcPlanner:
         self.n_decisions = 0
         self._init_rows = self._population_rows()
         self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
+        self.streets: StreetMap | None = None
+        if config.forecast == "streets":
+            s = config.search
+            self.streets = StreetMap(TargetBelief(city_map, cell_m=s.cell_m, street_margin_m=s.street_margin_m,
+                                                  speed_mps=config.estimator.nominal_speed_mps, p_miss=s.p_miss))
 
     def _population_rows(self) -> int:
         cfg = self.config.optimizer
@@ -347,7 +360,7 @@ class RhcPlanner:
         E = cfg.cost.terminal_hold_steps
         xs, Ps = self.estimator.horizon(L + E, Ts)
         est, est_cov = self.estimator.x, self.estimator.P
-        hyps, weights = target_hypotheses(cfg, xs, Ps, est, Ts)
+        hyps, weights = target_hypotheses(cfg, xs, Ps, est, Ts, self.streets)
         problem = HorizonProblem(fleet, hyps, self.buildings, Ts, cfg.cost, wind_mps=fleet_wind(uavs),
                                  target_weights=weights)
         target_pred, target_cov = xs[:L, :2].copy(), Ps[:L, :2, :2].copy()
