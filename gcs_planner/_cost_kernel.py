@@ -28,8 +28,8 @@ from numba import cfunc, njit, types
 
 from uavworld.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
-__all__ = ["HORIZON_COST_SIGNATURE", "OBSTACLE_REACH2_M2", "UAV_FIELDS", "horizon_cost_cfunc", "los_clear_kernel",
-           "rollout_kernel", "terms_kernel"]
+__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "OBSTACLE_REACH2_M2", "UAV_FIELDS", "horizon_cost_cfunc",
+           "los_clear_kernel", "pair_ac_kernel", "rollout_kernel", "terms_kernel"]
 
 #: Column layout of the per-UAV parameter array passed to the kernels.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
@@ -39,6 +39,10 @@ UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", 
 #: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
 #: anti-collision term only, never J_s (it cannot see), J_pull or J_reg. See gcs_planner.cost.
 OBSTACLE_REACH2_M2 = 1e-6
+
+#: Length scale of the separation barrier: a shortfall of this much below ``barrier_m`` costs
+#: ``barrier_weight`` (times w_ac), the penalty grows with its square. See gcs_planner.cost.
+BARRIER_SCALE_M = 10.0
 
 _EPS = 1e-9
 _G = GRAVITY_MPS2
@@ -142,13 +146,36 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float
 
 
 @njit(cache=True)
+def pair_ac_kernel(q: float, kappa: float, d_safe: float, far2: float, bar_m: float, bar_w: float) -> float:
+    """J_AC of one pair at one instant, from its squared distance q (m^2).
+
+    ``erfc(kappa (dist - d_safe)) + bar_w ((bar_m - dist) / BARRIER_SCALE_M)^2`` (the barrier
+    only when dist < bar_m); 0 when q >= far2 (both parts below 3e-17 there).
+    """
+    if q >= far2:
+        return 0.0
+    dist = math.sqrt(q)
+    c = math.erfc(kappa * (dist - d_safe))
+    if dist < bar_m:
+        s = (bar_m - dist) / BARRIER_SCALE_M
+        c += bar_w * s * s
+    return c
+
+
+@njit(cache=True)
 def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndarray,
                  nbox: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
                  consts: np.ndarray, out: np.ndarray) -> None:
     """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
 
+    J_AC sums :func:`pair_ac_kernel` over the pairs (obstacle rows included) at each step end
+    and, with sep_midpoints, at each step's chord midpoint, weighted like the steps.
+
     consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term,
-    w1, w2, w3, w_pull, H, q_0 .. q_{H-1}] (H target hypotheses, weights q_h summing to 1).
+    w1, w2, w3, w_pull, H, q_0 .. q_{H-1}, barrier_m, barrier_weight, sep_midpoints] (H target
+    hypotheses, weights q_h summing to 1; the last three at 18 + H, 19 + H, 20 + H). A consts
+    array that stops after q_{H-1} (the layout before the barrier) scores the old J_AC: no
+    barrier, no midpoints.
     X rows hold N*L rolls; each hypothesis has L_tot >= L rows: steps j >= L are the terminal
     extension (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
     tgt: (H * L_tot, 2) predicted target, hypothesis h in rows h*L_tot .. (h+1)*L_tot - 1 (row
@@ -177,6 +204,15 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     G = rasters.shape[2]
     # erfc(kappa (dist - d)) < 3e-17 beyond this distance: skip the sqrt and the erfc.
     far2 = (d_safe + 6.0 / kappa) ** 2
+    bar_m = 0.0
+    bar_w = 0.0
+    sep_mid = False
+    if consts.shape[0] >= 21 + H:
+        bar_m = consts[18 + H]
+        bar_w = consts[19 + H]
+        sep_mid = consts[20 + H] > 0.5
+        if bar_w > 0.0 and bar_m * bar_m > far2:
+            far2 = bar_m * bar_m
     pos = np.empty((N, L_tot, 3))
     # Obstacle rows (reach2 below OBSTACLE_REACH2_M2) ignore their decision variables and
     # hold their current roll (roll_prev) over the whole horizon: rolled out from a copy.
@@ -231,14 +267,25 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         seen = True
                         acc += math.exp(-d2 * inv2s2)
                 js += wq * (-C * acc if seen else P)
+            # J_AC at the end of step j and (sep_mid) at the chord midpoint of step j, whose
+            # start is the end of step j - 1 or, for j = 0, the current position.
             for a in range(N):
                 for b in range(a + 1, N):
                     ex = pos[a, j, 0] - pos[b, j, 0]
                     ey = pos[a, j, 1] - pos[b, j, 1]
                     ez = uav[a, 4] - uav[b, 4]
-                    q = ex * ex + ey * ey + ez * ez
-                    if q < far2:
-                        jac += wj * math.erfc(kappa * (math.sqrt(q) - d_safe))
+                    ez2 = ez * ez
+                    jac += wj * pair_ac_kernel(ex * ex + ey * ey + ez2, kappa, d_safe, far2, bar_m, bar_w)
+                    if sep_mid:
+                        if j == 0:
+                            sx = uav[a, 0] - uav[b, 0]
+                            sy = uav[a, 1] - uav[b, 1]
+                        else:
+                            sx = pos[a, j - 1, 0] - pos[b, j - 1, 0]
+                            sy = pos[a, j - 1, 1] - pos[b, j - 1, 1]
+                        mx = 0.5 * (sx + ex)
+                        my = 0.5 * (sy + ey)
+                        jac += wj * pair_ac_kernel(mx * mx + my * my + ez2, kappa, d_safe, far2, bar_m, bar_w)
         jreg = 0.0
         for i in range(N):
             if uav[i, 5] < OBSTACLE_REACH2_M2:

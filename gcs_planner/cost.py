@@ -12,6 +12,19 @@ instant k (docs/method.md §2 errata and §6 defaults):
 * Eq. 9 corrected, anti-collision: ``J_AC = sum_j sum_{a<b} erfc(kappa (||p_a(j)-p_b(j)|| - d))``
   (summed over the horizon, each pair once; the distance is 3-D, equal to the horizontal one
   for a fleet at one altitude).
+  [ours] separation, sampled twice per step: each pair distance is also evaluated at the
+  midpoint of each step, the chord midpoint between the positions at the start (for the first
+  step, the UAV's current position) and the end of the step; the exact arc's sagitta over one
+  1 s step is about 1 m (1.2 m at 30 m/s and 45 deg of roll), so the chord is the path to that.
+  Two UAVs closing at 60 m/s travel 60 m relative to each other in one step and could cross
+  between the step ends unseen by the cost. [ours] barrier: at every evaluated instant (step
+  ends and midpoints, horizon and terminal extension, with the step weights w_j) each pair also
+  adds ``barrier_weight ((barrier_m - dist) / 10 m)^2`` when dist < barrier_m, inside J_AC (so
+  weighted by w_ac). The erfc saturates at 2: UAVs at 10 m cost what UAVs at 40 m cost, about
+  two unseen steps, so the optimizer would trade a near-collision for visibility; the barrier
+  keeps growing as the distance shrinks (3600 cost units per instant at contact with the
+  defaults), which makes the separation a practically hard constraint. ``barrier_weight = 0``
+  and ``sep_midpoints = False`` give the erfc term above exactly.
 * Eq. 11 corrected, smoothness: ``J_reg = sum_i sum_j ((u_i(j) - u_i(j-1)) / phi_max_i)^2``
   with ``u_i(k)`` the roll now applied (a sum of squares; the printed signed sum telescopes).
 
@@ -69,7 +82,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erfc
 
-from gcs_planner._cost_kernel import OBSTACLE_REACH2_M2, terms_kernel
+from gcs_planner._cost_kernel import BARRIER_SCALE_M, OBSTACLE_REACH2_M2, terms_kernel
 from gcs_planner.api import UavObs
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
@@ -100,6 +113,17 @@ class CostConfig:
         p_unseen: penalty P per step with the target unseen by every UAV.
         kappa_per_m: erfc slope kappa of the anti-collision term, 1/m.
         d_safe_m: erfc centre d, metres.
+        barrier_m: distance below which the [ours] separation barrier acts, metres. 60 m is
+            10 m above the 50 m limit (``vehicle.min_separation_m`` of the built-in maps,
+            required at the 50 Hz physics rate): between two samples 0.5 s apart a pair
+            closing at 60 m/s can come closer than both samples (a pair sampled at >= 60 m
+            passes no closer than 58 m on a straight relative path), and the vehicles do not
+            fly the plan exactly (wind estimate, hidden roll lag, a new plan every decision).
+            The margin absorbs both; a barrier at the limit itself would act only once the
+            limit is breached.
+        barrier_weight: weight of the barrier relative to the erfc term (0 disables it).
+        sep_midpoints: also evaluate J_AC at each step's chord midpoint (False: step ends
+            only, the paper's sampling).
         w_obs, w_ac, w_reg: weights w1, w2, w3.
         w_pull: weight of the [ours] approach term (0: the paper's cost exactly).
         terminal_hold_steps: E, steps of the [ours] terminal extension (0: none).
@@ -115,6 +139,9 @@ class CostConfig:
     p_unseen: float = 100.0
     kappa_per_m: float = 0.1
     d_safe_m: float = 60.0
+    barrier_m: float = 60.0
+    barrier_weight: float = 1.0
+    sep_midpoints: bool = True
     w_obs: float = 1.0
     w_ac: float = 100.0
     w_reg: float = 5.0
@@ -132,6 +159,10 @@ class CostConfig:
             raise ValueError("CostConfig: terminal_hold_steps and terminal_weight must be >= 0")
         if not (self.sigma_m > 0 and self.kappa_per_m > 0 and self.raster_cell_m > 0):
             raise ValueError("CostConfig: sigma_m, kappa_per_m and raster_cell_m must be > 0")
+        if not (math.isfinite(self.barrier_m) and self.barrier_m >= 0
+                and math.isfinite(self.barrier_weight) and self.barrier_weight >= 0):
+            raise ValueError("CostConfig: barrier_m and barrier_weight must be finite and >= 0, got "
+                             f"{self.barrier_m!r}, {self.barrier_weight!r}")
 
     @property
     def weights(self) -> F64:
@@ -297,6 +328,7 @@ class HorizonProblem:
             self.wind[0], self.wind[1], float(self.horizon), cfg.terminal_weight,
             cfg.w_obs, cfg.w_ac, cfg.w_reg, cfg.w_pull,
             float(len(self.target_weights)), *self.target_weights,
+            cfg.barrier_m, cfg.barrier_weight, 1.0 if cfg.sep_midpoints else 0.0,
         ])
 
     def _build_rasters(self, alts: F64, r_max: float, near: list[F64]) -> tuple[NDArray[np.uint8], F64]:
@@ -448,17 +480,27 @@ class HorizonProblem:
             s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
             j_s += q * (s * wj).sum(axis=1)
         j_ac = np.zeros(n)
+        start = np.stack([self.fleet.east, self.fleet.north], axis=-1)  # (N, 2) now
+        S = np.concatenate([np.broadcast_to(start[None, :, None, :], (n, N, 1, 2)), P[:, :, :-1, :2]], axis=2)
+        M = 0.5 * (S + P[..., :2])  # (n, N, L + E, 2) chord midpoints of each step
         for a in range(N):
             for b in range(a + 1, N):
-                dxy = P[:, a, :, :2] - P[:, b, :, :2]
                 dz = self.fleet.alt[a] - self.fleet.alt[b]
-                dist = np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz)
-                j_ac += (erfc(cfg.kappa_per_m * (dist - cfg.d_safe_m)) * wj).sum(axis=1)
+                for Q in (P[..., :2], M) if cfg.sep_midpoints else (P[..., :2],):
+                    dxy = Q[:, a] - Q[:, b]
+                    j_ac += (self._pair_ac(np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz)) * wj).sum(axis=1)
         U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
         prev = np.concatenate([np.broadcast_to(self.fleet.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
         du = (U - prev) / self.fleet.roll_limit[None, :, None] * cam[None, :, None]
         j_reg = np.sum(du * du, axis=(1, 2))
         return np.column_stack([j_s, j_ac, j_reg, j_pull])
+
+    def _pair_ac(self, dist: F64) -> F64:
+        """J_AC of a pair at distance ``dist`` (m): the erfc term plus the separation barrier."""
+        cfg = self.config
+        short = np.maximum(cfg.barrier_m - dist, 0.0) / BARRIER_SCALE_M
+        ac: F64 = erfc(cfg.kappa_per_m * (dist - cfg.d_safe_m)) + cfg.barrier_weight * short * short
+        return ac
 
     def cost_reference(self, X: F64) -> F64:
         """(n,) total cost with the numpy reference path."""

@@ -16,7 +16,8 @@ from tests.helpers.planner import fleet
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import line_of_sight_clear, visible
 
-NO_EXT = CostConfig(terminal_hold_steps=0, w_pull=0.0)
+# The paper's cost: no terminal extension, no approach term, J_AC sampled at step ends, no barrier.
+NO_EXT = CostConfig(terminal_hold_steps=0, w_pull=0.0, barrier_weight=0.0, sep_midpoints=False)
 NO_BUILDINGS = np.zeros((0, 5))
 
 
