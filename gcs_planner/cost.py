@@ -15,7 +15,7 @@ instant k (docs/method.md §2 errata and §6 defaults):
   [ours] separation, sampled twice per step: each pair distance is also evaluated at the
   midpoint of each step, the chord midpoint between the positions at the start (for the first
   step, the UAV's current position) and the end of the step; the exact arc's sagitta over one
-  1 s step is about 1 m (1.2 m at 30 m/s and 45 deg of roll), so the chord is the path to that.
+  1 s step is about 1 m (1.2 m at 30 m/s and 45 deg of roll), the chord's error at its middle.
   Two UAVs closing at 60 m/s travel 60 m relative to each other in one step and could cross
   between the step ends unseen by the cost. [ours] barrier: at every evaluated instant (step
   ends and midpoints, horizon and terminal extension, with the step weights w_j) each pair also
@@ -24,7 +24,10 @@ instant k (docs/method.md §2 errata and §6 defaults):
   two unseen steps, so the optimizer would trade a near-collision for visibility; the barrier
   keeps growing as the distance shrinks (3600 cost units per instant at contact with the
   defaults), which makes the separation a practically hard constraint. ``barrier_weight = 0``
-  and ``sep_midpoints = False`` give the erfc term above exactly.
+  and ``sep_midpoints = False`` give the erfc term above exactly. Measured with
+  ``python -m tools.benchmark --families downtown,dense,narrow --methods cro --seeds 0-19``
+  (with and without ``--oracle-fixes``): the closest pair at the 50 Hz physics rate over those
+  120 runs came no closer than 66 m (before: 27 m with oracle fixes on downtown).
 * Eq. 11 corrected, smoothness: ``J_reg = sum_i sum_j ((u_i(j) - u_i(j-1)) / phi_max_i)^2``
   with ``u_i(k)`` the roll now applied (a sum of squares; the printed signed sum telescopes).
 
@@ -102,7 +105,7 @@ class CostConfig:
     """Cost constants and weights (docs/method.md §6, all [ours] because the paper is silent).
 
     Scale: with these defaults J ranges over about -200..+700 per decision (one unseen step
-    costs P = 100). GA, PSO, CMA-ES and random search only compare costs, so the scale is
+    costs P = 100), more when UAVs plan to come within ``barrier_m`` of each other. GA, PSO, CMA-ES and random search only compare costs, so the scale is
     irrelevant to them; CRO's energies are not, and the planner reads Table 1's energies in
     units of 100 cost units (``gcs_planner.planner.CRO_ENERGY_UNIT``, ``CROConfig.energy_unit``;
     measured in ``gcs_planner.optimizers.cro``). The cost itself is not rescaled.
