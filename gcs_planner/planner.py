@@ -101,9 +101,11 @@ class PlannerConfig:
         lgvf: settings of the LGVF baseline (method "lgvf").
         forecast: target hypotheses the cost averages over (:func:`target_hypotheses`):
             "mean" (the paper: the predicted mean only), "sigma" (the mean and 4 sigma points
-            of the predicted position covariance per step, docs/method.md §5's extension) or
+            of the predicted position covariance per step, docs/method.md §5's extension),
             "turns" (the mean and constant-turn forecasts that turn by +-each angle of
-            ``forecast_turns_deg`` over the whole window).
+            ``forecast_turns_deg`` over the whole window) or "streets" (default: the mean and
+            the next left and right turn along the street network, :mod:`gcs_planner.streets`;
+            the "turns" tracks when there is no opening ahead).
         forecast_spread: sigma points at +-spread x the standard deviation along each axis.
         forecast_turns_deg: total turn over L + E steps of each pair of turn hypotheses.
         forecast_mean_weight: weight of the mean forecast; the other hypotheses share the rest.
@@ -122,7 +124,7 @@ class PlannerConfig:
     init_rows: int = 100
     optimizer: Any = None
     lgvf: LgvfConfig = field(default_factory=LgvfConfig)
-    forecast: str = "turns"
+    forecast: str = "streets"
     forecast_spread: float = 1.0
     forecast_turns_deg: tuple[float, ...] = (90.0,)
     forecast_mean_weight: float = 0.5
@@ -215,13 +217,19 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
     ``streets``), or the "turns" tracks when there is no opening ahead. Hypothesis 0 is the mean
     (weight ``forecast_mean_weight``), the others share the remaining weight equally.
 
-    Why "turns" (90°, mean weight 0.5) is the default: nearly every long loss of the target we
+    Why "turns" (90°, mean weight 0.5) came first: nearly every long loss of the target we
     looked at began with all three UAVs past the target and heading away from it, often right
     after it turned, which a mean-only 8 s look-ahead does not see coming. Measured with
     ``python -m tools.late_start --set forecast=...`` (CRO, perturbed starts): "mean" is best
     only on the unperturbed start its other defaults were tuned on; with any perturbation of
     the start "turns" keeps the target longer and has the shorter tail, "sigma" does not help
     (figures in docs/results/). A decision costs about 1.7x more (three tracks to test).
+    Why "streets" is the default now: on the hard-city benchmark (``python -m tools.benchmark
+    --families all --methods cro --seeds 0-19``, with the separation barrier) it gave CRO
+    99.2 / 82.3 / 93.5 / 94.9 / 96.0 / 100.0 s on sparse / dense / downtown / narrow / windy /
+    evasive against 99.0 / 83.2 / 91.1 / 92.4 / 97.0 / 98.8 with "turns" (figures in
+    docs/results/benchmark/levers.md): better where the streets are narrow or the target
+    turns, within noise on the open maps.
 
     Args:
         cfg: planner config (forecast fields).
@@ -296,10 +304,11 @@ class RhcPlanner:
         self._init_rows = self._population_rows()
         self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
         self.streets: StreetMap | None = None
-        if config.forecast == "streets":
+        if config.forecast == "streets":  # the free ground of the search's belief grid, if it has one
             s = config.search
-            self.streets = StreetMap(TargetBelief(city_map, cell_m=s.cell_m, street_margin_m=s.street_margin_m,
-                                                  speed_mps=config.estimator.nominal_speed_mps, p_miss=s.p_miss))
+            self.streets = StreetMap(self.searcher.belief or TargetBelief(
+                city_map, cell_m=s.cell_m, street_margin_m=s.street_margin_m,
+                speed_mps=config.estimator.nominal_speed_mps, p_miss=s.p_miss))
 
     def _population_rows(self) -> int:
         cfg = self.config.optimizer
