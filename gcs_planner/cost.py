@@ -22,12 +22,13 @@ instant k (docs/method.md §2 errata and §6 defaults):
   adds ``barrier_weight ((barrier_m - dist) / 10 m)^2`` when dist < barrier_m, inside J_AC (so
   weighted by w_ac). The erfc saturates at 2: UAVs at 10 m cost what UAVs at 40 m cost, about
   two unseen steps, so the optimizer would trade a near-collision for visibility; the barrier
-  keeps growing as the distance shrinks (3600 cost units per instant at contact with the
+  keeps growing as the distance shrinks (36000 cost units per instant at contact with the
   defaults), which makes the separation a practically hard constraint. ``barrier_weight = 0``
   and ``sep_midpoints = False`` give the erfc term above exactly. Measured with
-  ``python -m tools.benchmark --families downtown,dense,narrow --methods cro --seeds 0-19``
-  (with and without ``--oracle-fixes``): the closest pair at the 50 Hz physics rate over those
-  120 runs came no closer than 66 m (before: 27 m with oracle fixes on downtown).
+  ``python -m tools.benchmark --families all --methods cro --seeds 0-19`` (CRO, 120 runs; the
+  closest pair at the 50 Hz physics rate): no barrier 27 m (downtown, with ``--oracle-fixes``);
+  weight 1: 49.1 m (evasive seed 5, below the 50 m limit); weight 10 (default): 60.5 m, with the
+  same mean visibility over the six families (93.8 against 93.9 s).
 * Eq. 11 corrected, smoothness: ``J_reg = sum_i sum_j ((u_i(j) - u_i(j-1)) / phi_max_i)^2``
   with ``u_i(k)`` the roll now applied (a sum of squares; the printed signed sum telescopes).
 
@@ -143,7 +144,7 @@ class CostConfig:
     kappa_per_m: float = 0.1
     d_safe_m: float = 60.0
     barrier_m: float = 60.0
-    barrier_weight: float = 1.0
+    barrier_weight: float = 10.0
     sep_midpoints: bool = True
     w_obs: float = 1.0
     w_ac: float = 100.0

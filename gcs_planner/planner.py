@@ -214,7 +214,8 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
     points"); "turns" adds constant-turn-rate forecasts from the current estimate ``x0``
     (position and velocity) that turn by +-angle over the S steps; "streets" adds the next left
     and right turn along the map's free ground (:class:`gcs_planner.streets.StreetMap`, given as
-    ``streets``), or the "turns" tracks when there is no opening ahead. Hypothesis 0 is the mean
+    ``streets``), each side that has none (no opening ahead, or open already: an intersection)
+    taking the "turns" track of that side. Hypothesis 0 is the mean
     (weight ``forecast_mean_weight``), the others share the remaining weight equally.
 
     Why "turns" (90°, mean weight 0.5) came first: nearly every long loss of the target we
@@ -225,11 +226,12 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
     the start "turns" keeps the target longer and has the shorter tail, "sigma" does not help
     (figures in docs/results/). A decision costs about 1.7x more (three tracks to test).
     Why "streets" is the default now: on the hard-city benchmark (``python -m tools.benchmark
-    --families all --methods cro --seeds 0-19``, with the separation barrier) it gave CRO
-    99.2 / 82.3 / 93.5 / 94.9 / 96.0 / 100.0 s on sparse / dense / downtown / narrow / windy /
+    --families all --methods cro --seeds 0-19``, separation barrier at weight 1 in both) it gave
+    CRO 98.8 / 83.5 / 92.9 / 93.5 / 96.0 / 98.8 s on sparse / dense / downtown / narrow / windy /
     evasive against 99.0 / 83.2 / 91.1 / 92.4 / 97.0 / 98.8 with "turns" (figures in
-    docs/results/benchmark/levers.md): better where the streets are narrow or the target
-    turns, within noise on the open maps.
+    docs/results/benchmark/levers.md): better in the street grid (downtown +1.8 s, narrow
+    +1.1 s), the same on the open maps (where it is the same forecast), 1 s worse in the wind;
+    every difference is inside the 95 % intervals (about +-2 s per family).
 
     Args:
         cfg: planner config (forecast fields).
@@ -248,15 +250,19 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
         for k in range(2):
             off = vec[:, :, k] * half[:, k : k + 1]
             hyps += [mean + off, mean - off]
-    street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets is not None) else []
-    if street:  # the next left and right turns along the street network (gcs_planner.streets)
-        hyps += street
-    elif cfg.forecast in ("turns", "streets"):  # "streets" with no opening ahead: the constant-rate turns
+    elif cfg.forecast in ("turns", "streets"):
+        # "streets": the next left (+1) and right (-1) turn along the street network
+        # (gcs_planner.streets); a side without one gets the constant-rate turns of "turns"
+        street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets) else {}
         p0 = np.asarray(x0[:2], dtype=np.float64)
         v0 = np.asarray(x0[2:4], dtype=np.float64)
         t = dt_s * np.arange(1, S + 1)
         for ang in cfg.forecast_turns_deg:
             for sign in (1.0, -1.0):
+                if int(sign) in street:
+                    if ang == cfg.forecast_turns_deg[0]:
+                        hyps.append(street[int(sign)])
+                    continue
                 w = sign * math.radians(ang) / (S * dt_s)  # rad/s, counter-clockwise in ENU
                 if abs(w) < 1e-9:
                     continue

@@ -12,7 +12,8 @@ position p and velocity v (speed s), for the S steps of ``dt``:
   end of the street ahead with a way out on that side), then along the perpendicular, at speed
   s, for the rest of the window, held where that street ends in turn; none if there is no
   opening before the travel ``s S dt`` runs out or the street ahead ends (a non-free cell on the
-  straight line).
+  straight line), and none if that side is open within one cell already (an intersection or
+  an open square: the constant-rate turn of "turns" is the better model there).
 
 Marching is done in steps of half a cell; a target slower than 1 m/s gets no street hypothesis
 (the estimator's mean forecast covers a stopped target). Pure numpy, no I/O.
@@ -60,13 +61,18 @@ class StreetMap:
         out[ok] = self.free[i[ok], j[ok]]
         return out
 
-    def hypotheses(self, p0: F64, v0: F64, steps: int, dt_s: float) -> list[F64]:
-        """(S, 2) tracks: the left and the right turn at the next openings (0, 1 or 2 tracks)."""
+    def hypotheses(self, p0: F64, v0: F64, steps: int, dt_s: float) -> dict[int, F64]:
+        """(S, 2) tracks by side (+1 left, -1 right): the turn at that side's next opening.
+
+        A side that is open already within one cell (the target is at an intersection or in an
+        open square, where it can turn any way and at any rate) gets no street track: the caller
+        uses its constant-rate turn there.
+        """
         p = np.asarray(p0, dtype=np.float64).reshape(2)
         v = np.asarray(v0, dtype=np.float64).reshape(2)
         s = float(np.hypot(*v))
         if not (s >= _MIN_SPEED_MPS and np.all(np.isfinite(p))):
-            return []
+            return {}
         u = v / s
         left = np.array([-u[1], u[0]])
         travel = s * steps * dt_s
@@ -77,12 +83,12 @@ class StreetMap:
         blocked = np.flatnonzero(~free[1:])  # the estimate itself may sit in the margin
         d_end = float(d[blocked[0]]) if blocked.size else math.inf
         t = dt_s * np.arange(1, steps + 1)
-        out: list[F64] = []
-        for n in (left, -left):
+        out: dict[int, F64] = {}
+        for sign, n in ((1, left), (-1, -left)):
             side = np.all([self.is_free(line + k * self.cell_m * n) for k in _SIDE_CELLS], axis=0)
             k = np.flatnonzero(side & (d <= min(d_end, travel)))
-            if k.size:
-                out.append(self._turn_track(p, u, n, float(d[k[0]]), s, t))
+            if k.size and d[k[0]] >= self.cell_m:
+                out[sign] = self._turn_track(p, u, n, float(d[k[0]]), s, t)
         return out
 
 

@@ -71,7 +71,8 @@ def test_obstacle_rows_enter_the_barrier():
     # step cost the erfc plus the barrier, as between two commanded UAVs.
     pair = fleet([0.0, 20.0], [0.0, 0.0], [0.0, 0.0], tan_fov=[1.0, 1e-9])
     t = _problem(pair, 1, CostConfig(terminal_hold_steps=0)).cost_terms(np.zeros(2))
-    assert t.j_ac == pytest.approx(2 * (erfc(0.1 * (20.0 - 60.0)) + ((60.0 - 20.0) / 10.0) ** 2))
+    w = CostConfig().barrier_weight
+    assert t.j_ac == pytest.approx(2 * (erfc(0.1 * (20.0 - 60.0)) + w * ((60.0 - 20.0) / 10.0) ** 2))
     p = _problem(pair, 1, CostConfig(terminal_hold_steps=0))
     assert p.terms_reference(np.zeros((1, 2)))[0, 1] == pytest.approx(t.j_ac)
 
@@ -90,9 +91,10 @@ def test_a_crossing_between_step_ends_costs_more_than_before():
     new = p_new.cost_terms(x).j_ac
     assert old < 1e-3
     end_part = erfc(0.1 * (np.hypot(10.0, 90.0) - 60.0))
-    assert new == pytest.approx(end_part + erfc(0.1 * (10.0 - 60.0)) + 25.0, rel=1e-9)
+    w = cfg.barrier_weight
+    assert new == pytest.approx(end_part + erfc(0.1 * (10.0 - 60.0)) + w * 25.0, rel=1e-9)
     assert p_new.terms_reference(x)[0, 1] == pytest.approx(new, rel=1e-9)
-    # The midpoint without the barrier already sees the near-collision, the barrier adds 25.
+    # The midpoint without the barrier already sees the near-collision, the barrier adds 25 w.
     mid_only = _problem(pair, 1, dataclasses.replace(cfg, barrier_weight=0.0), dt=3.0).cost_terms(x).j_ac
     assert mid_only == pytest.approx(end_part + erfc(-5.0), rel=1e-9)
 
@@ -106,7 +108,7 @@ def test_the_barrier_keeps_growing_as_the_distance_shrinks():
     assert np.all(np.diff(jac) < 0)  # strictly monotonic: closer always costs more
     inc = -np.diff(jac[dists <= 60.0])
     assert np.all(np.diff(inc[::-1]) > 0)  # each metre of shortfall costs more than the last
-    expect = 2 * (erfc(0.1 * (dists - 60.0)) + np.maximum(60.0 - dists, 0.0) ** 2 / 100.0)
+    expect = 2 * (erfc(0.1 * (dists - 60.0)) + cfg.barrier_weight * np.maximum(60.0 - dists, 0.0) ** 2 / 100.0)
     np.testing.assert_allclose(jac, expect, rtol=1e-12)
     # Where the erfc alone had saturated (10 m vs 40 m cost the same ~2 per instant), the
     # barrier separates them by far more than two unseen steps (2 P / w_ac = 2) per instant.

@@ -280,14 +280,22 @@ def test_street_hypotheses_turn_at_openings_and_stay_on_free_ground():
     for i, j in cells[:: max(1, len(cells) // 40)]:
         p = np.array([sm.x0 + i * sm.dx, sm.y0 + j * sm.dy])
         for v in ([15.0, 0.0], [0.0, -15.0]):
-            for h in sm.hypotheses(p, np.array(v), 8, 1.0):
+            for h in sm.hypotheses(p, np.array(v), 8, 1.0).values():
                 n_tracks += 1
                 assert h.shape == (8, 2)
                 steps = np.hypot(*np.diff(np.vstack([p, h]), axis=0).T)
                 assert np.all(steps <= 15.0 + 1e-9)  # never faster than the estimate
                 assert sm.is_free(h[1:]).all()  # the track keeps to the streets (held at a dead end)
     assert n_tracks > 20
-    assert sm.hypotheses(np.array([500.0, 500.0]), np.array([0.2, 0.0]), 8, 1.0) == []  # stopped: none
+    assert sm.hypotheses(np.array([500.0, 500.0]), np.array([0.2, 0.0]), 8, 1.0) == {}  # stopped: none
+    # in an open square both sides are open at once: no street track (the caller turns at a rate)
+    from scipy.ndimage import binary_erosion
+
+    sq = StreetMap(TargetBelief(load_map("urban1"), cell_m=20.0, street_margin_m=5.0, speed_mps=15.0, p_miss=0.2))
+    core = np.argwhere(binary_erosion(sq.free, np.ones((9, 9), dtype=bool)))
+    assert len(core) > 0
+    i, j = core[len(core) // 2]
+    assert sq.hypotheses(np.array([sq.x0 + i * sq.dx, sq.y0 + j * sq.dy]), np.array([15.0, 0.0]), 8, 1.0) == {}
     cfg = PlannerConfig(forecast="streets")
     xs = np.column_stack([np.arange(1, 9) * 15.0 + 490.0, np.full(8, 1210.0), np.full(8, 15.0), np.zeros(8)])
     hyps, q = target_hypotheses(cfg, xs, np.tile(np.eye(4), (8, 1, 1)), np.array([490.0, 1210.0, 15.0, 0.0]), 1.0, sm)
