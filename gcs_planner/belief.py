@@ -45,9 +45,15 @@ from gcs_planner.cost import FleetState
 from uavworld.map import CityMap
 from uavworld.visibility import TARGET_HEIGHT_M, visible
 
-__all__ = ["TargetBelief", "ViewTable", "disc_kernel"]
+__all__ = ["TargetBelief", "ViewTable", "cell_centres", "disc_kernel"]
 
 F64 = NDArray[np.float64]
+
+
+def cell_centres(lo: float, length: float, n: int) -> F64:
+    """(n,) centres of ``n`` equal cells covering ``[lo, lo + length]``."""
+    out: F64 = lo + (np.arange(n) + 0.5) * (length / n)
+    return out
 
 
 def disc_kernel(radius_cells: float) -> F64:
@@ -86,9 +92,8 @@ class ViewTable:
         a = city.area
         n_x = max(1, int(round(a.width_m / goal_step_m)))
         n_y = max(1, int(round(a.height_m / goal_step_m)))
-        xs = a.x_min + (np.arange(n_x) + 0.5) * (a.width_m / n_x)
-        ys = a.y_min + (np.arange(n_y) + 0.5) * (a.height_m / n_y)
-        GX, GY = np.meshgrid(xs, ys, indexing="ij")
+        GX, GY = np.meshgrid(cell_centres(a.x_min, a.width_m, n_x), cell_centres(a.y_min, a.height_m, n_y),
+                             indexing="ij")
         self.goals_xy = np.column_stack([GX.ravel(), GY.ravel()])
         self.seen = np.zeros((len(self.goals_xy), belief.cells_xy.shape[0]), dtype=np.bool_)
         boxes = np.ascontiguousarray(belief.buildings, dtype=np.float64).reshape(-1, 5)
@@ -131,8 +136,8 @@ class TargetBelief:
         self.buildings = np.asarray(city.buildings, dtype=np.float64).reshape(-1, 5)
         self.nx = max(2, int(round(a.width_m / cell_m)))
         self.ny = max(2, int(round(a.height_m / cell_m)))
-        self.xs = a.x_min + (np.arange(self.nx) + 0.5) * (a.width_m / self.nx)
-        self.ys = a.y_min + (np.arange(self.ny) + 0.5) * (a.height_m / self.ny)
+        self.xs = cell_centres(a.x_min, a.width_m, self.nx)
+        self.ys = cell_centres(a.y_min, a.height_m, self.ny)
         X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
         free = np.ones((self.nx, self.ny), dtype=bool)
         m = street_margin_m
@@ -203,10 +208,8 @@ class TargetBelief:
     def in_view(self, fleet: FleetState) -> NDArray[np.bool_]:
         """(nx, ny) support cells some camera of ``fleet`` has in view now (cone and line of sight)."""
         seen = np.zeros(self.cells_xy.shape[0], dtype=bool)
-        for i in range(fleet.n):
+        for i in np.flatnonzero(fleet.has_camera):  # obstacle rows have no camera
             reach = float(fleet.alt[i] * fleet.tan_fov[i])
-            if reach < 1e-3:
-                continue  # an obstacle row: no camera
             d2 = (self.cells_xy[:, 0] - fleet.east[i]) ** 2 + (self.cells_xy[:, 1] - fleet.north[i]) ** 2
             near = np.flatnonzero((d2 <= reach * reach) & ~seen)
             if near.size == 0:
@@ -241,15 +244,3 @@ class TargetBelief:
         k = disc_kernel(radius_m / self.cell_m)
         src = self.p if p is None else p
         return np.maximum(fftconvolve(src, k, mode="same"), 0.0)
-
-    def cell_of(self, xy: F64) -> tuple[int, int]:
-        """The grid cell holding the point ``xy`` (clipped to the grid)."""
-        dx, dy = self.xs[1] - self.xs[0], self.ys[1] - self.ys[0]
-        i = int(np.clip(math.floor((xy[0] - self.xs[0]) / dx + 0.5), 0, self.nx - 1))
-        j = int(np.clip(math.floor((xy[1] - self.ys[0]) / dy + 0.5), 0, self.ny - 1))
-        return i, j
-
-    def mean(self) -> F64:
-        """(2,) the belief's mean position."""
-        X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
-        return np.array([float((self.p * X).sum()), float((self.p * Y).sum())])

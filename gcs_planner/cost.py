@@ -106,8 +106,8 @@ class CostConfig:
     """Cost constants and weights (docs/method.md §6, all [ours] because the paper is silent).
 
     Scale: with these defaults J ranges over about -200..+700 per decision (one unseen step
-    costs P = 100), more when UAVs plan to come within ``barrier_m`` of each other. GA, PSO, CMA-ES and random search only compare costs, so the scale is
-    irrelevant to them; CRO's energies are not, and the planner reads Table 1's energies in
+    costs P = 100), more when UAVs plan to come within ``barrier_m`` of each other. GA, PSO,
+    CMA-ES and random search only compare costs, so the scale is irrelevant to them; CRO's energies are not, and the planner reads Table 1's energies in
     units of 100 cost units (``gcs_planner.planner.CRO_ENERGY_UNIT``, ``CROConfig.energy_unit``;
     measured in ``gcs_planner.optimizers.cro``). The cost itself is not rescaled.
 
@@ -231,6 +231,12 @@ class FleetState:
     def reach_m(self) -> F64:
         """(N,) footprint radius h*tan(theta)."""
         return self.alt * self.tan_fov
+
+    @property
+    def has_camera(self) -> NDArray[np.bool_]:
+        """(N,) False for an obstacle row (footprint under 1 mm, :data:`OBSTACLE_REACH2_M2`)."""
+        cam: NDArray[np.bool_] = self.reach_m**2 >= OBSTACLE_REACH2_M2
+        return cam
 
 
 def near_buildings(buildings: F64, point: F64, radius_m: float) -> F64:
@@ -430,7 +436,7 @@ class HorizonProblem:
         X = self._as_population(X)
         n, N, L, Lt = X.shape[0], self.n_uavs, self.horizon, self.n_steps
         U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
-        obst = self.fleet.reach_m**2 < OBSTACLE_REACH2_M2
+        obst = ~self.fleet.has_camera
         if obst.any():  # obstacle rows hold their current roll, whatever x says
             U[:, obst, :] = self.fleet.roll[None, obst, None]
         e = np.broadcast_to(self.fleet.east, (n, N)).copy()
@@ -470,7 +476,7 @@ class HorizonProblem:
         L = self.horizon
         wj = np.where(np.arange(Lt) < L, 1.0, cfg.terminal_weight)
         reach = self.fleet.reach_m[None, :, None]
-        cam = (self.fleet.reach_m**2 >= OBSTACLE_REACH2_M2)  # False: an obstacle row
+        cam = self.fleet.has_camera  # False: an obstacle row
         j_s = np.zeros(n)
         j_pull = np.zeros(n)
         for h, q in enumerate(self.target_weights):

@@ -261,11 +261,9 @@ class LgvfPlanner:
             info: dict[str, object] = {"no_target_estimate": True} if mode == "prior" else {}
             if fleet is None:
                 roll = np.zeros(n)
-            elif mode == "lost":
-                roll, sinfo = self.searcher.rolls(t_s, fleet, mode, self.estimator.x[:2], self.estimator.P[:2, :2])
-                info.update(sinfo)
             else:
-                roll, sinfo = self.searcher.rolls(t_s, fleet, "prior")
+                assert mode is not None  # a fleet is here: the branch was taken for the search
+                roll, sinfo = self.searcher.search(t_s, fleet, mode, self.estimator)
                 info.update(sinfo)
             plan = np.repeat(roll[:, None], L, axis=1)
             if mode == "lost":

@@ -36,12 +36,11 @@ from numpy.typing import NDArray
 
 from gcs_planner._cost_cfunc import horizon_kernel
 from gcs_planner.api import Decision, TargetFix, UavObs
-from gcs_planner.belief import TargetBelief
 from gcs_planner.cost import CostConfig, CostTerms, FleetState, HorizonProblem, is_obstacle
 from gcs_planner.estimation import EstimatorConfig, TargetEstimator
 from gcs_planner.lgvf import LgvfConfig, LgvfPlanner
 from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
-from gcs_planner.search import SearchConfig, Searcher, search_mode
+from gcs_planner.search import SearchConfig, Searcher, belief_grid, search_mode
 from gcs_planner.streets import StreetMap
 from uavworld.map import CityMap
 
@@ -253,7 +252,7 @@ def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float
     elif cfg.forecast in ("turns", "streets"):
         # "streets": the next left (+1) and right (-1) turn along the street network
         # (gcs_planner.streets); a side without one gets the constant-rate turns of "turns"
-        street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets) else {}
+        street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets is not None) else {}
         p0 = np.asarray(x0[:2], dtype=np.float64)
         v0 = np.asarray(x0[2:4], dtype=np.float64)
         t = dt_s * np.arange(1, S + 1)
@@ -311,10 +310,8 @@ class RhcPlanner:
         self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
         self.streets: StreetMap | None = None
         if config.forecast == "streets":  # the free ground of the search's belief grid, if it has one
-            s = config.search
-            self.streets = StreetMap(self.searcher.belief or TargetBelief(
-                city_map, cell_m=s.cell_m, street_margin_m=s.street_margin_m,
-                speed_mps=config.estimator.nominal_speed_mps, p_miss=s.p_miss))
+            self.streets = StreetMap(self.searcher.belief or belief_grid(
+                city_map, config.search, config.estimator.nominal_speed_mps))
 
     def _population_rows(self) -> int:
         cfg = self.config.optimizer
@@ -423,21 +420,14 @@ class RhcPlanner:
     def _search_decision(self, t_s: float, fleet: FleetState, wind: tuple[float, float], L: int, Ts: float,
                          t0: float, mode: str) -> Decision:
         """No usable target estimate: the search (:mod:`gcs_planner.search`), nothing to optimise."""
-        est = self.estimator
-        if mode == "lost":
-            roll, info = self.searcher.rolls(t_s, fleet, mode, est.x[:2], est.P[:2, :2])
-            tp, tc, x, P = self._prediction(L, Ts)
-        else:
-            roll, info = self.searcher.rolls(t_s, fleet, mode)
-            tp, tc, x, P = _nan_prediction(L)
-            info["no_target_estimate"] = True
+        roll, info = self.searcher.search(t_s, fleet, mode, self.estimator)
+        tp, tc, x, P = self._prediction(L, Ts) if mode == "lost" else _nan_prediction(L)
         self._plans = {}  # a plan from before the search is no warm start after it
         plan = np.repeat(roll[:, None], L, axis=1)
         E = self.config.cost.terminal_hold_steps
         dummy = HorizonProblem(fleet, np.zeros((L + E, 2)), np.zeros((0, 5)), Ts, self.config.cost, wind_mps=wind)
         return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
                         tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info)
-
 
 
 def make_planner(method: str, city_map: CityMap, rng: np.random.Generator,

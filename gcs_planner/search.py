@@ -57,7 +57,7 @@ from uavworld.dynamics import GRAVITY_MPS2, dubins_step
 from uavworld.guidance import loiter_roll
 from uavworld.map import CityMap
 
-__all__ = ["MIN_RADIUS_FACTOR", "RING_FRACTION", "SearchConfig", "Searcher", "search_circles", "search_mode", "search_rolls"]
+__all__ = ["MIN_RADIUS_FACTOR", "RING_FRACTION", "SearchConfig", "Searcher", "belief_grid", "search_circles", "search_mode", "search_rolls"]
 
 F64 = NDArray[np.float64]
 
@@ -166,11 +166,7 @@ class Searcher:
         self.city = city
         self.config = config
         self.sample_time_s = float(sample_time_s)
-        self.belief: TargetBelief | None = None
-        if config.mode == "belief":
-            self.belief = TargetBelief(city, cell_m=config.cell_m, street_margin_m=config.street_margin_m,
-                                       speed_mps=speed_mps, p_miss=config.p_miss, spread=config.spread,
-                                       floor=config.floor)
+        self.belief = belief_grid(city, config, speed_mps) if config.mode == "belief" else None
         #: "prior", "lost" or None (not searching).
         self.mode: str | None = None
         self._t_s: float | None = None
@@ -182,6 +178,15 @@ class Searcher:
         self.mode = None
         self._t_s = None
         self._goals = {}
+
+    def search(self, t_s: float, fleet: FleetState, mode: str, estimator: TargetEstimator) -> tuple[F64, dict[str, Any]]:
+        """:meth:`rolls` for a planner's ``mode`` (:func:`search_mode`) and its estimator: the
+        lost search starts from the estimate; a prior search's info says there is none."""
+        if mode == "lost":
+            return self.rolls(t_s, fleet, mode, estimator.x[:2], estimator.P[:2, :2])
+        roll, info = self.rolls(t_s, fleet, mode)
+        info["no_target_estimate"] = True
+        return roll, info
 
     def rolls(self, t_s: float, fleet: FleetState, mode: str, est_mean: NDArray[np.float64] | None = None,
               est_cov: NDArray[np.float64] | None = None) -> tuple[F64, dict[str, Any]]:
@@ -198,8 +203,8 @@ class Searcher:
             if mode == "lost" and est_mean is not None and est_cov is not None:
                 b.reset_gaussian(est_mean, est_cov)
             elif self.config.prior == "fleet":
-                active = fleet.alt * fleet.tan_fov >= 1e-3
-                pts = np.column_stack([fleet.east, fleet.north])[active if active.any() else slice(None)]
+                cam = fleet.has_camera
+                pts = np.column_stack([fleet.east, fleet.north])[cam if cam.any() else slice(None)]
                 b.reset_gaussian(pts.mean(axis=0), np.eye(2) * self.config.prior_std_m**2)
             else:
                 b.reset_uniform()
@@ -210,7 +215,7 @@ class Searcher:
         info["search_mass_in_view"] = b.observe(fleet)
         goals = self._assign_goals(fleet)
         roll = fleet.roll.copy()
-        active = [i for i in range(fleet.n) if fleet.alt[i] * fleet.tan_fov[i] >= 1e-3]
+        active = [int(i) for i in np.flatnonzero(fleet.has_camera)]
         for i in active:
             gx, gy = goals[fleet.sysids[i]]
             roll[i] = float(loiter_roll(fleet.east[i:i + 1], fleet.north[i:i + 1], fleet.yaw[i:i + 1],
@@ -244,10 +249,8 @@ class Searcher:
         remaining = b.p[b.support].copy()  # (M,) the support's mass not yet given to a goal
         taken: list[tuple[float, float, float]] = []  # (x, y, exclusion radius)
         goals: dict[int, tuple[float, float]] = {}
-        for i in sorted(range(fleet.n), key=lambda k: fleet.sysids[k]):
+        for i in sorted(np.flatnonzero(fleet.has_camera), key=lambda k: fleet.sysids[k]):
             reach = float(fleet.alt[i] * fleet.tan_fov[i])
-            if reach < 1e-3:
-                continue
             if self._view is not None:
                 mass = self._view.mass(remaining)
             else:
@@ -306,6 +309,12 @@ class Searcher:
             roll[i] = best_roll
             fixed.append(self._path(fleet, i, best_roll))
         return roll
+
+
+def belief_grid(city: CityMap, config: SearchConfig, speed_mps: float) -> TargetBelief:
+    """The belief grid of ``config`` on ``city`` (its support is the free ground the streets use too)."""
+    return TargetBelief(city, cell_m=config.cell_m, street_margin_m=config.street_margin_m, speed_mps=speed_mps,
+                        p_miss=config.p_miss, spread=config.spread, floor=config.floor)
 
 
 def search_mode(estimator: TargetEstimator, config: SearchConfig, t_s: float) -> str | None:

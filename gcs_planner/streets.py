@@ -91,7 +91,6 @@ class StreetMap:
                 out[sign] = self._turn_track(p, u, n, float(d[k[0]]), s, t)
         return out
 
-
     def _turn_track(self, p: F64, u: F64, n: F64, d_turn: float, s: float, t: F64) -> F64:
         """Positions at times ``t``: along u for ``d_turn`` metres, then along n at speed s, held
         where the side street ends (the first non-free cell on it)."""
