@@ -148,7 +148,7 @@ def _main(args: argparse.Namespace) -> int:
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
         return 2
     gs = GroundStation(cfg, scenario)
-    from gcs_planner.observers import attach_observers
+    from gcs_planner.adapters.observers import attach_observers
 
     try:
         for line in attach_observers(gs):

@@ -2,25 +2,25 @@
 
 Wiring only; each concept is its own module:
 
-- :mod:`gcs_planner.link` (with :mod:`~gcs_planner.transport`, :mod:`~gcs_planner.bringup`,
-  :mod:`~gcs_planner.plan_follower`): one ``link[<url>]`` task per vehicle (heartbeat /
+- :mod:`gcs_planner.link.vehicle_link` (with :mod:`~gcs_planner.link.transport`, :mod:`~gcs_planner.link.bringup`,
+  :mod:`~gcs_planner.link.plan_follower`): one ``link[<url>]`` task per vehicle (heartbeat /
   setpoint / watchdog / bring-up sub-tasks); links are async context managers (their
   sockets) entered before the TaskGroup starts and closed after its tasks are done;
-- :mod:`gcs_planner.fleet` (with :mod:`~gcs_planner.sim_clock`, :mod:`~gcs_planner.track`,
-  :mod:`~gcs_planner.prediction`, :mod:`~gcs_planner.wind`): what is known of each vehicle;
-- :mod:`gcs_planner.scheduler`: the ``planner.tick`` task (decision timing, pause, commands);
-- :mod:`gcs_planner.obstacles`: piloted and lost vehicles as obstacle rows;
-- :mod:`gcs_planner.planner_host`: the planner off the event loop (a spawned worker process by
+- :mod:`gcs_planner.fleet.known_fleet` (with :mod:`~gcs_planner.fleet.vehicle_clock`, :mod:`~gcs_planner.fleet.vehicle_track`,
+  :mod:`~gcs_planner.fleet.vehicle_prediction`, :mod:`~gcs_planner.fleet.wind`): what is known of each vehicle;
+- :mod:`gcs_planner.decision_loop`: the ``planner.tick`` task (decision timing, pause, commands);
+- :mod:`gcs_planner.fleet.obstacles`: piloted and lost vehicles as obstacle rows;
+- :mod:`gcs_planner.planner_worker`: the planner off the event loop (a spawned worker process by
   default, ``--planner-executor thread`` for a worker thread), so heartbeats and setpoints
   keep flowing whatever a decision costs (the summary records each link's largest gap
   between two setpoints as evidence);
-- :mod:`gcs_planner.observers`: Rerun / MQTT behind one :class:`~gcs_planner.observers.Observer`
+- :mod:`gcs_planner.adapters.observers`: Rerun / MQTT behind one :class:`~gcs_planner.adapters.observers.Observer`
   protocol (async context managers too, entered like the links);
-- ``router[<url>]`` per ``--out`` (:mod:`gcs_planner.router`) and ``run.stop`` (duration /
+- ``router[<url>]`` per ``--out`` (:mod:`gcs_planner.link.router`) and ``run.stop`` (duration /
   idle guard, :meth:`GroundStation._stop_guard`).
 
 Lockstep. With ``lockstep`` (``--lockstep``) the ground station paces the simulator
-(:mod:`protocol.lockstep`; the loop is :meth:`gcs_planner.scheduler.DecisionScheduler.run_lockstep`):
+(:mod:`protocol.lockstep`; the loop is :meth:`gcs_planner.decision_loop.DecisionLoop.run_lockstep`):
 decisions at t_k = k Ts of sim time, each after the simulator acknowledged t_k on every live
 link; the fleet clock is the acknowledged horizon. A vehicle that refuses the handshake ends
 the run (:attr:`GroundStation.error`, the CLI exits 2). Without it, a simulator held in
@@ -47,17 +47,17 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.api import TargetFix, UavObs
-from gcs_planner.bringup import LinkState
-from gcs_planner.fleet import Fleet
-from gcs_planner.link import LinkConfig, VehicleLink
-from gcs_planner.observers import Observer
-from gcs_planner.obstacles import LOST_POINT_SYSID_BASE, ObstacleConfig, ObstacleModel
-from gcs_planner.planner_host import PlannerHost
-from gcs_planner.router import Router
-from gcs_planner.scheduler import DecisionScheduler
+from gcs_planner.adapters.observers import Observer
+from gcs_planner.contract import TargetFix, UavObs
+from gcs_planner.decision_loop import DecisionLoop
+from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.fleet.obstacles import LOST_POINT_SYSID_BASE, ObstacleConfig, ObstacleModel
+from gcs_planner.link.bringup import LinkState
+from gcs_planner.link.router import Router
+from gcs_planner.link.tlog import TlogWriter
+from gcs_planner.link.vehicle_link import LinkConfig, VehicleLink
+from gcs_planner.planner_worker import PlannerWorker
 from gcs_planner.summary import LinkEvent, RunSummary, build_summary, format_summary, write_summary
-from gcs_planner.tlog import TlogWriter
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import signing_key
 from uavworld.map import CityMap, load_map
@@ -129,7 +129,7 @@ class GroundStation:
         self.sample_time_s = sc.timing.sample_time_s
         self.duration_s = cfg.duration_s if cfg.duration_s is not None else sc.timing.duration_s
         # No wind from the map: the ground station learns it from the vehicles' WIND messages.
-        self.fleet = Fleet(self.origin, self.sample_time_s, cfg.silence_s)
+        self.fleet = KnownFleet(self.origin, self.sample_time_s, cfg.silence_s)
         key = signing_key(cfg.signing_key) if cfg.signing_key else None
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
         self.routers = [Router(u, self._resolve) for u in cfg.out]
@@ -143,11 +143,11 @@ class GroundStation:
         ]
         self.events: list[LinkEvent] = []
         self.observers: list[Observer] = []
-        self.host = PlannerHost(cfg.planner_executor)
+        self.host = PlannerWorker(cfg.planner_executor)
         self.obstacle_model = ObstacleModel(
             ObstacleConfig(cfg.pilot_obstacles, cfg.lost_obstacles, cfg.lost_forget_s, cfg.lost_horizon_s,
                            cfg.lost_spacing_s, cfg.lost_fit_tol_m), self.fleet, self.sample_time_s)
-        self.scheduler = DecisionScheduler(
+        self.scheduler = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
             obstacles=self._obstacles, alive=self._alive, on_decision=self._on_decision)
@@ -164,7 +164,7 @@ class GroundStation:
         self._progress_sim = -math.inf
         self.commands: list[dict[str, Any]] = []
         if cfg.planner_executor == "thread":
-            import gcs_planner.planner  # noqa: F401 - heavy import (numba) before the loop runs
+            import gcs_planner.planning.rhc  # noqa: F401 - heavy import (numba) before the loop runs
 
     def prepare(self) -> float:
         """Start the planner worker and warm it up (blocking; call before :meth:`run`)."""
@@ -269,8 +269,10 @@ class GroundStation:
                 if lk.sysid is not None and lk.state is not LinkState.LOST and lk.state is not LinkState.CONNECTING}
 
     def _obstacles(self, t_plan: float) -> list[UavObs]:
-        """Obstacle rows for a decision at ``t_plan`` (:meth:`gcs_planner.obstacles.ObstacleModel.obstacles`)."""
-        return self.obstacle_model.obstacles(t_plan, self.links)
+        """Obstacle rows for a decision at ``t_plan`` (:meth:`gcs_planner.fleet.obstacles.ObstacleModel.obstacles`)."""
+        piloted = [lk.sysid for lk in self.links if lk.sysid is not None and lk.state is LinkState.PILOT]
+        lost = [lk.sysid for lk in self.links if lk.sysid is not None and lk.state is LinkState.LOST]
+        return self.obstacle_model.obstacles(t_plan, piloted, lost)
 
     # ------------------------------------------------------------------ lifecycle
 

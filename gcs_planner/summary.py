@@ -13,7 +13,7 @@ setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions``.
 CAMERA_TRACKING_GEO_STATUS fix was received; ``min_separation_m`` is the smallest 3D
 distance between two vehicles' *reported* positions (extrapolated to a common instant).
 Each ``vehicles`` entry has ``wind``: the ground station's filtered estimate of that vehicle's
-WIND reports (:meth:`gcs_planner.wind.WindFilter.as_dict`), also printed per vehicle.
+WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle.
 """
 
 from __future__ import annotations

@@ -216,7 +216,7 @@ def status_payload(fleet: str, online: bool, *, clean: bool = True) -> dict[str,
 
 
 def state_payload(t_s: float, uav: Any, **extra: Any) -> dict[str, Any]:
-    """A vehicle's state from a ``gcs_planner.api.UavObs`` (plus e.g. ``mode``, ``link``)."""
+    """A vehicle's state from a ``gcs_planner.contract.UavObs`` (plus e.g. ``mode``, ``link``)."""
     out: dict[str, Any] = {
         "t": _r(t_s), "sysid": int(uav.sysid),
         "east_m": _r(uav.east, 2), "north_m": _r(uav.north, 2), "alt_m": _r(uav.alt_m, 2),
@@ -245,7 +245,7 @@ def estimate_payload(t_s: float, state: Sequence[float], cov: Any) -> dict[str, 
 
 
 def decision_payload(decision: Any, method: str | None = None) -> dict[str, Any]:
-    """The plan of a ``gcs_planner.api.Decision`` (angles in degrees, paths as [east, north])."""
+    """The plan of a ``gcs_planner.contract.Decision`` (angles in degrees, paths as [east, north])."""
     return {
         "t": _r(decision.t_s), "method": method, "sysids": [int(s) for s in decision.sysids],
         "roll_cmd_deg": [_r(math.degrees(v), 3) for v in np.asarray(decision.roll_cmd, dtype=np.float64)],

@@ -63,10 +63,10 @@ from collections.abc import Callable
 from typing import Any
 
 from protocol.lockstep import HELD_NOTICE_S
-from sim_vehicle.fleet import Fleet, LinkOutage, SimConfig
+from sim_vehicle.fleet import LinkOutage, SimConfig, SimFleet
 from sim_vehicle.truth_log import TruthLogWriter
 
-__all__ = ["Fleet", "LinkOutage", "SimConfig", "run"]
+__all__ = ["SimFleet", "LinkOutage", "SimConfig", "run"]
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +74,7 @@ _MAX_TICKS_PER_SLICE = 25  # physics ticks between yields to the socket handlers
 
 
 class _Endpoint(asyncio.DatagramProtocol):
-    def __init__(self, fleet: Fleet, index: int, wake: asyncio.Event) -> None:
+    def __init__(self, fleet: SimFleet, index: int, wake: asyncio.Event) -> None:
         self.fleet = fleet
         self.index = index
         self.wake = wake
@@ -104,7 +104,7 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
     """
     loop = asyncio.get_running_loop()
     boot_unix = time.time()
-    fleet = Fleet(cfg, boot_unix)
+    fleet = SimFleet(cfg, boot_unix)
     wake = asyncio.Event()
     transports: list[Any] = []
     for i in range(cfg.count):
@@ -186,11 +186,11 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
     return 0
 
 
-def _duration_reached(fleet: Fleet, cfg: SimConfig) -> bool:
+def _duration_reached(fleet: SimFleet, cfg: SimConfig) -> bool:
     return cfg.duration_s is not None and fleet.world.t_s >= cfg.duration_s - 1e-9
 
 
-async def _free_loop(fleet: Fleet, cfg: SimConfig, stop: asyncio.Event, wall0: float) -> None:
+async def _free_loop(fleet: SimFleet, cfg: SimConfig, stop: asyncio.Event, wall0: float) -> None:
     """The free-running clock: sim time = speedup x wall time since ``wall0``, whole ticks."""
     next_prune = wall0 + 1.0
     dt = fleet.world.dt_phys
@@ -217,7 +217,7 @@ async def _free_loop(fleet: Fleet, cfg: SimConfig, stop: asyncio.Event, wall0: f
             pass
 
 
-async def _lockstep_loop(fleet: Fleet, cfg: SimConfig, stop: asyncio.Event,
+async def _lockstep_loop(fleet: SimFleet, cfg: SimConfig, stop: asyncio.Event,
                          wake: asyncio.Event) -> float:
     """The released clock (see the module docstring); returns the wall seconds spent held."""
     dt = fleet.world.dt_phys

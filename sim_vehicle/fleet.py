@@ -1,7 +1,7 @@
 """The simulated fleet's core: one World, N vehicles, their codecs and peers, one tick at a time.
 
-:class:`Fleet` is driven by the ``sim-vehicle`` loop (``sim_vehicle.app``): datagrams in
-(:meth:`Fleet.on_datagram`), one physics tick (:meth:`Fleet.tick`: nav -> physics ->
+:class:`SimFleet` is driven by the ``sim-vehicle`` loop (``sim_vehicle.app``): datagrams in
+(:meth:`SimFleet.on_datagram`), one physics tick (:meth:`SimFleet.tick`: nav -> physics ->
 telemetry -> camera -> truth log), encoded frames out through each vehicle's transport (any
 object with ``sendto(data, addr)``). It reads no clock except the wall time it stamps on
 peers (``--peer-timeout`` is a transport matter) and MAVLink signing timestamps, which
@@ -14,15 +14,15 @@ Truth log rows (``--truth-log``) are written at t = Ts, 2 Ts, ... (Ts = the scen
 convention; t = 0 is only the start). The Rerun truth recording is not cut.
 
 Lockstep (``--lockstep``; ``protocol.lockstep``, ``sim_vehicle.lockstep_gate``): releases are
-taken out of the stream before the vehicle sees them; :meth:`Fleet.lockstep_target` says how
-far the world may run, :meth:`Fleet.tick` sends the owed ACKs after that tick's telemetry,
+taken out of the stream before the vehicle sees them; :meth:`SimFleet.lockstep_target` says how
+far the world may run, :meth:`SimFleet.tick` sends the owed ACKs after that tick's telemetry,
 camera reports and due link frames. Not in lockstep, a release is answered DENIED. Releases,
-ACKs and the wall-clock held notices (:meth:`Fleet.send_held`) bypass the link impairments
+ACKs and the wall-clock held notices (:meth:`SimFleet.send_held`) bypass the link impairments
 (so they consume no link draws) but respect ``--link-outage``.
 
 Link impairments (``--link``, ``sim_vehicle.links``): sent frames are encoded (sequence number
 assigned), submitted to the vehicle's down channel at the current sim time and sent when due
-(checked in :meth:`Fleet.send` and every tick) to the destinations current then. Datagrams are
+(checked in :meth:`SimFleet.send` and every tick) to the destinations current then. Datagrams are
 parsed on arrival (codec counters, peers); each message but a release goes through the up
 channel and is handled when due. Frames due while the vehicle is silent are lost. In lockstep
 the links are clean until the world's first tick (the bring-up hold; see sim_vehicle.links).
@@ -49,15 +49,15 @@ from sim_vehicle.impairments import LinkSpec
 from sim_vehicle.links import FleetLinks, check_link_specs
 from sim_vehicle.lockstep_gate import LockstepGate, release_ack
 from sim_vehicle.scenario import Scenario
-from sim_vehicle.telemetry import MSG_HEARTBEAT, FleetSnapshot, fleet_snapshot
 from sim_vehicle.truth_log import TruthLogWriter
-from sim_vehicle.vehicle import Vehicle
-from sim_vehicle.vehicle_state import statustext
+from sim_vehicle.vehicle.plane import Vehicle
+from sim_vehicle.vehicle.state import statustext
+from sim_vehicle.vehicle.telemetry import MSG_HEARTBEAT, FleetSnapshot, fleet_snapshot
 from sim_vehicle.world import World
 from uavworld.guidance import FleetNav, roll_commands
 from uavworld.seeding import world_streams
 
-__all__ = ["MAX_PEERS", "Fleet", "LinkOutage", "SimConfig"]
+__all__ = ["MAX_PEERS", "SimFleet", "LinkOutage", "SimConfig"]
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +133,7 @@ def _numeric_host(host: str) -> str:
         return host
 
 
-class Fleet:
+class SimFleet:
     """World + vehicles + codecs + peers; ``tick()`` advances one physics step."""
 
     def __init__(self, cfg: SimConfig, boot_unix_s: float) -> None:
@@ -190,7 +190,7 @@ class Fleet:
         return self._ticks
 
     def counters(self, index: int) -> dict[str, int]:
-        """Fleet-level counters of vehicle ``index`` for the ``stats`` line."""
+        """SimFleet-level counters of vehicle ``index`` for the ``stats`` line."""
         out = {"tx_frames": self.tx_frames[index], **self.links.counters(index)}
         if self.cfg.lockstep:
             out.update(releases=self.gate.releases[index], release_acks=self.gate.acks[index])

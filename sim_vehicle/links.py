@@ -13,7 +13,7 @@ impairments only when the ground station sends the same frames at the same hold 
 retry timed by the wall clock (e.g. a command re-sent after a wall-clock timeout while its
 first copy waits in a delayed uplink of a held clock) shifts every later fate of that link.
 That is why, in lockstep, the links are clean until the world's first tick (the bring-up
-hold at t = 0, :meth:`sim_vehicle.fleet.Fleet._bringup_hold`): the ground station's bring-up,
+hold at t = 0, :meth:`sim_vehicle.fleet.SimFleet._bringup_hold`): the ground station's bring-up,
 with its wall-clock retries, happens then, and every frame after it is sent at a hold point.
 """
 

@@ -72,7 +72,7 @@ from sim_vehicle.scenario import (
     scenario_to_toml,
 )
 from sim_vehicle.target import FreeGround
-from tools.cli_text import summary_line
+from tools.cli import summary_line
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
 

@@ -1,7 +1,7 @@
 """Fleet navigation laws: roll commands for loiter, go-to-point, fixed roll, wings level (pure).
 
 Each UAV has one navigation target (a row of :class:`FleetNav`), set by its flight mode in
-``sim_vehicle.vehicle``; :func:`roll_commands` turns every row into a roll command in one
+``sim_vehicle.vehicle.plane``; :func:`roll_commands` turns every row into a roll command in one
 vectorised call at the nav rate.
 
 - ``LEVEL``: wings level (MANUAL/FBWA/STABILIZE without RC input).

@@ -4,7 +4,7 @@ A run seed ``K`` is split once with :class:`numpy.random.SeedSequence` into two 
 child 0 seeds the simulated world (target route, detection noise, wind estimate noise, link
 impairments), child 1 the ground station's planner. The in-process experiments
 (``tools.closed_loop``), the demo launcher (``tools.demo``) and the ground station
-(``gcs_planner.planner_host``) all use these functions, so the same seed gives the same
+(``gcs_planner.planner_worker``) all use these functions, so the same seed gives the same
 world and the same planner draws in every mode.
 """
 

@@ -68,8 +68,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.api import Decision, TargetFix, UavObs
-from gcs_planner.cost import is_obstacle
+from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.planning.cost import is_obstacle
 from protocol.rerun_layout import EVENTS, SIM_TIME, log_map_static, text_log_level
 from protocol.rerun_sinks import (
     OpenedStream,
@@ -111,7 +111,7 @@ TARGET_COV = "/world/target/covariance"
 TARGET_PRED = "/world/target/prediction"
 TARGET_HYP = "/world/target/hypotheses"
 TARGET_FIXES = "/world/target/fixes"
-#: The search (gcs_planner.search): the belief's richest cells and each UAV's goal; cleared on a fix.
+#: The search (gcs_planner.planning.search.searcher): the belief's richest cells and each UAV's goal; cleared on a fix.
 SEARCH = "/world/search"
 M_COST = "/metrics/cost"
 M_DT = "/metrics/decision_time_s"

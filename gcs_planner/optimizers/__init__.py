@@ -8,7 +8,7 @@ Pure numpy (CMA-ES through the ``cma`` package), no I/O. Typical use::
 
 from gcs_planner.optimizers.base import Budget, Optimizer, OptimizeResult, Problem, StopReason
 from gcs_planner.optimizers.cmaes import CMAES, CMAESConfig
-from gcs_planner.optimizers.cro import CRO, CROConfig
+from gcs_planner.optimizers.cro.optimizer import CRO, CROConfig
 from gcs_planner.optimizers.ga import GA, GAConfig
 from gcs_planner.optimizers.pso import PSO, PSOConfig
 from gcs_planner.optimizers.random import RandomSearch, RandomSearchConfig

@@ -5,7 +5,7 @@ This is the optimizer layer of the planner's pure core (no I/O, no global RNG). 
 :class:`Optimizer` knows only arrays and speaks ask/tell; a :class:`Budget` decides when to
 stop. :func:`gcs_planner.optimizers.registry.minimize` drives any optimizer on a problem.
 
-Contract that every subclass keeps (tested in ``tests/unit/test_optimizers_contract.py``):
+Contract that every subclass keeps (tested in ``tests/unit/gcs_planner/optimizers/test_optimizers_contract.py``):
 
 * ``ask()`` returns a ``(k, dim)`` array, ``1 <= k <= remaining budget``, every row inside
   ``[lower, upper]``; the next call must be ``tell(X, f)`` with that array and its costs.

@@ -13,7 +13,7 @@ Randomness: pycma's ``seed`` option reseeds the *global* ``np.random`` and its s
 draws from ``np.random.randn`` by default. Here cma's normal draws come from the
 optimizer's Generator through cma's ``randn`` option and ``seed`` is disabled (NaN), so
 cma neither reseeds nor reads the global stream (checked for 4.5.0, restarts and
-BoundTransform included: ``tests/unit/test_optimizers_contract.py`` asserts the global
+BoundTransform included: ``tests/unit/gcs_planner/optimizers/test_optimizers_contract.py`` asserts the global
 state is untouched and the result independent of it). ``isolate_global_rng=True`` adds a
 second guard: every call into cma then runs with a private legacy ``np.random`` state
 (seeded from the Generator) swapped in and the caller's state restored afterwards; it is

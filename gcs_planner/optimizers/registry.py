@@ -14,7 +14,7 @@ import numpy as np
 
 from gcs_planner.optimizers.base import F64, Budget, Optimizer, OptimizeResult, Problem
 from gcs_planner.optimizers.cmaes import CMAES
-from gcs_planner.optimizers.cro import CRO
+from gcs_planner.optimizers.cro.optimizer import CRO
 from gcs_planner.optimizers.ga import GA
 from gcs_planner.optimizers.pso import PSO
 from gcs_planner.optimizers.random import RandomSearch

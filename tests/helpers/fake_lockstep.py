@@ -1,6 +1,6 @@
 """An in-process stand-in for ``sim-vehicle --lockstep`` behind real ground-station links.
 
-:class:`FakeLockstepSim` replaces each :class:`gcs_planner.link.VehicleLink`'s ``send`` (and its
+:class:`FakeLockstepSim` replaces each :class:`gcs_planner.link.vehicle_link.VehicleLink`'s ``send`` (and its
 requester's): every frame the ground station sends is handled at once, as the simulator's
 protocol (:mod:`protocol.lockstep`) says, and every answer is encoded by the vehicle's own
 :class:`protocol.mavlink_codec.MavlinkCodec` and fed to the link as a datagram (sequence

@@ -1,10 +1,10 @@
-"""An in-process simulated fleet over fake transports (no sockets): for Fleet-level unit tests."""
+"""An in-process simulated fleet over fake transports (no sockets): for SimFleet-level unit tests."""
 
 from __future__ import annotations
 
 import time
 
-from sim_vehicle.fleet import Fleet, SimConfig
+from sim_vehicle.fleet import SimConfig, SimFleet
 
 __all__ = ["PEER", "FakeTransport", "wired_fleet"]
 
@@ -22,9 +22,9 @@ class FakeTransport:
         self.sent.append(data)
 
 
-def wired_fleet(cfg: SimConfig) -> tuple[Fleet, list[FakeTransport]]:
-    """A started Fleet whose vehicles each have a fake transport and know :data:`PEER`."""
-    fleet = Fleet(cfg, boot_unix_s=1.8e9)
+def wired_fleet(cfg: SimConfig) -> tuple[SimFleet, list[FakeTransport]]:
+    """A started SimFleet whose vehicles each have a fake transport and know :data:`PEER`."""
+    fleet = SimFleet(cfg, boot_unix_s=1.8e9)
     trs = []
     for i in range(cfg.count):
         trs.append(FakeTransport())

@@ -16,7 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers.paths import REPO
+
+ROOT = REPO
 
 
 def _env() -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""Test problems and helpers for the optimizer tests (tests/unit/test_optimizers_contract.py, test_cro.py)."""
+"""Test problems and helpers for the optimizer tests (tests/unit/gcs_planner/optimizers/test_optimizers_contract.py, test_cro.py)."""
 
 from __future__ import annotations
 

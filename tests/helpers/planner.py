@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from gcs_planner.api import TargetFix, UavObs
-from gcs_planner.cost import FleetState
+from gcs_planner.contract import TargetFix, UavObs
+from gcs_planner.planning.cost import FleetState
 
 ROLL_LIMIT = math.radians(45.0)
 
@@ -43,7 +43,7 @@ def fix(t, pos, vel=None, h_acc=5.0, sysid=1):
 def run_loop(scenario, planner, seconds, seed=0):
     """Closed loop on the sim World (as tools.closed_loop does): (visible rows, min separation)."""
     from sim_vehicle.world import World
-    from tools.closed_loop import (
+    from tools.closed_loop.loop import (
         apply_roll_commands,
         detection_to_fix,
         step_sample,

@@ -36,7 +36,6 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -45,10 +44,10 @@ from pymavlink import mavutil  # noqa: E402
 
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from tests.helpers.net import free_udp_port_block  # noqa: E402
+from tests.helpers.paths import REPO
 
 __all__ = ["MODES", "MavClient", "SimProcess", "SimResult", "VehicleAddress", "parse_kv"]
 
-REPO = Path(__file__).resolve().parents[2]
 #: ArduPlane mode numbers (pymavlink's table) of the modes the simulator supports.
 MODES = {name: number for number, name in
          mavutil.mode_mapping_bynumber(mavutil.mavlink.MAV_TYPE_FIXED_WING).items()

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_planner.api import Decision
+from gcs_planner.contract import Decision
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import truth_log_header
-from tools import experiment, report
-from tools.closed_loop import SUMMARY_COLUMNS
+from tools.campaigns import experiment
+from tools.closed_loop.loop import SUMMARY_COLUMNS
+from tools.reports import report
 from uavworld.map import CityMap
 from uavworld.visibility import visible
 

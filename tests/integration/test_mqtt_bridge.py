@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
-from gcs_planner.api import Decision, UavObs
+from gcs_planner.contract import Decision, UavObs
 from tests.helpers.mqtt import Collector, Mosquitto, find_mosquitto, mosquitto_broker  # noqa: F401
 from tests.helpers.net import free_tcp_port
 

@@ -22,7 +22,7 @@ from gcs_planner.adapters.rerun_log import (
     new_recording_id,
     part_path,
 )
-from gcs_planner.api import Decision, TargetFix, UavObs
+from gcs_planner.contract import Decision, TargetFix, UavObs
 from protocol.rerun_sinks import rerun_cli_binary
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World

@@ -1,0 +1,222 @@
+"""Optional observers of the ground station (Rerun logging, MQTT bridge), wired from the CLI.
+
+Every observer is an :class:`Observer` (a :class:`typing.Protocol`): an async context
+manager (entered before the ground station's TaskGroup starts, left after its tasks are
+done: the MQTT connection), an async ``run()`` started as the task ``task_name``, the
+callbacks ``on_decision(decision, uavs, fixes)``, ``on_fix(fix)``, ``on_event(event)`` and
+``close()`` after the run. :class:`ObserverBase` gives no-op defaults. Observer failures are
+logged and never stop planning.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from typing import Any, Protocol, runtime_checkable
+
+from gcs_planner.summary import LinkEvent
+
+__all__ = ["MqttObserver", "Observer", "ObserverBase", "RerunObserver", "attach_observers"]
+
+log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class Observer(Protocol):
+    """What the ground station asks of an observer (see the module doc)."""
+
+    task_name: str
+
+    async def __aenter__(self) -> Any: ...
+
+    async def __aexit__(self, *exc: object) -> None: ...
+
+    async def run(self) -> None: ...
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None: ...
+
+    def on_fix(self, fix: Any) -> None: ...
+
+    def on_event(self, ev: LinkEvent) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ObserverBase:
+    """No-op defaults of every :class:`Observer` method."""
+
+    task_name = "observer"
+
+    async def __aenter__(self) -> Any:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        return None
+
+    async def run(self) -> None:
+        return None
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+        return None
+
+    def on_fix(self, fix: Any) -> None:
+        return None
+
+    def on_event(self, ev: LinkEvent) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+class RerunObserver(ObserverBase):
+    """Feeds :class:`gcs_planner.adapters.rerun_log.RerunLogger` from the ground station.
+
+    Poses are logged at ``pose_hz`` of sim time (trail, footprint, line of sight,
+    separation); the plan, estimate and cost at every decision.
+    """
+
+    task_name = "rerun.log"
+
+    def __init__(self, gs: Any, logger: Any, pose_hz: float = 5.0) -> None:
+        self.gs = gs
+        self.rr = logger
+        self.pose_hz = pose_hz
+        self.rr.log_scenario(gs.scenario)
+        self._history_seen: dict[int, int] = {}  # link index -> bring-up transitions logged
+        self._first_logged = False
+
+    def _log_transitions(self, t: float) -> None:
+        """Each link's state transitions (bring-up, engagement, hand-back) as events at ``t``."""
+        for i, lk in enumerate(self.gs.links):
+            seen = self._history_seen.get(i, 0)
+            for _wall, event, state in lk.history[seen:]:
+                self.rr.log_event(t, f"{lk.name}: {event} -> {state.value}")
+            self._history_seen[i] = len(lk.history)
+
+    async def run(self) -> None:
+        last_t = -1.0
+        while True:
+            wall = time.monotonic()
+            clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+            self._log_transitions(clk.now(wall) if clk is not None else 0.0)
+            if clk is not None:
+                t = clk.now(wall)
+                if t - last_t >= 1.0 / self.pose_hz or t < last_t:
+                    alive = sorted(self.gs._alive())
+                    uavs = self.gs.fleet.observations(t, alive)
+                    if uavs:
+                        self.rr.log_uavs(t, uavs)
+                    last_t = t
+                await asyncio.sleep(min(0.2, 1.0 / (self.pose_hz * max(1.0, clk.rate))))
+            else:
+                await asyncio.sleep(0.1)
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+        if not self._first_logged:
+            self._first_logged = True
+            end = getattr(getattr(self.gs, "scheduler", None), "end_t", None)
+            self.rr.log_event(decision.t_s, f"first decision ({len(decision.sysids)} UAVs)"
+                              + (f"; the run ends at t = {end:.1f} s" if end is not None else ""))
+        self.rr.log_decision(decision, uavs)
+        self.rr.log_metrics(decision.t_s, uavs_planned=float(len(decision.sysids)))
+        # per-link loss estimate from the MAVLink sequence numbers (gcs_planner.link.quality)
+        self.rr.log_metrics(decision.t_s, **{f"link/{lk.sysid}/loss": lk.quality.loss
+                                             for lk in self.gs.links if lk.sysid is not None})
+
+    def on_fix(self, fix: Any) -> None:
+        self.rr.log_fix(fix)
+
+    def on_event(self, ev: LinkEvent) -> None:
+        level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
+        t = ev.t_s if ev.t_s is not None else 0.0
+        self.rr.log_event(t, f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
+
+    def close(self) -> None:
+        self.rr.close()
+
+
+class MqttObserver(ObserverBase):
+    """Feeds :class:`gcs_planner.adapters.mqtt_bridge.MqttBridge` and serves its commands.
+
+    Vehicle states at ``state_hz`` of sim time; plan, estimate and metrics per decision;
+    link events. Commands (see :mod:`protocol.mqtt_topics`) go to the ground station:
+    ``pause`` / ``resume`` planning (while paused each vehicle holds its current roll),
+    ``method`` (the planner is rebuilt with the new method at the next decision: a fresh
+    target estimate), ``weights`` (w1/w2/w3 of the cost, applied in the planner from the
+    next decision on).
+    """
+
+    task_name = "mqtt.bridge"
+
+    def __init__(self, gs: Any, url: str, fleet_id: str, state_hz: float = 2.0) -> None:
+        from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
+
+        self.gs = gs
+        self.bridge = MqttBridge(BridgeConfig.from_url(url, fleet=fleet_id), handler=gs.handle_command)
+        self.state_hz = state_hz
+
+    async def __aenter__(self) -> MqttObserver:
+        """Connect to the broker (in the background: the bridge reconnects on its own)."""
+        await self.bridge.__aenter__()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        """Publish offline and disconnect."""
+        await self.bridge.__aexit__(*exc)
+
+    async def run(self) -> None:
+        last_t = -1.0
+        while True:
+            clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+            if clk is not None:
+                t = clk.now(time.monotonic())
+                if t - last_t >= 1.0 / self.state_hz or t < last_t:
+                    for lk in self.gs.links:
+                        if lk.sysid is None:
+                            continue
+                        obs = self.gs.fleet.predict(t, [lk.sysid])
+                        if obs:
+                            self.bridge.publish_state(t, obs[0], link=lk.state.value,
+                                                      mode=self.gs.fleet.track(lk.sysid).custom_mode,
+                                                      link_quality=lk.quality.as_dict())
+                    last_t = t
+                await asyncio.sleep(min(0.25, 1.0 / (self.state_hz * max(1.0, clk.rate))))
+            else:
+                await asyncio.sleep(0.1)
+
+    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+        self.bridge.publish_decision(decision, self.gs.method)
+        self.bridge.publish_metrics(decision.t_s, cost=decision.cost, decision_time_s=decision.solve_s,
+                                    nfev=decision.nfev, fixes=len(fixes), uavs_planned=len(decision.sysids))
+
+    def on_event(self, ev: LinkEvent) -> None:
+        level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
+        self.bridge.publish_event(ev.t_s if ev.t_s is not None else 0.0,
+                                  f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
+
+
+def attach_observers(gs: Any) -> list[str]:
+    """Attach the observers the ground station's config asks for (Rerun, MQTT).
+
+    Returns:
+        user-facing notices (e.g. "no display: viewer not spawned") for the CLI to print.
+
+    Raises:
+        ValueError: a bad sink spec or broker URL.
+    """
+    notices: list[str] = []
+    cfg = gs.cfg
+    if cfg.rerun_sinks:
+        from gcs_planner.adapters.rerun_log import RerunLogger
+        from protocol.rerun_sinks import new_recording_id
+
+        rid = cfg.recording_id or new_recording_id()
+        logger = RerunLogger.from_specs(list(cfg.rerun_sinks), rid, app="planner")
+        notices += logger.notices
+        gs.observers.append(RerunObserver(gs, logger))
+    if cfg.mqtt_url:
+        gs.observers.append(MqttObserver(gs, cfg.mqtt_url, cfg.fleet_id))
+        notices.append(f"MQTT: bridging to {cfg.mqtt_url} (topics cotrack/{cfg.fleet_id}/...)")
+    return notices

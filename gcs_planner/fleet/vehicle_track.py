@@ -1,0 +1,90 @@
+"""What the ground station knows about one vehicle: :class:`VehicleTrack` (pure record).
+
+Filled by :class:`gcs_planner.fleet.known_fleet.KnownFleet` from the vehicle's messages and by the link's
+bring-up (parameters read by name); read by :mod:`gcs_planner.fleet.vehicle_prediction`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs_planner.fleet.vehicle_clock import VehicleClock
+from gcs_planner.fleet.wind import WindFilter
+
+__all__ = ["DEFAULT_GUIDED_TIMEOUT_S", "DEFAULT_LOITER_RADIUS_M", "MAX_EXTRAPOLATION_S", "VehicleTrack"]
+
+#: ArduPlane's defaults for GUID_TIMEOUT (s) and WP_LOITER_RAD (m, > 0 clockwise), used for a
+#: vehicle that does not have the parameters.
+DEFAULT_GUIDED_TIMEOUT_S = 3.0
+DEFAULT_LOITER_RADIUS_M = 150.0
+#: Extrapolate reported states at most this far (s of sim time) to a common instant.
+MAX_EXTRAPOLATION_S = 1.0
+
+
+@dataclass
+class VehicleTrack:
+    """Everything the ground station knows about one vehicle (mutable, owned by KnownFleet)."""
+
+    sysid: int
+    clock: VehicleClock = field(default_factory=VehicleClock)
+    last_rx_wall: float = -math.inf
+    #: the latest sim time the vehicle reported (SYSTEM_TIME / ATTITUDE / GLOBAL_POSITION_INT
+    #: time_boot_ms): stamps its untimestamped reports (fixes, WIND) and, in lockstep, measures
+    #: its silence in sim time
+    rx_sim_s: float | None = None
+    # parameters read from the vehicle
+    airspeed_mps: float | None = None
+    roll_limit_rad: float | None = None
+    tan_fov: float | None = None
+    roll_tau_s: float | None = None  # optional: only for latency compensation
+    roll_rate_rps: float | None = None
+    # ArduPlane's GUIDED fallback (GUID_TIMEOUT, WP_LOITER_RAD): defaults until read
+    guided_timeout_s: float = DEFAULT_GUIDED_TIMEOUT_S
+    loiter_radius_m: float = DEFAULT_LOITER_RADIUS_M
+    # the roll setpoints sent lately: (sim time stamped on it, roll rad)
+    setpoints: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=256))
+    # cache of lost_path(): (key, times (K,), states (K, 3))
+    _lost_cache: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
+    # position (GLOBAL_POSITION_INT)
+    pos_t_s: float | None = None
+    east: float = 0.0
+    north: float = 0.0
+    alt_m: float = 0.0
+    vel_e: float = 0.0
+    vel_n: float = 0.0
+    # attitude (ATTITUDE)
+    att_t_s: float | None = None
+    roll_rad: float = 0.0
+    yaw_rad: float = 0.0
+    yaw_rate: float = 0.0
+    # heartbeat
+    custom_mode: int | None = None
+    base_mode: int = 0
+    # the vehicle's own wind estimate (WIND), filtered (gcs_planner.fleet.wind)
+    wind: WindFilter = field(default_factory=WindFilter)
+
+    def __post_init__(self) -> None:
+        self.wind.name = f"uav{self.sysid}"
+
+    @property
+    def params_known(self) -> bool:
+        return None not in (self.airspeed_mps, self.roll_limit_rad, self.tan_fov)
+
+    @property
+    def state_known(self) -> bool:
+        return self.pos_t_s is not None and self.att_t_s is not None
+
+    def silent_for_sim_s(self, wall_s: float) -> float:
+        """Sim seconds since anything was heard from this vehicle (see module doc)."""
+        return max(0.0, wall_s - self.last_rx_wall) * self.clock.rate
+
+    def position_at(self, t_s: float) -> tuple[float, float]:
+        """Reported position extrapolated (straight, at the reported ground velocity) to t_s."""
+        if self.pos_t_s is None:
+            return self.east, self.north
+        dt = min(MAX_EXTRAPOLATION_S, max(-MAX_EXTRAPOLATION_S, t_s - self.pos_t_s))
+        return self.east + self.vel_e * dt, self.north + self.vel_n * dt

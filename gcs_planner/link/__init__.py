@@ -1,0 +1,1 @@
+"""The links to the vehicles: state machine, bring-up, transport, setpoints, lockstep, routing."""

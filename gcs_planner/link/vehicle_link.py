@@ -1,0 +1,455 @@
+"""One vehicle's MAVLink link (the ground-station side): the pieces wired into asyncio tasks.
+
+- :mod:`gcs_planner.link.transport`: the UDP socket and the codec (``udpout``-like: sends first);
+- :mod:`gcs_planner.link.bringup`: the link state machine and the bring-up steps (identify, read
+  parameters by name, request telemetry rates, switch to GUIDED);
+- :mod:`gcs_planner.link.plan_follower`: the roll to stream between decisions.
+
+Here: decoded messages go to the :class:`~gcs_planner.fleet.known_fleet.KnownFleet`, and, in ACTIVE, the link
+streams the planner's latest roll as SET_ATTITUDE_TARGET (roll-only type mask 198) at
+``setpoint_hz`` of sim time (at least that rate in wall time). The GCS HEARTBEAT (sysid 255,
+compid 190, MAV_TYPE_GCS) goes out once per second of sim time (at least 1 Hz wall), so the
+vehicle's sim-time GCS failsafe never fires at speed-up. A watchdog declares the vehicle lost
+when it is silent (see :mod:`gcs_planner.fleet.known_fleet`). A :class:`VehicleLink` is an async context
+manager (entering opens its socket) whose :meth:`VehicleLink.run` runs its tasks.
+
+Link quality: every received frame's (sysid, compid, seq) goes to a
+:class:`~gcs_planner.link.quality.SeqTracker`; a frame it reports as a duplicate is dropped
+before it is acted on (a duplicated camera fix is not fused twice). Its counts
+(:attr:`VehicleLink.quality`) go to the summary, MQTT and Rerun.
+
+Lockstep (``LinkConfig.lockstep``, see :mod:`protocol.lockstep`): nothing on this link is
+timed by the wall clock once the vehicle is identified. The scheduler sends, per span, one
+setpoint, a HEARTBEAT and the release (:meth:`VehicleLink.send_release`), and waits for the
+release's COMMAND_ACK (:meth:`VehicleLink.wait_acked`); the watchdog is the scheduler's
+:meth:`VehicleLink.check_silence` at each acknowledged horizon. The bring-up starts with the
+handshake (:func:`gcs_planner.link.bringup.lockstep_handshake`). Without lockstep, a
+:data:`~protocol.lockstep.HELD_TEXT` STATUSTEXT (a simulator held in lockstep) is counted
+(:attr:`VehicleLink.held_notices`) and reported once as an error.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.link.bringup import (
+    AUTOPILOT_COMPID,
+    GCS_COMPID,
+    GCS_SYSID,
+    IDENTIFIED,
+    MODE_GUIDED,
+    TRANSITIONS,
+    LinkState,
+    Requester,
+    bring_up,
+)
+from gcs_planner.link.plan_follower import PlanFollower
+from gcs_planner.link.quality import LinkQuality, SeqTracker
+from gcs_planner.link.transport import UdpTransport
+from protocol.frames import euler_to_quaternion
+from protocol.lockstep import HELD_TEXT, LOCKSTEP_COMMAND, release_message
+from protocol.mavlink_codec import MavlinkCodec, mavlink
+from protocol.udp_url import parse_udp_url
+
+__all__ = ["LinkConfig", "LinkState", "MODE_GUIDED", "TRANSITIONS", "VehicleLink", "parse_udp_url"]
+
+log = logging.getLogger(__name__)
+
+#: SET_ATTITUDE_TARGET type mask of a roll-only setpoint: 198 (as ArduPlane's GUIDED takes it).
+ROLL_ONLY_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE)
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Link tuning (frozen). Rates in Hz of sim time, timeouts in wall seconds.
+
+    ``lockstep``: pace the simulator (``gcs-planner --lockstep``); ``handshake_timeout_s``:
+    wall seconds to wait for the answer to the first release.
+    """
+
+    lockstep: bool = False
+    handshake_timeout_s: float = 10.0
+    setpoint_hz: float = 10.0
+    heartbeat_hz: float = 1.0
+    max_wall_hz: float = 100.0
+    probe_interval_s: float = 0.1
+    request_timeout_s: float = 0.5
+    request_retries: int = 10
+    param_airspeed: str = "AIRSPEED_CRUISE"
+    param_roll_limit: str = "ROLL_LIMIT_DEG"
+    param_fov_half: str = "CAM_FOV_HALF_DEG"
+    param_roll_tau: str = "RLL2SRV_TCONST"
+    param_roll_rate: str = "RLL2SRV_RMAX"
+    param_guided_timeout: str = "GUID_TIMEOUT"
+    param_loiter_radius: str = "WP_LOITER_RAD"
+    #: message id -> rate (Hz, sim time) to request: GLOBAL_POSITION_INT, ATTITUDE, SYSTEM_TIME,
+    #: CAMERA_TRACKING_GEO_STATUS, WIND (the vehicle's own wind estimate: the ground station's
+    #: only source of the wind).
+    rates_hz: tuple[tuple[int, float], ...] = (
+        (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0), (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+        (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0), (mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS, 2.0),
+        (mavlink.MAVLINK_MSG_ID_WIND, 2.0))
+
+
+_GCS_HEARTBEAT = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   mavlink.MAV_STATE_ACTIVE, 3)
+
+
+class VehicleLink:
+    """The ground station's link to one vehicle endpoint.
+
+    Args:
+        url: ``udp:HOST:PORT`` of the vehicle's own endpoint.
+        fleet: shared fleet state, fed with every decoded message.
+        key: 32-byte signing key or None.
+        config: link tuning.
+        on_frame: called with (raw frame bytes, sent: bool) for every frame (tlog).
+        on_vehicle_frame: called with each raw frame received from the vehicle (router).
+        on_event: called with (kind, link, detail) on lost/regained/pilot/handed_back.
+        on_fix: called with each target fix the vehicle reports.
+        link_id: signing link id for our frames.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        fleet: KnownFleet,
+        *,
+        key: bytes | None = None,
+        config: LinkConfig | None = None,
+        on_frame: Callable[[bytes, bool], None] | None = None,
+        on_vehicle_frame: Callable[[bytes, int], None] | None = None,
+        on_event: Callable[[str, VehicleLink, str], None] | None = None,
+        on_fix: Callable[[Any], None] | None = None,
+        link_id: int = 0,
+    ) -> None:
+        self.url = url
+        self.host, self.port = parse_udp_url(url)
+        self.fleet = fleet
+        self.cfg = config or LinkConfig()
+        self.codec = MavlinkCodec(GCS_SYSID, GCS_COMPID, key=key, link_id=link_id)
+        self.transport = UdpTransport(url, self.codec, self._on_message,
+                                      on_frame=on_frame, on_vehicle_frame=on_vehicle_frame)
+        self.requests = Requester(self.send, self.cfg.request_timeout_s, self.cfg.request_retries)
+        self.follower = PlanFollower(url)
+        self.state = LinkState.CONNECTING
+        self.sysid: int | None = None
+        self.autopilot: int | None = None
+        self.mav_type: int | None = None
+        self.setpoints_sent = 0
+        self.frames_rx = 0
+        self.wind_reports = 0
+        self.max_setpoint_gap_s = 0.0
+        self._last_setpoint_wall: float | None = None
+        self.history: list[tuple[float, str, LinkState]] = []
+        self._on_event = on_event
+        self._on_fix = on_fix
+        self._state_changed = asyncio.Event()
+        self._bringup: asyncio.Task[None] | None = None
+        self._tg: asyncio.TaskGroup | None = None
+        self.guided_heartbeats = 0  # autopilot heartbeats showing GUIDED, ever
+        self.seq = SeqTracker()
+        self.duplicates_dropped = 0
+        self.held_notices = 0  # lockstep HELD_TEXT STATUSTEXTs seen (a GS without --lockstep)
+        # lockstep
+        #: handshake outcome: pending, accepted, denied, unsupported, no answer
+        self.lockstep_status = "pending"
+        self.acked_ticks = -1  # largest horizon the simulator acknowledged on this link
+        self.released_ticks = 0  # last horizon released on this link
+        self.ack_timeouts = 0
+        self.missed_last_ack = False  # lockstep: the previous release went unacknowledged
+        self._acked = asyncio.Event()
+
+    # ------------------------------------------------------------------ state machine
+
+    @property
+    def name(self) -> str:
+        return f"uav{self.sysid}" if self.sysid is not None else self.url
+
+    def transition(self, event: str, detail: str = "") -> LinkState:
+        """Apply a named transition; raises KeyError for an illegal one."""
+        new = TRANSITIONS[(event, self.state)]
+        log.info("%s: %s -> %s (%s) %s", self.name, self.state.value, new.value, event, detail)
+        self.state = new
+        if new is not LinkState.ACTIVE:
+            self.follower.reset()
+            self._last_setpoint_wall = None  # never stream a stale roll after a hand-back or a loss
+        self.history.append((time.monotonic(), event, new))
+        self._state_changed.set()
+        self._state_changed = asyncio.Event()
+        return new
+
+    @property
+    def plannable(self) -> bool:
+        """True when the planner may command this vehicle."""
+        return self.state is LinkState.ACTIVE
+
+    def emit(self, kind: str, detail: str = "") -> None:
+        if self._on_event is not None:
+            self._on_event(kind, self, detail)
+
+    # ------------------------------------------------------------------ io
+
+    def send(self, msg: Any) -> None:
+        """Encode (and sign) ``msg`` and send it to the vehicle."""
+        self.transport.send(msg)
+
+    def send_raw(self, raw: bytes) -> None:
+        self.transport.send_raw(raw)
+
+    def _on_datagram(self, data: bytes) -> None:
+        self.transport.on_datagram(data)
+
+    @property
+    def socket_errors(self) -> int:
+        return self.transport.socket_errors
+
+    @property
+    def quality(self) -> LinkQuality:
+        """Loss / duplicate / late counts of the frames received from the vehicle."""
+        return self.seq.quality()
+
+    def _on_message(self, msg: Any, now: float) -> None:
+        mtype = msg.get_type()
+        src = msg.get_srcSystem()
+        if self.sysid is not None and src != self.sysid:
+            return  # another system's traffic on this port (e.g. a second GCS)
+        if not self.seq.observe(src, msg.get_srcComponent(), msg.get_seq()):
+            self.duplicates_dropped += 1
+            return  # a duplicate: never acted on twice
+        if self.sysid is None:
+            if mtype == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPID \
+                    and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                self.sysid, self.autopilot, self.mav_type = src, msg.autopilot, msg.type
+                self.follower.name = self.name
+                self.fleet.heard(src, now)
+                self.fleet.on_heartbeat(src, msg)
+                self.transition("identified", f"sysid {src} autopilot {msg.autopilot} type {msg.type}")
+                self._start_bringup()
+            return
+        self.frames_rx += 1
+        self.fleet.heard(src, now)
+        if self.state is LinkState.LOST:
+            self.transition("heard_again")
+            self.emit("regained_link")
+            self._start_bringup()
+        if mtype == "HEARTBEAT":
+            if msg.get_srcComponent() == AUTOPILOT_COMPID:
+                self.fleet.on_heartbeat(src, msg)
+                if msg.custom_mode == MODE_GUIDED:
+                    self.guided_heartbeats += 1
+                self._check_mode(msg.custom_mode)
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.fleet.on_global_position(src, msg, now)
+        elif mtype == "ATTITUDE":
+            self.fleet.on_attitude(src, msg, now)
+        elif mtype == "SYSTEM_TIME":
+            self.fleet.on_time(src, msg.time_boot_ms, now)
+        elif mtype == "WIND":
+            self.wind_reports += 1
+            self.fleet.on_wind(src, msg, now)
+        elif mtype == "CAMERA_TRACKING_GEO_STATUS":
+            fix = self.fleet.on_tracking(src, msg, now)
+            if fix is not None and self._on_fix is not None:
+                self._on_fix(fix)
+        elif mtype == "COMMAND_ACK" and msg.command == LOCKSTEP_COMMAND:
+            self._on_lockstep_ack(msg)
+        elif mtype == "STATUSTEXT" and not self.cfg.lockstep:
+            self._on_statustext(msg)
+        self.requests.feed(msg)
+
+    def _on_lockstep_ack(self, msg: Any) -> None:
+        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+            ticks = int(getattr(msg, "result_param2", 0))
+            if ticks > self.acked_ticks:
+                self.acked_ticks = ticks
+                self._acked.set()
+                self._acked = asyncio.Event()
+
+    def _on_statustext(self, msg: Any) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
+        if text.startswith(HELD_TEXT):
+            self.held_notices += 1
+            if self.held_notices == 1:
+                log.error("%s: %r: the simulator is in lockstep: run gcs-planner with --lockstep",
+                          self.name, text.rstrip("\x00"))
+
+    def _check_mode(self, custom_mode: int) -> None:
+        if self.state is LinkState.ACTIVE and custom_mode != MODE_GUIDED:
+            self.transition("pilot_took_over", f"mode {custom_mode}")
+            self.emit("pilot", f"mode {custom_mode}")
+        elif self.state is LinkState.PILOT and custom_mode == MODE_GUIDED:
+            self.transition("handed_back")
+            self.emit("handed_back")
+
+    async def read_param(self, name: str, retries: int | None = None) -> float | None:
+        """PARAM_REQUEST_READ by name; the value, or None if the vehicle never answered."""
+        self.requests.sysid = self.sysid
+        return await self.requests.read_param(name, retries)
+
+    def _start_bringup(self) -> None:
+        if self._bringup is not None and not self._bringup.done():
+            self._bringup.cancel()
+        assert self._tg is not None
+        self._bringup = self._tg.create_task(bring_up(self), name=f"link[{self.name}].bringup")
+
+    # ------------------------------------------------------------------ plan following
+
+    def _sim_now(self) -> float:
+        return self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
+
+    def set_plan(self, t0_s: float, step_s: float, rolls: Any) -> None:
+        """Follow a decision's planned rolls from sim time ``t0_s`` (see :mod:`gcs_planner.link.plan_follower`)."""
+        self.follower.set_plan(t0_s, step_s, rolls)
+
+    def roll_at(self, t_s: float) -> float | None:
+        """The roll this link commands at sim time ``t_s`` (None: not ACTIVE, no plan, plan exhausted)."""
+        if self.state is not LinkState.ACTIVE:
+            return None
+        return self.follower.roll_at(t_s)
+
+    def hold(self) -> None:
+        """Planning paused: keep streaming the roll commanded now (the vehicle circles)."""
+        self.follower.hold(self._sim_now() if self.follower.plan is not None else 0.0)
+
+    def current_roll(self) -> float | None:
+        """The roll to stream now; also kept as ``roll_cmd``."""
+        if self.follower.plan is None:
+            return self.follower.roll_cmd
+        if self.state is not LinkState.ACTIVE:
+            return None
+        return self.follower.current_roll(self._sim_now())
+
+    @property
+    def roll_cmd(self) -> float | None:
+        return self.follower.roll_cmd
+
+    @roll_cmd.setter
+    def roll_cmd(self, value: float | None) -> None:
+        self.follower.roll_cmd = value
+
+    @property
+    def plan_steps_followed(self) -> int:
+        return self.follower.plan_steps_followed
+
+    # ------------------------------------------------------------------ lockstep
+
+    def send_release(self, ticks: int, decision: int) -> None:
+        """A GCS HEARTBEAT, then the release of the world up to ``ticks`` (after the span's setpoint)."""
+        self.send(_GCS_HEARTBEAT)
+        self.send(release_message(self.sysid if self.sysid is not None else 0, ticks, decision))
+        self.released_ticks = ticks
+
+    async def wait_acked(self, ticks: int, timeout_s: float) -> bool:
+        """Wait (wall ``timeout_s``) until the simulator acknowledged ``ticks`` on this link."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while self.acked_ticks < ticks:
+            left = deadline - loop.time()
+            if left <= 0:
+                return False
+            try:
+                await asyncio.wait_for(self._acked.wait(), left)
+            except TimeoutError:
+                return self.acked_ticks >= ticks
+        return True
+
+    def check_silence(self) -> bool:
+        """Declare the vehicle lost when it is silent (sim time, see :mod:`gcs_planner.fleet.known_fleet`)."""
+        if self.state in IDENTIFIED and self.fleet.is_silent(self.sysid, time.monotonic()):  # type: ignore[arg-type]
+            if self._bringup is not None:
+                self._bringup.cancel()
+            self.transition("lost", f"silent > {self.fleet.silence_s:.1f} s sim")
+            self.emit("lost")
+            return True
+        return False
+
+    # ------------------------------------------------------------------ periodic tasks
+
+    def _rate(self) -> float:
+        if self.sysid is None:
+            return 1.0
+        return max(1.0, self.fleet.track(self.sysid).clock.rate)
+
+    async def _heartbeat_loop(self) -> None:
+        hb = _GCS_HEARTBEAT
+        while True:
+            if self.cfg.lockstep and self.state is not LinkState.CONNECTING:
+                # lockstep: the scheduler sends the heartbeat with each release
+                await self._state_changed.wait()
+                continue
+            self.send(hb)
+            if self.state is LinkState.CONNECTING or self.state is LinkState.LOST:
+                # Probing: a vehicle that answers every peer starts talking once it hears us.
+                await asyncio.sleep(self.cfg.probe_interval_s)
+            else:
+                await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.heartbeat_hz * self._rate()))
+
+    async def _setpoint_loop(self) -> None:
+        while True:
+            if self.state is LinkState.ACTIVE:
+                roll = self.current_roll()
+                if roll is not None:
+                    self.send_setpoint(roll)
+            await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.setpoint_hz * self._rate()))
+
+    def send_setpoint(self, roll_rad: float) -> None:
+        """One roll-only SET_ATTITUDE_TARGET (NaN/inf never leaves the ground station)."""
+        if not math.isfinite(roll_rad):
+            log.error("%s: refusing non-finite roll setpoint %r", self.name, roll_rad)
+            return
+        tr = self.fleet.track(self.sysid)  # type: ignore[arg-type]
+        q = euler_to_quaternion(roll_rad, 0.0, tr.yaw_rad)
+        t_sim = tr.clock.now(time.monotonic())
+        t_ms = int(t_sim * 1000) & 0xFFFFFFFF
+        self.send(mavlink.MAVLink_set_attitude_target_message(
+            t_ms, self.sysid, AUTOPILOT_COMPID, ROLL_ONLY_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
+        self.setpoints_sent += 1
+        tr.setpoints.append((t_sim, float(roll_rad)))  # what a lost vehicle is predicted to hold
+        now = time.monotonic()
+        if self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 1.0:
+            self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - self._last_setpoint_wall)
+        self._last_setpoint_wall = now
+
+    async def _watchdog_loop(self) -> None:
+        while True:
+            await asyncio.sleep(0.05)
+            self.check_silence()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def __aenter__(self) -> VehicleLink:
+        await self.transport.__aenter__()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.transport.__aexit__(*exc)
+
+    async def run(self) -> None:
+        """Run the link's tasks until cancelled (opens the socket itself if not entered)."""
+        if self.transport._transport is None:
+            async with self:
+                await self._run_tasks()
+        else:
+            await self._run_tasks()
+
+    async def _run_tasks(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            self._tg = tg
+            tg.create_task(self._heartbeat_loop(), name=f"link[{self.url}].heartbeat")
+            if not self.cfg.lockstep:  # lockstep: the scheduler streams and watches, in sim time
+                tg.create_task(self._setpoint_loop(), name=f"link[{self.url}].setpoints")
+                tg.create_task(self._watchdog_loop(), name=f"link[{self.url}].watchdog")
+
+    @property
+    def rejected_frames(self) -> int:
+        return self.codec.counters.rejected

@@ -1,0 +1,1 @@
+"""Chemical Reaction Optimization (Lam & Li): configuration, state, engines, reactions."""

@@ -1,0 +1,160 @@
+"""Run the (pure, CPU-heavy) planner off the event loop: a worker thread or a worker process.
+
+``kind="process"`` (the default of ``gcs-planner``) keeps the planner in one spawned worker
+process: its state (target estimator, warm start) lives there, each decision ships the few
+:class:`UavObs`/:class:`TargetFix` in and one :class:`Decision` out (about a millisecond), and
+the ground station's event loop never competes with the solver for the GIL. ``kind="thread"``
+runs it in one worker thread of the same process (no start-up cost; the loop then shares the
+GIL with the solver's Python parts). Measured with both, see the project report.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import enum
+import math
+import multiprocessing
+import signal
+import time
+from collections.abc import Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from gcs_planner.contract import Decision, TargetFix, UavObs
+from uavworld.map import CityMap
+from uavworld.seeding import planner_rng
+
+__all__ = ["PlannerWorker"]
+
+#: The planner of this (worker) process or thread host, keyed by host id.
+_PLANNERS: dict[int, Any] = {}
+
+
+def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
+           guard_s: float | None) -> str:
+    from gcs_planner.planning.rhc import default_config, make_planner
+
+    cfg = default_config(method, scenario)
+    cfg = dataclasses.replace(cfg, max_time_s=guard_s)
+    if max_evals is not None:
+        cfg = dataclasses.replace(cfg, max_evals=max_evals)
+    rng = planner_rng(seed)  # child 1 of the run seed (uavworld.seeding), as in-process
+    _PLANNERS[key] = make_planner(method, scenario, rng, cfg)
+    return f"max_evals {cfg.max_evals}, solve guard {guard_s if guard_s is not None else float('nan'):.3f} s"
+
+
+def _set_weights(key: int, weights: dict[str, float]) -> dict[str, float]:
+    """Change the cost weights of the hosted planner (w1 obs, w2 anti-collision, w3 smoothness)."""
+    names = {"w1": "w_obs", "w2": "w_ac", "w3": "w_reg"}
+    planner = _PLANNERS[key]
+    repl = {names[k]: float(v) for k, v in weights.items() if k in names}
+    if hasattr(planner, "config") and hasattr(planner.config, "cost"):
+        planner.config = dataclasses.replace(planner.config, cost=dataclasses.replace(planner.config.cost, **repl))
+        cost = planner.config.cost
+    elif hasattr(planner, "cost_config"):
+        planner.cost_config = dataclasses.replace(planner.cost_config, **repl)
+        cost = planner.cost_config
+    else:
+        raise ValueError("this planner has no cost weights")
+    return {"w1": cost.w_obs, "w2": cost.w_ac, "w3": cost.w_reg}
+
+
+def _plain(value: Any) -> Any:
+    """Builtins/numpy only, so unpickling a Decision in the ground station imports nothing.
+
+    (Otherwise the first ``info`` holding, say, an optimizer enum makes the event loop's
+    process import the whole optimizer stack, numba included: a >1 s stall measured.)
+    """
+    if isinstance(value, (str, int, float, bool, type(None), np.ndarray, np.generic)):
+        return value
+    if isinstance(value, enum.Enum):
+        return _plain(value.value)
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return repr(value)
+
+
+def _decide(key: int, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> tuple[Decision, float]:
+    t0 = time.perf_counter()
+    d = _PLANNERS[key].decide(t_s, uavs, fixes)
+    solve = time.perf_counter() - t0
+    return dataclasses.replace(d, info=_plain(d.info)), solve
+
+
+def _warm_up(method: str, scenario: CityMap, max_evals: int | None) -> float:
+    """One throwaway planner and decision so compiled kernels and caches are loaded."""
+    from gcs_planner.planning.rhc import default_config, make_planner
+
+    t0 = time.perf_counter()
+    cfg = dataclasses.replace(default_config(method, scenario), max_evals=min(200, max_evals or 200))
+    planner = make_planner(method, scenario, np.random.default_rng(0), cfg)
+    cx, cy = scenario.area.center
+    v = scenario.vehicle
+    uavs = [UavObs(i + 1, cx + 60.0 * i, cy, v.altitude_m, 0.0, 0.0, v.airspeed_mps,
+                   math.radians(v.roll_limit_deg), scenario.sensor.tan_fov) for i in range(2)]
+    planner.decide(0.0, uavs, [TargetFix(1, 0.0, np.array([cx, cy]), None, 5.0)])
+    planner.decide(scenario.timing.sample_time_s, uavs, [])
+    return time.perf_counter() - t0
+
+
+def _worker_init() -> None:
+    """Worker process: ignore SIGINT (Ctrl-C reaches the whole process group; the ground
+    station shuts the worker down itself, so no KeyboardInterrupt traceback from it)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class PlannerWorker:
+    """Owns the planner executor (``kind``: ``"process"`` or ``"thread"``)."""
+
+    def __init__(self, kind: str = "process") -> None:
+        if kind not in ("process", "thread"):
+            raise ValueError(f"planner executor must be 'process' or 'thread', got {kind!r}")
+        self.kind = kind
+        self._key = id(self)
+        self._executor: Executor
+        if kind == "process":
+            self._executor = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                                 initializer=_worker_init)
+        else:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self.built = False
+        self.warmed: float | None = None
+
+    async def _call(self, fn: Any, *args: Any) -> Any:
+        return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
+
+    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
+        if self.warmed is not None:
+            return self.warmed
+        self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
+        return self.warmed
+
+    def warm_up_blocking(self, method: str, scenario: CityMap, max_evals: int | None,
+                         timeout_s: float = 300.0) -> float:
+        """Start the worker and load the planner's compiled code now (before any link opens)."""
+        self.warmed = float(self._executor.submit(_warm_up, method, scenario, max_evals).result(timeout_s))
+        return self.warmed
+
+    async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
+                    guard_s: float | None) -> str:
+        info = await self._call(_build, self._key, method, scenario, seed, max_evals, guard_s)
+        self.built = True
+        return str(info)
+
+    async def decide(self, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> tuple[Decision, float]:
+        """(decision, solve seconds measured inside the worker)."""
+        d, solve = await self._call(_decide, self._key, t_s, list(uavs), list(fixes))
+        return d, float(solve)
+
+    async def set_weights(self, weights: dict[str, float]) -> dict[str, float]:
+        return dict(await self._call(_set_weights, self._key, dict(weights)))
+
+    def shutdown(self) -> None:
+        """Stop the worker and wait for it (a decision under way finishes first: at most the
+        solve guard), so the process exits cleanly (no leaked semaphores, no orphan)."""
+        self._executor.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,333 @@
+"""Compiled (numba) kernel of the horizon cost: roll-out + visibility + the three cost terms.
+
+Private to :mod:`gcs_planner.planning.cost`. One call scores a whole population of roll plans, and
+its per-call overhead is a few microseconds, which matters because CRO scores one or two
+candidates per reaction.
+
+The weighted total is also compiled as a ``numba.cfunc`` (:data:`horizon_cost_cfunc`), which
+compiled optimizers call through a function pointer (CRO's engine). It lives in this file on
+purpose: numba (0.68) keys a cache entry on the SHA-256 of the *source file* of the decorated
+function, and a cfunc compiles ``terms_kernel`` into itself, so a cfunc in another file would be
+served from its cache after an edit of this one (it was, until this was fixed: an mtime bump did
+not help, numba hashes the content). Module-level constants imported from elsewhere
+(``GRAVITY_MPS2``, ``STRAIGHT_ROLL_RAD``) are frozen into the cache likewise; a change to them
+needs a change here (or a cleared ``__pycache__``).
+
+Two pieces mirror code in ``sim_vehicle`` because numba cannot compile those numpy
+broadcasting functions: the exact Dubins arc step (``uavworld.dynamics.dubins_step``)
+and the slab line-of-sight test (``uavworld.visibility.line_of_sight_clear``, closed boxes,
+same epsilon). ``tests/unit/gcs_planner/planning/test_cost.py`` checks both against the originals.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import cfunc, njit, types
+
+from uavworld.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
+
+__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "OBSTACLE_REACH2_M2", "UAV_FIELDS", "horizon_cost_cfunc",
+           "los_clear_kernel", "pair_ac_kernel", "rollout_kernel", "terms_kernel"]
+
+#: Column layout of the per-UAV parameter array passed to the kernels.
+UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
+              "roll_limit", "raster_index")
+
+#: A row whose squared footprint radius is below this (a footprint under 1 mm) is an
+#: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
+#: anti-collision term only, never J_s (it cannot see), J_pull or J_reg. See gcs_planner.planning.cost.
+OBSTACLE_REACH2_M2 = 1e-6
+
+#: Length scale of the separation barrier: a shortfall of this much below ``barrier_m`` costs
+#: ``barrier_weight`` (times w_ac), the penalty grows with its square. See gcs_planner.planning.cost.
+BARRIER_SCALE_M = 10.0
+
+_EPS = 1e-9
+_G = GRAVITY_MPS2
+_STRAIGHT = STRAIGHT_ROLL_RAD
+
+
+@njit(cache=True)
+def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: float,
+                     boxes: np.ndarray, nbox: int) -> bool:
+    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5)."""
+    dx = tx - sx
+    dy = ty - sy
+    dz = tz - sz
+    for b in range(nbox):
+        lo0 = boxes[b, 0]
+        lo1 = boxes[b, 1]
+        hi0 = boxes[b, 2]
+        hi1 = boxes[b, 3]
+        hi2 = boxes[b, 4]
+        t_lo = -math.inf
+        t_hi = math.inf
+        miss = False
+        # axis x
+        if abs(dx) < _EPS:
+            if sx < lo0 or sx > hi0:
+                miss = True
+        else:
+            t1 = (lo0 - sx) / dx
+            t2 = (hi0 - sx) / dx
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if abs(dy) < _EPS:
+            if sy < lo1 or sy > hi1:
+                miss = True
+        else:
+            t1 = (lo1 - sy) / dy
+            t2 = (hi1 - sy) / dy
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if abs(dz) < _EPS:
+            if sz < 0.0 or sz > hi2:
+                miss = True
+        else:
+            t1 = (0.0 - sz) / dz
+            t2 = (hi2 - sz) / dz
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if miss:
+            continue
+        t_lo = max(t_lo, 0.0)
+        t_hi = min(t_hi, 1.0)
+        if t_lo <= t_hi and t_lo < 1.0 - _EPS:
+            return False
+    return True
+
+
+@njit(cache=True)
+def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float, wind_e: float,
+                   wind_n: float, out: np.ndarray) -> None:
+    """Positions after each step: out[i, l] = (east, north, yaw) after applying roll x[i*L+l].
+
+    Exact ZOH arc per step (paper eqs. 2-3 corrected, as ``dubins_step``; the yaw is left
+    unwrapped, which changes nothing downstream and saves a modulo per step); the roll is clipped
+    to the vehicle's limit, as the autopilot clamps commands. Steps l >= L (the terminal
+    extension, up to L_tot) hold the last planned roll.
+    """
+    N = uav.shape[0]
+    for i in range(N):
+        e = uav[i, 0]
+        n = uav[i, 1]
+        psi = uav[i, 2]
+        v = uav[i, 3]
+        lim = uav[i, 8]
+        s0 = math.sin(psi)
+        c0 = math.cos(psi)
+        for l in range(L_tot):
+            phi = x[i * L + min(l, L - 1)]
+            if phi > lim:
+                phi = lim
+            elif phi < -lim:
+                phi = -lim
+            if abs(phi) >= _STRAIGHT:
+                rate = _G * math.tan(phi) / v
+                psi1 = psi + rate * dt
+                r = v / rate
+                s1 = math.sin(psi1)
+                c1 = math.cos(psi1)
+                n += r * (s1 - s0)
+                e += r * (c0 - c1)
+                psi = psi1
+                s0 = s1
+                c0 = c1
+            else:
+                n += v * dt * c0
+                e += v * dt * s0
+            e += wind_e * dt
+            n += wind_n * dt
+            out[i, l, 0] = e
+            out[i, l, 1] = n
+            out[i, l, 2] = psi
+
+
+@njit(cache=True)
+def pair_ac_kernel(q: float, kappa: float, d_safe: float, far2: float, bar_m: float, bar_w: float) -> float:
+    """J_AC of one pair at one instant, from its squared distance q (m^2).
+
+    ``erfc(kappa (dist - d_safe)) + bar_w ((bar_m - dist) / BARRIER_SCALE_M)^2`` (the barrier
+    only when dist < bar_m); 0 when q >= far2 (both parts below 3e-17 there).
+    """
+    if q >= far2:
+        return 0.0
+    dist = math.sqrt(q)
+    c = math.erfc(kappa * (dist - d_safe))
+    if dist < bar_m:
+        s = (bar_m - dist) / BARRIER_SCALE_M
+        c += bar_w * s * s
+    return c
+
+
+@njit(cache=True)
+def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndarray,
+                 nbox: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
+                 consts: np.ndarray, out: np.ndarray) -> None:
+    """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
+
+    J_AC sums :func:`pair_ac_kernel` over the pairs (obstacle rows included) at each step end
+    and, with sep_midpoints, at each step's chord midpoint, weighted like the steps.
+
+    consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term,
+    w1, w2, w3, w_pull, H, q_0 .. q_{H-1}, barrier_m, barrier_weight, sep_midpoints] (H target
+    hypotheses, weights q_h summing to 1; the last three at 18 + H, 19 + H, 20 + H). A consts
+    array that stops after q_{H-1} (the layout before the barrier) scores the old J_AC: no
+    barrier, no midpoints.
+    X rows hold N*L rolls; each hypothesis has L_tot >= L rows: steps j >= L are the terminal
+    extension (last roll held), whose s_j, erfc and approach terms are weighted by w_term.
+    tgt: (H * L_tot, 2) predicted target, hypothesis h in rows h*L_tot .. (h+1)*L_tot - 1 (row
+    h*L_tot + j is a "virtual step"); s_j and the approach term are the q-weighted means over
+    the hypotheses, J_AC and J_reg do not depend on the target. boxes: (H*L_tot, B, 5)
+    buildings near each virtual step; nbox: (H*L_tot,) counts; rasters: (K, H*L_tot, G, G)
+    uint8 line-of-sight-clear cells; rorigin: (H*L_tot, 2) raster corners.
+    """
+    n = X.shape[0]
+    N = uav.shape[0]
+    H = int(consts[17])
+    L_tot = tgt.shape[0] // H
+    L = int(consts[11])
+    w_term = consts[12]
+    dt = consts[0]
+    C = consts[1]
+    P = consts[2]
+    inv2s2 = 1.0 / (2.0 * consts[3] * consts[3])
+    kappa = consts[4]
+    d_safe = consts[5]
+    tz = consts[6]
+    use_raster = consts[7] > 0.5
+    cell = consts[8]
+    wind_e = consts[9]
+    wind_n = consts[10]
+    G = rasters.shape[2]
+    # erfc(kappa (dist - d)) < 3e-17 beyond this distance: skip the sqrt and the erfc.
+    far2 = (d_safe + 6.0 / kappa) ** 2
+    bar_m = 0.0
+    bar_w = 0.0
+    sep_mid = False
+    if consts.shape[0] >= 21 + H:
+        bar_m = consts[18 + H]
+        bar_w = consts[19 + H]
+        sep_mid = consts[20 + H] > 0.5
+        if bar_w > 0.0 and bar_m * bar_m > far2:
+            far2 = bar_m * bar_m
+    pos = np.empty((N, L_tot, 3))
+    # Obstacle rows (reach2 below OBSTACLE_REACH2_M2) ignore their decision variables and
+    # hold their current roll (roll_prev) over the whole horizon: rolled out from a copy.
+    n_obst = 0
+    for i in range(N):
+        if uav[i, 5] < OBSTACLE_REACH2_M2:
+            n_obst += 1
+    xb = np.empty(N * L)
+    for k in range(n):
+        x = X[k]
+        if n_obst > 0:
+            for i in range(N):
+                fixed = uav[i, 5] < OBSTACLE_REACH2_M2
+                for l in range(L):
+                    xb[i * L + l] = uav[i, 6] if fixed else x[i * L + l]
+            rollout_kernel(xb, uav, L, L_tot, dt, wind_e, wind_n, pos)
+        else:
+            rollout_kernel(x, uav, L, L_tot, dt, wind_e, wind_n, pos)
+        js = 0.0
+        jac = 0.0
+        jpull = 0.0
+        for j in range(L_tot):
+            wj = 1.0 if j < L else w_term
+            for h in range(H):
+                vj = h * L_tot + j
+                wq = wj * consts[18 + h]
+                txj = tgt[vj, 0]
+                tyj = tgt[vj, 1]
+                acc = 0.0
+                seen = False
+                for i in range(N):
+                    if uav[i, 5] < OBSTACLE_REACH2_M2:
+                        continue  # an obstacle row (no camera): anti-collision only
+                    ddx = pos[i, j, 0] - txj
+                    ddy = pos[i, j, 1] - tyj
+                    d2 = ddx * ddx + ddy * ddy
+                    if d2 > uav[i, 5]:
+                        # [ours] approach term: distance beyond the footprint, in footprint radii.
+                        reach = math.sqrt(uav[i, 5])
+                        jpull += wq * (math.sqrt(d2) - reach) / reach
+                        continue
+                    if use_raster:
+                        ix = int((pos[i, j, 0] - rorigin[vj, 0]) / cell)
+                        iy = int((pos[i, j, 1] - rorigin[vj, 1]) / cell)
+                        ix = min(max(ix, 0), G - 1)
+                        iy = min(max(iy, 0), G - 1)
+                        clear = rasters[int(uav[i, 9]), vj, ix, iy] != 0
+                    else:
+                        clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
+                                                 boxes[vj], nbox[vj])
+                    if clear:
+                        seen = True
+                        acc += math.exp(-d2 * inv2s2)
+                js += wq * (-C * acc if seen else P)
+            # J_AC at the end of step j and (sep_mid) at the chord midpoint of step j, whose
+            # start is the end of step j - 1 or, for j = 0, the current position.
+            for a in range(N):
+                for b in range(a + 1, N):
+                    ex = pos[a, j, 0] - pos[b, j, 0]
+                    ey = pos[a, j, 1] - pos[b, j, 1]
+                    ez = uav[a, 4] - uav[b, 4]
+                    ez2 = ez * ez
+                    jac += wj * pair_ac_kernel(ex * ex + ey * ey + ez2, kappa, d_safe, far2, bar_m, bar_w)
+                    if sep_mid:
+                        if j == 0:
+                            sx = uav[a, 0] - uav[b, 0]
+                            sy = uav[a, 1] - uav[b, 1]
+                        else:
+                            sx = pos[a, j - 1, 0] - pos[b, j - 1, 0]
+                            sy = pos[a, j - 1, 1] - pos[b, j - 1, 1]
+                        mx = 0.5 * (sx + ex)
+                        my = 0.5 * (sy + ey)
+                        jac += wj * pair_ac_kernel(mx * mx + my * my + ez2, kappa, d_safe, far2, bar_m, bar_w)
+        jreg = 0.0
+        for i in range(N):
+            if uav[i, 5] < OBSTACLE_REACH2_M2:
+                continue  # obstacle rows are never commanded: no smoothness cost
+            prev = uav[i, 6]
+            lim = uav[i, 8]
+            for l in range(L):
+                u = x[i * L + l]
+                if u > lim:
+                    u = lim
+                elif u < -lim:
+                    u = -lim
+                du = (u - prev) * uav[i, 7]
+                jreg += du * du
+                prev = u
+        out[k, 0] = js
+        out[k, 1] = jac
+        out[k, 2] = jreg
+        out[k, 3] = jpull
+        out[k, 4] = consts[13] * js + consts[14] * jac + consts[15] * jreg + consts[16] * jpull
+
+
+_f8 = types.float64
+#: Signature of :data:`horizon_cost_cfunc` (what a compiled optimizer is compiled against).
+HORIZON_COST_SIGNATURE = types.void(
+    _f8[:, ::1],  # X (n, N*L)
+    _f8[::1],  # f (n,) out
+    _f8[:, ::1],  # uav (N, 10)
+    _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
+    _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
+    types.int64[::1],  # nbox (H * L_tot,)
+    types.uint8[:, :, :, ::1],  # rasters (K, H * L_tot, G, G)
+    _f8[:, ::1],  # raster origins (H * L_tot, 2)
+    _f8[::1],  # consts
+)
+
+
+@cfunc(HORIZON_COST_SIGNATURE, cache=True)
+def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):  # type: ignore
+    """f[r] = J(X[r]) (the weighted total of ``terms_kernel``)."""
+    n = X.shape[0]
+    out = np.empty((n, 5))
+    terms_kernel(X, uav, tgt, boxes, nbox, rasters, rorigin, consts, out)
+    for r in range(n):
+        f[r] = out[r, 4]

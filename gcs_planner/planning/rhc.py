@@ -1,0 +1,451 @@
+"""The receding-horizon planner (RHC) and the planner factory used by every front end.
+
+One :meth:`RhcPlanner.decide` per sample time (the paper's §3.1 with the errata of
+docs/method.md §2: only the first step of the optimised plan is applied, then re-plan):
+
+1. fuse the new target fixes and predict the target estimate to the decision time;
+2. forecast the target over the horizon (``L`` steps of ``Ts``);
+3. build the :class:`~gcs_planner.planning.cost.HorizonProblem` for the UAVs present now;
+4. solve it with :func:`gcs_planner.optimizers.minimize` under an evaluation budget and a
+   wall-clock guard, from a shared initial population plus the warm start;
+5. return a :class:`~gcs_planner.contract.Decision` whose ``roll_cmd`` is each UAV's first roll.
+
+Fair comparison between optimizers (docs/method.md §4): the planner's generator is split with
+``spawn`` into a population stream and an optimizer stream. The shared initial population
+(uniform in the bounds) comes from the population stream, whose draws depend only on the
+seed and the problem sizes, so for a given seed every method starts each decision from the
+same random rows. Rows 0 and 1 are replaced by the warm start (the previous best plan shifted
+one step, last column repeated, matched by sysid) and by "hold the roll now applied".
+
+The UAV set may change between calls (a vehicle lost or regained): plans are keyed by sysid;
+a newcomer starts from its current roll.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
+from gcs_planner.planning.cost import CostConfig, CostTerms, FleetState, HorizonProblem, is_obstacle
+from gcs_planner.planning.cost_cfunc import horizon_kernel
+from gcs_planner.planning.lgvf import LgvfConfig, LgvfPlanner
+from gcs_planner.planning.search.searcher import SearchConfig, Searcher, belief_grid, search_mode
+from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
+from gcs_planner.tracking.streets import StreetMap
+from uavworld.map import CityMap
+
+__all__ = [
+    "CRO_ENERGY_UNIT",
+    "FORECASTS",
+    "METHODS",
+    "PlannerConfig",
+    "RhcPlanner",
+    "default_config",
+    "evaluate_plan_terms",
+    "fleet_wind",
+    "make_planner",
+    "shift_plan",
+    "target_hypotheses",
+]
+
+_log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+
+#: Target forecasts the cost can average over (``PlannerConfig.forecast``).
+FORECASTS = ("mean", "sigma", "turns", "streets")
+
+#: Methods the factory knows; "lgvf" needs no optimizer.
+METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
+
+_POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_size")
+
+#: [ours] CRO's energy unit for the planner's cost (``CROConfig.energy_unit``): Table 1's
+#: energies (InitialKE 200, beta 10, buffer 0) are read in units of 100 cost units, i.e. one
+#: unit of energy = the penalty P = 100 of one step with the target unseen (``CostConfig``).
+#: The paper gives neither the cost's constants nor its scale, and CRO is the only one of the
+#: optimizers whose behaviour depends on that scale (GA, PSO, CMA-ES and random search compare
+#: costs only), so this changes CRO alone. Chosen with ``python -m tools.ablation_cro`` (the same
+#: decisions re-solved with every unit): 100 was the best of 0.1 .. 1e4, clearly better than the
+#: raw unit; CRO stays behind PSO and CMA-ES (see the CRO docstring; figures in docs/results/).
+#: ``--set cro.energy_unit=1`` gives Table 1 in raw cost units.
+CRO_ENERGY_UNIT = 100.0
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings (frozen; override with ``dataclasses.replace`` or ``--set``).
+
+    Attributes:
+        horizon_steps: L, steps of the receding horizon.
+        sample_time_s: Ts; the factory takes it from the map.
+        cost: cost constants and weights.
+        estimator: target estimator settings.
+        max_evals: cost evaluations per decision (equal for every optimizer).
+        max_time_s: wall-clock guard per solve (None: evaluations only). [ours] 0.8 Ts.
+        warm_start: seed the population with the previous plan shifted one step.
+        hold_row: also seed a "hold the current roll" plan.
+        init_rows: rows of the shared initial population (capped at the optimizer's
+            population size when its config declares one).
+        optimizer: the optimizer's own config dataclass (None: its defaults).
+        lgvf: settings of the LGVF baseline (method "lgvf").
+        forecast: target hypotheses the cost averages over (:func:`target_hypotheses`):
+            "mean" (the paper: the predicted mean only), "sigma" (the mean and 4 sigma points
+            of the predicted position covariance per step, docs/method.md §5's extension),
+            "turns" (the mean and constant-turn forecasts that turn by +-each angle of
+            ``forecast_turns_deg`` over the whole window) or "streets" (default: the mean and
+            the next left and right turn along the street network, :mod:`gcs_planner.tracking.streets`;
+            the "turns" tracks when there is no opening ahead).
+        forecast_spread: sigma points at +-spread x the standard deviation along each axis.
+        forecast_turns_deg: total turn over L + E steps of each pair of turn hypotheses.
+        forecast_mean_weight: weight of the mean forecast; the other hypotheses share the rest.
+        search: the search flown with no target estimate, or a stale one
+            (:mod:`gcs_planner.planning.search.searcher`; the same for every method, LGVF included).
+    """
+
+    horizon_steps: int = 5
+    sample_time_s: float = 1.0
+    cost: CostConfig = field(default_factory=CostConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    max_evals: int = 5000
+    max_time_s: float | None = 0.8
+    warm_start: bool = True
+    hold_row: bool = True
+    init_rows: int = 100
+    optimizer: Any = None
+    lgvf: LgvfConfig = field(default_factory=LgvfConfig)
+    forecast: str = "streets"
+    forecast_spread: float = 1.0
+    forecast_turns_deg: tuple[float, ...] = (90.0,)
+    forecast_mean_weight: float = 0.5
+    search: SearchConfig = field(default_factory=SearchConfig)
+
+    def __post_init__(self) -> None:
+        if self.forecast not in FORECASTS:
+            raise ValueError(f"PlannerConfig.forecast must be one of {FORECASTS}, not {self.forecast!r}")
+        if not (0.0 < self.forecast_mean_weight <= 1.0 and self.forecast_spread >= 0.0):
+            raise ValueError("PlannerConfig: forecast_mean_weight must be in (0, 1], forecast_spread >= 0")
+        if self.horizon_steps < 1:
+            raise ValueError("PlannerConfig.horizon_steps must be >= 1")
+        if not self.sample_time_s > 0:
+            raise ValueError("PlannerConfig.sample_time_s must be > 0")
+        if self.max_evals < 1 or self.init_rows < 1:
+            raise ValueError("PlannerConfig.max_evals and init_rows must be >= 1")
+
+
+def default_config(method: str, city_map: CityMap) -> PlannerConfig:
+    """The default config for ``method`` on ``city_map`` (what ``--set`` overrides apply to).
+
+    The sample time comes from the map; the target's speed is not known to the ground
+    station (the estimator's ``nominal_speed_mps`` is its own setting, default 15 m/s, that only
+    bounds the predicted speed at 1.5x); the optimizer field
+    holds that optimizer's default config so its fields can be overridden by name. CRO's
+    default is Table 1 with ``energy_unit = CRO_ENERGY_UNIT`` (see that constant).
+    """
+    ts = city_map.timing.sample_time_s
+    opt_cfg = None
+    if method in OPTIMIZERS:
+        cfg_type = OPTIMIZERS[method].config_type
+        opt_cfg = cfg_type() if cfg_type is not object else None
+        if method == "cro":
+            opt_cfg = dataclasses.replace(opt_cfg, energy_unit=CRO_ENERGY_UNIT)
+    return PlannerConfig(
+        sample_time_s=ts,
+        max_time_s=0.8 * ts,
+        estimator=EstimatorConfig(sample_time_s=ts),
+        optimizer=opt_cfg,
+    )
+
+
+def shift_plan(plan: F64) -> F64:
+    """Previous plan (..., L) shifted one step left, its last column repeated (warm start)."""
+    p = np.asarray(plan, dtype=np.float64)
+    return np.concatenate([p[..., 1:], p[..., -1:]], axis=-1)
+
+
+def fleet_wind(uavs: Sequence[UavObs]) -> tuple[float, float]:
+    """The steady wind (east, north), m/s, the cost rolls the fleet out in: the mean of the
+    ground station's per-vehicle estimates (``UavObs.wind_east_mps / wind_north_mps``).
+
+    [ours] The paper's kinematics (eqs. 2-3) have no wind. The compiled kernel takes one wind
+    for the whole fleet (in its constants), and the wind over a few square kilometres is one
+    field: each vehicle's estimate is that field plus its own error, so their mean is the
+    better estimate of it. Obstacle rows (vehicles the ground station does not command, e.g.
+    a lost vehicle's points, whose estimate is stale or absent) are left out, unless every row
+    is one. Zero until the first ``WIND`` message of a vehicle arrives.
+
+    Raises:
+        ValueError: for a non-finite estimate (a bad value must not steer the roll-out).
+    """
+    rows = [u for u in uavs if not is_obstacle(u)] or list(uavs)
+    if not rows:
+        return (0.0, 0.0)
+    we = np.array([float(u.wind_east_mps) for u in rows])
+    wn = np.array([float(u.wind_north_mps) for u in rows])
+    if not (np.all(np.isfinite(we)) and np.all(np.isfinite(wn))):
+        raise ValueError("UavObs wind estimates must be finite")
+    return (float(we.mean()), float(wn.mean()))
+
+
+def evaluate_plan_terms(problem: HorizonProblem, plan: F64) -> CostTerms:
+    """J_s, J_AC, J_reg and the weighted total of a (N, L) plan (for reports)."""
+    return problem.cost_terms(np.asarray(plan, dtype=np.float64).reshape(-1))
+
+
+def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float,
+                      streets: StreetMap | None = None) -> tuple[F64, F64]:
+    """(H, S, 2) target hypotheses over the S steps of ``xs`` and their (H,) weights.
+
+    [ours] The paper's cost scores the predicted mean only, so a plan that keeps the target
+    at a footprint's edge on the mean forecast looks as good as a robust one, and a turn of
+    the target at a street corner can leave the whole fleet behind it. "sigma" adds, per
+    step j, the points ``mean +- spread sqrt(lambda_k) e_k`` on the eigenvectors of the
+    predicted position covariance P_j (docs/method.md §5: "average visibility over 5 sigma
+    points"); "turns" adds constant-turn-rate forecasts from the current estimate ``x0``
+    (position and velocity) that turn by +-angle over the S steps; "streets" adds the next left
+    and right turn along the map's free ground (:class:`gcs_planner.tracking.streets.StreetMap`, given as
+    ``streets``), each side that has none (no opening ahead, or open already: an intersection)
+    taking the "turns" track of that side. Hypothesis 0 is the mean
+    (weight ``forecast_mean_weight``), the others share the remaining weight equally.
+
+    Why "turns" (90°, mean weight 0.5) came first: nearly every long loss of the target we
+    looked at began with all three UAVs past the target and heading away from it, often right
+    after it turned, which a mean-only 8 s look-ahead does not see coming. Measured with
+    ``python -m tools.late_start --set forecast=...`` (CRO, perturbed starts): "mean" is best
+    only on the unperturbed start its other defaults were tuned on; with any perturbation of
+    the start "turns" keeps the target longer and has the shorter tail, "sigma" does not help
+    (figures in docs/results/). A decision costs about 1.7x more (three tracks to test).
+    Why "streets" is the default now: on the hard-city benchmark (``python -m tools.benchmark
+    --families all --methods cro --seeds 0-19``, separation barrier at weight 1 in both) it gave
+    CRO 98.8 / 83.5 / 92.9 / 93.5 / 96.0 / 98.8 s on sparse / dense / downtown / narrow / windy /
+    evasive against 99.0 / 83.2 / 91.1 / 92.4 / 97.0 / 98.8 with "turns" (figures in
+    docs/results/benchmark/levers.md): better in the street grid (downtown +1.8 s, narrow
+    +1.1 s), the same on the open maps (where it is the same forecast), 1 s worse in the wind;
+    every difference is inside the 95 % intervals (about +-2 s per family).
+
+    Args:
+        cfg: planner config (forecast fields).
+        xs: (S, >=4) predicted states [x, y, vx, vy, ...] at steps 1..S.
+        Ps: (S, >=2, >=2) their covariances.
+        x0: (>=4,) the current estimate.
+        dt_s: step length.
+    """
+    mean = np.asarray(xs, dtype=np.float64)[:, :2]
+    S = mean.shape[0]
+    hyps = [mean]
+    if cfg.forecast == "sigma":
+        cov = np.asarray(Ps, dtype=np.float64)[:, :2, :2]
+        lam, vec = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))  # (S, 2), (S, 2, 2)
+        half = cfg.forecast_spread * np.sqrt(np.maximum(lam, 0.0))  # (S, 2)
+        for k in range(2):
+            off = vec[:, :, k] * half[:, k : k + 1]
+            hyps += [mean + off, mean - off]
+    elif cfg.forecast in ("turns", "streets"):
+        # "streets": the next left (+1) and right (-1) turn along the street network
+        # (gcs_planner.tracking.streets); a side without one gets the constant-rate turns of "turns"
+        street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets is not None) else {}
+        p0 = np.asarray(x0[:2], dtype=np.float64)
+        v0 = np.asarray(x0[2:4], dtype=np.float64)
+        t = dt_s * np.arange(1, S + 1)
+        for ang in cfg.forecast_turns_deg:
+            for sign in (1.0, -1.0):
+                if int(sign) in street:
+                    if ang == cfg.forecast_turns_deg[0]:
+                        hyps.append(street[int(sign)])
+                    continue
+                w = sign * math.radians(ang) / (S * dt_s)  # rad/s, counter-clockwise in ENU
+                if abs(w) < 1e-9:
+                    continue
+                c, s_ = np.cos(w * t), np.sin(w * t)
+                # integral of R(w tau) v0 from 0 to t
+                ix = (s_ * v0[0] - (1.0 - c) * v0[1]) / w
+                iy = ((1.0 - c) * v0[0] + s_ * v0[1]) / w
+                hyps.append(p0 + np.column_stack([ix, iy]))
+    H = len(hyps)
+    q = np.full(H, (1.0 - cfg.forecast_mean_weight) / max(H - 1, 1))
+    q[0] = cfg.forecast_mean_weight if H > 1 else 1.0
+    return np.stack(hyps), q
+
+
+def _nan_prediction(L: int) -> tuple[F64, F64, F64, F64]:
+    return (np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan), np.full(6, np.nan),
+            np.full((6, 6), np.nan))
+
+
+class RhcPlanner:
+    """Receding-horizon planner solved by one of the registered optimizers.
+
+    Args:
+        method: optimizer name in :data:`gcs_planner.optimizers.OPTIMIZERS`.
+        city_map: the map (buildings, timing): all the planner knows besides its links.
+        rng: the planner's generator (split into population and optimizer streams).
+        config: planner settings.
+    """
+
+    def __init__(self, method: str, city_map: CityMap, rng: np.random.Generator,
+                 config: PlannerConfig) -> None:
+        if method not in OPTIMIZERS:
+            raise KeyError(f"unknown optimizer {method!r}; known: {sorted(OPTIMIZERS)}")
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError("rng must be a numpy.random.Generator")
+        self.method = method
+        self.city_map = city_map
+        self.config = config
+        self.buildings = np.asarray(city_map.buildings, dtype=np.float64)
+        self._pop_rng, self._opt_rng = rng.spawn(2)
+        self.estimator = TargetEstimator(config.estimator)
+        self._plans: dict[int, F64] = {}
+        self.last_problem: HorizonProblem | None = None
+        self.n_decisions = 0
+        self._init_rows = self._population_rows()
+        self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
+        self.streets: StreetMap | None = None
+        if config.forecast == "streets":  # the free ground of the search's belief grid, if it has one
+            self.streets = StreetMap(self.searcher.belief or belief_grid(
+                city_map, config.search, config.estimator.nominal_speed_mps))
+
+    def _population_rows(self) -> int:
+        cfg = self.config.optimizer
+        rows = self.config.init_rows
+        if cfg is not None and dataclasses.is_dataclass(cfg):
+            for name in _POP_FIELDS:
+                value = getattr(cfg, name, None)
+                if isinstance(value, int) and value > 0:
+                    return min(rows, value)
+        return rows
+
+    # ------------------------------------------------------------------ helpers
+
+    def _warm_rows(self, fleet: FleetState, L: int) -> list[F64]:
+        rows: list[F64] = []
+        hold = np.repeat(fleet.roll[:, None], L, axis=1)
+        if self.config.warm_start and any(s in self._plans for s in fleet.sysids):
+            warm = hold.copy()
+            for i, s in enumerate(fleet.sysids):
+                prev = self._plans.get(s)
+                if prev is not None and prev.shape[0] == L:
+                    warm[i] = shift_plan(prev)
+            rows.append(warm.reshape(-1))
+        if self.config.hold_row:
+            rows.append(hold.reshape(-1))
+        return rows
+
+    def _initial_population(self, problem: HorizonProblem, fleet: FleetState) -> F64:
+        m = self._init_rows
+        # Drawn from the population stream every decision, whatever the method: the same
+        # seed gives every optimizer the same random rows (docs/method.md §4 fairness).
+        U = self._pop_rng.random((m, problem.dim))
+        pop = problem.lower + (problem.upper - problem.lower) * U
+        rows = self._warm_rows(fleet, problem.horizon)[:m]
+        for r, row in enumerate(rows):
+            pop[r] = np.clip(row, problem.lower, problem.upper)
+        return pop
+
+    # ------------------------------------------------------------------ contract
+
+    def decide(self, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> Decision:
+        """Fuse ``fixes``, plan for ``uavs`` (any subset, any order) and return the decision."""
+        t0 = time.perf_counter()
+        cfg = self.config
+        L, Ts = cfg.horizon_steps, cfg.sample_time_s
+        self.estimator.update(fixes, t_s)
+        self.n_decisions += 1
+        if len(uavs) == 0:
+            pred = _nan_prediction(L) if not self.estimator.initialised else None
+            return Decision(t_s, (), np.zeros(0), np.zeros((0, L)), np.zeros((0, L, 2)),
+                            *(pred if pred else self._prediction(L, Ts)), cost=math.nan, nfev=0,
+                            solve_s=time.perf_counter() - t0, info={"no_uavs": True})
+        fleet = FleetState.from_obs(uavs)
+        mode = search_mode(self.estimator, cfg.search, t_s)
+        if mode is not None:
+            return self._search_decision(t_s, fleet, fleet_wind(uavs), L, Ts, t0, mode)
+        self.searcher.stop()
+        E = cfg.cost.terminal_hold_steps
+        xs, Ps = self.estimator.horizon(L + E, Ts)
+        est, est_cov = self.estimator.x, self.estimator.P
+        hyps, weights = target_hypotheses(cfg, xs, Ps, est, Ts, self.streets)
+        problem = HorizonProblem(fleet, hyps, self.buildings, Ts, cfg.cost, wind_mps=fleet_wind(uavs),
+                                 target_weights=weights)
+        target_pred, target_cov = xs[:L, :2].copy(), Ps[:L, :2, :2].copy()
+        self.last_problem = problem
+        init = self._initial_population(problem, fleet)
+        res = minimize(
+            # kernel: the same cost as a numba cfunc, for compiled optimizers (CRO's engine)
+            Problem(problem.cost, problem.lower, problem.upper, name=f"rhc@{t_s:g}",
+                    kernel=horizon_kernel(problem)),
+            self.method,
+            Budget(max_evals=cfg.max_evals, max_time_s=cfg.max_time_s),
+            self._opt_rng,
+            init=init,
+            config=cfg.optimizer,
+        )
+        x = np.clip(np.asarray(res.x, dtype=np.float64), problem.lower, problem.upper)
+        plan = x.reshape(fleet.n, L)
+        self._plans = {s: plan[i].copy() for i, s in enumerate(fleet.sysids)}
+        terms = problem.cost_terms(x)
+        info: dict[str, Any] = {
+            "method": self.method,
+            "J_s": terms.j_s, "J_AC": terms.j_ac, "J_reg": terms.j_reg, "J_pull": terms.j_pull,
+            "nit": int(res.nit), "stop_reason": res.stop_reason,
+            "history": np.asarray(res.history), "optimizer": dict(res.info),
+            "gap_steps": self.estimator.gap_steps(t_s), "n_fixes_fused": self.estimator.n_fixes,
+            "warm_start_used": bool(self.config.warm_start and self.n_decisions > 1),
+            "wind_east_mps": problem.wind[0], "wind_north_mps": problem.wind[1],
+        }
+        if len(hyps) > 1:  # the extra target tracks the cost also scored (for the viewers)
+            info["target_hypotheses"] = hyps[1:].copy()
+        mu = self.estimator.mode_probabilities
+        if mu is not None:
+            info["imm_mu_cv"] = float(mu[0])
+        return Decision(
+            t_s=t_s, sysids=fleet.sysids, roll_cmd=plan[:, 0].copy(), plan=plan,
+            predicted_paths=problem.predicted_paths(x), target_pred=target_pred,
+            target_cov=target_cov, target_est=est, target_est_cov=est_cov,
+            cost=float(res.fun), nfev=int(res.nfev), solve_s=time.perf_counter() - t0, info=info,
+        )
+
+    def _prediction(self, L: int, Ts: float) -> tuple[F64, F64, F64, F64]:
+        xs, Ps = self.estimator.horizon(L, Ts)
+        return xs[:, :2].copy(), Ps[:, :2, :2].copy(), self.estimator.x, self.estimator.P
+
+    def _search_decision(self, t_s: float, fleet: FleetState, wind: tuple[float, float], L: int, Ts: float,
+                         t0: float, mode: str) -> Decision:
+        """No usable target estimate: the search (:mod:`gcs_planner.planning.search.searcher`), nothing to optimise."""
+        roll, info = self.searcher.search(t_s, fleet, mode, self.estimator)
+        tp, tc, x, P = self._prediction(L, Ts) if mode == "lost" else _nan_prediction(L)
+        self._plans = {}  # a plan from before the search is no warm start after it
+        plan = np.repeat(roll[:, None], L, axis=1)
+        E = self.config.cost.terminal_hold_steps
+        dummy = HorizonProblem(fleet, np.zeros((L + E, 2)), np.zeros((0, 5)), Ts, self.config.cost, wind_mps=wind)
+        return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
+                        tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info)
+
+
+def make_planner(method: str, city_map: CityMap, rng: np.random.Generator,
+                 config: PlannerConfig | None = None) -> RhcPlanner | LgvfPlanner:
+    """Build the planner for ``method`` (``cro|ga|pso|cmaes|random`` RHC, or ``lgvf``).
+
+    Args:
+        method: planner method.
+        city_map: the map (buildings, sample time); never the simulator's scenario truth
+            (the wind comes in ``UavObs``, the target only through the camera fixes).
+        rng: the planner's seeded generator.
+        config: settings; None gives :func:`default_config`.
+    """
+    cfg = config if config is not None else default_config(method, city_map)
+    if method == "lgvf":
+        return LgvfPlanner(city_map, cfg.lgvf, estimator=TargetEstimator(cfg.estimator),
+                           horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s, search=cfg.search,
+                           cost_config=dataclasses.replace(cfg.cost, terminal_hold_steps=0))
+    if method not in OPTIMIZERS:
+        raise KeyError(f"unknown planner method {method!r}; known: {sorted(set(OPTIMIZERS) | {'lgvf'})}")
+    return RhcPlanner(method, city_map, rng, cfg)

@@ -1,0 +1,1 @@
+"""Search: where the target may be while nobody sees it, and where the fleet looks for it."""

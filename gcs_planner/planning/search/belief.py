@@ -1,0 +1,246 @@
+"""Where the target may be while nobody sees it: a probability grid over the map's free ground.
+
+[ours] The paper's planner needs a target estimate. Before the first camera fix, and after the
+estimate has gone stale (no fix for ``SearchConfig.lost_after_s``), the ground station searches.
+It knows the map, its own settings and what its UAVs saw, so its search runs on a discrete
+Bayesian belief (the grid search of Bourgault, Furukawa & Durrant-Whyte, "Optimal search for a
+lost target in a Bayesian world", FSR 2003, with the map's buildings as the support):
+
+- **support**: cells of ``cell_m`` whose centre lies on the ground outside every building grown
+  by ``street_margin_m`` (the target drives on free ground), restricted to the largest
+  4-connected component (the streets a ground vehicle can reach);
+- **prior**: before the first fix, a Gaussian of std ``prior_std_m`` about a datum (the search's
+  "fleet" prior: the fleet's centroid when the search starts, i.e. the fleet was sent to where
+  the target was reported; a ground-station setting, see :class:`gcs_planner.planning.search.searcher.SearchConfig`)
+  or uniform over the support ("uniform": no cue at all); after a loss, the estimator's Gaussian
+  (its mean and covariance at the switch, the std floored at two cells); each mixed with
+  ``floor`` of the uniform one, so that a wrong datum is never believed forever; all restricted
+  to the support;
+- **motion** (per elapsed time dt): every cell spreads its mass evenly over the support cells
+  within ``spread x speed x dt`` of it (a disc kernel, mass-conserving), ``speed`` = the
+  estimator's nominal target speed, a ground-station setting. A random walk spreads as the
+  square root of time where a vehicle that holds its course spreads linearly: ``spread`` (2 by
+  default) makes the walk's reach match a straight mover's over the first few seconds, the
+  time scale on which the fleet can act on it (an approximation, not a motion model);
+- **negative information**: every support cell that a UAV's camera has in view now (inside its
+  footprint and with a clear line of sight, :func:`uavworld.visibility.visible`) is multiplied
+  by ``p_miss``, the chance that the target there is not reported within one sample time; then
+  the grid is renormalised. A camera fix ends the search (the estimator takes over).
+
+Everything here is pure numpy/scipy on the map and the UAV states: no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.signal import fftconvolve
+
+from gcs_planner.planning.cost import FleetState
+from gcs_planner.planning.cost_kernel import los_clear_kernel
+from uavworld.map import CityMap
+from uavworld.visibility import TARGET_HEIGHT_M, visible
+
+__all__ = ["TargetBelief", "ViewTable", "cell_centres", "disc_kernel"]
+
+F64 = NDArray[np.float64]
+
+
+def cell_centres(lo: float, length: float, n: int) -> F64:
+    """(n,) centres of ``n`` equal cells covering ``[lo, lo + length]``."""
+    out: F64 = lo + (np.arange(n) + 0.5) * (length / n)
+    return out
+
+
+def disc_kernel(radius_cells: float) -> F64:
+    """(2k+1, 2k+1) 0/1 disc of ``radius_cells`` (at least the 3 x 3 cross plus centre)."""
+    k = max(1, int(math.ceil(radius_cells)))
+    i, j = np.mgrid[-k : k + 1, -k : k + 1]
+    return ((i * i + j * j) <= max(radius_cells, 1.0) ** 2 + 1e-9).astype(np.float64)
+
+
+@njit(cache=True)
+def _view_table_kernel(gx: np.ndarray, gy: np.ndarray, cx: np.ndarray, cy: np.ndarray, alt: float, reach: float,
+                       tz: float, boxes: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    r2 = reach * reach
+    nb = boxes.shape[0]
+    for g in range(gx.shape[0]):
+        for m in range(cx.shape[0]):
+            dx = cx[m] - gx[g]
+            dy = cy[m] - gy[g]
+            if dx * dx + dy * dy <= r2:
+                out[g, m] = los_clear_kernel(gx[g], gy[g], alt, cx[m], cy[m], tz, boxes, nb)
+
+
+class ViewTable:
+    """Precomputed visibility: which support cells a camera above each goal point sees.
+
+    [ours] The goal score of the search needs the mass a UAV would see from a point, and in a
+    city of towers that is far less than the mass inside its footprint disc. The map does not
+    change, so the table is computed once per map (numba, the cost's own slab test): goal points
+    on a ``goal_step_m`` grid over the whole area (a UAV may loiter above buildings), and for
+    each the support cells inside the footprint radius ``altitude x tan(theta)`` with a clear
+    line of sight from the camera at the map's altitude. ``seen`` is a dense (G, M) boolean
+    table (a few MB for a 1.5 km map).
+    """
+
+    def __init__(self, belief: TargetBelief, city: CityMap, goal_step_m: float) -> None:
+        a = city.area
+        n_x = max(1, int(round(a.width_m / goal_step_m)))
+        n_y = max(1, int(round(a.height_m / goal_step_m)))
+        GX, GY = np.meshgrid(cell_centres(a.x_min, a.width_m, n_x), cell_centres(a.y_min, a.height_m, n_y),
+                             indexing="ij")
+        self.goals_xy = np.column_stack([GX.ravel(), GY.ravel()])
+        self.seen = np.zeros((len(self.goals_xy), belief.cells_xy.shape[0]), dtype=np.bool_)
+        boxes = np.ascontiguousarray(belief.buildings, dtype=np.float64).reshape(-1, 5)
+        _view_table_kernel(np.ascontiguousarray(self.goals_xy[:, 0]), np.ascontiguousarray(self.goals_xy[:, 1]),
+                           np.ascontiguousarray(belief.cells_xy[:, 0]), np.ascontiguousarray(belief.cells_xy[:, 1]),
+                           float(city.vehicle.altitude_m), float(city.footprint_radius_m), TARGET_HEIGHT_M,
+                           boxes, self.seen)
+        self._seen_f = self.seen.astype(np.float64)
+
+    def mass(self, p_support: F64) -> F64:
+        """(G,) the mass (of the support vector ``p_support``) a camera above each goal sees."""
+        out: F64 = self._seen_f @ p_support
+        return out
+
+
+class TargetBelief:
+    """Probability of the target per free cell (see the module docstring).
+
+    Args:
+        city: the map.
+        cell_m: grid cell size, metres.
+        street_margin_m: clearance from walls of the cells counted as free ground.
+        speed_mps: spreading speed of the motion model (the nominal target speed).
+        p_miss: chance of no report from a cell in view during one sample time.
+        spread: reach of the motion model as a multiple of ``speed_mps x dt``.
+        floor: share of the uniform prior mixed into every other prior.
+    """
+
+    def __init__(self, city: CityMap, *, cell_m: float, street_margin_m: float, speed_mps: float,
+                 p_miss: float, spread: float = 2.0, floor: float = 0.2) -> None:
+        if not (cell_m > 0 and speed_mps > 0 and 0.0 <= p_miss < 1.0 and street_margin_m >= 0
+                and spread > 0 and 0.0 <= floor <= 1.0):
+            raise ValueError("TargetBelief: cell_m, speed_mps, spread > 0, 0 <= p_miss < 1, "
+                             "street_margin_m >= 0, 0 <= floor <= 1")
+        a = city.area
+        self.cell_m = float(cell_m)
+        self.speed_mps = float(speed_mps) * float(spread)
+        self.floor = float(floor)
+        self.p_miss = float(p_miss)
+        self.buildings = np.asarray(city.buildings, dtype=np.float64).reshape(-1, 5)
+        self.nx = max(2, int(round(a.width_m / cell_m)))
+        self.ny = max(2, int(round(a.height_m / cell_m)))
+        self.xs = cell_centres(a.x_min, a.width_m, self.nx)
+        self.ys = cell_centres(a.y_min, a.height_m, self.ny)
+        X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
+        free = np.ones((self.nx, self.ny), dtype=bool)
+        m = street_margin_m
+        for x0, y0, x1, y1, _h in self.buildings:
+            free &= ~((X >= x0 - m) & (X <= x1 + m) & (Y >= y0 - m) & (Y <= y1 + m))
+        labels, n = ndimage.label(free)  # 4-connectivity
+        if n == 0:
+            raise ValueError(f"{city.source}: the map has no free ground for the target")
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)
+        sizes[0] = 0
+        self.support = labels == int(np.argmax(sizes))
+        self.cells_xy = np.column_stack([X[self.support], Y[self.support]])  # (M, 2)
+        self._support_f = self.support.astype(np.float64)
+        self.p = np.zeros((self.nx, self.ny))
+        self._kernel_r: float | None = None
+        self._kernel = disc_kernel(1.0)
+        self._nfree = self._support_f
+        self.reset_uniform()
+
+    # ------------------------------------------------------------------ priors
+
+    def reset_uniform(self) -> None:
+        """The no-cue prior: uniform over the support."""
+        self.p = self._support_f / self._support_f.sum()
+
+    def reset_gaussian(self, mean_xy: F64, cov_xy: F64) -> None:
+        """A Gaussian (std floored at two cells) on the support, mixed with ``floor`` x uniform.
+
+        Falls back to the uniform prior if the Gaussian has no mass on the support (a mean far
+        outside the map) or is not finite.
+        """
+        mu = np.asarray(mean_xy, dtype=np.float64).reshape(2)
+        cov = 0.5 * (np.asarray(cov_xy, dtype=np.float64).reshape(2, 2) + np.asarray(cov_xy).reshape(2, 2).T)
+        if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(cov))):
+            self.reset_uniform()
+            return
+        cov = cov + np.eye(2) * (2.0 * self.cell_m) ** 2
+        d = self.cells_xy - mu
+        try:
+            md2 = np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d)
+        except np.linalg.LinAlgError:
+            self.reset_uniform()
+            return
+        w = np.exp(-0.5 * np.minimum(md2, 700.0))
+        if not w.sum() > 1e-12:
+            self.reset_uniform()
+            return
+        u = self._support_f / self._support_f.sum()
+        self.p = (1.0 - self.floor) * u
+        self.p[self.support] = (1.0 - self.floor) * w / w.sum()
+        self.p += self.floor * u
+
+    # ------------------------------------------------------------------ updates
+
+    def predict(self, dt_s: float) -> None:
+        """Motion model over ``dt_s``: each cell's mass spread evenly over the support within reach."""
+        if not dt_s > 0:
+            return
+        r = self.speed_mps * dt_s / self.cell_m
+        if self._kernel_r is None or abs(r - self._kernel_r) > 1e-9:
+            self._kernel_r = r
+            self._kernel = disc_kernel(r)
+            self._nfree = np.maximum(fftconvolve(self._support_f, self._kernel, mode="same"), 1.0) * self._support_f
+        src = np.divide(self.p, self._nfree, out=np.zeros_like(self.p), where=self._nfree > 0.5)
+        p = np.maximum(fftconvolve(src, self._kernel, mode="same"), 0.0) * self._support_f
+        self._set(p)
+
+    def in_view(self, fleet: FleetState) -> NDArray[np.bool_]:
+        """(nx, ny) support cells some camera of ``fleet`` has in view now (cone and line of sight)."""
+        seen = np.zeros(self.cells_xy.shape[0], dtype=bool)
+        for i in np.flatnonzero(fleet.has_camera):  # obstacle rows have no camera
+            reach = float(fleet.alt[i] * fleet.tan_fov[i])
+            d2 = (self.cells_xy[:, 0] - fleet.east[i]) ** 2 + (self.cells_xy[:, 1] - fleet.north[i]) ** 2
+            near = np.flatnonzero((d2 <= reach * reach) & ~seen)
+            if near.size == 0:
+                continue
+            uav = np.array([fleet.east[i], fleet.north[i], fleet.alt[i]])
+            ok = visible(uav[None, :], self.cells_xy[near], self.buildings, float(fleet.tan_fov[i]))
+            seen[near[ok]] = True
+        out = np.zeros((self.nx, self.ny), dtype=bool)
+        out[self.support] = seen
+        return out
+
+    def observe(self, fleet: FleetState) -> float:
+        """Negative information from every camera now; returns the mass that was in view."""
+        view = self.in_view(fleet)
+        mass = float(self.p[view].sum())
+        p = self.p.copy()
+        p[view] *= self.p_miss
+        self._set(p)
+        return mass
+
+    def _set(self, p: F64) -> None:
+        total = float(p.sum())
+        if not (math.isfinite(total) and total > 1e-300):
+            self.reset_uniform()  # everything searched: start over (the target moved back in)
+            return
+        self.p = p / total
+
+    # ------------------------------------------------------------------ queries
+
+    def footprint_mass(self, radius_m: float, p: F64 | None = None) -> F64:
+        """(nx, ny): the mass within ``radius_m`` of each cell (a camera overhead would cover it)."""
+        k = disc_kernel(radius_m / self.cell_m)
+        src = self.p if p is None else p
+        return np.maximum(fftconvolve(src, k, mode="same"), 0.0)

@@ -1,0 +1,1 @@
+"""The ArduPlane-like vehicle logic: modes, parameters, commands, missions, telemetry, FTP."""

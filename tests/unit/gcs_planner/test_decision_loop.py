@@ -1,0 +1,105 @@
+"""The planner loop's decisions against remote commands: paused means held, whenever it arrives."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import numpy as np
+import pytest
+
+from gcs_planner.contract import Decision, TargetFix
+
+
+class _SlowHost:
+    """Stands for PlannerWorker: ``decide`` blocks until the test releases it."""
+
+    kind = "fake"
+
+    def __init__(self) -> None:
+        self.built = True
+        self.started = asyncio.Event()
+        self.release = asyncio.Event()
+        self.returned = asyncio.Event()
+        self.calls = 0
+
+    async def warm_up(self, *a) -> float:
+        return 0.0
+
+    async def decide(self, t_s, uavs, fixes):
+        self.calls += 1
+        self.started.set()
+        await self.release.wait()
+        n = len(uavs)
+        d = Decision(t_s=t_s, sysids=tuple(u.sysid for u in uavs), roll_cmd=np.full(n, 0.6),
+                     plan=np.full((n, 5), 0.6), predicted_paths=np.zeros((n, 5, 2)), target_pred=np.zeros((5, 2)),
+                     target_cov=np.zeros((5, 2, 2)), target_est=np.zeros(6), target_est_cov=np.eye(6),
+                     cost=1.0, nfev=1)
+        self.returned.set()
+        return d, 0.001
+
+    def shutdown(self) -> None:
+        pass
+
+
+def _station():
+    from gcs_planner.app import AppConfig, GroundStation
+    from gcs_planner.link.bringup import LinkState
+
+    gs = GroundStation(AppConfig(scenario="urban1", vehicles=("udp:127.0.0.1:9",), planner_executor="thread"))
+    gs.host.shutdown()
+    gs.host = gs.scheduler.host = _SlowHost()
+    lk = gs.links[0]
+    lk.sysid, lk.state = 1, LinkState.ACTIVE
+    tr = gs.fleet.track(1)
+    tr.airspeed_mps, tr.roll_limit_rad, tr.tan_fov = 30.0, math.radians(45.0), 1.0
+    wall = time.monotonic()
+    tr.clock.update(10.0, wall - 1.0)
+    tr.clock.update(11.0, wall - 0.5)  # a settled clock at sim rate 2
+    tr.last_rx_wall = wall
+    tr.pos_t_s = tr.att_t_s = 11.0
+    gs.fleet._fixes.append(TargetFix(1, 11.0, np.array([0.0, 0.0]), None, 5.0))
+    lk.roll_cmd = 0.1  # what the vehicle is flying now
+    return gs, lk
+
+
+async def test_a_pause_that_arrives_during_a_decision_is_held():
+    gs, lk = _station()
+    task = asyncio.create_task(gs.scheduler.run())
+    try:
+        await asyncio.wait_for(gs.host.started.wait(), 10)
+        rep = gs.handle_command({"cmd": "pause"})  # while the decision is being computed
+        assert rep == {"paused": True}
+        gs.host.release.set()
+        await asyncio.wait_for(gs.host.returned.wait(), 10)
+        for _ in range(20):  # let the loop go on after the decision came back
+            await asyncio.sleep(0.01)
+        assert lk.follower.plan is None and lk.current_roll() == pytest.approx(0.1)  # held, not the plan's 0.6
+        assert gs.scheduler.discarded_while_paused == 1 and gs.decisions == []
+        gs.handle_command({"cmd": "resume"})
+        gs.host.started.clear()
+        await asyncio.wait_for(gs.host.started.wait(), 10)  # planning goes on after resume
+        for _ in range(50):
+            if lk.follower.plan is not None:
+                break
+            await asyncio.sleep(0.01)
+        assert lk.follower.plan is not None and lk.follower.plan[2][0] == pytest.approx(0.6)
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+
+
+async def test_the_run_ends_duration_after_the_first_decision():
+    gs, lk = _station()
+    gs.host.release.set()
+    task = asyncio.create_task(gs.scheduler.run())
+    try:
+        await asyncio.wait_for(gs.host.returned.wait(), 10)
+        assert gs.end_t == pytest.approx(gs.scheduler.first_decision_t + gs.duration_s)
+        assert gs.scheduler.first_decision_t >= 11.0  # the sim time of the decision, not 0 (the boot)
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task

@@ -1,0 +1,1 @@
+"""Benchmarks of speed: the planner, the live loop, the simulator, the estimators."""

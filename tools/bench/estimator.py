@@ -1,0 +1,149 @@
+"""Compare target-estimator variants against the simulator's true route.
+
+``python -m tools.bench_estimator [--scenarios urban1,urban2] [--seeds 0-4] [--duration 100]``
+
+Fix streams are recorded once per (scenario, seed) from a closed loop on
+``sim_vehicle.world.World`` flown by a planner (``--recorder``, default CRO with 2000
+evaluations per decision: the operating regime, with short occlusion gaps; ``lgvf`` loses the
+target more often); the detections are those of ``World.detections()`` at the sensor's report
+rate. Every variant then replays the same streams. Metrics, over the decision instants (1 per
+sample time) whose last fix is at most ``MAX_GAP_STEPS`` old (a target lost for longer is a
+planner failure, not an estimator property; the count excluded is printed):
+
+* ``pos_rmse``: filtered position at t_k vs the true target position at t_k;
+* ``pred5_rmse``: the 5-step forecast made at t_k vs the truth at t_k + 5 Ts;
+* ``gap_pos_rmse``: position RMSE over the instants with no fix in the last sample time;
+* ``turn_pred5_rmse``: 5-step forecast RMSE over the instants within 5 s before a route turn
+  (the target changes heading by more than 20 deg between t_k and t_k + 5 Ts).
+
+Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from gcs_planner.contract import TargetFix
+from gcs_planner.planning.rhc import make_planner
+from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
+from sim_vehicle.scenario import load_scenario
+from sim_vehicle.world import World
+from tools.cli import summary_line
+from tools.closed_loop.loop import (
+    apply_roll_commands,
+    detection_to_fix,
+    step_sample,
+    uav_observations,
+)
+
+HORIZON = 5
+MAX_GAP_STEPS = 5
+
+VARIANTS: dict[str, EstimatorConfig] = {
+    "ca sigma_a=1.5 (docs/method.md §5)": EstimatorConfig(model="ca", sigma_a_mps2=1.5, use_fix_velocity=False),
+    "ca sigma_a=0.5": EstimatorConfig(model="ca", sigma_a_mps2=0.5, use_fix_velocity=False),
+    "ca sigma_a=1.5 +vel": EstimatorConfig(model="ca", sigma_a_mps2=1.5, use_fix_velocity=True),
+    "ca sigma_a=0.5 +vel (default)": EstimatorConfig(model="ca", sigma_a_mps2=0.5, use_fix_velocity=True),
+    "imm cv/ca": EstimatorConfig(model="imm", use_fix_velocity=False),
+    "imm cv/ca +vel": EstimatorConfig(model="imm", use_fix_velocity=True),
+}
+
+
+def record(scenario_name: str, seed: int, duration_s: float, recorder: str = "cro") -> tuple[list[list[TargetFix]], np.ndarray, np.ndarray, float]:
+    """Fix batches per decision, truth positions/velocities at each decision time, Ts."""
+    sc = load_scenario(scenario_name)
+    world = World(sc, seed=seed)
+    from gcs_planner.planning.rhc import default_config
+
+    cfg = replace(default_config(recorder, sc.map), max_evals=2000, max_time_s=None)
+    planner = make_planner(recorder, sc.map, np.random.default_rng(seed), cfg)
+    ts = sc.timing.sample_time_s
+    ticks = int(round(ts / world.dt_phys))
+    per_report = max(1, int(round(1.0 / (sc.sensor.report_rate_hz * world.dt_phys))))
+    n = int(round(duration_s / ts)) + HORIZON
+    batches: list[list[TargetFix]] = []
+    truth_p, truth_v = [], []
+    pending = [detection_to_fix(d) for d in world.detections()]
+    count = 0
+    for _ in range(n):
+        p, v = world.target_state()
+        truth_p.append(p.copy())
+        truth_v.append(v.copy())
+        batches.append(pending)
+        d = planner.decide(world.t_s, uav_observations(world), pending)
+        apply_roll_commands(world, d, planner.method)
+        pending, count = step_sample(world, ticks, per_report, count)
+    return batches, np.array(truth_p), np.array(truth_v), ts
+
+
+def replay(cfg: EstimatorConfig, batches, truth_p, truth_v, ts) -> dict[str, list[float]]:
+    est = TargetEstimator(cfg)
+    n = len(batches) - HORIZON
+    out: dict[str, list[float]] = {"pos": [], "pred": [], "gap": [], "turn": [], "lost": []}
+    for k in range(len(batches)):
+        est.update(batches[k], k * ts)
+        if k >= n or not est.initialised:
+            continue
+        if est.gap_steps(k * ts) > MAX_GAP_STEPS:
+            out["lost"].append(1.0)
+            continue
+        e = float(np.hypot(*(est.x[:2] - truth_p[k])))
+        xs, _ = est.horizon(HORIZON, ts)
+        ep = float(np.hypot(*(xs[-1, :2] - truth_p[k + HORIZON])))
+        out["pos"].append(e)
+        out["pred"].append(ep)
+        if not batches[k]:
+            out["gap"].append(e)
+        h0 = math.atan2(*truth_v[k][::-1])
+        h1 = math.atan2(*truth_v[k + HORIZON][::-1])
+        if abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi) > math.radians(20):
+            out["turn"].append(ep)
+    return out
+
+
+def _rmse(a: list[float]) -> float:
+    return float(np.sqrt(np.mean(np.square(a)))) if a else math.nan
+
+
+def _seeds(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=summary_line(__doc__))
+    ap.add_argument("--scenarios", default="urban1,urban2")
+    ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--duration", type=float, default=100.0)
+    ap.add_argument("--recorder", default="cro", help="planner flying the recording loop")
+    args = ap.parse_args(argv)
+    print(f"fix streams: {args.recorder} closed loop, seeds {args.seeds}, {args.duration:g} s; "
+          f"instants with a fix older than {MAX_GAP_STEPS} steps excluded")
+    print()
+    print("| scenario | estimator | pos RMSE m | 5-step pred RMSE m | gap pos RMSE m | pre-turn 5-step RMSE m | excluded |")
+    print("|---|---|---|---|---|---|---|")
+    for name in args.scenarios.split(","):
+        streams = [record(name, s, args.duration, args.recorder) for s in _seeds(args.seeds)]
+        sc = load_scenario(name)
+        for label, cfg in VARIANTS.items():
+            # The estimator's nominal speed stays its own setting (the truth's speed is not
+            # known to a ground station); only the sample time comes from the map.
+            cfg = replace(cfg, sample_time_s=sc.timing.sample_time_s)
+            acc: dict[str, list[float]] = {"pos": [], "pred": [], "gap": [], "turn": [], "lost": []}
+            for st in streams:
+                r = replay(cfg, *st)
+                for k in acc:
+                    acc[k].extend(r[k])
+            print(f"| {name} | {label} | {_rmse(acc['pos']):.2f} | {_rmse(acc['pred']):.2f} | "
+                  f"{_rmse(acc['gap']):.2f} (n={len(acc['gap'])}) | {_rmse(acc['turn']):.2f} (n={len(acc['turn'])}) | "
+                  f"{len(acc['lost'])} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""Decision-time benchmark of the RHC planner: ``python -m tools.bench_planner``.
+
+For every N in ``--fleets`` (default 3, 6, 10) and L in ``--horizons`` (default 5, 10) it flies a
+closed loop on ``urban1`` (``sim_vehicle.world.World`` with N UAVs, the planner in the loop at
+the default budget of 5000 evaluations, no wall-clock guard unless ``--guard``) and times every
+``decide`` call with ``time.perf_counter``: these are realistic decision states (warm start,
+target estimate, UAVs near the target). The first ``--warmup`` decisions are not counted
+(numba's cached kernels load on the first call). Threads are limited to 1 before numpy is
+imported, so BLAS/OpenMP cannot use a second core. Both wall time and the process's CPU time
+are reported: on a shared machine the CPU time is the one-core figure. A second table times the cost function
+alone (5000 candidates, in batches of 1, 2 and 100) at the first counted decision state.
+
+Prints Markdown: machine, method, then one row per (N, L).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gcs_planner.planning.rhc import default_config, make_planner  # noqa: E402
+from sim_vehicle.scenario import load_scenario  # noqa: E402
+from sim_vehicle.world import World  # noqa: E402
+from tools.closed_loop.loop import detection_to_fix, uav_observations  # noqa: E402
+
+
+def cpu_model() -> str:
+    """CPU model name from /proc/cpuinfo (or platform.processor())."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int, guard: bool,
+             max_evals: int) -> dict[str, float]:
+    sc = load_scenario("urban1")
+    world = World(sc, seed=seed, n_uavs=n)
+    cfg = default_config(method, sc.map)
+    cfg = dataclasses.replace(cfg, horizon_steps=L, max_evals=max_evals,
+                              max_time_s=cfg.max_time_s if guard else None)
+    planner = make_planner(method, sc.map, np.random.default_rng(seed), cfg)
+    ticks = int(round(sc.timing.sample_time_s / world.dt_phys))
+    per_report = max(1, int(round(1.0 / (sc.sensor.report_rate_hz * world.dt_phys))))
+    pending = [detection_to_fix(d) for d in world.detections()]
+    times, cpu, nfev = [], [], []
+    cost_bench: dict[str, float] = {}
+    for k in range(warmup + decisions):
+        uavs = uav_observations(world)
+        t0, c0 = time.perf_counter(), time.process_time()
+        d = planner.decide(world.t_s, uavs, pending)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        pending = []
+        if k >= warmup:
+            times.append(dt)
+            cpu.append(dc)
+            nfev.append(d.nfev)
+            if not cost_bench and getattr(planner, "last_problem", None) is not None:
+                cost_bench = bench_cost(planner.last_problem, max_evals, seed)
+        cmd = np.zeros(world.n)
+        for s, r in zip(d.sysids, d.roll_cmd):
+            cmd[s - 1] = r
+        world.set_roll_commands(cmd)
+        for i in range(ticks):
+            world.tick()
+            if (i + 1) % per_report == 0:
+                pending.extend(detection_to_fix(x) for x in world.detections())
+    ms = np.array(times) * 1e3
+    cms = np.array(cpu) * 1e3
+    out = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+           "max_ms": float(ms.max()), "nfev": float(np.mean(nfev)),
+           "cpu_median_ms": float(np.median(cms)), "cpu_p95_ms": float(np.percentile(cms, 95))}
+    out.update(cost_bench)
+    return out
+
+
+def bench_cost(problem, evals: int, seed: int) -> dict[str, float]:
+    """Wall time of ``evals`` cost evaluations in batches of 1, 2 and 100 (ms)."""
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(problem.lower, problem.upper, (evals, problem.dim))
+    res = {}
+    for b in (1, 2, 100):
+        t0 = time.perf_counter()
+        for i in range(0, evals, b):
+            problem.cost(X[i:i + b])
+        res[f"cost_b{b}_ms"] = (time.perf_counter() - t0) * 1e3
+    return res
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="RHC planner decision-time benchmark (one core)")
+    ap.add_argument("--method", default="cro")
+    ap.add_argument("--fleets", default="3,6,10")
+    ap.add_argument("--horizons", default="5,10")
+    ap.add_argument("--decisions", type=int, default=30)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-evals", type=int, default=5000)
+    ap.add_argument("--guard", action="store_true", help="keep the planner's wall-clock guard")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine: {platform.platform()}, {cpu_model()}, {os.cpu_count()} logical CPUs, "
+          f"load avg {load:.2f}; python {platform.python_version()}, numpy {np.__version__}; threads 1")
+    print(f"method: {args.method}, budget {args.max_evals} evaluations per decision, "
+          f"wall-clock guard {'on' if args.guard else 'off'}, urban1 closed loop seed {args.seed}, "
+          f"{args.decisions} decisions after {args.warmup} warm-up")
+    print()
+    rows = []
+    print("| N | L | wall median ms | wall p95 ms | wall max ms | CPU median ms | CPU p95 ms | nfev/decision "
+          "| cost only: 5000 evals b=1 / b=2 / b=100 ms (wall) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n in (int(v) for v in args.fleets.split(",")):
+        for L in (int(v) for v in args.horizons.split(",")):
+            r = run_case(args.method, n, L, args.decisions, args.warmup, args.seed, args.guard, args.max_evals)
+            rows.append(r)
+            cb = (f"{r.get('cost_b1_ms', float('nan')):.1f} / {r.get('cost_b2_ms', float('nan')):.1f} / "
+                  f"{r.get('cost_b100_ms', float('nan')):.1f}")
+            print(f"| {n} | {L} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} | {r['max_ms']:.1f} | "
+                  f"{r['cpu_median_ms']:.1f} | {r['cpu_p95_ms']:.1f} | {r['nfev']:.0f} | {cb} |", flush=True)
+    print()
+    print("CPU = time.process_time() of this single-threaded process: the one-core figure when the "
+          "machine is shared (wall time includes waiting for the CPU).")
+
+
+if __name__ == "__main__":
+    main()

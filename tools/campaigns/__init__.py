@@ -1,0 +1,1 @@
+"""Campaigns: experiments, the benchmark, live campaigns, link sweeps, ablations."""

@@ -1,0 +1,226 @@
+"""Live end-to-end campaign: ``gcs-planner demo`` (simulator + ground station as separate
+processes over loopback UDP) for each scenario x seed, then a Markdown table and a CSV.
+
+Usage::
+
+    python -m tools.live_campaign --scenarios urban1,urban2 --seeds 0-2 --out runs/live
+        [--method cro] [--speedup S] [--no-lockstep] [--workers N | --dask ADDRESS]
+        [--link SPEC ...] [--inprocess DIR ...] [--extra ARG ...]
+
+Lockstep by default (``gcs-planner --lockstep`` + ``sim-vehicle --lockstep``, see
+:mod:`protocol.lockstep`): the ground station paces the simulator, so a run's result does not
+depend on the machine's load or the pace, and runs can go in parallel (``--workers N``
+processes here, or ``--dask ADDRESS``: ``distributed.Client(ADDRESS).map`` over a cluster's
+workers, each of which must see this repository and its interpreter). ``--speedup`` then caps
+the pace (default 0: as fast as possible). ``--no-lockstep`` is the free-running mode (default
+speed-up 4), where the planner's wall-clock guard and the load shape the results: run those
+one at a time. Each run gets its own block of UDP ports (``--base-port`` + 500 x run index,
+then the first free block from there, :func:`tools.demo._free_block`). ``--link SPEC``
+(repeatable) is handed to the demo, which gives it to the simulator (link impairments,
+``sim-vehicle --link``).
+
+Per run the visible time and the minimum separation come from the simulator's truth log
+(``visible_s = Ts x rows with visible = 1``, rows 0 < t <= duration, the tools.experiment
+convention); the ground station's own figures (detected time, reported-position minimum
+separation, decision times, link loss, vehicles lost) and the run's wall time are listed
+beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from tools.cli import summary_line
+
+PORTS_PER_RUN = 500
+
+COLUMNS = ("scenario", "seed", "method", "lockstep", "visible_s", "min_sep_m", "inprocess_visible_s",
+           "inprocess_min_sep_m", "detected_s", "min_sep_reported_m", "decisions", "p50_ms", "p95_ms", "skipped",
+           "vehicles_lost", "link_loss_max", "wall_s", "load1", "base_port", "status", "cmd")
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            out += list(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def _load_inprocess(paths: list[str]) -> dict[tuple[str, str, int], dict[str, str]]:
+    rows: dict[tuple[str, str, int], dict[str, str]] = {}
+    for d in paths:
+        f = Path(d) / "summary.csv"
+        if f.exists():
+            with open(f, newline="", encoding="utf-8") as fh:
+                for r in csv.DictReader(fh):
+                    rows[(r["scenario"], r["method"], int(r["seed"]))] = r
+    return rows
+
+
+def demo_command(spec: dict[str, Any], base_port: int) -> list[str]:
+    """The ``gcs-planner demo`` command line of one run (pure)."""
+    cmd = [sys.executable, "-m", "gcs_planner", "demo", "--scenario", spec["scenario"], "--method", spec["method"],
+           "--seed", str(spec["seed"]), "--speedup", f"{spec['speedup']:g}", "--run-dir", spec["run_dir"],
+           "--base-port", str(base_port), "--no-viewer"]
+    if spec["lockstep"]:
+        cmd.append("--lockstep")
+    for link in spec["links"]:
+        cmd += ["--link", link]
+    return cmd + list(spec["extra"])
+
+
+def run_one(spec: dict[str, Any]) -> dict[str, Any]:
+    """One demo run (blocking; picklable for a process pool or a dask worker); its table row."""
+    from tools.demo import _free_block
+
+    base = _free_block(spec["base_port"], spec.get("count", 3))
+    cmd = demo_command(spec, base)
+    run_dir = Path(spec["run_dir"])
+    load0 = os.getloadavg()[0]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=spec.get("cwd"))
+    wall = time.monotonic() - t0
+    row: dict[str, Any] = {k: None for k in COLUMNS}
+    row.update(scenario=spec["scenario"], seed=spec["seed"], method=spec["method"], lockstep=spec["lockstep"],
+               wall_s=round(wall, 1), load1=round(load0, 2), base_port=base,
+               cmd=" ".join(["python", "-m", "gcs_planner", "demo"] + cmd[4:]))
+    demo, summ = run_dir / "demo.json", run_dir / "summary.json"
+    if proc.returncode != 0 or not demo.exists() or not summ.exists():
+        row["status"] = f"failed (exit {proc.returncode})"
+        row["log_tail"] = proc.stdout[-2000:] + proc.stderr[-2000:]
+        return row
+    d = json.loads(demo.read_text(encoding="utf-8"))
+    s = json.loads(summ.read_text(encoding="utf-8"))
+    losses = [v["link_quality"]["loss"] for v in s.get("vehicles", []) if isinstance(v.get("link_quality"), dict)]
+    row.update(status="ok", visible_s=d["truth"]["visible_s"], min_sep_m=d["truth"]["min_sep_m"],
+               detected_s=s["target_detected_s"], min_sep_reported_m=s["min_separation_m"],
+               decisions=s["decisions"], p50_ms=s["decision_ms_median"], p95_ms=s["decision_ms_p95"],
+               skipped=s["skipped_decisions"], vehicles_lost=s.get("vehicles_lost", []),
+               link_loss_max=max(losses) if losses else None)
+    return row
+
+
+def _map_local(specs: list[dict[str, Any]], workers: int) -> Iterable[dict[str, Any]]:
+    # Threads suffice: each run is two child processes; a thread only waits for them.
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
+        yield from ex.map(run_one, specs)
+
+
+def _map_dask(specs: list[dict[str, Any]], address: str) -> Iterable[dict[str, Any]]:
+    from distributed import Client, as_completed
+
+    with Client(address) as client:  # type: ignore[no-untyped-call]
+        futures = client.map(run_one, specs, pure=False)
+        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+            yield fut.result()
+
+
+def _f(v: Any, nd: int = 0) -> str:
+    return "-" if v is None else f"{float(v):.{nd}f}"
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    lines = ["| scenario | seed | visible (truth) s | min sep (truth) m | in-process visible s | in-process min sep m "
+             "| GCS detected s | decisions | decide p50 / p95 ms | link loss max | lost | wall s | load avg |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        if r["status"] != "ok":
+            lines.append(f"| {r['scenario']} | {r['seed']} | {r['status']} | | | | | | | | | {_f(r['wall_s'], 1)} "
+                         f"| {r['load1']} |")
+            continue
+        lines.append(f"| {r['scenario']} | {r['seed']} | {_f(r['visible_s'])} | {_f(r['min_sep_m'], 1)} "
+                     f"| {_f(r['inprocess_visible_s'])} | {_f(r['inprocess_min_sep_m'], 1)} | {_f(r['detected_s'])} "
+                     f"| {r['decisions']} | {_f(r['p50_ms'])} / {_f(r['p95_ms'])} | {_f(r['link_loss_max'], 3)} "
+                     f"| {r['vehicles_lost']} | {_f(r['wall_s'], 1)} | {r['load1']} |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.live_campaign", description=summary_line(__doc__))
+    p.add_argument("--scenarios", default="urban1,urban2")
+    p.add_argument("--seeds", default="0-2")
+    p.add_argument("--method", default="cro")
+    p.add_argument("--speedup", type=float, default=None,
+                   help="pace cap in lockstep (default 0: as fast as possible); speed-up without (default 4)")
+    p.add_argument("--no-lockstep", action="store_true", help="free-running clocks (the old mode)")
+    p.add_argument("--workers", type=int, default=1, help="runs in parallel on this machine (default 1)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on a dask cluster (distributed.Client)")
+    p.add_argument("--link", action="append", default=[], metavar="SPEC",
+                   help="link impairment for the simulator, e.g. all:loss=0.3,delay=0.1 (repeatable)")
+    p.add_argument("--base-port", type=int, default=20000, help="ports of run i from base + 500 i (default 20000)")
+    p.add_argument("--out", default="runs/live")
+    p.add_argument("--inprocess", nargs="*", default=[], help="tools.experiment output dirs to compare with")
+    p.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more arguments for the demo")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    if a.workers < 1:
+        print("live_campaign: error: --workers must be >= 1", file=sys.stderr)
+        return 2
+    lockstep = not a.no_lockstep
+    speedup = a.speedup if a.speedup is not None else (0.0 if lockstep else 4.0)
+    if not lockstep and speedup <= 0:
+        print("live_campaign: error: --speedup must be > 0 without lockstep", file=sys.stderr)
+        return 2
+    if not lockstep and (a.workers > 1 or a.dask):
+        print("live_campaign: warning: parallel runs without lockstep share the cores: the wall-clock "
+              "solve guard makes their results depend on the load", file=sys.stderr)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    inproc = _load_inprocess(a.inprocess)
+    specs: list[dict[str, Any]] = []
+    for sc in a.scenarios.split(","):
+        for seed in _seeds(a.seeds):
+            i = len(specs)
+            specs.append({"scenario": sc, "seed": seed, "method": a.method, "speedup": speedup,
+                          "lockstep": lockstep, "links": list(a.link), "extra": list(a.extra),
+                          "run_dir": str((out / f"{sc}-{a.method}-seed{seed}").resolve()),
+                          "base_port": a.base_port + PORTS_PER_RUN * (i % 80), "cwd": os.getcwd()})
+    mapper: Callable[[], Iterable[dict[str, Any]]] = (
+        (lambda: _map_dask(specs, a.dask)) if a.dask else (lambda: _map_local(specs, a.workers)))
+    t0 = time.monotonic()
+    results = []
+    for row in mapper():
+        ip = inproc.get((row["scenario"], a.method, row["seed"])) or inproc.get(
+            (Path(row["scenario"]).stem, a.method, row["seed"]))  # a scenario file: by its stem
+        row["inprocess_visible_s"] = float(ip["visible_s"]) if ip else None
+        row["inprocess_min_sep_m"] = float(ip["min_sep_m"]) if ip else None
+        results.append(row)
+        if row["status"] == "ok":
+            print(f"{row['scenario']} seed {row['seed']}: visible {row['visible_s']:.0f} s, min sep "
+                  f"{_f(row['min_sep_m'], 1)} m, p50 {_f(row['p50_ms'])} ms, lost {row['vehicles_lost']}, "
+                  f"wall {row['wall_s']:.1f} s, load {row['load1']}", flush=True)
+        else:
+            print(f"{row['scenario']} seed {row['seed']}: {row['status']}\n{row.get('log_tail', '')}", flush=True)
+    results.sort(key=lambda r: (r["scenario"], r["seed"]))
+    total = time.monotonic() - t0
+    (out / "live_summary.json").write_text(json.dumps({"total_wall_s": round(total, 1), "runs": results},
+                                                      indent=2) + "\n", encoding="utf-8")
+    with open(out / "live_summary.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(COLUMNS), extrasaction="ignore")
+        w.writeheader()
+        w.writerows(results)
+    text = table(results) + f"\n\n{len(results)} run(s) in {total:.1f} s wall"
+    (out / "live_table.md").write_text(text + "\n", encoding="utf-8")
+    print(text)
+    return 0 if all(r["status"] == "ok" for r in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

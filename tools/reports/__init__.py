@@ -1,0 +1,1 @@
+"""Reports: tables, figures and analyses read from campaign output directories."""

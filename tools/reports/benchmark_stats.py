@@ -1,0 +1,182 @@
+"""Leaderboard statistics of a benchmark directory (``python -m tools.benchmark``).
+
+One row per (family, method), pooled over the family's maps and the run seeds:
+
+* ``runs``, ``maps``;
+* visibility time (s): mean, a 95 % percentile-bootstrap interval of the mean
+  (:func:`bootstrap_ci`: 10,000 resamples of the runs from ``default_rng(seed)``, so the same
+  results always give the same interval), minimum and standard deviation (ddof = 1);
+* ``longest_gap_s``: the longest stretch of consecutive truth-log rows in which no UAV sees the
+  target, over every run (sample time x rows, so 1 s resolution at Ts = 1 s);
+* ``reacquire_median_s``: median duration of the losses that ended with the target seen again
+  (a loss starts at the first unseen row after a seen one; losses still open when the run
+  ends are counted in ``losses_unrecovered`` instead; an unseen start is no loss);
+* ``min_sep_m`` (minimum over runs of the sampled inter-UAV distance) and
+  ``runs_below_min_sep`` (runs ever closer than the map's ``vehicle.min_separation_m``);
+* decision time p50 / p95 (ms) over every decision of every run
+  (:func:`tools.report_data.decision_times_ms`) and the mean evaluations per decision.
+
+The run data are read with :mod:`tools.report`'s loaders (``summary.csv``, truth logs,
+decision logs), so the numbers are the ones ``python -m tools.report`` prints per scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tools.reports.report import _min_sep_limit
+from tools.reports.report_data import Campaign, RunRow, decision_times_ms, label, read_csv_columns
+
+__all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "leaderboard", "occlusion_gaps",
+           "render_markdown", "write_csv"]
+
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+def family_of(scenario: str) -> str:
+    """The family of a benchmark map name ``<family>-m<k>`` (the name itself otherwise)."""
+    head, sep, tail = scenario.rpartition("-m")
+    return head if sep and tail.isdigit() else scenario
+
+
+def bootstrap_ci(values: Sequence[float] | np.ndarray, seed: int = 0, level: float = 0.95,
+                 resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the mean of ``values`` (deterministic for a seed).
+
+    One value gives the degenerate interval (v, v); no value gives (nan, nan).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, size=(resamples, v.size))].mean(axis=1)
+    a = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(means, [a, 100.0 - a])
+    return float(lo), float(hi)
+
+
+def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) -> tuple[float, list[float], int]:
+    """(longest unseen stretch (s), durations of the recovered losses (s), unrecovered losses).
+
+    ``visible`` is the truth log's 0/1 column, one row per sample time.
+    """
+    seen = np.asarray(visible, dtype=np.float64) > 0.5
+    longest, recovered, open_losses = 0, [], 0
+    run, after_seen, any_seen = 0, False, False
+    for s in seen:
+        if s:
+            if run and after_seen:
+                recovered.append(run * sample_time_s)
+            run, after_seen, any_seen = 0, True, True
+        else:
+            run += 1
+            longest = max(longest, run)
+    if run and any_seen:
+        open_losses = 1
+    return longest * sample_time_s, recovered, open_losses
+
+
+@dataclass(frozen=True)
+class LeaderRow:
+    family: str
+    method: str
+    runs: int
+    maps: int
+    vis_mean_s: float
+    vis_ci_lo_s: float
+    vis_ci_hi_s: float
+    vis_min_s: float
+    vis_std_s: float
+    longest_gap_s: float
+    reacquire_median_s: float
+    losses_recovered: int
+    losses_unrecovered: int
+    min_sep_m: float
+    runs_below_min_sep: int
+    decision_ms_p50: float
+    decision_ms_p95: float
+    nfev_per_decision: float
+
+
+LEADERBOARD_COLUMNS = tuple(LeaderRow.__dataclass_fields__)
+
+
+def leaderboard(camp: Campaign, seed: int = 0,
+                family: Callable[[str], str] = family_of) -> list[LeaderRow]:
+    """The leaderboard rows, families in first-seen order, methods in the report's order."""
+    families: dict[str, list[str]] = {}
+    for sc in camp.scenarios:
+        families.setdefault(family(sc), []).append(sc)
+    rows = []
+    for fam, scenarios in families.items():
+        for m in camp.methods:
+            runs: list[tuple[str, RunRow]] = [(sc, r) for sc in scenarios for r in camp.runs(sc, m)]
+            if not runs:
+                continue
+            vis = np.array([r["visible_s"] for _, r in runs])
+            longest, recovered, unrecovered = 0.0, [], 0
+            for _, r in runs:
+                cols = read_csv_columns(camp.truth_path(r))
+                g, rec, op = occlusion_gaps(cols["visible"], r["sample_time_s"])
+                longest, unrecovered = max(longest, g), unrecovered + op
+                recovered += rec
+            times = np.concatenate([decision_times_ms(camp, sc, m) for sc in scenarios])
+            times = times[np.isfinite(times)]
+            lo, hi = bootstrap_ci(vis, seed)
+            rows.append(LeaderRow(
+                family=fam, method=m, runs=len(runs), maps=len({sc for sc, _ in runs}),
+                vis_mean_s=float(vis.mean()), vis_ci_lo_s=lo, vis_ci_hi_s=hi, vis_min_s=float(vis.min()),
+                vis_std_s=float(vis.std(ddof=1)) if vis.size > 1 else math.nan,
+                longest_gap_s=longest,
+                reacquire_median_s=float(np.median(recovered)) if recovered else math.nan,
+                losses_recovered=len(recovered), losses_unrecovered=unrecovered,
+                min_sep_m=float(min(r["min_sep_m"] for _, r in runs)),
+                runs_below_min_sep=sum(r["min_sep_m"] < _min_sep_limit(camp, sc) for sc, r in runs),
+                decision_ms_p50=float(np.percentile(times, 50)) if times.size else math.nan,
+                decision_ms_p95=float(np.percentile(times, 95)) if times.size else math.nan,
+                nfev_per_decision=float(np.mean([r["nfev_per_decision"] for _, r in runs])),
+            ))
+    return rows
+
+
+def write_csv(path: Path, rows: Sequence[LeaderRow]) -> Path:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(LEADERBOARD_COLUMNS), lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(round(v, 6)) if isinstance(v, float) else v) for k, v in asdict(r).items()})
+    return path
+
+
+def _f(x: float, nd: int = 1) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def render_markdown(rows: Sequence[LeaderRow], header: Sequence[str], figures: Sequence[Path],
+                    out_dir: Path, limit_m: float) -> str:
+    """leaderboard.md: ``header`` lines, one table per family, then the figures."""
+    lines = list(header)
+    cols = ("Method", "Runs", "Visibility mean (s) [95 % CI]", "Min (s)", "Std (s)", "Longest gap (s)",
+            "Re-acquire median (s)", "Losses recovered / open", "Min sep (m)", f"Runs < {limit_m:g} m",
+            "Decision p50 / p95 (ms)", "Evals / decision")
+    for fam in dict.fromkeys(r.family for r in rows):
+        fr = [r for r in rows if r.family == fam]
+        lines += [f"## {fam} ({fr[0].maps} map{'s' if fr[0].maps > 1 else ''})", "",
+                  "| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
+        for r in fr:
+            lines.append("| " + " | ".join([
+                label(r.method), str(r.runs), f"{_f(r.vis_mean_s)} [{_f(r.vis_ci_lo_s)}, {_f(r.vis_ci_hi_s)}]",
+                _f(r.vis_min_s), _f(r.vis_std_s), _f(r.longest_gap_s, 0), _f(r.reacquire_median_s),
+                f"{r.losses_recovered} / {r.losses_unrecovered}", _f(r.min_sep_m, 0),
+                f"{r.runs_below_min_sep} / {r.runs}", f"{_f(r.decision_ms_p50)} / {_f(r.decision_ms_p95)}",
+                _f(r.nfev_per_decision, 0)]) + " |")
+        lines.append("")
+    for p in figures:
+        lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})", ""]
+    return "\n".join(lines)

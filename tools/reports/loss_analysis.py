@@ -1,0 +1,143 @@
+"""Why a run lost the target: each unseen second of the worst run per scenario and method, classified.
+
+    python -m tools.loss_analysis DIR [--methods cro] [--out FILE.md] [--episodes]
+
+``DIR`` is a ``tools.experiment`` or ``tools.benchmark`` directory (``summary.csv``, ``runs/``,
+``scenarios/``). For the worst run (lowest visible time, then lowest seed) of every scenario and
+method it reads the truth log (one row per sample time) and the decision log, and sorts every
+sample at which no UAV saw the target into:
+
+- **searching**: the ground station had no target estimate yet (the search loiter);
+- **occluded**: some UAV had the target inside its camera cone (horizontal distance <= h tan
+  theta, the map's altitude and field of view) but a building blocked the line of sight;
+- **out of reach**: no UAV's footprint covered the target, with an estimate: the planner's
+  geometry lost it (the fleet behind a turning target, or kept away by separation);
+
+and reports the estimate error at those samples (from the decision log) and the longest run of
+unseen samples. With ``--episodes`` it adds, per worst run, each loss episode (a maximal run of
+unseen samples, :mod:`tools.loss_episodes`): its causes, the planner's mode, the estimate error, how
+far out of reach the target was and whether it had just turned, in a few sentences and a table.
+Pure post-processing of files: it reruns nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from tools.cli import summary_line
+from tools.reports.loss_episodes import (
+    TURN_DEG,
+    TURN_WINDOW_S,
+    episode_table,
+    episodes,
+    load_samples,
+    narrate,
+)
+from uavworld.map import load_map
+
+__all__ = ["EPISODE_CAP", "RunLoss", "classify_run", "main", "worst_runs"]
+
+EPISODE_CAP = 8  # episodes per run in the --episodes tables (the longest)
+
+
+@dataclass(frozen=True)
+class RunLoss:
+    scenario: str
+    method: str
+    seed: int
+    visible_s: float
+    unseen: int
+    searching: int
+    occluded: int
+    out_of_reach: int
+    longest_gap: int
+    median_est_err_m: float
+
+
+def worst_runs(summary_csv: Path, methods: set[str] | None) -> list[tuple[str, str, int, float]]:
+    """(scenario, method, seed, visible_s) of the worst run of each scenario and method."""
+    best: dict[tuple[str, str], tuple[float, int]] = {}
+    with open(summary_csv, newline="", encoding="utf-8") as fh:
+        for r in csv.DictReader(fh):
+            if methods and r["method"] not in methods:
+                continue
+            key, val = (r["scenario"], r["method"]), (float(r["visible_s"]), int(r["seed"]))
+            if key not in best or val < best[key]:
+                best[key] = val
+    return [(s, m, seed, vis) for (s, m), (vis, seed) in sorted(best.items())]
+
+
+def classify_run(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
+                 scenario: str = "", method: str = "", seed: int = 0) -> RunLoss:
+    """Classify the unseen samples of one run (see the module doc); ``reach_m`` = h tan theta."""
+    truth, samples = load_samples(truth_csv, decisions_csv, reach_m)
+    causes = Counter(s.cause for s in samples)
+    longest = gap = 0
+    for s in samples:
+        gap = 0 if s.cause == "seen" else gap + 1
+        longest = max(longest, gap)
+    errs = sorted(s.est_err_m for s in samples
+                  if s.cause in ("occluded", "out_of_reach") and not math.isnan(s.est_err_m))
+    med = errs[len(errs) // 2] if errs else math.nan
+    unseen = len(samples) - causes["seen"]
+    return RunLoss(scenario, method, seed, float(len(truth) - unseen), unseen, causes["searching"],
+                   causes["occluded"], causes["out_of_reach"], longest, med)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.loss_analysis", description=summary_line(__doc__))
+    p.add_argument("dir", help="tools.experiment or tools.benchmark output directory")
+    p.add_argument("--methods", default="", help="comma list (default: all)")
+    p.add_argument("--out", default=None, help="also write the Markdown table here")
+    p.add_argument("--episodes", action="store_true",
+                   help="after the table, each worst run's loss episodes: a narrative and a table "
+                        f"(the {EPISODE_CAP} longest)")
+    a = p.parse_args(argv)
+    root = Path(a.dir)
+    if not (root / "summary.csv").is_file():
+        print(f"loss_analysis: error: {root / 'summary.csv'} not found", file=sys.stderr)
+        return 2
+    methods = {m.strip() for m in a.methods.split(",") if m.strip()} or None
+    lines = [f"Command: `python -m tools.loss_analysis {' '.join(sys.argv[1:] if argv is None else argv)}`", "",
+             "| scenario | method | worst seed | visible s | unseen s | searching | occluded | out of reach | "
+             "longest gap s | median estimate error m |", "|---|---|---|---|---|---|---|---|---|---|"]
+    sections: list[str] = []
+    for sc, method, seed, _vis in worst_runs(root / "summary.csv", methods):
+        city = load_map(root / "scenarios" / f"{sc}.toml")
+        reach = city.vehicle.altitude_m * city.sensor.tan_fov
+        truth = root / "runs" / f"{sc}_{method}_seed{seed}.csv"
+        dec_path = root / "runs" / f"{sc}_{method}_seed{seed}_decisions.csv"
+        dec = dec_path if dec_path.is_file() else None
+        try:
+            loss = classify_run(truth, dec, reach, sc, method, seed)
+            eps = episodes(truth, dec, reach) if a.episodes else []
+        except (OSError, ValueError) as e:
+            print(f"loss_analysis: error: {e}", file=sys.stderr)
+            return 2
+        if a.episodes:
+            sections += ["", f"### {sc} / {method}, seed {seed}", "", narrate(loss, eps)]
+            if dec is None:
+                sections += ["", "(no decision log: causes and planner mode without it)"]
+            if eps:
+                sections += [""] + episode_table(eps, EPISODE_CAP)
+        lines.append(f"| {sc} | {method} | {seed} | {loss.visible_s:.0f} | {loss.unseen} | {loss.searching} | "
+                     f"{loss.occluded} | {loss.out_of_reach} | {loss.longest_gap} | {loss.median_est_err_m:.1f} |")
+    if sections:
+        lines += ["", f"## Loss episodes of the worst runs (footprint radius h tan theta; a turn is a target "
+                      f"heading change >= {TURN_DEG:.0f} deg between {TURN_WINDOW_S:.0f} s before and after "
+                      f"an episode's start)"] + sections
+    text = "\n".join(lines)
+    print(text)
+    if a.out:
+        Path(a.out).write_text(text + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
