@@ -15,12 +15,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-import numpy as np
-from numpy.typing import NDArray
+from uavworld.arrays import F64
 
 __all__ = ["Decision", "Planner", "TargetFix", "UavObs"]
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

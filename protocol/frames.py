@@ -8,18 +8,17 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import pymap3d
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 __all__ = [
     "GeoOrigin",
     "deg_e7",
     "from_deg_e7",
-    "wrap_pi",
     "euler_to_quaternion",
     "quaternion_to_euler",
 ]
@@ -64,33 +63,21 @@ def from_deg_e7(value: int) -> float:
     return value * 1e-7
 
 
-def wrap_pi(angle: ArrayLike) -> NDArray[np.float64]:
-    """Wrap an angle (rad) to [-pi, pi)."""
-    a = np.asarray(angle, dtype=np.float64)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles (rad) -> MAVLink quaternion [w, x, y, z] (body relative to NED)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
+    """ZYX Euler angles (rad) -> MAVLink quaternion [w, x, y, z] (body relative to NED).
+
+    ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (intrinsic z-y'-x'', MAVLink's convention), by
+    :class:`scipy.spatial.transform.Rotation`.
+    """
+    w, x, y, z = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat(scalar_first=True)
+    return float(w), float(x), float(y), float(z)
 
 
 def quaternion_to_euler(q: ArrayLike) -> tuple[float, float, float]:
     """MAVLink quaternion [w, x, y, z] -> ZYX Euler (roll, pitch, yaw) in rad.
 
-    The quaternion is normalised first; callers validate finiteness and unit norm.
+    The quaternion is normalised first (by :class:`~scipy.spatial.transform.Rotation`); callers
+    validate finiteness and unit norm.
     """
-    w, x, y, z = (float(v) for v in np.asarray(q, dtype=np.float64) / np.linalg.norm(q))
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    sinp = max(-1.0, min(1.0, 2 * (w * y - z * x)))
-    pitch = math.asin(sinp)
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    yaw, pitch, roll = Rotation.from_quat(np.asarray(q, dtype=np.float64), scalar_first=True).as_euler("ZYX")
+    return float(roll), float(pitch), float(yaw)

@@ -53,11 +53,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_vehicle.scenario import Area, Scenario, ScenarioError
+from uavworld.arrays import F64
 from uavworld.visibility import line_of_sight_clear
 
 __all__ = ["FreeGround", "TargetRoute"]
-
-F64 = NDArray[np.float64]
 
 _CELL_M = 10.0
 _Z = 0.5  # segments are tested at this height against inflated boxes

@@ -14,11 +14,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+
+from uavworld.arrays import F64
 
 __all__ = ["CORRELATION_S", "TICK_S", "WIND_RATE_HZ", "WindEstimate"]
-
-F64 = NDArray[np.float64]
 
 #: Update step of the estimate, seconds of sim time.
 TICK_S = 0.5

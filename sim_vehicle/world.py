@@ -22,13 +22,13 @@ from numpy.typing import NDArray
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.target import TargetRoute
 from sim_vehicle.wind_estimate import WindEstimate
+from uavworld.angles import wrap_pi
+from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 from uavworld.seeding import world_streams
 from uavworld.visibility import visible
 
 __all__ = ["Detection", "World"]
-
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ class World:
         self.east = np.array([s.x for s in starts], dtype=np.float64)
         self.north = np.array([s.y for s in starts], dtype=np.float64)
         self.yaw = np.radians([s.heading_deg for s in starts]).astype(np.float64)
-        self.yaw = (self.yaw + np.pi) % (2 * np.pi) - np.pi
+        self.yaw = wrap_pi(self.yaw)
         self.roll = np.zeros(n)
         self.roll_cmd = np.zeros(n)
         self.airspeed = np.full(n, v.airspeed_mps)
@@ -168,7 +168,7 @@ class World:
         self.east, self.north, self.yaw = dubins_step(
             self.east, self.north, self.yaw, self.roll, self.airspeed, dt, self.wind[0], self.wind[1]
         )
-        self.yaw_rate = ((self.yaw - self._prev_yaw + np.pi) % (2 * np.pi) - np.pi) / dt
+        self.yaw_rate = wrap_pi(self.yaw - self._prev_yaw) / dt
         self._ticks += 1
         self.t_s = self._ticks * dt
         self.wind_estimate.advance(self.t_s)

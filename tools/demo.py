@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
+from tools.ports import free_udp_block
 from uavworld.map import map_to_toml
 from uavworld.seeding import world_seed_for
 
@@ -88,29 +89,6 @@ def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float) -> 
         "min_sep_m": min(seps) if seps else None,
         "max_sep_m": max(seps) if seps else None,
     }
-
-
-def _free_block(base: int, count: int) -> int:
-    import socket
-
-    def ok(b: int) -> bool:
-        socks = []
-        try:
-            for i in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", b + 10 * i))
-            return True
-        except OSError:
-            return False
-        finally:
-            for s in socks:
-                s.close()
-
-    for b in range(base, min(base + 2000, 65536 - 10 * (count - 1)), 100):
-        if ok(b):
-            return b
-    raise RuntimeError(f"no free UDP port block near {base}")
 
 
 class _Child:
@@ -337,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
 
     scenario, count, duration = plan.scenario, plan.count, plan.duration_s
     try:
-        base = _free_block(args.base_port, count)
+        base = free_udp_block(count, first=args.base_port)
     except RuntimeError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
         return 1

@@ -55,7 +55,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sim_vehicle.scenario import (
     Area,
@@ -73,14 +72,13 @@ from sim_vehicle.scenario import (
 )
 from sim_vehicle.target import FreeGround
 from tools.cli import summary_line
+from uavworld.arrays import F64
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
 
 FAMILIES = ("sparse", "dense", "downtown", "narrow", "windy", "evasive")
 _SPARSE_BASED = ("sparse", "narrow", "windy", "evasive")
 _STREET_M = 10.0  # the target's default street margin
-F64 = NDArray[np.float64]
-
 
 def ground_cover(buildings: F64, area: Area) -> float:
     """Share of ``area`` covered by the union of the boxes (exact, overlaps counted once)."""

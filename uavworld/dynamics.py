@@ -13,7 +13,10 @@ or a whole optimizer population of roll sequences.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from uavworld.angles import wrap_pi
+from uavworld.arrays import F64
 
 __all__ = [
     "GRAVITY_MPS2",
@@ -27,8 +30,6 @@ __all__ = [
 GRAVITY_MPS2 = 9.80665
 #: Below this roll magnitude the straight-flight branch (paper eq. 3, corrected) is used.
 STRAIGHT_ROLL_RAD = 1e-6
-
-F64 = NDArray[np.float64]
 
 
 def turn_rate_rps(roll_rad: ArrayLike, airspeed_mps: ArrayLike) -> F64:
@@ -81,7 +82,7 @@ def dubins_step(
     d_east = np.where(turning, v / safe_rate * (cos0 - cos1), v * dt_s * sin0)
     e_new = e + d_east + wind_east_mps * dt_s
     n_new = n + d_north + wind_north_mps * dt_s
-    psi_wrapped = (psi_new + np.pi) % (2.0 * np.pi) - np.pi
+    psi_wrapped = wrap_pi(psi_new)
     return e_new, n_new, psi_wrapped
 
 

@@ -23,13 +23,12 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
-from numpy.typing import NDArray
 
+from uavworld.angles import wrap_pi
+from uavworld.arrays import F64
 from uavworld.dynamics import GRAVITY_MPS2
 
 __all__ = ["K_HEADING", "FleetNav", "NavKind", "goto_roll", "loiter_roll", "roll_commands"]
-
-F64 = NDArray[np.float64]
 
 #: Heading-error gain of the roll law, 1/s (heading error decays at this rate when unsaturated).
 K_HEADING = 0.5
@@ -40,10 +39,6 @@ class NavKind(IntEnum):
     FIXED_ROLL = 1
     LOITER = 2
     GOTO = 3
-
-
-def _wrap(a: F64) -> F64:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def loiter_roll(east: F64, north: F64, yaw: F64, airspeed: F64, cx: F64, cy: F64,
@@ -71,7 +66,7 @@ def loiter_roll(east: F64, north: F64, yaw: F64, airspeed: F64, cx: F64, cy: F64
     vy = k * (y * (d2 - r * r) + lam * 2.0 * r * dd * x)
     psi_d = np.where(d > 1e-3, np.arctan2(vx, vy), yaw)  # at the centre: keep flying straight
     omega_ff = lam * 4.0 * airspeed * r * d2 / (d2 + r * r) ** 2
-    err = _wrap(psi_d - yaw)
+    err = wrap_pi(psi_d - yaw)
     roll = np.arctan(airspeed * (omega_ff + K_HEADING * err) / GRAVITY_MPS2)
     out: F64 = np.clip(roll, -roll_limit, roll_limit)
     return out
@@ -80,7 +75,7 @@ def loiter_roll(east: F64, north: F64, yaw: F64, airspeed: F64, cx: F64, cy: F64
 def goto_roll(east: F64, north: F64, yaw: F64, airspeed: F64, tx: F64, ty: F64, roll_limit: F64) -> F64:
     """Roll commands (rad) that turn each UAV toward the point (tx, ty) (vectorised)."""
     psi_d = np.arctan2(tx - east, ty - north)
-    err = _wrap(psi_d - yaw)
+    err = wrap_pi(psi_d - yaw)
     roll = np.arctan(airspeed * K_HEADING * err / GRAVITY_MPS2)
     return np.clip(roll, -roll_limit, roll_limit)
 

@@ -66,7 +66,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.planning.cost import is_obstacle
@@ -83,6 +83,7 @@ from protocol.rerun_sinks import (
     parse_sink_specs,
     part_path,
 )
+from uavworld.arrays import F64
 from uavworld.map import CityMap
 from uavworld.visibility import TARGET_HEIGHT_M, in_footprint, line_of_sight_clear
 
@@ -102,8 +103,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-F64 = NDArray[np.float64]
-
 DECISION = "decision"
 UAV = "/world/uav"
 TARGET_EST = "/world/target/estimate"
@@ -139,23 +138,8 @@ def attitude_quaternion_xyzw(roll_rad: float, pitch_rad: float, yaw_ned_rad: flo
     up is a negative rotation about the left axis; right bank (positive roll) lifts the
     left wing, a positive rotation about the forward axis.
     """
-    def q_axis(axis: int, ang: float) -> F64:
-        q = np.zeros(4)
-        q[axis] = math.sin(ang / 2.0)
-        q[3] = math.cos(ang / 2.0)
-        return q
-
-    def mul(a: F64, b: F64) -> F64:
-        ax, ay, az, aw = a
-        bx, by, bz, bw = b
-        return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                         aw * by - ax * bz + ay * bw + az * bx,
-                         aw * bz + ax * by - ay * bx + az * bw,
-                         aw * bw - ax * bx - ay * by - az * bz])
-
-    q = mul(mul(q_axis(2, math.pi / 2.0 - yaw_ned_rad), q_axis(1, -pitch_rad)), q_axis(0, roll_rad))
-    q /= np.linalg.norm(q)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    x, y, z, w = Rotation.from_euler("ZYX", [math.pi / 2.0 - yaw_ned_rad, -pitch_rad, roll_rad]).as_quat()
+    return (float(x), float(y), float(z), float(w))
 
 
 def footprint_circle(east: float, north: float, radius_m: float, n: int = 48, z: float = 0.3) -> F64:
@@ -175,7 +159,8 @@ def covariance_ellipse(cov2: F64, k_sigma: float = 2.0) -> tuple[F64, tuple[floa
     w = np.clip(w, 0.0, None)
     ang = math.atan2(v[1, 1], v[0, 1])  # direction of the major axis (largest eigenvalue)
     half = np.array([k_sigma * math.sqrt(w[1]), k_sigma * math.sqrt(w[0])])
-    return half, (0.0, 0.0, math.sin(ang / 2.0), math.cos(ang / 2.0))
+    x, y, z, w = Rotation.from_euler("z", ang).as_quat()
+    return half, (float(x), float(y), float(z), float(w))
 
 
 def default_blueprint() -> Any:

@@ -45,7 +45,7 @@ Where a vehicle is between reports is :mod:`gcs_planner.fleet.vehicle_prediction
 delegate to it). A lost vehicle keeps flying: :meth:`KnownFleet.lost_path` predicts it from its last report, the
 roll setpoints sent to it (kept per track) and its GUID_TIMEOUT / WP_LOITER_RAD parameters
 (read at bring-up by :mod:`gcs_planner.link.bringup`, else ArduPlane's defaults
-:data:`~gcs_planner.fleet.vehicle_track.DEFAULT_GUIDED_TIMEOUT_S` / ``DEFAULT_LOITER_RADIUS_M``) with ArduPlane's GUIDED
+:data:`~protocol.arduplane.GUIDED_TIMEOUT_S` / ``LOITER_RADIUS_M``) with ArduPlane's GUIDED
 fallback, so the ground station can keep the others clear of it (see
 :mod:`gcs_planner.fleet.obstacles`).
 """

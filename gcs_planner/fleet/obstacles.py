@@ -21,7 +21,8 @@ import numpy as np
 
 from gcs_planner.contract import UavObs
 from gcs_planner.fleet.known_fleet import KnownFleet
-from protocol.mavlink_codec import mavlink
+from protocol.arduplane import MODE_GUIDED
+from uavworld.angles import wrap_pi
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
 
 __all__ = ["LOST_POINT_SYSID_BASE", "OBSTACLE_POINT_AIRSPEED_MPS", "OBSTACLE_ROLL_LIMIT_RAD",
@@ -113,7 +114,7 @@ class ObstacleModel:
         for sysid in lost:
             tr = self.fleet.tracks.get(sysid)
             t0 = self.fleet.last_heard_sim_s(sysid)
-            if tr is None or t0 is None or tr.custom_mode != mavlink.PLANE_MODE_GUIDED:
+            if tr is None or t0 is None or tr.custom_mode != MODE_GUIDED:
                 continue  # never seen, or not in GUIDED when lost: its fallback is unknown
             if t_plan - t0 > cfg.lost_forget_s:
                 continue
@@ -134,7 +135,7 @@ class ObstacleModel:
             for k, (e, n, yaw, _roll) in enumerate(pts):
                 out.append(UavObs(
                     sysid=LOST_POINT_SYSID_BASE + 100 * sysid + k, east=float(e), north=float(n),
-                    alt_m=tr.alt_m, yaw_rad=float((yaw + math.pi) % (2 * math.pi) - math.pi), roll_rad=0.0,
+                    alt_m=tr.alt_m, yaw_rad=float(wrap_pi(yaw)), roll_rad=0.0,
                     airspeed_mps=OBSTACLE_POINT_AIRSPEED_MPS, roll_limit_rad=OBSTACLE_ROLL_LIMIT_RAD,
                     tan_fov=OBSTACLE_TAN_FOV, wind_east_mps=0.0, wind_north_mps=0.0))
                 # still air on purpose: a point is a predicted position (the wind is already in
@@ -162,7 +163,7 @@ class ObstacleModel:
             e, nn, yaw = float(ee), float(en), float(ey)
             if math.hypot(e - path[j, 0], nn - path[j, 1]) > self.cfg.lost_fit_tol_m:
                 return None
-        y0 = float((path[0, 2] + math.pi) % (2 * math.pi) - math.pi)
+        y0 = float(wrap_pi(path[0, 2]))
         return UavObs(sysid=LOST_POINT_SYSID_BASE + 100 * sysid, east=float(path[0, 0]), north=float(path[0, 1]),
                       alt_m=alt_m, yaw_rad=y0, roll_rad=roll, airspeed_mps=airspeed,
                       roll_limit_rad=max(abs(roll), OBSTACLE_ROLL_LIMIT_RAD), tan_fov=OBSTACLE_TAN_FOV,

@@ -20,11 +20,9 @@ from collections.abc import Callable
 import numpy as np
 
 from gcs_planner.contract import UavObs
-from gcs_planner.fleet.vehicle_track import (
-    DEFAULT_LOITER_RADIUS_M,
-    MAX_EXTRAPOLATION_S,
-    VehicleTrack,
-)
+from gcs_planner.fleet.vehicle_track import MAX_EXTRAPOLATION_S, VehicleTrack
+from protocol.arduplane import LOITER_RADIUS_M
+from uavworld.angles import wrap_pi
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 from uavworld.guidance import loiter_roll
 
@@ -37,7 +35,7 @@ def observe(tr: VehicleTrack, t_s: float) -> UavObs | None:
         return None
     east, north = tr.position_at(t_s)
     dt_att = min(MAX_EXTRAPOLATION_S, max(0.0, t_s - (tr.att_t_s or t_s)))
-    yaw = (tr.yaw_rad + tr.yaw_rate * dt_att + math.pi) % (2 * math.pi) - math.pi
+    yaw = float(wrap_pi(tr.yaw_rad + tr.yaw_rate * dt_att))
     return UavObs(
         sysid=tr.sysid, east=east, north=north, alt_m=tr.alt_m, yaw_rad=yaw,
         roll_rad=tr.roll_rad, airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
@@ -77,7 +75,7 @@ def predict(tr: VehicleTrack, t_s: float, roll_at: Callable[[float], float | Non
         ee, nn, yy = dubins_step(e, n, yaw, roll, float(tr.airspeed_mps), dt,  # type: ignore[arg-type]
                                  we, wn)
         e, n, yaw = float(ee), float(nn), float(yy)
-    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    yaw = float(wrap_pi(yaw))
     return UavObs(
         sysid=tr.sysid, east=e, north=n, alt_m=tr.alt_m, yaw_rad=yaw, roll_rad=roll,
         airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
@@ -133,7 +131,7 @@ def lost_path(tr: VehicleTrack, span_s: float, step_s: float = 0.1) -> tuple[np.
     roll = tr.roll_rad
     v = float(tr.airspeed_mps)  # type: ignore[arg-type]
     lim = float(tr.roll_limit_rad)  # type: ignore[arg-type]
-    radius = tr.loiter_radius_m if tr.loiter_radius_m != 0 else DEFAULT_LOITER_RADIUS_M
+    radius = tr.loiter_radius_m if tr.loiter_radius_m != 0 else LOITER_RADIUS_M
     k = max(1, int(math.ceil((t0 + span_s - tp) / step_s)))
     times = tp + step_s * np.arange(k + 1)
     states = np.empty((k + 1, 4))

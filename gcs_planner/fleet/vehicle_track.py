@@ -14,13 +14,10 @@ import numpy as np
 
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.fleet.wind import WindFilter
+from protocol.arduplane import GUIDED_TIMEOUT_S, LOITER_RADIUS_M
 
-__all__ = ["DEFAULT_GUIDED_TIMEOUT_S", "DEFAULT_LOITER_RADIUS_M", "MAX_EXTRAPOLATION_S", "VehicleTrack"]
+__all__ = ["MAX_EXTRAPOLATION_S", "VehicleTrack"]
 
-#: ArduPlane's defaults for GUID_TIMEOUT (s) and WP_LOITER_RAD (m, > 0 clockwise), used for a
-#: vehicle that does not have the parameters.
-DEFAULT_GUIDED_TIMEOUT_S = 3.0
-DEFAULT_LOITER_RADIUS_M = 150.0
 #: Extrapolate reported states at most this far (s of sim time) to a common instant.
 MAX_EXTRAPOLATION_S = 1.0
 
@@ -42,9 +39,9 @@ class VehicleTrack:
     tan_fov: float | None = None
     roll_tau_s: float | None = None  # optional: only for latency compensation
     roll_rate_rps: float | None = None
-    # ArduPlane's GUIDED fallback (GUID_TIMEOUT, WP_LOITER_RAD): defaults until read
-    guided_timeout_s: float = DEFAULT_GUIDED_TIMEOUT_S
-    loiter_radius_m: float = DEFAULT_LOITER_RADIUS_M
+    # ArduPlane's GUIDED fallback (GUID_TIMEOUT, WP_LOITER_RAD): protocol.arduplane's defaults until read
+    guided_timeout_s: float = GUIDED_TIMEOUT_S
+    loiter_radius_m: float = LOITER_RADIUS_M
     # the roll setpoints sent lately: (sim time stamped on it, roll rad)
     setpoints: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=256))
     # cache of lost_path(): (key, times (K,), states (K, 3))

@@ -40,7 +40,7 @@ import math
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from gcs_planner.fleet.vehicle_track import DEFAULT_LOITER_RADIUS_M
+from protocol.arduplane import LOITER_RADIUS_M, MODE_GUIDED
 from protocol.lockstep import LOCKSTEP_COMMAND
 from protocol.mavlink_codec import mavlink
 
@@ -52,7 +52,6 @@ log = logging.getLogger(__name__)
 GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
-MODE_GUIDED = mavlink.PLANE_MODE_GUIDED
 
 
 class LinkState(enum.Enum):
@@ -244,7 +243,7 @@ async def bring_up(link: _Link) -> None:
         log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f s",
                     link.name, c.param_guided_timeout, tr.guided_timeout_s)
     if rad is not None and math.isfinite(rad):
-        tr.loiter_radius_m = float(rad) if rad != 0 else DEFAULT_LOITER_RADIUS_M
+        tr.loiter_radius_m = float(rad) if rad != 0 else LOITER_RADIUS_M
     else:
         log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f m",
                     link.name, c.param_loiter_radius, tr.loiter_radius_m)

@@ -29,6 +29,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from uavworld.arrays import F64
+
 __all__ = [
     "Budget",
     "OptimizeResult",
@@ -40,8 +42,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-
-F64 = NDArray[np.float64]
 
 
 class StopReason:

@@ -33,7 +33,8 @@ from typing import Any
 import cma
 import numpy as np
 
-from gcs_planner.optimizers.base import F64, Optimizer, StopReason, initial_population
+from gcs_planner.optimizers.base import Optimizer, StopReason, initial_population
+from uavworld.arrays import F64
 
 __all__ = ["CMAES", "CMAESConfig"]
 

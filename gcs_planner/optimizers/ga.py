@@ -18,7 +18,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.optimizers.base import F64, Optimizer, initial_population, reflect_clip
+from gcs_planner.optimizers.base import Optimizer, initial_population, reflect_clip
+from uavworld.arrays import F64
 
 NDArrayInt = NDArray[np.intp]
 NDArrayBool = NDArray[np.bool_]

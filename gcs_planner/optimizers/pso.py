@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.optimizers.base import F64, Optimizer, initial_population
+from gcs_planner.optimizers.base import Optimizer, initial_population
+from uavworld.arrays import F64
 
 __all__ = ["PSO", "PSOConfig", "pso_move", "pso_velocity"]
 

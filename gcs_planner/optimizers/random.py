@@ -6,7 +6,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from gcs_planner.optimizers.base import F64, Optimizer, initial_population
+from gcs_planner.optimizers.base import Optimizer, initial_population
+from uavworld.arrays import F64
 
 __all__ = ["RandomSearch", "RandomSearchConfig"]
 

@@ -12,12 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.optimizers.base import F64, Budget, Optimizer, OptimizeResult, Problem
+from gcs_planner.optimizers.base import Budget, Optimizer, OptimizeResult, Problem
 from gcs_planner.optimizers.cmaes import CMAES
 from gcs_planner.optimizers.cro.optimizer import CRO
 from gcs_planner.optimizers.ga import GA
 from gcs_planner.optimizers.pso import PSO
 from gcs_planner.optimizers.random import RandomSearch
+from uavworld.arrays import F64
 
 __all__ = ["OPTIMIZERS", "init_rows", "make_optimizer", "minimize", "register"]
 

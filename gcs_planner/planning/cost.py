@@ -88,12 +88,11 @@ from scipy.special import erfc
 
 from gcs_planner.contract import UavObs
 from gcs_planner.planning.cost_kernel import BARRIER_SCALE_M, OBSTACLE_REACH2_M2, terms_kernel
+from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
 
 __all__ = ["CostConfig", "CostTerms", "FleetState", "HorizonProblem", "is_obstacle", "near_buildings"]
-
-F64 = NDArray[np.float64]
 
 
 def is_obstacle(uav: UavObs) -> bool:

@@ -35,12 +35,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.planning.cost import CostConfig, FleetState, HorizonProblem
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, search_mode
 from gcs_planner.tracking.estimator import TargetEstimator
+from uavworld.angles import wrap_pi
+from uavworld.arrays import F64
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
 from uavworld.map import CityMap
 
@@ -53,12 +54,6 @@ __all__ = [
     "phase_speeds",
     "standoff_radius",
 ]
-
-F64 = NDArray[np.float64]
-
-
-def _wrap(a: F64 | float) -> F64:
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -181,8 +176,8 @@ def lgvf_roll(east: F64, north: F64, yaw: F64, airspeed: F64, roll_limit: F64,
     vel = np.column_stack([airspeed * np.sin(yaw), airspeed * np.cos(yaw)])
     rel2 = rel + (vel - np.asarray(target_vel)[None, :]) * h
     psi_d2 = _course(lgvf_desired_velocity(rel2, target_vel, rd, airspeed, cfg.clockwise))
-    ff = _wrap(psi_d2 - psi_d) / h
-    rate = cfg.k_psi * _wrap(psi_d - yaw) + ff
+    ff = wrap_pi(psi_d2 - psi_d) / h
+    rate = cfg.k_psi * wrap_pi(psi_d - yaw) + ff
     roll = np.arctan(airspeed * rate / GRAVITY_MPS2)
     return np.clip(roll, -roll_limit, roll_limit)
 

@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
@@ -42,6 +41,7 @@ from gcs_planner.planning.lgvf import LgvfConfig, LgvfPlanner
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, belief_grid, search_mode
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
 from gcs_planner.tracking.streets import StreetMap
+from uavworld.arrays import F64
 from uavworld.map import CityMap
 
 __all__ = [
@@ -59,8 +59,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-F64 = NDArray[np.float64]
-
 #: Target forecasts the cost can average over (``PlannerConfig.forecast``).
 FORECASTS = ("mean", "sigma", "turns", "streets")
 

@@ -48,9 +48,9 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import IMMEstimator, KalmanFilter
 from filterpy.kalman import predict as kf_predict
-from numpy.typing import NDArray
 
 from gcs_planner.contract import TargetFix
+from uavworld.arrays import F64
 
 __all__ = [
     "EstimatorConfig",
@@ -61,8 +61,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-F64 = NDArray[np.float64]
-
 #: Measurement matrix of a position fix on the interleaved state (built by hand, see module doc).
 H_POS = np.hstack([np.eye(2), np.zeros((2, 4))])
 #: Measurement matrix of a velocity report.

@@ -28,9 +28,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FreeGrid", "StreetMap"]
+from uavworld.arrays import F64
 
-F64 = NDArray[np.float64]
+__all__ = ["FreeGrid", "StreetMap"]
 
 _MIN_SPEED_MPS = 1.0
 _SIDE_CELLS = (1.0, 2.0, 3.0)

@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.arduplane import GUIDED_TIMEOUT_S, LOITER_RADIUS_M
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle.scenario import Scenario
 
@@ -164,10 +165,10 @@ def default_param_specs(scenario: Scenario, sysid: int, speedup: float) -> list[
         ParamSpec("RLL2SRV_RMAX", r32, v.roll_rate_limit_dps, 1.0, 720.0, doc="roll rate limit, deg/s"),
         ParamSpec("CAM_FOV_HALF_DEG", r32, scenario.sensor.fov_half_angle_deg, 1.0, 89.0,
                   doc="camera cone half angle, deg"),
-        ParamSpec("WP_LOITER_RAD", i16, 150, -32767, 32767, doc="loiter radius, m (<0: CCW)"),
+        ParamSpec("WP_LOITER_RAD", i16, LOITER_RADIUS_M, -32767, 32767, doc="loiter radius, m (<0: CCW)"),
         ParamSpec("WP_RADIUS", i16, 90, 1, 32767, doc="waypoint acceptance radius, m"),
         ParamSpec("RTL_RADIUS", i16, 0, -32767, 32767, doc="RTL loiter radius, m (0: WP_LOITER_RAD)"),
-        ParamSpec("GUID_TIMEOUT", r32, 3.0, 0.1, 120.0, doc="GUIDED attitude hold time, s"),
+        ParamSpec("GUID_TIMEOUT", r32, GUIDED_TIMEOUT_S, 0.1, 120.0, doc="GUIDED attitude hold time, s"),
         ParamSpec("FS_GCS_ENABL", i8, 0, 0, 2, doc="GCS failsafe enable"),
         ParamSpec("FS_LONG_TIMEOUT", r32, 5.0, 0.5, 300.0, doc="GCS loss timeout, s"),
         ParamSpec("FS_LONG_ACTN", i8, 0, 0, 3, doc="0 continue/LOITER, 1 RTL, 2 FBWA, 3 LOITER"),

@@ -5,11 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from gcs_planner.optimizers import Problem
-
-F64 = NDArray[np.float64]
+from uavworld.arrays import F64
 
 DIM = 15
 ROLL_MAX = np.deg2rad(45.0)

@@ -14,7 +14,7 @@ Reusable by any test that needs live vehicles (the GCS tests too)::
     result = sim.result                                    # stats per sysid + the "done" line
 
 - :class:`SimProcess` starts ``python -m sim_vehicle`` with a free port block (via
-  ``tests.helpers.net.free_udp_port_block``), parses the ``vehicle N sysid=S udp:HOST:PORT``
+  ``tests.helpers.net.free_udp_block``), parses the ``vehicle N sysid=S udp:HOST:PORT``
   lines up to ``ready``, and on exit sends SIGINT, waits, and parses the ``stats`` and
   ``done`` lines into :class:`SimResult`. Extra CLI flags go in ``args``. stderr is kept for
   error messages. A reader thread drains stdout so the child never blocks.
@@ -43,7 +43,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from protocol.frames import euler_to_quaternion  # noqa: E402
-from tests.helpers.net import free_udp_port_block  # noqa: E402
+from tests.helpers.net import free_udp_block  # noqa: E402
 from tests.helpers.paths import REPO
 
 __all__ = ["MODES", "MavClient", "SimProcess", "SimResult", "VehicleAddress", "parse_kv"]
@@ -102,7 +102,7 @@ class SimProcess:
                  ready_timeout_s: float = 60.0) -> None:
         self.count = count
         self.speedup = speedup
-        self.base_port = base_port if base_port is not None else free_udp_port_block(count, 10)
+        self.base_port = base_port if base_port is not None else free_udp_block(count, 10)
         self.cmd = [sys.executable, "-m", "sim_vehicle", "--scenario", scenario, "--count", str(count),
                     "--speedup", str(speedup), "--base-port", str(self.base_port), *args]
         self.ready_timeout_s = ready_timeout_s

@@ -227,7 +227,6 @@ def test_cli_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str
     with pytest.raises(SystemExit):
         experiment.main(["--scenario", "urban1", "--method", "cro", "--variant", "cro=ga", "--out", str(tmp_path)])
     assert "is a method name" in capsys.readouterr().err
-    assert experiment.parse_seeds("0-2,5,7") == [0, 1, 2, 5, 7]
     assert report.main([str(tmp_path / "empty")]) == 2
 
 

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from tests.helpers.gcs import read_summary, read_tlog, start_planner, start_sim
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
@@ -39,8 +39,8 @@ def _param_read(conn, target: int, name: str) -> None:
 
 
 def test_router_shows_every_vehicle_and_delivers_by_target_system(tmp_path):
-    base = free_udp_port_block(3)
-    out_port = free_udp_port_block(1)
+    base = free_udp_block(3)
+    out_port = free_udp_block(1)
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{out_port}", source_system=250, source_component=190)
     summary = tmp_path / "run.json"
     gcs = start_planner(base, method="lgvf", max_evals=None,
@@ -83,7 +83,7 @@ def test_router_shows_every_vehicle_and_delivers_by_target_system(tmp_path):
 
 
 def test_pilot_takeover_on_the_vehicles_own_port_is_left_alone_then_resumed(tmp_path):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary, tlog = tmp_path / "run.json", tmp_path / "run.tlog"
     gcs = start_planner(base, method="lgvf", max_evals=None,
                         extra=["--duration", "50", "--summary", str(summary), "--tlog", str(tlog),

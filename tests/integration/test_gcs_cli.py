@@ -8,13 +8,13 @@ import signal
 import pytest
 
 from tests.helpers.gcs import read_summary, start_planner, start_sim
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
 
 def test_a_fleet_that_never_answers_is_named_and_exits_non_zero():
-    port = free_udp_port_block(1)
+    port = free_udp_block(1)
     url = f"udp:127.0.0.1:{port}"
     gcs = start_planner(port, count=1, max_evals=200,  # --fleet 1 --base-port PORT: nobody there
                         extra=["--idle-exit", "3", "--timeout", "60", "--planner-executor", "thread"])
@@ -31,7 +31,7 @@ def _ignore_sigint() -> None:  # what a shell does for a job started with '&'
 
 @pytest.mark.parametrize("background", [True, False], ids=["background", "ctrl-c"])
 def test_sigint_stops_the_planner_cleanly_and_a_stopped_fleet_is_not_lost(tmp_path, background):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary = tmp_path / "run.json"
     gcs = start_planner(base, max_evals=200, extra=["--summary", str(summary), "--duration", "300",
                                                     "--timeout", "150"],
@@ -61,7 +61,7 @@ def test_sigint_stops_the_planner_cleanly_and_a_stopped_fleet_is_not_lost(tmp_pa
 
 
 def test_duration_counts_from_the_first_decision_not_the_vehicles_boot(tmp_path):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary = tmp_path / "run.json"
     sim = start_sim(base, speedup=4, duration_s=200)  # the vehicles boot first: the planner is late
     gcs = start_planner(base, max_evals=200, extra=["--duration", "12", "--summary", str(summary),

@@ -8,13 +8,13 @@ from collections import Counter
 import pytest
 
 from tests.helpers.gcs import read_summary, read_tlog, start_planner, start_sim
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
 
 def test_planner_flies_the_fleet_and_writes_summary_and_tlog(tmp_path):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary, tlog = tmp_path / "run.json", tmp_path / "run.tlog"
     gcs = start_planner(base, max_evals=400, extra=["--duration", "30", "--summary", str(summary),
                                                     "--tlog", str(tlog), "--timeout", "90"])

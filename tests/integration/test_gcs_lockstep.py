@@ -9,13 +9,13 @@ from __future__ import annotations
 import pytest
 
 from tests.helpers.gcs import read_summary, start_planner, start_sim
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
 
 def _lockstep_run(tmp_path, name: str, speedup: float, sim_extra=(), duration_s: float = 20.0):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     d = tmp_path / name
     d.mkdir()
     gcs = start_planner(base, max_evals=100, extra=["--lockstep", "--duration", str(duration_s), "--seed", "3",
@@ -58,7 +58,7 @@ def test_lockstep_over_a_lossy_delaying_link_declares_no_vehicle_lost_and_repeat
 
 
 def test_lockstep_ground_station_refuses_a_free_running_simulator(tmp_path):
-    base = free_udp_port_block(1)
+    base = free_udp_block(1)
     sim = start_sim(base, count=1, speedup=4, duration_s=60)
     gcs = start_planner(base, count=1, extra=["--lockstep", "--timeout", "60"])
     try:
@@ -71,7 +71,7 @@ def test_lockstep_ground_station_refuses_a_free_running_simulator(tmp_path):
 
 
 def test_ground_station_without_lockstep_facing_a_held_simulator_exits_with_the_hint(tmp_path):
-    base = free_udp_port_block(1)
+    base = free_udp_block(1)
     sim = start_sim(base, count=1, speedup=4, duration_s=60, extra=["--lockstep"])
     gcs = start_planner(base, count=1, extra=["--idle-exit", "3", "--timeout", "60"])
     try:

@@ -6,14 +6,14 @@ import pytest
 
 from tests.helpers.gcs import read_summary, read_tlog, start_planner, start_sim
 from tests.helpers.interop import MavproxyProcess
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = [pytest.mark.integration, pytest.mark.interop]
 
 
 def test_mavproxy_on_own_port_and_through_the_router(tmp_path):
-    base = free_udp_port_block(3)
-    out_port = free_udp_port_block(1)
+    base = free_udp_block(3)
+    out_port = free_udp_block(1)
     summary, tlog = tmp_path / "run.json", tmp_path / "run.tlog"
     gcs = start_planner(base, method="lgvf", max_evals=None, extra=[
         "--out", f"udp:127.0.0.1:{out_port}", "--duration", "60", "--summary", str(summary),

@@ -12,7 +12,7 @@ import pytest
 
 from tests.helpers.gcs import ROOT, _env, read_summary, start_planner, start_sim
 from tests.helpers.mqtt import Collector, Mosquitto, mosquitto_broker  # noqa: F401
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
@@ -28,7 +28,7 @@ async def test_rerun_and_mqtt_with_commands(tmp_path, mosquitto_broker: Mosquitt
     the wall clock: the run lasts until the test stops it (SIGTERM), so a slow machine only
     makes it longer (it failed on a loaded 2-core machine when the run ended by --duration
     before the last reply)."""
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     rrd, summary = tmp_path / "planner.rrd", tmp_path / "run.json"
     async with Collector(mosquitto_broker.port) as sub:
         gcs = start_planner(base, max_evals=300, extra=[
@@ -87,7 +87,7 @@ def test_demo_launcher_runs_sim_and_planner_and_reports_truth(tmp_path):
     run_dir = tmp_path / "demo"
     proc = subprocess.run(
         [sys.executable, "-m", "gcs_planner", "demo", "--duration", "20", "--speedup", "8", "--no-viewer",
-         "--max-evals", "300", "--run-dir", str(run_dir), "--base-port", str(free_udp_port_block(3))],
+         "--max-evals", "300", "--run-dir", str(run_dir), "--base-port", str(free_udp_block(3))],
         cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = proc.stdout

@@ -10,7 +10,7 @@ import re
 import pytest
 
 from tests.helpers.gcs import ROOT, read_summary, read_tlog, start_planner, start_sim
-from tests.helpers.net import free_udp_port_block
+from tests.helpers.net import free_udp_block
 
 pytestmark = pytest.mark.integration
 
@@ -18,7 +18,7 @@ KEY = "cotrack test passphrase"
 
 
 def _run(tmp_path, *, sim_extra=(), gcs_extra=(), duration=20.0, speedup=10.0, tlog=False, timeout=60.0):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary = tmp_path / "run.json"
     extra = ["--duration", str(duration), "--summary", str(summary), "--timeout", str(timeout)] + list(gcs_extra)
     if tlog:
@@ -77,7 +77,7 @@ def test_a_lost_vehicle_stays_an_obstacle_the_others_keep_clear_of(tmp_path):
     flew through its loiter circle (true separations 17.6 / 19.1 / 25.5 m in 3 of 5 runs of
     this set-up); now the truth log keeps every pair >= 50 m apart while the planner flies."""
     scenario = _slow_target_scenario(tmp_path, 3.0)
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary, truth = tmp_path / "run.json", tmp_path / "truth.csv"
     duration, t_out = 40.0, 3.0
     gcs = start_planner(base, scenario=str(scenario), method="cro", max_evals=300,
@@ -132,7 +132,7 @@ def test_unsigned_planner_against_signed_sim_flies_nothing(tmp_path):
 
 
 def test_signed_planner_rejects_unsigned_sim(tmp_path):
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary = tmp_path / "run.json"
     gcs = start_planner(base, max_evals=300, extra=["--signing-key", KEY, "--summary", str(summary),
                                                     "--duration", "10", "--timeout", "6"])
@@ -153,7 +153,7 @@ def test_summary_is_written_on_signal(tmp_path, sig):
     import signal
     import time
 
-    base = free_udp_port_block(3)
+    base = free_udp_block(3)
     summary = tmp_path / "run.json"
     gcs = start_planner(base, max_evals=300, extra=["--duration", "100", "--summary", str(summary), "--timeout", "60"])
     sim = start_sim(base, speedup=4, duration_s=100)

@@ -28,7 +28,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from sim_vehicle.scenario import load_scenario  # noqa: E402
 from tests.helpers.interop import MavproxyProcess, MavsdkProbe  # noqa: E402
-from tests.helpers.net import free_udp_port_block  # noqa: E402
+from tests.helpers.net import free_udp_block  # noqa: E402
 from tests.helpers.sim import SimProcess  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.interop, pytest.mark.timeout(120)]
@@ -209,7 +209,7 @@ def test_mavproxy_mission_upload_readback_arm_and_auto(plane: tuple[SimProcess, 
 @pytest.mark.parametrize("link", ["mavsdk-udpout", "sim-out-to-mavsdk-udpin"])
 def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
     """MAVSDK either sends to the vehicle's port, or listens where ``--out`` pushes the stream."""
-    base = free_udp_port_block(1)
+    base = free_udp_block(1)
     args: list[str] = []
     if link == "mavsdk-udpout":
         url = f"udpout://127.0.0.1:{base}"

@@ -32,13 +32,14 @@ from gcs_planner.planning.rhc import make_planner
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
-from tools.cli import summary_line
+from tools.cli import parse_seeds, summary_line
 from tools.closed_loop.loop import (
     apply_roll_commands,
     detection_to_fix,
     step_sample,
     uav_observations,
 )
+from uavworld.angles import wrap_pi
 
 HORIZON = 5
 MAX_GAP_STEPS = 5
@@ -100,20 +101,13 @@ def replay(cfg: EstimatorConfig, batches, truth_p, truth_v, ts) -> dict[str, lis
             out["gap"].append(e)
         h0 = math.atan2(*truth_v[k][::-1])
         h1 = math.atan2(*truth_v[k + HORIZON][::-1])
-        if abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi) > math.radians(20):
+        if abs(float(wrap_pi(h1 - h0))) > math.radians(20):
             out["turn"].append(ep)
     return out
 
 
 def _rmse(a: list[float]) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if a else math.nan
-
-
-def _seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -129,7 +123,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| scenario | estimator | pos RMSE m | 5-step pred RMSE m | gap pos RMSE m | pre-turn 5-step RMSE m | excluded |")
     print("|---|---|---|---|---|---|---|")
     for name in args.scenarios.split(","):
-        streams = [record(name, s, args.duration, args.recorder) for s in _seeds(args.seeds)]
+        streams = [record(name, s, args.duration, args.recorder) for s in parse_seeds(args.seeds)]
         sc = load_scenario(name)
         for label, cfg in VARIANTS.items():
             # The estimator's nominal speed stays its own setting (the truth's speed is not

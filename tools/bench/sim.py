@@ -46,6 +46,7 @@ import psutil
 
 from sim_vehicle.vehicle.telemetry import DEFAULT_RATES_HZ
 from tools.cli import summary_line
+from tools.ports import free_udp_block
 
 __all__ = ["BenchResult", "FrameCounter", "bench_fleet", "main"]
 
@@ -150,23 +151,6 @@ class BenchResult:
     peer_attitude_hz: float | None = None
 
 
-def _free_port_block(count: int, spacing: int = 10) -> int:
-    for base in range(21000, 60000 - spacing * count, 997):
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + spacing * k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port block")
-
-
 def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s: float = 3.0,
                 speedup: float = 1.0, core: int | None = 0, receiver_core: int | None = 1,
                 extra_args: tuple[str, ...] = (), with_peer: bool = False) -> BenchResult:
@@ -192,7 +176,7 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
         psock.bind(("127.0.0.1", 0))
         peer = _Receiver(psock, peer_counter, receiver_core)
         peer.start()
-    base = _free_port_block(n)
+    base = free_udp_block(n)
     total_sim = (warmup_s + duration_s) * speedup + 5.0 * speedup
     cmd = [sys.executable, "-m", "sim_vehicle", "--scenario", scenario, "--count", str(n),
            "--base-port", str(base), "--speedup", f"{speedup:g}", "--out", f"udp:127.0.0.1:{port}",

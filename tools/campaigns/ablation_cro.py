@@ -51,8 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.campaigns.experiment import parse_seeds, parse_times
-from tools.cli import summary_line
+from tools.cli import parse_seeds, parse_times, summary_line
 from tools.closed_loop.convergence import lead_rows, shared_initial_rows
 from tools.closed_loop.loop import (
     DEFAULT_PLANNER_FACTORY,

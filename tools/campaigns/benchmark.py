@@ -44,10 +44,9 @@ from tools.campaigns.experiment import (
     _git_provenance,
     _split_list,
     build_specs,
-    parse_seeds,
     run_campaign,
 )
-from tools.cli import summary_line
+from tools.cli import parse_seeds, summary_line
 from tools.closed_loop.loop import DEFAULT_PLANNER_FACTORY
 from tools.closed_loop.planner_config import parse_set_args
 from tools.scenario_gen import FAMILIES, describe, generate_family, scenario_file_text

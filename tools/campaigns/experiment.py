@@ -63,7 +63,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from tools.cli import summary_line
+from tools.cli import parse_seeds, parse_times, summary_line
 from tools.closed_loop.loop import (
     DEFAULT_PLANNER_FACTORY,
     SUMMARY_COLUMNS,
@@ -76,38 +76,11 @@ from tools.closed_loop.loop import (
 from tools.closed_loop.planner_config import parse_set_args
 from uavworld.map import BUILTIN_SCENARIOS
 
-__all__ = ["build_specs", "main", "parse_seeds", "run_campaign", "write_result"]
+__all__ = ["build_specs", "main", "run_campaign", "write_result"]
 
 log = logging.getLogger(__name__)
 
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf")
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"0,3,5"``, ``"0-2,7"`` -> sorted unique ints."""
-    seeds: set[int] = set()
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        a, sep, b = part.partition("-")
-        try:
-            if sep:
-                lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                seeds.update(range(lo, hi + 1))
-            else:
-                seeds.add(int(part))
-        except ValueError:
-            raise ValueError(f"bad seed list {text!r}: use e.g. 0-9 or 0,3,5") from None
-    if not seeds or min(seeds) < 0:
-        raise ValueError(f"bad seed list {text!r}: need non-negative seeds")
-    return sorted(seeds)
-
-
-def parse_times(text: str) -> tuple[float, ...]:
-    return tuple(float(x) for x in text.split(",") if x.strip())
 
 
 def _split_list(values: Iterable[str]) -> list[str]:

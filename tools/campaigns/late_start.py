@@ -26,8 +26,7 @@ import numpy as np
 from gcs_planner.planning.rhc import make_planner
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
-from tools.campaigns.experiment import parse_seeds
-from tools.cli import summary_line
+from tools.cli import parse_seeds, summary_line
 from tools.closed_loop.loop import (
     DEFAULT_PLANNER_FACTORY,
     WindReports,

@@ -15,7 +15,7 @@ workers, each of which must see this repository and its interpreter). ``--speedu
 the pace (default 0: as fast as possible). ``--no-lockstep`` is the free-running mode (default
 speed-up 4), where the planner's wall-clock guard and the load shape the results: run those
 one at a time. Each run gets its own block of UDP ports (``--base-port`` + 500 x run index,
-then the first free block from there, :func:`tools.demo._free_block`). ``--link SPEC``
+then the first free block from there, :func:`tools.ports.free_udp_block`). ``--link SPEC``
 (repeatable) is handed to the demo, which gives it to the simulator (link impairments,
 ``sim-vehicle --link``).
 
@@ -40,24 +40,13 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from tools.cli import summary_line
+from tools.cli import parse_seeds, summary_line
 
 PORTS_PER_RUN = 500
 
 COLUMNS = ("scenario", "seed", "method", "lockstep", "visible_s", "min_sep_m", "inprocess_visible_s",
            "inprocess_min_sep_m", "detected_s", "min_sep_reported_m", "decisions", "p50_ms", "p95_ms", "skipped",
            "vehicles_lost", "link_loss_max", "wall_s", "load1", "base_port", "status", "cmd")
-
-
-def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        if "-" in part:
-            a, b = part.split("-")
-            out += list(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
-    return out
 
 
 def _load_inprocess(paths: list[str]) -> dict[tuple[str, str, int], dict[str, str]]:
@@ -85,9 +74,9 @@ def demo_command(spec: dict[str, Any], base_port: int) -> list[str]:
 
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """One demo run (blocking; picklable for a process pool or a dask worker); its table row."""
-    from tools.demo import _free_block
+    from tools.ports import free_udp_block
 
-    base = _free_block(spec["base_port"], spec.get("count", 3))
+    base = free_udp_block(spec.get("count", 3), first=spec["base_port"])
     cmd = demo_command(spec, base)
     run_dir = Path(spec["run_dir"])
     load0 = os.getloadavg()[0]
@@ -186,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     inproc = _load_inprocess(a.inprocess)
     specs: list[dict[str, Any]] = []
     for sc in a.scenarios.split(","):
-        for seed in _seeds(a.seeds):
+        for seed in parse_seeds(a.seeds):
             i = len(specs)
             specs.append({"scenario": sc, "seed": seed, "method": a.method, "speedup": speedup,
                           "lockstep": lockstep, "links": list(a.link), "extra": list(a.extra),

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.optimizers.base import F64
 from gcs_planner.optimizers.cro import engine as eng
 from gcs_planner.optimizers.cro.state import POOL, CroState
+from uavworld.arrays import F64
 
 __all__ = ["CHUNK_REACTIONS", "CompiledRun", "run_compiled"]
 

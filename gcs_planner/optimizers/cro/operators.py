@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.optimizers.base import F64
+from uavworld.arrays import F64
 
 __all__ = ["half_total_change", "uniform_crossover"]
 

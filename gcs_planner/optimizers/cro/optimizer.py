@@ -82,11 +82,12 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from gcs_planner.optimizers.base import F64, Optimizer, StopReason, initial_population
+from gcs_planner.optimizers.base import Optimizer, StopReason, initial_population
 from gcs_planner.optimizers.cro.config import CROConfig
 from gcs_planner.optimizers.cro.operators import half_total_change, uniform_crossover
 from gcs_planner.optimizers.cro.python_engine import REACTIONS, BatchEngine
 from gcs_planner.optimizers.cro.state import CroState
+from uavworld.arrays import F64
 
 __all__ = ["CRO", "CROConfig", "REACTIONS", "ReactionHook", "half_total_change", "uniform_crossover"]
 

@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gcs_planner.optimizers.base import F64, reflect_clip
+from gcs_planner.optimizers.base import reflect_clip
 from gcs_planner.optimizers.cro.operators import half_total_change, uniform_crossover
 from gcs_planner.optimizers.cro.reactions import (
     decomposition,
@@ -27,6 +27,7 @@ from gcs_planner.optimizers.cro.reactions import (
     synthesis,
 )
 from gcs_planner.optimizers.cro.state import CroState
+from uavworld.arrays import F64
 
 __all__ = ["REACTIONS", "BatchEngine"]
 

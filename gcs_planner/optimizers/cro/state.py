@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.optimizers.base import F64
 from gcs_planner.optimizers.cro.config import CROConfig
+from uavworld.arrays import F64
 
 __all__ = ["POOL", "CroParams", "CroState"]
 

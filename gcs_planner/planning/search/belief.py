@@ -42,12 +42,11 @@ from scipy.signal import fftconvolve
 
 from gcs_planner.planning.cost import FleetState
 from gcs_planner.planning.cost_kernel import los_clear_kernel
+from uavworld.arrays import F64
 from uavworld.map import CityMap
 from uavworld.visibility import TARGET_HEIGHT_M, visible
 
 __all__ = ["TargetBelief", "ViewTable", "cell_centres", "disc_kernel"]
-
-F64 = NDArray[np.float64]
 
 
 def cell_centres(lo: float, length: float, n: int) -> F64:

@@ -53,13 +53,12 @@ from numpy.typing import NDArray
 from gcs_planner.planning.cost import FleetState
 from gcs_planner.planning.search.belief import TargetBelief, ViewTable
 from gcs_planner.tracking.estimator import TargetEstimator
+from uavworld.arrays import F64
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
 from uavworld.guidance import loiter_roll
 from uavworld.map import CityMap
 
 __all__ = ["MIN_RADIUS_FACTOR", "RING_FRACTION", "SearchConfig", "Searcher", "belief_grid", "search_circles", "search_mode", "search_rolls"]
-
-F64 = NDArray[np.float64]
 
 #: Ring of the search centres, as a fraction of the map's shorter side.
 RING_FRACTION = 0.3

@@ -1,4 +1,4 @@
-"""Frames and units: ENU <-> geodetic, degE7, angle wrap, Euler <-> quaternion."""
+"""Frames and units: ENU <-> geodetic, degE7, Euler <-> quaternion."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from protocol.frames import (
     euler_to_quaternion,
     from_deg_e7,
     quaternion_to_euler,
-    wrap_pi,
 )
 
 ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
@@ -44,14 +43,6 @@ def test_deg_e7_round_trip() -> None:
     assert from_deg_e7(deg_e7(8.5455941)) == pytest.approx(8.5455941, abs=1e-7)
     # Good to ~1 cm on the ground.
     assert abs(from_deg_e7(deg_e7(12.34567891)) - 12.34567891) <= 0.5e-7
-
-
-def test_wrap_pi() -> None:
-    a = np.array([0.0, math.pi, -math.pi, 3 * math.pi / 2, -3 * math.pi / 2, 7.0, -100.0])
-    w = wrap_pi(a)
-    assert np.all((w >= -math.pi) & (w < math.pi))
-    assert np.allclose(np.cos(w), np.cos(a)) and np.allclose(np.sin(w), np.sin(a))
-    assert float(wrap_pi(math.pi)) == pytest.approx(-math.pi)
 
 
 def test_known_quaternions() -> None:

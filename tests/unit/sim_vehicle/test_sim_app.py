@@ -204,9 +204,9 @@ def test_bind_error_goes_to_stderr_naming_the_port_and_the_vehicle(capsys) -> No
     import socket
 
     from sim_vehicle.__main__ import main
-    from tests.helpers.net import free_udp_port_block
+    from tests.helpers.net import free_udp_block
 
-    base = free_udp_port_block(2, 10)
+    base = free_udp_block(2)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", base + 10))  # vehicle 2's port
         rc = main(["--count", "2", "--base-port", str(base), "--duration", "1"])

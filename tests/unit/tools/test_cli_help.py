@@ -1,4 +1,4 @@
-"""Every command's --help is plain text: no reStructuredText markup reaches a terminal."""
+"""The commands' shared command line: plain --help text, the one seed and time grammar, the old names."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import importlib
 
 import pytest
 
-from tools.cli import plain, summary_line
+import tools
+from tools.cli import parse_seeds, parse_times, plain, summary_line
 
 TOOLS = ["ablation_cro", "bench_estimator", "bench_live", "bench_sim", "benchmark", "experiment", "late_start",
          "link_sweep", "live_campaign", "loss_analysis", "report", "scenario_gen"]
@@ -27,3 +28,26 @@ def test_tool_help_has_no_markup(name, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "usage:" in out and "``" not in out and ":func:" not in out, out
+
+
+@pytest.mark.parametrize(("text", "seeds"), [("0-9", list(range(10))), ("0,3,5", [0, 3, 5]),
+                                             ("0-2,7", [0, 1, 2, 7]), (" 5 , 1-2 ", [1, 2, 5]), ("3,3", [3])])
+def test_seed_lists(text, seeds):
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["", "a", "5-2", "-1", "0-", "1.5"])
+def test_bad_seed_lists_are_refused_clearly(text):
+    with pytest.raises(ValueError, match="seed list"):
+        parse_seeds(text)
+
+
+def test_time_lists():
+    assert parse_times("10,20.5") == (10.0, 20.5)
+    with pytest.raises(ValueError, match="time list"):
+        parse_times("10,x")
+
+
+@pytest.mark.parametrize("old", sorted(tools.COMMANDS))
+def test_old_command_names_are_the_moved_modules(old):
+    assert importlib.import_module(old) is importlib.import_module(tools.COMMANDS[old])
