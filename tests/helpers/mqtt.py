@@ -3,8 +3,13 @@
 ``mosquitto_broker`` (a pytest fixture) starts ``mosquitto -c <conf>`` with
 ``listener PORT 127.0.0.1``, anonymous access and no persistence, waits for the port and
 stops it afterwards. The broker can be killed and restarted on the same port to test
-reconnection. Tests are skipped (with the reason) only when mosquitto is not installed;
-``scripts/test.sh`` installs it.
+reconnection. The port comes from :func:`tools.ports.free_tcp_port` (below the ephemeral
+range, so a client retrying a connect to it can never be handed it as its own source port).
+
+Every MQTT test gets the binary through :func:`require_mosquitto`, the one place that decides
+what a missing broker means: under ``CI=true`` the test *fails* (a CI image without mosquitto
+would otherwise pass with the MQTT tests silently skipped); elsewhere it is skipped with a
+one-line hint. ``scripts/test.sh`` installs mosquitto; the tests start it themselves.
 """
 
 from __future__ import annotations
@@ -31,6 +36,26 @@ def find_mosquitto() -> str | None:
         if os.access(p, os.X_OK):
             return p
     return None
+
+
+#: The hint printed when the broker is missing (a skip locally, a failure under CI=true).
+INSTALL_HINT = "mosquitto is not installed (scripts/test.sh installs it: apt-get install mosquitto)"
+
+
+def in_ci() -> bool:
+    """True when the ``CI`` environment variable says so (``CI=true``, as CI services set it)."""
+    return os.environ.get("CI", "").strip().lower() == "true"
+
+
+def require_mosquitto() -> str:
+    """The mosquitto binary for an MQTT test; a missing one fails under CI and skips elsewhere."""
+    binary = find_mosquitto()
+    if binary is not None:
+        return binary
+    if in_ci():
+        pytest.fail(f"CI=true but {INSTALL_HINT}: the MQTT tests must run in CI, not be skipped",
+                    pytrace=False)
+    pytest.skip(INSTALL_HINT)
 
 
 class Mosquitto:
@@ -87,9 +112,8 @@ class Mosquitto:
 
 @pytest.fixture
 def mosquitto_broker() -> Iterator[Mosquitto]:
-    binary = find_mosquitto()
-    if binary is None:
-        pytest.skip("mosquitto is not installed (scripts/test.sh installs it: apt-get install mosquitto)")
+    """A running broker on a free loopback port (fails under CI=true, skips elsewhere, without mosquitto)."""
+    binary = require_mosquitto()
     with tempfile.TemporaryDirectory(prefix="cotrack-mqtt-") as d:
         broker = Mosquitto(binary, free_tcp_port(), Path(d))
         broker.start()

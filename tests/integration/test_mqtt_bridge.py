@@ -16,7 +16,7 @@ import pytest
 
 from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
 from gcs_planner.contract import Decision, UavObs
-from tests.helpers.mqtt import Collector, Mosquitto, find_mosquitto, mosquitto_broker  # noqa: F401
+from tests.helpers.mqtt import Collector, Mosquitto, mosquitto_broker, require_mosquitto  # noqa: F401
 from tests.helpers.net import free_tcp_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -197,10 +197,8 @@ async def test_broker_restart_reconnects_without_blocking(mosquitto_broker: Mosq
 
 
 async def test_unreachable_broker_at_start_is_retried(tmp_path) -> None:
-    binary = find_mosquitto()
-    if binary is None:
-        pytest.skip("mosquitto is not installed (scripts/test.sh installs it: apt-get install mosquitto)")
-    port = free_tcp_port()
+    binary = require_mosquitto()
+    port = free_tcp_port()  # tools.ports: below the ephemeral range, so the retrying client never self-connects
     bridge = MqttBridge(_cfg(f"mqtt://127.0.0.1:{port}"))
     async with bridge:
         bridge.publish_event(0.0, "queued before any broker")
