@@ -17,6 +17,13 @@ import pytest
 from gcs_planner.contract import Decision
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import truth_log_header
+from tests.helpers.determinism import (
+    assert_differ,
+    assert_identical,
+    assert_same_outcome,
+    csv_rows,
+    file_bytes,
+)
 from tools.campaigns import experiment
 from tools.closed_loop.loop import SUMMARY_COLUMNS
 from tools.reports import report
@@ -75,6 +82,11 @@ def make_test_planner(method, scenario, rng, config=None):  # type: ignore[no-un
     if not isinstance(scenario, CityMap):
         raise TypeError(f"planner factory got {type(scenario).__name__}, not the CityMap")
     return (_WindRecordingPlanner if method == "wind" else _PursuitPlanner)(rng)
+
+
+def _decision_log(name: str) -> bool:
+    """True for a run's decision log (it holds solve times: wall clock, not part of the run)."""
+    return name.endswith("_decisions.csv")
 
 
 def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -137,8 +149,9 @@ def test_truth_logs_match_camera_model(real_run: Path) -> None:
         assert [float(d["t"]) for d in drows] == pytest.approx([ts * k for k in range(int(DURATION_S / ts))])
     # every method sees the same world for the same seed; another seed is another world
     for seed, paths in targets.items():
-        assert all(p == paths[0] for p in paths), f"seed {seed}: target differs between methods"
-    assert targets["0"][0] != targets["1"][0]
+        for k, p in enumerate(paths[1:], start=2):
+            assert_identical(paths[0], p, what=f"seed {seed}: the target path of method {k}")
+    assert_differ(targets["0"][0], targets["1"][0], what="seed 1's target path")
 
 
 def test_convergence_rows(real_run: Path) -> None:
@@ -189,29 +202,26 @@ def test_wilcoxon_handles_ties() -> None:
 def test_workers_and_dask_match_serial(tmp_path: Path) -> None:
     base = ["--scenario", "urban1", "--method", "p1,p2", "--seeds", "0,3", "--duration", "5",
             "--planner-factory", TEST_FACTORY, "--no-progress"]
-    outs = {}
-    for label, extra in (("serial", ["--workers", "1"]), ("pool", ["--workers", "2"])):
-        outs[label] = tmp_path / label
-        assert experiment.main(base + ["--out", str(outs[label])] + extra) == 0
-    from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None,
-                      host="127.0.0.1") as cluster:
-        outs["dask"] = tmp_path / "dask"
-        assert experiment.main(base + ["--out", str(outs["dask"]), "--dask", cluster.scheduler_address]) == 0
+    def experiment_out(label: str, extra: list[str]) -> dict[str, object]:
+        """The run's summary rows (without wall times) and its truth logs, byte for byte."""
+        out = tmp_path / label
+        assert experiment.main(base + ["--out", str(out)] + extra) == 0
+        rows = [{k: v for k, v in r.items() if not k.startswith("decision_ms") and k != "wall_s"}
+                for r in csv_rows(out / "summary.csv")]
+        return {"summary": rows, "truth_logs": file_bytes(out / "runs", "*.csv", skip=_decision_log)}
 
-    def comparable(path: Path) -> list[dict[str, str]]:
-        _, rows = _read(path / "summary.csv")
-        return [{k: v for k, v in r.items() if not k.startswith("decision_ms") and k != "wall_s"} for r in rows]
+    def on_dask() -> dict[str, object]:
+        from dask.distributed import LocalCluster
 
-    ref = comparable(outs["serial"])
-    assert len(ref) == 4
-    for label in ("pool", "dask"):
-        assert comparable(outs[label]) == ref, label
-        for f in sorted((outs["serial"] / "runs").glob("*.csv")):
-            if f.name.endswith("_decisions.csv"):
-                continue
-            assert (outs[label] / "runs" / f.name).read_bytes() == f.read_bytes(), (label, f.name)
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                          dashboard_address=None, host="127.0.0.1") as cluster:
+            return experiment_out("dask", ["--dask", cluster.scheduler_address])
+
+    serial, _, _ = assert_same_outcome(lambda: experiment_out("serial", ["--workers", "1"]),
+                                       lambda: experiment_out("pool", ["--workers", "2"]), on_dask,
+                                       names=("serial", "pool", "dask"))
+    assert len(serial["summary"]) == 4 and len(serial["truth_logs"]) == 4
 
 
 def test_cli_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -236,10 +246,9 @@ def test_real_planner_pool_matches_serial(real_run: Path, tmp_path: Path) -> Non
     assert experiment.main(["--scenario", "urban1", "--method", "cro,lgvf", "--seeds", "0-1", "--out", str(out),
                             "--duration", str(DURATION_S), "--max-evals", "200", "--no-progress",
                             "--workers", "2"]) == 0
-    for f in sorted((out / "runs").glob("*.csv")):
-        if not f.name.endswith("_decisions.csv"):
-            assert f.read_bytes() == (real_run / "runs" / f.name).read_bytes(), f.name
-    assert len(list((out / "runs").glob("*_decisions.csv"))) == 4
+    pool = file_bytes(out / "runs", "*.csv", skip=_decision_log)
+    assert_identical(file_bytes(real_run / "runs", names=pool), pool, what="the pool's truth logs")
+    assert len(pool) == 4 and len(list((out / "runs").glob("*_decisions.csv"))) == 4
 
 
 def test_resume_keeps_finished_runs(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import pytest
 
+from tests.helpers.determinism import assert_same_outcome
 from tests.helpers.gcs import read_summary, start_planner, start_sim
 from tests.helpers.net import free_udp_block
 
@@ -31,24 +32,30 @@ def _lockstep_run(tmp_path, name: str, speedup: float, sim_extra=(), duration_s:
     return read_summary(d / "summary.json"), (d / "truth.csv").read_text(encoding="utf-8"), gcs
 
 
+def _the_run(run) -> dict:
+    """What a lockstep run must repeat at any pace: its decisions (t, sysids, roll_cmd_deg,
+    nfev, cost: equal, not close) and its truth log, byte for byte."""
+    summary, truth, _ = run
+    return {"decisions": summary["extra"]["decision_log"], "truth": truth}
+
+
 def test_two_lockstep_runs_at_different_speedups_write_the_same_truth_and_decisions(tmp_path):
-    a, truth_a, _ = _lockstep_run(tmp_path, "fast", 0)
-    b, truth_b, _ = _lockstep_run(tmp_path, "paced", 8)
-    for s in (a, b):
+    a, b = assert_same_outcome(lambda: _lockstep_run(tmp_path, "fast", 0), lambda: _lockstep_run(tmp_path, "paced", 8),
+                               key=_the_run, names=("speed-up 0", "speed-up 8"))
+    for s, _, _ in (a, b):
         assert s["exit_reason"] == "duration reached" and s["extra"]["lockstep"] is True
         assert s["extra"]["ack_timeouts"] == 0 and s["vehicles_lost"] == []
-    rows_a, rows_b = a["extra"]["decision_log"], b["extra"]["decision_log"]
-    assert len(rows_a) == 20 and [r["t_s"] for r in rows_a] == [float(t) for t in range(1, 21)]
-    assert rows_a == rows_b  # t, sysids, roll_cmd_deg, nfev, cost: equal, not close
-    assert len(truth_a.splitlines()) == 21 and truth_a == truth_b
+    rows, truth = _the_run(a)["decisions"], a[1]
+    assert len(rows) == 20 and [r["t_s"] for r in rows] == [float(t) for t in range(1, 21)]
+    assert len(truth.splitlines()) == 21
 
 
 def test_lockstep_over_a_lossy_delaying_link_declares_no_vehicle_lost_and_repeats(tmp_path):
     link = ["--link", "all:loss=0.3,delay=0.1,jitter=0.05,dup=0.02"]
-    s, truth, _ = _lockstep_run(tmp_path, "lossy", 0, sim_extra=link)
-    s8, truth8, _ = _lockstep_run(tmp_path, "lossy8", 8, sim_extra=link)
     # the same seed gives the same fate to every frame at any pace: the same run
-    assert truth == truth8 and s["extra"]["decision_log"] == s8["extra"]["decision_log"]
+    (s, _, _), _ = assert_same_outcome(lambda: _lockstep_run(tmp_path, "lossy", 0, sim_extra=link),
+                                       lambda: _lockstep_run(tmp_path, "lossy8", 8, sim_extra=link),
+                                       key=_the_run, names=("speed-up 0", "speed-up 8"))
     assert s["exit_reason"] == "duration reached"
     assert s["vehicles_lost"] == [] and not [e for e in s["events"] if e["kind"] == "lost"]
     assert s["decisions"] == 20

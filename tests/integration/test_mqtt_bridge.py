@@ -16,7 +16,12 @@ import pytest
 
 from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
 from gcs_planner.contract import Decision, UavObs
-from tests.helpers.mqtt import Collector, Mosquitto, mosquitto_broker, require_mosquitto  # noqa: F401
+from tests.helpers.mqtt import (  # noqa: F401
+    Collector,
+    Mosquitto,
+    mosquitto_broker,
+    require_mosquitto,
+)
 from tests.helpers.net import free_tcp_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

@@ -13,6 +13,7 @@ import pytest
 
 from protocol.lockstep import HELD_TEXT, LOCKSTEP_COMMAND, release_message
 from protocol.mavlink_codec import mavlink
+from tests.helpers.determinism import assert_same_outcome
 from tests.helpers.sim import MavClient, SimProcess
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
@@ -86,10 +87,9 @@ def scripted_run(tmp_path, speedup: float, name: str) -> bytes:
 
 
 def test_two_speedups_give_the_same_truth_log_bit_for_bit(tmp_path) -> None:
-    fast = scripted_run(tmp_path, 0, "fast")
-    paced = scripted_run(tmp_path, 8, "paced")
+    fast, _ = assert_same_outcome(lambda: scripted_run(tmp_path, 0, "fast"), lambda: scripted_run(tmp_path, 8, "paced"),
+                                  names=("speed-up 0", "speed-up 8"))
     assert fast.count(b"\n") == len(ROLLS_DEG) + 1  # header + one row per second
-    assert fast == paced
 
 
 def test_link_loss_makes_seq_gaps_the_stats_count(tmp_path) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.contract import Decision
+from tests.helpers.determinism import assert_same_runs_async
 from tests.helpers.fake_lockstep import PHYSICS_HZ, FakeLockstepSim
 
 
@@ -110,10 +111,9 @@ async def test_lockstep_decides_on_the_sample_grid_after_the_acks_and_streams_se
 
 
 async def test_two_lockstep_runs_make_the_same_decisions():
-    a, _ = _station(duration_s=4.0)
-    b, _ = _station(duration_s=4.0)
-    ra, rb = await _run(a), await _run(b)
-    assert ra.extra["decision_log"] == rb.extra["decision_log"] and len(ra.extra["decision_log"]) == 4
+    ra, _ = await assert_same_runs_async(lambda: _run(_station(duration_s=4.0)[0]),
+                                         key=lambda summary: summary.extra["decision_log"])
+    assert len(ra.extra["decision_log"]) == 4
 
 
 async def test_a_fix_before_t0_gives_the_first_decision_at_t0():

@@ -13,6 +13,7 @@ from sim_vehicle.impairments import (
     LinkSpecError,
     parse_link_spec,
 )
+from tests.helpers.determinism import check_seed_determinism
 
 
 def _run(imp: LinkImpairment, n: int = 20000, seed: int = 1, dt: float = 0.02):
@@ -91,10 +92,8 @@ def test_duplicates_and_reorders_are_counted_and_real():
 
 
 def test_same_seed_same_fate_and_other_seed_differs():
-    a = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=7)[1]
-    b = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=7)[1]
-    c = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=8)[1]
-    assert a == b and a != c
+    imp = LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0)
+    check_seed_determinism(lambda seed: _run(imp, n=3000, seed=seed)[1], 7, other_seed=8)
 
 
 def test_parse_link_spec():

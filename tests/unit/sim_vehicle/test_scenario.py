@@ -17,6 +17,7 @@ from sim_vehicle.scenario import (
     parse_scenario,
     scenario_to_toml,
 )
+from tests.helpers.determinism import assert_same_outcome, check_seed_determinism
 from tools.scenario_gen import generate_scenario
 from tools.scenario_gen import main as scenario_gen_main
 
@@ -194,13 +195,14 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
 
 
 def test_generator_is_seeded_and_loadable(tmp_path: Path) -> None:
-    a = scenario_to_toml(generate_scenario(5))
-    assert a == scenario_to_toml(generate_scenario(5))
-    assert a != scenario_to_toml(generate_scenario(6))
+    check_seed_determinism(lambda seed: scenario_to_toml(generate_scenario(seed)), 5, other_seed=6)
     out1, out2 = tmp_path / "g1.toml", tmp_path / "g2.toml"
-    assert scenario_gen_main(["--seed", "5", "--out", str(out1)]) == 0
-    assert scenario_gen_main(["--seed", "5", "--out", str(out2)]) == 0
-    assert out1.read_bytes() == out2.read_bytes()
+
+    def written(out: Path) -> bytes:
+        assert scenario_gen_main(["--seed", "5", "--out", str(out)]) == 0
+        return out.read_bytes()
+
+    assert_same_outcome(lambda: written(out1), lambda: written(out2), names=(out1.name, out2.name))
     sc = load_scenario(out1)
     assert_same(sc, generate_scenario(5))
     assert sc.buildings.shape == (30, 5) and sc.n_uavs == 3

@@ -13,6 +13,7 @@ from sim_vehicle.__main__ import parse_args
 from sim_vehicle.fleet import LinkOutage, SimConfig, SimFleet
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import TruthLogWriter
+from tests.helpers.determinism import check_seed_determinism
 
 PEER = ("127.0.0.1", 9)
 
@@ -88,15 +89,17 @@ def test_fleet_streams_at_sim_rates_to_every_peer() -> None:
 
 
 def test_same_seed_same_bytes_different_seed_different_detections() -> None:
-    a, ta = make_fleet(seed=5)
-    b, tb = make_fleet(seed=5)
-    c, tc = make_fleet(seed=6)
-    for f in (a, b, c):
-        run(f, 8.0)
-    assert [d for d, _ in ta[2].sent] == [d for d, _ in tb[2].sent]
-    cam = [[(m.lat, m.lon) for m in decode(t[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS"]
-           for t in (ta, tc)]
-    assert cam[0] and cam[1] and cam[0] != cam[1]
+    def sent(seed: int) -> list[FakeTransport]:
+        fleet, trs = make_fleet(seed=seed)
+        run(fleet, 8.0)
+        return trs
+
+    def fixes(trs: list[FakeTransport]) -> list[tuple[int, int]]:
+        return [(m.lat, m.lon) for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS"]
+
+    runs = check_seed_determinism(sent, 5, other_seed=6, key=lambda trs: [d for d, _ in trs[2].sent],
+                                  differ_key=fixes)
+    assert fixes(runs.same[0]) and fixes(runs.other)
 
 
 def test_out_addresses_get_the_stream_once_and_signing_applies() -> None:

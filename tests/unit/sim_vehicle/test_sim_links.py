@@ -12,6 +12,7 @@ from sim_vehicle.fleet import SimConfig, SimFleet
 from sim_vehicle.impairments import LinkSpecError, parse_link_spec
 from sim_vehicle.links import impairment_for
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import assert_same_outcome, check_seed_determinism
 from tests.helpers.fleet import PEER, FakeTransport, wired_fleet
 
 
@@ -50,23 +51,27 @@ def test_loss_drops_frames_the_receiver_sees_as_seq_gaps_and_the_counters_count_
 
 def test_same_seed_same_fates_other_seed_other_fates() -> None:
     spec = ("all:loss=0.2,dup=0.1,delay=0.05,jitter=0.1",)
-    runs = []
-    for seed in (3, 3, 4):
+
+    def fates(seed: int) -> tuple[list[bytes], dict[str, int]]:
         fleet, trs = make(spec, seed=seed)
         run(fleet, 10.0)
-        runs.append(([bytes(b) for b in trs[0].sent], fleet.counters(0)))
-    assert runs[0] == runs[1]
-    assert runs[0][1]["link_duplicated"] > 0 and runs[0][1]["link_delayed"] > 0
+        return [bytes(b) for b in trs[0].sent], fleet.counters(0)
+
     # other seed: other fates (the world differs too, so compare what happened to frames)
-    assert runs[2][1] != runs[0][1]
+    runs = check_seed_determinism(fates, 3, other_seed=4, differ_key=lambda r: r[1])
+    counters = runs.same[0][1]
+    assert counters["link_duplicated"] > 0 and counters["link_delayed"] > 0
 
 
 def test_one_vehicles_fates_do_not_depend_on_the_others_settings() -> None:
-    a, ta = make(("1:loss=0.3",))
-    b, tb = make(("1:loss=0.3", "2:loss=0.5,delay=0.2"))
-    run(a, 5.0)
-    run(b, 5.0)
-    assert ta[0].sent == tb[0].sent
+    def first_vehicle_sent(links: tuple[str, ...]) -> list[bytes]:
+        fleet, trs = make(links)
+        run(fleet, 5.0)
+        return trs[0].sent
+
+    assert_same_outcome(lambda: first_vehicle_sent(("1:loss=0.3",)),
+                        lambda: first_vehicle_sent(("1:loss=0.3", "2:loss=0.5,delay=0.2")),
+                        names=("vehicle 1 alone impaired", "vehicle 2 impaired too"))
 
 
 def test_uplink_delay_is_sim_time_and_the_reply_takes_the_downlink_delay_too() -> None:

@@ -16,6 +16,7 @@ from protocol.mavlink_codec import MavlinkCodec, mavlink
 from sim_vehicle.fleet import SimConfig, SimFleet
 from sim_vehicle.scenario import Scenario, WindConfig, load_scenario
 from sim_vehicle.wind_estimate import WIND_RATE_HZ
+from tests.helpers.determinism import check_seed_determinism
 
 PEER = ("127.0.0.1", 9)
 TRUTH_EN = (6.0, -5.0)  # blowing towards east-south-east: it comes from the north-west
@@ -98,18 +99,19 @@ def test_wind_streams_every_vehicles_estimate_at_2_hz_of_sim_time() -> None:
 
 
 def test_wind_values_are_the_worlds_estimate_and_seeded() -> None:
-    a, _ = make_fleet(windy(), count=2, seed=4)
-    b, _ = make_fleet(windy(), count=2, seed=4)
-    c, _ = make_fleet(windy(), count=2, seed=5)
-    for f in (a, b, c):
-        f.world.step(12.0)
+    def after_12_s(seed: int) -> SimFleet:
+        fleet, _ = make_fleet(windy(), count=2, seed=seed)
+        fleet.world.step(12.0)
+        return fleet
+
+    wind = lambda f, i: f.vehicles[i].build_message(168, f.world.t_s)  # noqa: E731
+    runs = check_seed_determinism(after_12_s, 4, other_seed=5, key=lambda f: (wind(f, 0).speed, wind(f, 0).direction),
+                                  differ_key=lambda f: wind(f, 0).speed)
+    a = runs.same[0]
     for i in range(2):
         m = a.vehicles[i].build_message(mavlink.MAVLINK_MSG_ID_WIND, a.world.t_s)
         speed, direction = a.world.wind_estimate.speed_direction(i)
         assert (m.speed, m.direction) == pytest.approx((speed, direction), rel=1e-6)
-    wind = lambda f, i: f.vehicles[i].build_message(168, f.world.t_s)  # noqa: E731
-    assert (wind(a, 0).speed, wind(a, 0).direction) == (wind(b, 0).speed, wind(b, 0).direction)
-    assert wind(a, 0).speed != wind(c, 0).speed
     assert wind(a, 0).speed != wind(a, 1).speed  # each vehicle has its own estimate error
 
 

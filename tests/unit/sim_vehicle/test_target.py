@@ -18,6 +18,7 @@ from sim_vehicle.scenario import (
 )
 from sim_vehicle.target import TargetRoute
 from sim_vehicle.world import World
+from tests.helpers.determinism import assert_differ, assert_identical, check_seed_determinism
 from tools.scenario_gen import generate_family, generate_scenario
 
 DURATION_S = 300.0
@@ -85,23 +86,21 @@ def test_route_has_turns(name: str, sc: Scenario) -> None:
 
 def test_same_seed_same_route_different_seed_different() -> None:
     sc = load_scenario("urban1")
-    p1, _ = sample(TargetRoute(sc, np.random.default_rng(5)), 120.0, 1.0)
-    p2, _ = sample(TargetRoute(sc, np.random.default_rng(5)), 120.0, 1.0)
-    p3, _ = sample(TargetRoute(sc, np.random.default_rng(6)), 120.0, 1.0)
-    assert np.array_equal(p1, p2)
-    assert not np.allclose(p1, p3)
+    check_seed_determinism(lambda seed: sample(TargetRoute(sc, np.random.default_rng(seed)), 120.0, 1.0)[0],
+                           5, other_seed=6, not_even_close=True)
 
 
 def test_start_is_the_scenario_start_and_out_of_order_queries_agree() -> None:
     sc = load_scenario("urban2")
-    route = TargetRoute(sc, np.random.default_rng(3))
-    p0, _ = route.state_at(0.0)
-    assert tuple(p0) == (sc.target.start_x, sc.target.start_y)
-    late, _ = route.state_at(200.0)
-    early, _ = route.state_at(50.0)
-    fresh = TargetRoute(sc, np.random.default_rng(3))
-    assert np.array_equal(fresh.state_at(50.0)[0], early)
-    assert np.array_equal(fresh.state_at(200.0)[0], late)
+
+    def queried(times: tuple[float, ...]) -> dict[float, np.ndarray]:
+        route = TargetRoute(sc, np.random.default_rng(3))
+        return {t: route.state_at(t)[0] for t in times}
+
+    first = queried((0.0, 200.0, 50.0))
+    assert tuple(first[0.0]) == (sc.target.start_x, sc.target.start_y)
+    assert_identical({t: first[t] for t in (50.0, 200.0)}, queried((50.0, 200.0)),
+                     what="a fresh route queried in time order")
 
 
 def inside_any(pos: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -246,14 +245,13 @@ def test_evasive_prefers_the_sharpest_turn() -> None:
 
 def test_evasive_route_is_seeded_and_query_order_free() -> None:
     sc = evasive(load_scenario("urban2"))
-    a = TargetRoute(sc, np.random.default_rng(9))
     b = TargetRoute(sc, np.random.default_rng(9))
     late = b.state_at(250.0)
     early = b.state_at(40.0)
-    pa, _ = sample(a, 250.0, 1.0)
-    assert np.array_equal(pa[40], early[0]) and np.array_equal(pa[250], late[0])
+    pa, _ = sample(TargetRoute(sc, np.random.default_rng(9)), 250.0, 1.0)
+    assert_identical([early[0], late[0]], [pa[40], pa[250]], what="the route sampled in time order")
     other, _ = sample(TargetRoute(sc, np.random.default_rng(10)), 250.0, 1.0)
-    assert not np.allclose(pa, other)
+    assert_differ(pa, other, not_even_close=True)
 
 
 def test_evasive_keys_parse_validate_and_round_trip() -> None:

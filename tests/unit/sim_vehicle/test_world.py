@@ -12,6 +12,7 @@ import pytest
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import TruthLogWriter, truth_log_header
 from sim_vehicle.world import World
+from tests.helpers.determinism import assert_identical, check_seed_determinism
 from uavworld.dynamics import GRAVITY_MPS2
 from uavworld.visibility import visible
 
@@ -38,14 +39,11 @@ def run(seed: int, duration_s: float = 60.0) -> dict[str, list]:
 
 
 def test_same_seed_same_run_different_seed_different_target() -> None:
-    a, b, c = run(4), run(4), run(5)
-    for key in ("pos", "yaw", "roll", "tgt"):
-        assert np.array_equal(np.array(a[key]), np.array(b[key])), key
-    assert a["det"] == b["det"]
+    runs = check_seed_determinism(run, 4, other_seed=5, differ_key=lambda r: r["tgt"], not_even_close=True)
+    a, c = runs.same[0], runs.other
     assert sum(len(d) for d in a["det"]) > 0  # detections happened and were compared
     # The fleet's kinematics don't depend on the seed; the target route and the noise do.
-    assert np.array_equal(np.array(a["pos"]), np.array(c["pos"]))
-    assert not np.allclose(np.array(a["tgt"]), np.array(c["tgt"]))
+    assert_identical(a["pos"], c["pos"], what="seed 5's fleet positions")
 
 
 def test_sim_clock_and_measured_turn_rate() -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import tools.campaigns.experiment as experiment
+from tests.helpers.determinism import check_seed_determinism
 from tools.campaigns import benchmark
 from tools.reports.benchmark_stats import (
     LEADERBOARD_COLUMNS,
@@ -85,10 +86,8 @@ def test_resume_skips_done_runs_and_runs_only_new_ones(tiny: Path, monkeypatch) 
 
 def test_bootstrap_interval_is_deterministic() -> None:
     v = np.random.default_rng(3).uniform(60, 100, 20)
-    a, b = bootstrap_ci(v, seed=0), bootstrap_ci(v, seed=0)
-    assert a == b
+    a = check_seed_determinism(lambda seed: bootstrap_ci(v, seed=seed), 0, other_seed=1).same[0]
     assert a[0] < v.mean() < a[1] and a[1] - a[0] < 0.6 * np.ptp(v)
-    assert bootstrap_ci(v, seed=1) != a
     assert bootstrap_ci([88.0], seed=0) == (88.0, 88.0)
     assert all(np.isnan(bootstrap_ci([], seed=0)))
 

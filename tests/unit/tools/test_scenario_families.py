@@ -10,6 +10,7 @@ import pytest
 
 from sim_vehicle.scenario import Area, load_scenario, scenario_to_toml
 from sim_vehicle.world import World
+from tests.helpers.determinism import assert_identical
 from tools.scenario_gen import FAMILIES, generate_family, ground_cover, main
 from uavworld.map import BUILTIN_SCENARIOS, load_map
 
@@ -33,7 +34,7 @@ def test_family_files_load_everywhere_and_carry_a_route(family: str, tmp_path: P
         # The same arguments give the same file.
         again = tmp_path / "again.toml"
         main(["--family", family, "--seed", str(seed), "--out", str(again)])
-        assert again.read_bytes() == path.read_bytes()
+        assert_identical(path.read_bytes(), again.read_bytes(), what=f"{family} seed {seed} written again")
 
 
 def test_documented_cover_heights_camera_wind_and_target() -> None:

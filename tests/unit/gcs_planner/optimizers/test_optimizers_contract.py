@@ -17,6 +17,7 @@ from gcs_planner.optimizers import (
     make_optimizer,
     minimize,
 )
+from tests.helpers.determinism import assert_differ, assert_identical, assert_same_runs, fields
 from tests.helpers.optim import DIM, LOWER, SHIFT, UPPER, counting_problem, rastrigin, sphere
 
 ALL = ["cro", "ga", "pso", "cmaes", "random"]
@@ -27,21 +28,21 @@ def test_registry_has_every_optimizer() -> None:
     assert set(ALL) <= set(OPTIMIZERS)
 
 
+#: What a seed determines in an OptimizeResult (not elapsed_s, a wall time).
+SEEDED = fields("x", "fun", "nfev", "nit", "history")
+
+
 @pytest.mark.parametrize("name", ALL)
 def test_same_seed_same_result(name: str) -> None:
     p, _ = counting_problem(rastrigin)
-    a = minimize(p, name, Budget(max_evals=600), np.random.default_rng(7))
-    b = minimize(p, name, Budget(max_evals=600), np.random.default_rng(7))
-    assert np.array_equal(a.x, b.x) and a.fun == b.fun and a.nfev == b.nfev and a.nit == b.nit
-    assert np.array_equal(a.history, b.history)
+    assert_same_runs(lambda: minimize(p, name, Budget(max_evals=600), np.random.default_rng(7)), key=SEEDED)
 
 
 @pytest.mark.parametrize("name", ALL)
 def test_different_seeds_differ(name: str) -> None:
     p, _ = counting_problem(rastrigin)
-    a = minimize(p, name, Budget(max_evals=600), np.random.default_rng(1))
-    b = minimize(p, name, Budget(max_evals=600), np.random.default_rng(2))
-    assert not np.array_equal(a.x, b.x)
+    a, b = (minimize(p, name, Budget(max_evals=600), np.random.default_rng(seed)) for seed in (1, 2))
+    assert_differ(a, b, key=lambda r: r.x)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -169,7 +170,7 @@ def test_cmaes_leaves_the_global_numpy_rng_alone(isolate: bool) -> None:
     assert np.array_equal(after[1], before[1]) and after[2] == before[2]
     np.random.seed(999)  # a different global state must not change the result
     b = minimize(p, "cmaes", Budget(1500), np.random.default_rng(9), config=cfg)
-    assert np.array_equal(a.x, b.x) and a.fun == b.fun
+    assert_identical(fields("x", "fun")(a), fields("x", "fun")(b), what="the run after another global seed")
 
 
 def test_cmaes_restarts_spend_the_whole_budget_without_touching_the_global_rng() -> None:

@@ -16,6 +16,7 @@ from gcs_planner.planning.cost import HorizonProblem
 from gcs_planner.planning.cost_cfunc import horizon_kernel
 from gcs_planner.planning.rhc import default_config, make_planner
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import assert_identical, assert_same_outcome, fields
 from tests.helpers.optim import CountingFun
 from tests.helpers.planner import fix, fleet, uav_obs
 
@@ -51,11 +52,25 @@ CONFIGS = {
 }
 
 
-def _same_state(a: CRO, b: CRO) -> None:
-    pa, pb = a.population(), b.population()
-    for k in ("X", "PE", "KE", "NumHit", "MinHit", "MinPE", "MinStruct"):
-        np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
-    assert pa["buffer"] == pb["buffer"]
+#: What both engines must agree on: the result (not its wall time), CRO's diagnostics.
+RESULT = fields("x", "fun", "nfev", "nit", "history", "stop_reason")
+ENGINE_INFO = ("reactions", "accepted", "decomposition_buffer_used", "pop_size_final", "pop_size_min",
+               "pop_size_max", "buffer_final", "energy_final", "unused_evals")
+
+
+def _engine_run(problem: Problem, cfg: CROConfig, budget: Budget, seed: int) -> dict:
+    """One solve: its result, diagnostics, final container and the generator's next draw."""
+    rng = np.random.default_rng(seed)
+    opt = CRO(problem, rng, budget=budget, config=cfg)
+    res = minimize(problem, opt, budget)
+    return {"engine": res.info["engine"], "result": RESULT(res),
+            "info": {k: res.info[k] for k in ENGINE_INFO}, "population": opt.population(),
+            # the generators must be consumed identically (the planner's next decision depends on it)
+            "next_draw": rng.random()}
+
+
+def _engine_agnostic(run: dict) -> dict:
+    return {k: v for k, v in run.items() if k != "engine"}
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))
@@ -63,27 +78,20 @@ def test_compiled_engine_is_bit_identical_to_the_python_engine(hp, name: str) ->
     cfg = CONFIGS[name]
     compiled, python, counter = _problems(hp)
     budget = Budget(2500)
-    rc, rp = np.random.default_rng(5), np.random.default_rng(5)
-    oc = CRO(compiled, rc, budget=budget, config=cfg)
-    op = CRO(python, rp, budget=budget, config=dataclasses.replace(cfg, max_batch=1, engine="python"))
-    res_c, res_p = minimize(compiled, oc, budget), minimize(python, op, budget)
-    assert res_c.info["engine"] == "compiled" and res_p.info["engine"] == "python"
-    np.testing.assert_array_equal(res_c.x, res_p.x)
-    assert res_c.fun == res_p.fun and res_c.nfev == res_p.nfev == counter.rows and res_c.nit == res_p.nit
-    np.testing.assert_array_equal(res_c.history, res_p.history)
-    for key in ("reactions", "accepted", "decomposition_buffer_used", "pop_size_final", "pop_size_min",
-                "pop_size_max", "buffer_final", "energy_final", "unused_evals"):
-        assert res_c.info[key] == res_p.info[key], key
-    assert res_c.stop_reason == res_p.stop_reason == StopReason.MAX_EVALS
-    _same_state(oc, op)
-    # The generators were consumed identically (the planner's next decision depends on it).
-    assert rc.random() == rp.random()
+    rc, rp = assert_same_outcome(
+        lambda: _engine_run(compiled, cfg, budget, 5),
+        lambda: _engine_run(python, dataclasses.replace(cfg, max_batch=1, engine="python"), budget, 5),
+        key=_engine_agnostic, names=("compiled engine", "python engine"))
+    assert rc["engine"] == "compiled" and rp["engine"] == "python"
+    assert rp["result"]["nfev"] == counter.rows
+    assert rc["result"]["stop_reason"] == StopReason.MAX_EVALS
+    info = rc["info"]
     if name == "growing":
-        assert res_c.info["pop_size_max"] > 8  # beyond the initial capacity max(2 * pop_size, 8)
+        assert info["pop_size_max"] > 8  # beyond the initial capacity max(2 * pop_size, 8)
     if name.startswith("decompositions"):
-        assert res_c.info["reactions"]["decomposition"] > 0
+        assert info["reactions"]["decomposition"] > 0
     if name == "syntheses":
-        assert res_c.info["accepted"]["synthesis"] > 0
+        assert info["accepted"]["synthesis"] > 0
 
 
 @pytest.mark.parametrize("name", ["table1", "decompositions_uniform", "syntheses", "growing"])
@@ -106,11 +114,12 @@ def test_energy_invariant_holds_inside_the_engine(hp, name: str) -> None:
 def test_budget_is_never_exceeded(hp, max_evals: int) -> None:
     compiled, python, _ = _problems(hp)
     cfg = CROConfig(alpha=2.0)  # decompositions need two evaluations: the last one may not fit
-    res = minimize(compiled, "cro", Budget(max_evals), np.random.default_rng(0), config=cfg)
-    ref = minimize(python, "cro", Budget(max_evals), np.random.default_rng(0),
-                   config=dataclasses.replace(cfg, max_batch=1, engine="python"))
+    res, _ = assert_same_outcome(
+        lambda: minimize(compiled, "cro", Budget(max_evals), np.random.default_rng(0), config=cfg),
+        lambda: minimize(python, "cro", Budget(max_evals), np.random.default_rng(0),
+                         config=dataclasses.replace(cfg, max_batch=1, engine="python")),
+        key=lambda r: (r.nfev, r.info["unused_evals"]), names=("compiled engine", "python engine"))
     assert max_evals - 1 <= res.nfev <= max_evals and res.stop_reason == StopReason.MAX_EVALS
-    assert res.nfev == ref.nfev and res.info["unused_evals"] == ref.info["unused_evals"]
     assert res.history[-1, 0] == res.nfev and np.all(np.diff(res.history[:, 1]) <= 0)
     assert np.all(res.x >= hp.lower) and np.all(res.x <= hp.upper)
 
@@ -120,10 +129,11 @@ def test_target_stop_matches_the_python_engine(hp) -> None:
     full = minimize(python, "cro", Budget(2000), np.random.default_rng(3), config=CROConfig(max_batch=1))
     target = float(full.history[len(full.history) // 3, 1])  # reached about a third of the way
     b = Budget(2000, target=target)
-    res = minimize(compiled, "cro", b, np.random.default_rng(3))
-    ref = minimize(python, "cro", b, np.random.default_rng(3), config=CROConfig(max_batch=1, engine="python"))
-    assert res.stop_reason == ref.stop_reason == StopReason.TARGET and res.fun <= target
-    assert res.nfev == ref.nfev < 2000 and res.fun == ref.fun
+    res, _ = assert_same_outcome(
+        lambda: minimize(compiled, "cro", b, np.random.default_rng(3)),
+        lambda: minimize(python, "cro", b, np.random.default_rng(3), config=CROConfig(max_batch=1, engine="python")),
+        key=fields("stop_reason", "nfev", "fun"), names=("compiled engine", "python engine"))
+    assert res.stop_reason == StopReason.TARGET and res.fun <= target and res.nfev < 2000
 
 
 def test_wall_clock_guard_stops_and_the_solve_can_continue_identically(hp) -> None:
@@ -142,10 +152,8 @@ def test_wall_clock_guard_stops_and_the_solve_can_continue_identically(hp) -> No
         X = opt.ask()
         opt.tell(X, hp.cost(X))
     ref = minimize(python, "cro", Budget(3000), np.random.default_rng(8), config=CROConfig(max_batch=1))
-    end = opt.result()
-    np.testing.assert_array_equal(end.x, ref.x)
-    np.testing.assert_array_equal(end.history, ref.history)
-    assert end.nit == ref.nit
+    continued = fields("x", "history", "nit")
+    assert_identical(continued(ref), continued(opt.result()), what="the solve continued by ask/tell")
 
 
 def test_engine_choice_and_bad_kernels(hp) -> None:
@@ -172,13 +180,15 @@ def test_planner_decisions_use_the_compiled_engine_and_match_the_reference(scena
     base = dataclasses.replace(default_config("cro", scenario), max_evals=1500, max_time_s=None)
     uavs = [uav_obs(1, 600.0, 600.0, yaw=0.3), uav_obs(2, 800.0, 650.0, yaw=-1.0),
             uav_obs(3, 700.0, 500.0, yaw=2.0, roll=0.2)]
-    fast = make_planner("cro", scenario, np.random.default_rng(7), base)
-    ref = make_planner("cro", scenario, np.random.default_rng(7),
-                       dataclasses.replace(base, optimizer=dataclasses.replace(
-                           base.optimizer, max_batch=1, engine="python")))
-    for t in (0.0, 1.0, 2.0):  # the warm start and the generator carry over between decisions
-        fixes = [fix(t, [700.0 + 15.0 * t, 600.0], vel=[15.0, 0.0])]
-        a, b = fast.decide(t, uavs, fixes), ref.decide(t, uavs, fixes)
-        assert a.info["optimizer"]["engine"] == "compiled" and b.info["optimizer"]["engine"] == "python"
-        np.testing.assert_array_equal(a.plan, b.plan)
-        assert a.cost == b.cost and a.nfev == b.nfev
+    python = dataclasses.replace(base, optimizer=dataclasses.replace(base.optimizer, max_batch=1, engine="python"))
+
+    def decisions(cfg):  # the warm start and the generator carry over between decisions
+        planner = make_planner("cro", scenario, np.random.default_rng(7), cfg)
+        return [planner.decide(t, uavs, [fix(t, [700.0 + 15.0 * t, 600.0], vel=[15.0, 0.0])])
+                for t in (0.0, 1.0, 2.0)]
+
+    fast, ref = assert_same_outcome(lambda: decisions(base), lambda: decisions(python),
+                                    key=lambda ds: [fields("plan", "cost", "nfev")(d) for d in ds],
+                                    names=("compiled engine", "python engine"))
+    assert [d.info["optimizer"]["engine"] for d in fast] == ["compiled"] * 3
+    assert [d.info["optimizer"]["engine"] for d in ref] == ["python"] * 3

@@ -17,6 +17,7 @@ from gcs_planner.planning.rhc import (
     target_hypotheses,
 )
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import assert_same_outcome, check_seed_determinism, fields
 from tests.helpers.planner import fix, run_loop, uav_obs
 
 
@@ -47,14 +48,14 @@ def _fixes(t=0.0):
 
 
 def test_same_seed_same_decision(scenario):
-    a = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
-    b = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
-    c = make_planner("cro", scenario, np.random.default_rng(8), _cfg(scenario))
-    for t in (0.0, 1.0):
-        da, db, dc = (p.decide(t, _uavs(), _fixes(t)) for p in (a, b, c))
-        np.testing.assert_array_equal(da.plan, db.plan)
-        assert da.cost == db.cost and da.nfev == db.nfev and 590 <= da.nfev <= 600
-    assert not np.array_equal(da.plan, dc.plan)
+    def decisions(seed):
+        p = make_planner("cro", scenario, np.random.default_rng(seed), _cfg(scenario))
+        return [p.decide(t, _uavs(), _fixes(t)) for t in (0.0, 1.0)]
+
+    runs = check_seed_determinism(decisions, 7, other_seed=8,
+                                  key=lambda ds: [fields("plan", "cost", "nfev")(d) for d in ds],
+                                  differ_key=lambda ds: ds[-1].plan)
+    assert all(590 <= d.nfev <= 600 for d in runs.same[0])
 
 
 def test_decision_shapes_bounds_and_terms(scenario):
@@ -103,13 +104,13 @@ def test_handles_uav_set_changes_and_warm_start(scenario):
 
 
 def test_shared_initial_population_across_methods(scenario):
-    pops = []
-    for method in ("cro", "random"):
+    def initial_population(method):
         p = make_planner(method, scenario, np.random.default_rng(3), _cfg(scenario, method))
         p.decide(0.0, _uavs(), _fixes())
-        fleet = p.last_problem.fleet
-        pops.append(p._initial_population(p.last_problem, fleet))
-    np.testing.assert_array_equal(pops[0][2:], pops[1][2:])
+        return p._initial_population(p.last_problem, p.last_problem.fleet)
+
+    assert_same_outcome(lambda: initial_population("cro"), lambda: initial_population("random"),
+                        key=lambda X: X[2:], names=("cro", "random"))
 
 
 def test_no_estimate_searches_and_unknown_method_raises(scenario):
@@ -160,9 +161,12 @@ def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_
     from tools.closed_loop.planner_config import apply_overrides
 
     ga_cfg = apply_overrides(_cfg(scenario, "ga"), (("cro.energy_unit", "1"),), "ga")
-    d1, d2 = (make_planner("ga", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
-              for c in (_cfg(scenario, "ga"), ga_cfg))
-    np.testing.assert_array_equal(d1.plan, d2.plan)
+
+    def ga_decision(cfg):
+        return make_planner("ga", scenario, np.random.default_rng(3), cfg).decide(0.0, _uavs(), _fixes())
+
+    assert_same_outcome(lambda: ga_decision(_cfg(scenario, "ga")), lambda: ga_decision(ga_cfg),
+                        key=lambda d: d.plan, names=("ga", "ga with cro.energy_unit=1"))
 
 
 def _windy(uavs, we, wn):
