@@ -9,11 +9,15 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 .venv/bin/python -m pip install -q -e '.[test]'
-if ! command -v mosquitto >/dev/null 2>&1 && [ ! -x /usr/sbin/mosquitto ]; then
+# The MQTT tests start their own mosquitto on a free loopback port; without the binary they
+# fail under CI=true and are skipped elsewhere (tests/helpers/mqtt.py).
+have_mosquitto() { command -v mosquitto >/dev/null 2>&1 || [ -x /usr/sbin/mosquitto ]; }
+if ! have_mosquitto; then
   echo "installing mosquitto (Debian package) for the MQTT tests..."
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq >/dev/null
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mosquitto mosquitto-clients >/dev/null
+  have_mosquitto || { echo "mosquitto is still missing after apt-get install" >&2; exit 1; }
 fi
 export PATH="$PWD/.venv/bin:$PATH"
 export MAVLINK20=1
