@@ -12,6 +12,7 @@ from scipy.special import erfc
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_kernel import los_clear_kernel, rollout_kernel
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import assert_identical
 from tests.helpers.planner import fleet
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import line_of_sight_clear, visible
@@ -136,7 +137,7 @@ def test_compiled_slab_matches_reference_line_of_sight():
     T = np.column_stack([rng.uniform(0, 1500, (4000, 2)), np.full(4000, 0.5)])
     ref = line_of_sight_clear(S, T, boxes)
     fast = np.array([los_clear_kernel(*s, *t, boxes, boxes.shape[0]) for s, t in zip(S, T)])
-    np.testing.assert_array_equal(fast, ref)
+    assert_identical(ref, fast, what="the compiled line-of-sight kernel")
     assert 0.05 < ref.mean() < 0.98  # both outcomes are exercised
 
 

@@ -9,6 +9,7 @@ import pytest
 from scipy.special import erfc
 
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
+from tests.helpers.determinism import assert_identical
 from tests.helpers.planner import fleet
 
 NO_BUILDINGS = np.zeros((0, 5))
@@ -142,5 +143,5 @@ def test_the_compiled_cfunc_scores_the_barrier_like_the_kernel():
     cfunc, args = horizon_kernel(p)
     f = np.zeros(X.shape[0])
     call(cfunc, X, f, *args)
-    np.testing.assert_array_equal(f, p.cost(X))
+    assert_identical(p.cost(X), f, what="the compiled cost kernel called from numba")
     assert np.all(f > _close_problem(CostConfig(**OLD)).cost(X) + 1000.0)

@@ -17,7 +17,12 @@ from gcs_planner.planning.rhc import (
     target_hypotheses,
 )
 from sim_vehicle.scenario import load_scenario
-from tests.helpers.determinism import assert_same_outcome, check_seed_determinism, fields
+from tests.helpers.determinism import (
+    assert_identical,
+    assert_same_outcome,
+    check_seed_determinism,
+    fields,
+)
 from tests.helpers.planner import fix, run_loop, uav_obs
 
 
@@ -206,7 +211,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     np.testing.assert_array_equal(ref.cost(X), pc.cost(X))
     zero = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
     d_zero = zero.decide(0.0, _windy(_uavs(), 0.0, 0.0), _fixes())
-    np.testing.assert_array_equal(d_zero.plan, d_calm.plan)
+    assert_identical(d_calm.plan, d_zero.plan, what="the same seed's plan in zero wind")
     # Before any target fix the fleet holds its roll, and its predicted paths drift too.
     hold_c = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario)).decide(0.0, _uavs(), [])
     hold_w = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario)).decide(
