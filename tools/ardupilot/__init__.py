@@ -1,0 +1,28 @@
+"""ArduPlane SITL for cotrack: find it, configure it from a scenario, start, fly and stop fleets.
+
+The piece of ``gcs-planner demo --autopilot arduplane`` (and of the ArduPlane tests and
+campaigns) that owns the autopilot processes:
+
+- :mod:`tools.ardupilot.binary`: the ``arduplane`` binary and its default parameter file;
+- :mod:`tools.ardupilot.params`: a scenario's vehicle and wind as a parameter overlay;
+- :mod:`tools.ardupilot.homes`: homes and hand-over loiter points inside the map;
+
+How ArduPlane SITL behaves and why these choices: ``docs/ardupilot.md``.
+"""
+
+from __future__ import annotations
+
+from tools.ardupilot.binary import ArduPlaneNotFoundError, find_arduplane, find_defaults
+from tools.ardupilot.homes import Home, VehiclePlan, plan_vehicles
+from tools.ardupilot.params import PlaneSetup, setup_from_scenario
+
+__all__ = [
+    "ArduPlaneNotFoundError",
+    "Home",
+    "PlaneSetup",
+    "VehiclePlan",
+    "find_arduplane",
+    "find_defaults",
+    "plan_vehicles",
+    "setup_from_scenario",
+]
