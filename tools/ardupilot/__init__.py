@@ -6,23 +6,33 @@ campaigns) that owns the autopilot processes:
 - :mod:`tools.ardupilot.binary`: the ``arduplane`` binary and its default parameter file;
 - :mod:`tools.ardupilot.params`: a scenario's vehicle and wind as a parameter overlay;
 - :mod:`tools.ardupilot.homes`: homes and hand-over loiter points inside the map;
+- :mod:`tools.ardupilot.allocation`: instance numbers, their ports, leases across processes;
+- :mod:`tools.ardupilot.instances`: the processes (:class:`SitlInstance`, :class:`SitlFleet`);
 
 How ArduPlane SITL behaves and why these choices: ``docs/ardupilot.md``.
 """
 
 from __future__ import annotations
 
+from tools.ardupilot.allocation import InstanceLease, InstancePorts, lease_instance
 from tools.ardupilot.binary import ArduPlaneNotFoundError, find_arduplane, find_defaults
 from tools.ardupilot.homes import Home, VehiclePlan, plan_vehicles
+from tools.ardupilot.instances import SitlFleet, SitlInstance, SitlStartError
 from tools.ardupilot.params import PlaneSetup, setup_from_scenario
 
 __all__ = [
     "ArduPlaneNotFoundError",
     "Home",
+    "InstanceLease",
+    "InstancePorts",
     "PlaneSetup",
+    "SitlFleet",
+    "SitlInstance",
+    "SitlStartError",
     "VehiclePlan",
     "find_arduplane",
     "find_defaults",
+    "lease_instance",
     "plan_vehicles",
     "setup_from_scenario",
 ]
