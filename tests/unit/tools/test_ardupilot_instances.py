@@ -146,8 +146,7 @@ def test_an_instance_dies_with_its_launcher_even_on_sigkill(fake, tmp_path):
     launcher = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
         from pathlib import Path
-        from tests.helpers.paths import REPO
-from tools.ardupilot.allocation import lease_instance
+        from tools.ardupilot.allocation import lease_instance
         from tools.ardupilot.homes import Home
         from tools.ardupilot.instances import SitlInstance
         inst = SitlInstance(binary=Path({str(fake)!r}), lease=lease_instance({FIRST}), sysid=1,
