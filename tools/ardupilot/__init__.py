@@ -8,6 +8,8 @@ campaigns) that owns the autopilot processes:
 - :mod:`tools.ardupilot.homes`: homes and hand-over loiter points inside the map;
 - :mod:`tools.ardupilot.allocation`: instance numbers, their ports, leases across processes;
 - :mod:`tools.ardupilot.instances`: the processes (:class:`SitlInstance`, :class:`SitlFleet`);
+- :mod:`tools.ardupilot.link`: a MAVLink TCP connection to one instance;
+- :mod:`tools.ardupilot.takeoff`: take-off and hand-over in GUIDED, all vehicles in parallel;
 
 How ArduPlane SITL behaves and why these choices: ``docs/ardupilot.md``.
 """
@@ -19,6 +21,7 @@ from tools.ardupilot.binary import ArduPlaneNotFoundError, find_arduplane, find_
 from tools.ardupilot.homes import Home, VehiclePlan, plan_vehicles
 from tools.ardupilot.instances import SitlFleet, SitlInstance, SitlStartError
 from tools.ardupilot.params import PlaneSetup, setup_from_scenario
+from tools.ardupilot.takeoff import TakeoffError, TakeoffResult, TakeoffTarget, take_off
 
 __all__ = [
     "ArduPlaneNotFoundError",
@@ -29,10 +32,14 @@ __all__ = [
     "SitlFleet",
     "SitlInstance",
     "SitlStartError",
+    "TakeoffError",
+    "TakeoffResult",
+    "TakeoffTarget",
     "VehiclePlan",
     "find_arduplane",
     "find_defaults",
     "lease_instance",
     "plan_vehicles",
     "setup_from_scenario",
+    "take_off",
 ]
