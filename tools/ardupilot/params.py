@@ -17,9 +17,9 @@ this overlay after it, so the overlay sets what a scenario says and nothing else
   far ahead of home on the home heading (``mode_takeoff.cpp``), and :mod:`tools.ardupilot.homes`
   puts that point on the vehicle's start point.
 - ``WP_LOITER_RAD``: :attr:`PlaneSetup.loiter_radius_m`, at least
-  :data:`protocol.arduplane.LOITER_RADIUS_M` (150 m). ArduPlane's default of 80 m is less than
-  the SITL plane can fly at 30 m/s and 45 degrees of bank (it loiters on a wider circle than
-  asked, ``docs/ardupilot.md``).
+  :data:`protocol.arduplane.LOITER_RADIUS_M` (150 m), more in wind. ArduPlane's default of 80 m
+  is less than the SITL plane can fly at 30 m/s and 45 degrees of bank, and a circle it cannot
+  hold downwind is blown outwards (``docs/ardupilot.md``).
 - ``SIM_WIND_SPD``, ``SIM_WIND_DIR``: the scenario's ``[wind]``. Its ``east_mps``/``north_mps``
   are the air mass's velocity (``sim_vehicle.world`` adds them to the ground velocity), while
   ``SIM_WIND_DIR`` is where the wind comes FROM, degrees clockwise from north
@@ -135,10 +135,13 @@ class PlaneSetup:
     def loiter_radius_m(self) -> float:
         """``WP_LOITER_RAD`` and the GUIDED loiter radius, m.
 
-        At least :data:`~protocol.arduplane.LOITER_RADIUS_M`, and wide enough for the bank limit:
-        the circle flown at full bank is V^2 / (g tan(roll)) / :data:`TURN_RATE_RATIO`.
+        At least :data:`~protocol.arduplane.LOITER_RADIUS_M`, and a circle the plane can hold
+        over the ground at the bank limit where it is fastest, downwind: ground speed
+        V + W (airspeed plus wind), radius (V + W)^2 / (g tan(roll)) / :data:`TURN_RATE_RATIO`.
+        On a tighter circle it is blown outwards on the downwind side.
         """
-        at_full_bank = self.airspeed_mps ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(self.roll_limit_deg)))
+        ground_speed = self.airspeed_mps + self.wind_speed_mps
+        at_full_bank = ground_speed ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(self.roll_limit_deg)))
         return max(LOITER_RADIUS_M, math.ceil(at_full_bank / TURN_RATE_RATIO))
 
     @property

@@ -68,6 +68,15 @@ def test_loiter_radius_is_at_least_150_m_and_grows_with_speed():
     assert fast.parameters()["WP_LOITER_RAD"] == fast.loiter_radius_m
 
 
+def test_loiter_radius_is_a_circle_the_plane_holds_downwind():
+    calm = PlaneSetup(airspeed_mps=30, roll_limit_deg=45, altitude_m=200)
+    windy = PlaneSetup(airspeed_mps=30, roll_limit_deg=45, altitude_m=200, wind_east_mps=-3.44, wind_north_mps=-9.16)
+    v = 30 + math.hypot(3.44, 9.16)  # ground speed downwind
+    assert calm.loiter_radius_m == 150.0
+    assert windy.loiter_radius_m >= v ** 2 / (9.80665 * math.tan(math.radians(45)))
+    assert windy.loiter_radius_m > calm.loiter_radius_m
+
+
 def test_gcs_failsafe_option():
     assert PlaneSetup(30, 45, 200, gcs_failsafe=True).parameters()["FS_GCS_ENABL"] == 1
 
