@@ -10,6 +10,8 @@ campaigns) that owns the autopilot processes:
 - :mod:`tools.ardupilot.instances`: the processes (:class:`SitlInstance`, :class:`SitlFleet`);
 - :mod:`tools.ardupilot.link`: a MAVLink TCP connection to one instance;
 - :mod:`tools.ardupilot.takeoff`: take-off and hand-over in GUIDED, all vehicles in parallel;
+- :mod:`tools.ardupilot.launch`: all of it from a scenario (:func:`plan_launch`);
+- ``python -m tools.ardupilot``: the command (:mod:`tools.ardupilot.__main__`).
 
 How ArduPlane SITL behaves and why these choices: ``docs/ardupilot.md``.
 """
@@ -20,6 +22,7 @@ from tools.ardupilot.allocation import InstanceLease, InstancePorts, lease_insta
 from tools.ardupilot.binary import ArduPlaneNotFoundError, find_arduplane, find_defaults
 from tools.ardupilot.homes import Home, VehiclePlan, plan_vehicles
 from tools.ardupilot.instances import SitlFleet, SitlInstance, SitlStartError
+from tools.ardupilot.launch import LaunchPlan, plan_launch
 from tools.ardupilot.params import PlaneSetup, setup_from_scenario
 from tools.ardupilot.takeoff import TakeoffError, TakeoffResult, TakeoffTarget, take_off
 
@@ -28,6 +31,7 @@ __all__ = [
     "Home",
     "InstanceLease",
     "InstancePorts",
+    "LaunchPlan",
     "PlaneSetup",
     "SitlFleet",
     "SitlInstance",
@@ -39,6 +43,7 @@ __all__ = [
     "find_arduplane",
     "find_defaults",
     "lease_instance",
+    "plan_launch",
     "plan_vehicles",
     "setup_from_scenario",
     "take_off",

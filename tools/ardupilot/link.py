@@ -129,16 +129,20 @@ class SitlLink:
 
     # ------------------------------------------------------------------ receiving
 
-    def pump(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` for data, then read all there is; returns messages taken.
+    def pump(self, timeout_s: float) -> list[Any]:
+        """Wait up to ``timeout_s`` for data, then read all there is.
+
+        Returns:
+            The autopilot's messages that arrived (its component 1), in order; each is also in
+            :attr:`state`.
 
         Raises:
             LinkClosedError: the autopilot closed the connection.
         """
         readable, _, _ = select.select([self.sock], [], [], timeout_s)
         if not readable:
-            return 0
-        taken = 0
+            return []
+        taken: list[Any] = []
         while True:
             try:
                 data = self.sock.recv(65536)
@@ -156,7 +160,7 @@ class SitlLink:
                 self.state.update(msg)
                 if self.state.boot_ms != before:
                     self._boot_rx_wall = self.last_rx_wall
-                taken += 1
+                taken.append(msg)
         return taken
 
     def sim_time_s(self) -> float | None:
