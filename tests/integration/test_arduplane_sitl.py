@@ -116,6 +116,11 @@ def test_one_vehicle_loiters_in_guided_at_its_start_point(flown, serial1):
     assert len(quadrants) >= 3  # it circles the point rather than standing off it
 
 
+def test_serial2_is_free_for_mavproxy_after_the_take_off(flown):
+    _, fleet, _ = flown
+    assert _heartbeat(fleet.instances[0].url(2), 1) == MODE_GUIDED
+
+
 def test_the_scenario_is_the_autopilots_parameters(flown, serial1):
     plan, _, _ = flown
     for name, value in plan.setup.parameters().items():

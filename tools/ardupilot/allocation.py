@@ -24,6 +24,7 @@ machine (a user's own SITL, MAVProxy).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -93,21 +94,17 @@ def ports_free(ports: InstancePorts) -> bool:
     TCP is probed with ``SO_REUSEADDR`` set, as SITL sets it, so connections of a stopped
     instance lingering in TIME_WAIT do not make its number look taken.
     """
-    socks: list[socket.socket] = []
-    try:
-        for kind, numbers in ((socket.SOCK_STREAM, ports.tcp), (socket.SOCK_DGRAM, ports.udp)):
-            for port in numbers:
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                if kind == socket.SOCK_STREAM:
-                    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    probes = [(socket.SOCK_STREAM, p) for p in ports.tcp] + [(socket.SOCK_DGRAM, p) for p in ports.udp]
+    with contextlib.ExitStack() as held:  # every probe stays bound until all are checked
+        for kind, port in probes:
+            s = held.enter_context(socket.socket(socket.AF_INET, kind))
+            if kind == socket.SOCK_STREAM:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
                 s.bind(("0.0.0.0", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in socks:
-            s.close()
+            except OSError:
+                return False
+    return True
 
 
 def lock_directory() -> Path:

@@ -1,12 +1,12 @@
 """SITL instance numbers: ports, and leases no two launchers share (tools.ardupilot.allocation).
 
 Leases here use a private lock directory and high instance numbers, so they never meet a real
-launcher's; the port check is faked where a test is about the locks.
+launcher's; the port check is faked where a test is about the locks. Leases across processes:
+tests/unit/tools/test_ardupilot_launcher.py.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import socket
 
 import pytest
@@ -68,27 +68,3 @@ def test_none_free_in_the_range(tmp_path):
     with lease_instance(FIRST, FIRST, lock_dir=tmp_path, check_ports=_all_free):
         with pytest.raises(NoFreeInstanceError, match=f"{FIRST}..{FIRST}"):
             lease_instance(FIRST, FIRST, lock_dir=tmp_path, check_ports=_all_free)
-
-
-def _lease_in_child(lock_dir, start, results, hold):
-    lease = lease_instance(FIRST, lock_dir=lock_dir, check_ports=_all_free)
-    start.wait()
-    results.put(lease.instance)
-    hold.wait()  # keep it until every process has leased
-
-
-def test_parallel_launchers_get_different_numbers(tmp_path):
-    ctx = multiprocessing.get_context("fork")
-    start, hold, results = ctx.Event(), ctx.Event(), ctx.Queue()
-    procs = [ctx.Process(target=_lease_in_child, args=(tmp_path, start, results, hold)) for _ in range(4)]
-    for p in procs:
-        p.start()
-    start.set()
-    got = sorted(results.get(timeout=60) for _ in procs)
-    hold.set()
-    for p in procs:
-        p.join(60)
-    assert got == [FIRST, FIRST + 1, FIRST + 2, FIRST + 3]
-    # the kernel released the dead processes' locks
-    with lease_instance(FIRST, lock_dir=tmp_path, check_ports=_all_free) as again:
-        assert again.instance == FIRST
