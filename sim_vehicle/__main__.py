@@ -25,12 +25,12 @@ from pathlib import Path
 from protocol.mavlink_codec import signing_key
 from protocol.udp_url import parse_udp_url
 from sim_vehicle.app import run
-from sim_vehicle.fleet import LinkOutage, SimConfig
-from sim_vehicle.impairments import LinkSpecError, parse_link_spec
+from sim_vehicle.config import SimConfig
+from sim_vehicle.impairments import LinkOutage, LinkSpecError, parse_link_outage, parse_link_spec
 from sim_vehicle.scenario import ScenarioError, load_scenario
 from uavworld.map import BUILTIN_SCENARIOS
 
-__all__ = ["build_parser", "main", "parse_args", "parse_link_outage"]
+__all__ = ["build_parser", "main", "parse_args"]
 
 
 def _udp_address(text: str) -> tuple[str, int]:
@@ -40,16 +40,11 @@ def _udp_address(text: str) -> tuple[str, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def parse_link_outage(text: str) -> LinkOutage:
-    """``SYSID:T_START:T_END`` -> :class:`LinkOutage` (argparse type; also used by ``tools.demo``)."""
-    parts = text.split(":")
+def _link_outage(text: str) -> LinkOutage:
     try:
-        sysid, t0, t1 = int(parts[0]), float(parts[1]), float(parts[2])
-    except (IndexError, ValueError):
-        raise argparse.ArgumentTypeError(f"expected SYSID:T_START:T_END, got {text!r}") from None
-    if len(parts) != 3 or t1 <= t0 or sysid < 1:
-        raise argparse.ArgumentTypeError(f"expected SYSID:T_START:T_END with T_END > T_START, got {text!r}")
-    return LinkOutage(sysid, t0, t1)
+        return parse_link_outage(text)
+    except LinkSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -106,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after S seconds of sim time (default: run until SIGINT/SIGTERM)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="start-up parameter value for every vehicle (repeatable)")
-    p.add_argument("--link-outage", type=parse_link_outage, action="append", default=[], metavar="SYSID:T0:T1",
+    p.add_argument("--link-outage", type=_link_outage, action="append", default=[], metavar="SYSID:T0:T1",
                    help="vehicle SYSID's link is silent (no rx, no tx) during sim time [T0, T1)")
     p.add_argument("--nav-rate-hz", type=float, default=10.0, help="guidance rate (default 10)")
     p.add_argument("--peer-timeout", type=float, default=0.0, metavar="S",

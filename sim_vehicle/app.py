@@ -63,10 +63,11 @@ from collections.abc import Callable
 from typing import Any
 
 from protocol.lockstep import HELD_NOTICE_S
-from sim_vehicle.fleet import LinkOutage, SimConfig, SimFleet
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
 from sim_vehicle.truth_log import TruthLogWriter
 
-__all__ = ["SimFleet", "LinkOutage", "SimConfig", "run"]
+__all__ = ["run"]
 
 log = logging.getLogger(__name__)
 

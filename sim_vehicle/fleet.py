@@ -20,23 +20,20 @@ camera reports and due link frames. Not in lockstep, a release is answered DENIE
 ACKs and the wall-clock held notices (:meth:`SimFleet.send_held`) bypass the link impairments
 (so they consume no link draws) but respect ``--link-outage``.
 
-Link impairments (``--link``, ``sim_vehicle.links``): sent frames are encoded (sequence number
+Links (``--link``, ``--link-outage``; :mod:`sim_vehicle.impairments`): sent frames are encoded (sequence number
 assigned), submitted to the vehicle's down channel at the current sim time and sent when due
 (checked in :meth:`SimFleet.send` and every tick) to the destinations current then. Datagrams are
 parsed on arrival (codec counters, peers); each message but a release goes through the up
 channel and is handled when due. Frames due while the vehicle is silent are lost. In lockstep
-the links are clean until the world's first tick (the bring-up hold; see sim_vehicle.links).
+the links are clean until the world's first tick (the bring-up hold; why: :mod:`sim_vehicle.impairments`).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import socket
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,10 +42,9 @@ from protocol.frames import GeoOrigin
 from protocol.lockstep import HELD_TEXT, parse_release
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
-from sim_vehicle.impairments import LinkSpec
-from sim_vehicle.links import FleetLinks, check_link_specs
+from sim_vehicle.config import SimConfig
+from sim_vehicle.impairments import FleetLinks
 from sim_vehicle.lockstep_gate import LockstepGate, release_ack
-from sim_vehicle.scenario import Scenario
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.vehicle.plane import Vehicle
 from sim_vehicle.vehicle.state import statustext
@@ -57,73 +53,11 @@ from sim_vehicle.world import World
 from uavworld.guidance import FleetNav, roll_commands
 from uavworld.seeding import world_streams
 
-__all__ = ["MAX_PEERS", "SimFleet", "LinkOutage", "SimConfig"]
+__all__ = ["MAX_PEERS", "SimFleet"]
 
 log = logging.getLogger(__name__)
 
 MAX_PEERS = 16
-
-
-@dataclass(frozen=True)
-class LinkOutage:
-    """Vehicle ``sysid`` neither sends nor receives during sim time [start_s, end_s)."""
-
-    sysid: int
-    start_s: float
-    end_s: float
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything ``sim-vehicle`` needs (built from the CLI in ``sim_vehicle.__main__``)."""
-
-    scenario: Scenario
-    count: int
-    base_port: int = 14560
-    bind: str = "127.0.0.1"
-    speedup: float = 1.0
-    seed: int = 0
-    outs: tuple[tuple[str, int], ...] = ()
-    signing_key: bytes | None = None
-    truth_log: Path | None = None
-    duration_s: float | None = None
-    link_outages: tuple[LinkOutage, ...] = ()
-    params: dict[str, float] = field(default_factory=dict)
-    nav_rate_hz: float = 10.0
-    peer_timeout_s: float = 0.0
-    rerun_sinks: tuple[str, ...] = ()
-    rerun_recording_id: str | None = None
-    roll_lag_s: float = 0.0
-    truth_duration_s: float | None = None
-    #: the world advances only as far as the ground station released it (``protocol.lockstep``)
-    lockstep: bool = False
-    #: ``--link`` specs in command-line order (later ones override earlier for their vehicles)
-    links: tuple[LinkSpec, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.count < 1:
-            raise ValueError("--count must be >= 1")
-        if not (self.speedup >= 0 and math.isfinite(self.speedup)):
-            raise ValueError("--speedup must be a positive number (0, as fast as possible, with --lockstep)")
-        if self.speedup == 0 and not self.lockstep:
-            raise ValueError("--speedup 0 (as fast as possible) needs --lockstep: a free-running "
-                             "clock needs a pace")
-        if not 1 <= self.base_port <= 65535 - 10 * (self.count - 1):
-            raise ValueError("--base-port + 10*(count-1) must be a valid UDP port")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ValueError("--duration must be > 0")
-        if not (self.nav_rate_hz > 0 and math.isfinite(self.nav_rate_hz)):
-            raise ValueError("--nav-rate-hz must be a positive number")
-        if not self.peer_timeout_s >= 0:
-            raise ValueError("--peer-timeout must be >= 0")
-        if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0):
-            raise ValueError(f"--roll-lag must be a finite number of seconds >= 0, got {self.roll_lag_s!r}")
-        if self.truth_duration_s is not None and not (
-                math.isfinite(self.truth_duration_s) and self.truth_duration_s > 0):
-            raise ValueError(f"--truth-duration must be a positive number of seconds, got {self.truth_duration_s!r}")
-        if self.count > 254:
-            raise ValueError("--count must be <= 254 (system ids 1..254)")
-        check_link_specs(self.links, self.count)
 
 
 def _numeric_host(host: str) -> str:
@@ -168,11 +102,10 @@ class SimFleet:
         self.truth: TruthLogWriter | None = None
         self.rerun: Any = None  # sim_vehicle.rerun_truth.TruthRecorder when --rerun is given
         self.tx_frames = [0] * cfg.count
-        self._outages = cfg.link_outages
         self._was_silent = [False] * cfg.count
         self.gate = LockstepGate(cfg.count)
         self.releases_denied = [0] * cfg.count
-        self.links = FleetLinks(cfg.links, cfg.count, world_streams(cfg.seed)["link"])
+        self.links = FleetLinks(cfg.links, cfg.link_outages, cfg.count, world_streams(cfg.seed)["link"])
         self._impaired = self.links.any
 
     # ---------------------------------------------------------------- state
@@ -198,15 +131,11 @@ class SimFleet:
             out["releases_denied"] = self.releases_denied[index]
         return out
 
-    def _silent(self, index: int, t_s: float) -> bool:
-        sysid = index + 1
-        return any(o.sysid == sysid and o.start_s <= t_s < o.end_s for o in self._outages)
-
     # ---------------------------------------------------------------- I/O
 
     def on_datagram(self, index: int, data: bytes, addr: tuple[str, int]) -> None:
         t = self.world.t_s
-        if self._outages and self._silent(index, t):
+        if self.links.silent(index, t):
             return
         msgs = self.codecs[index].parse(data)
         if not msgs:
@@ -245,7 +174,7 @@ class SimFleet:
         self._handle(index, batch, t, new_peer)
 
     def _bringup_hold(self) -> bool:
-        """Lockstep before the world's first tick: links clean (why: :mod:`sim_vehicle.links`)."""
+        """Lockstep before the world's first tick: links clean (why: :mod:`sim_vehicle.impairments`)."""
         return self.cfg.lockstep and self._ticks == 0
 
     def _handle(self, index: int, msgs: list[Any], t: float, new_peer: bool) -> None:
@@ -289,7 +218,7 @@ class SimFleet:
         (through its impaired down channel, if any, unless ``impaired`` is False)."""
         tr = self.transports[index]
         t = self.world.t_s
-        if tr is None or not msgs or (self._outages and self._silent(index, t)):
+        if tr is None or not msgs or self.links.silent(index, t):
             return
         dests = self._destinations(index)
         if not dests:
@@ -315,7 +244,7 @@ class SimFleet:
             return
         frames = down.due(t)
         tr = self.transports[index]
-        if not frames or tr is None or (self._outages and self._silent(index, t)):
+        if not frames or tr is None or self.links.silent(index, t):
             return
         dests = self._destinations(index)
         for buf in frames:
@@ -328,7 +257,7 @@ class SimFleet:
             if up is None or not up.pending:
                 continue
             msgs = up.due(t)
-            if msgs and not (self._outages and self._silent(i, t)):
+            if msgs and not self.links.silent(i, t):
                 self._handle(i, msgs, t, False)
 
     # ---------------------------------------------------------------- lockstep
@@ -337,7 +266,7 @@ class SimFleet:
         """Ticks the world may reach now: the smallest released horizon over the vehicles
         holding it (see ``sim_vehicle.lockstep_gate``); below or at :attr:`ticks`: held."""
         t = self.world.t_s
-        silent = [bool(self._outages) and self._silent(i, t) for i in range(self.cfg.count)]
+        silent = [self.links.silent(i, t) for i in range(self.cfg.count)]
         return self.gate.target(self._ticks, silent)
 
     def _send_acks(self) -> None:
@@ -345,7 +274,7 @@ class SimFleet:
         for i in range(self.cfg.count):
             if not self.gate.pending(i):
                 continue
-            silent = bool(self._outages) and self._silent(i, t)
+            silent = self.links.silent(i, t)
             for p in self.gate.reached(i, self._ticks, silent):
                 self.send(i, [release_ack(ml.MAV_RESULT_ACCEPTED, self._ticks, p.target_system,
                                           p.target_component)], impaired=False)
@@ -375,7 +304,7 @@ class SimFleet:
     def _log_outages(self, t: float) -> None:
         """A simulated link outage starting or ending, as an event of the truth recording."""
         for i in range(self.cfg.count):
-            now = self._silent(i, t)
+            now = self.links.silent(i, t)
             if now != self._was_silent[i] and self.rerun is not None:
                 self.rerun.log_event(t, f"uav{i + 1}: link outage {'begins' if now else 'ends'}",
                                      "WARN" if now else "INFO")
@@ -427,7 +356,7 @@ class SimFleet:
                 for det in w.detections(mask):
                     i = det.uav_index
                     self.send(i, [self.vehicles[i].camera_report(det)])
-        if self._outages:
+        if self.links.outages:
             self._log_outages(w.t_s)
         self._sample()
         if self._impaired:

@@ -1,12 +1,16 @@
-"""Seeded radio-link impairments in sim time: loss (with Gilbert-Elliott bursts), delay, jitter,
-duplicates and reordering (pure: no sockets, no wall clock).
+"""The simulated radio links: seeded impairments (``--link``) and outages (``--link-outage``).
 
-``sim-vehicle --link SYSIDS:key=value,...`` builds one :class:`LinkSpec` per option; every
-vehicle the spec names gets two :class:`ImpairedChannel` objects, one per direction (vehicle ->
-ground and ground -> vehicle), each with its own generator spawned from the world's ``link``
-stream, so a run seed gives the same drops, duplicates and delays at any speed-up.
+Everything that happens to a frame between a simulated vehicle and its peers, in sim time and
+pure (no sockets, no wall clock): the command-line grammar of both options, one impaired
+channel per direction, and the fleet's set of channels and outages that
+:class:`sim_vehicle.fleet.SimFleet` feeds.
 
-Model of one channel, per frame submitted at sim time ``t``:
+**Impairments** (``--link SYSIDS:key=value,...``): each option is one :class:`LinkSpec`.
+The last spec naming a vehicle decides its link (later specs override earlier ones for the
+vehicles they name; a clean spec such as ``2:loss=0`` restores a perfect link). Every
+impaired vehicle gets two :class:`ImpairedChannel` objects with the same settings, one per
+direction (vehicle -> ground and ground -> vehicle). Model of one channel, per frame
+submitted at sim time ``t``:
 
 1. **Loss.** ``burst <= 1``: the frame is lost with probability ``loss`` (independent).
    ``burst > 1``: a two-state Gilbert-Elliott chain (every frame in the Bad state is lost, none in
@@ -19,7 +23,23 @@ Model of one channel, per frame submitted at sim time ``t``:
    :data:`DUPLICATE_GAP_S` after the first.
 
 Every frame consumes the same five uniform draws whatever happens to it, so changing one
-probability does not shift the random stream of the others.
+probability does not shift the random stream of the others. Two generators per vehicle are
+spawned from the world's ``link`` stream in system-id order (vehicle i: child 2i for
+vehicle -> ground, 2i+1 for ground -> vehicle), for every vehicle whether impaired or not,
+so one vehicle's fates do not depend on the others' settings and ``--seed`` fixes the fate
+of every frame at any speed-up.
+
+Fates are drawn per frame in submission order, so a lockstep run is repeatable under
+impairments only when the ground station sends the same frames at the same hold points: a
+retry timed by the wall clock (e.g. a command re-sent after a wall-clock timeout while its
+first copy waits in a delayed uplink of a held clock) shifts every later fate of that link.
+That is why, in lockstep, the links are clean until the world's first tick (the bring-up
+hold at t = 0, :meth:`sim_vehicle.fleet.SimFleet._bringup_hold`): the ground station's bring-up,
+with its wall-clock retries, happens then, and every frame after it is sent at a hold point.
+
+**Outages** (``--link-outage SYSID:T_START:T_END``): vehicle SYSID neither sends nor
+receives during sim time [T_START, T_END); frames that come due from its channels meanwhile
+are lost.
 """
 
 from __future__ import annotations
@@ -27,17 +47,22 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 __all__ = [
     "DUPLICATE_GAP_S",
     "REORDER_HOLD_S",
+    "FleetLinks",
     "ImpairedChannel",
     "LinkImpairment",
+    "LinkOutage",
     "LinkSpec",
     "LinkSpecError",
+    "check_link_specs",
+    "impairment_for",
+    "parse_link_outage",
     "parse_link_spec",
 ]
 
@@ -52,12 +77,24 @@ _KEYS = ("loss", "delay", "jitter", "dup", "reorder", "burst")
 
 
 class LinkSpecError(ValueError):
-    """A ``--link`` value that cannot be used; the message says which part and why."""
+    """A ``--link`` or ``--link-outage`` value that cannot be used; the message says which part and why."""
+
+
+# ---------------------------------------------------------------- the --link grammar
 
 
 @dataclass(frozen=True)
 class LinkImpairment:
-    """What one link does to frames (both directions get the same settings)."""
+    """What one link does to frames (both directions get the same settings).
+
+    Attributes:
+        loss: probability that a frame is lost, in [0, 1).
+        delay_s: one-way delay, seconds of sim time, in [0, 60].
+        jitter_s: extra delay drawn from U(0, jitter_s), seconds, in [0, 60].
+        dup: probability that a frame is delivered twice.
+        reorder: probability that a frame is held back :data:`REORDER_HOLD_S`.
+        burst: mean loss-burst length in frames (>= 1; 1: independent losses).
+    """
 
     loss: float = 0.0
     delay_s: float = 0.0
@@ -91,6 +128,7 @@ class LinkImpairment:
 
     @property
     def is_clean(self) -> bool:
+        """True when the link does nothing to frames (a perfect link; ``burst`` alone does not count)."""
         return (self.loss == 0.0 and self.delay_s == 0.0 and self.jitter_s == 0.0
                 and self.dup == 0.0 and self.reorder == 0.0)
 
@@ -103,15 +141,21 @@ class LinkSpec:
     impairment: LinkImpairment = field(default_factory=LinkImpairment)
 
     def applies_to(self, sysid: int) -> bool:
+        """True when this spec names vehicle ``sysid`` (directly or as ``all``)."""
         return self.sysids is None or sysid in self.sysids
 
 
 def parse_link_spec(text: str) -> LinkSpec:
-    """Parse ``SYSIDS:key=value,...`` (SYSIDS ``all`` or a comma list; keys loss, delay, jitter,
-    dup, reorder, burst).
+    """Parse one ``--link`` value, ``SYSIDS:key=value,...``.
+
+    SYSIDS is ``all`` or a comma list of system ids; the keys are loss, delay, jitter, dup,
+    reorder and burst (see :class:`LinkImpairment`).
 
     >>> parse_link_spec("all:loss=0.1,delay=0.1").impairment.loss
     0.1
+
+    Raises:
+        LinkSpecError: naming the option and the part that cannot be used.
     """
     head, sep, body = text.partition(":")
     if not sep or not body:
@@ -143,6 +187,58 @@ def parse_link_spec(text: str) -> LinkSpec:
                          jitter_s=values.get("jitter", 0.0), dup=values.get("dup", 0.0),
                          reorder=values.get("reorder", 0.0), burst=values.get("burst", 1.0))
     return LinkSpec(sysids, imp)
+
+
+def impairment_for(specs: tuple[LinkSpec, ...], sysid: int) -> LinkImpairment | None:
+    """The impairment of vehicle ``sysid``: the last spec naming it decides (None: a perfect link)."""
+    imp = None
+    for spec in specs:
+        if spec.applies_to(sysid):
+            imp = spec.impairment
+    return None if imp is None or imp.is_clean else imp
+
+
+def check_link_specs(specs: tuple[LinkSpec, ...], count: int) -> None:
+    """Check that every spec names only vehicles of a fleet of ``count``.
+
+    Raises:
+        LinkSpecError: a spec names a vehicle the fleet does not have.
+    """
+    for spec in specs:
+        extra = sorted(s for s in (spec.sysids or ()) if s > count)
+        if extra:
+            raise LinkSpecError(f"--link: there is no vehicle {extra[0]} (the fleet has {count})")
+
+
+# ---------------------------------------------------------------- the --link-outage grammar
+
+
+@dataclass(frozen=True)
+class LinkOutage:
+    """Vehicle ``sysid`` neither sends nor receives during sim time [start_s, end_s)."""
+
+    sysid: int
+    start_s: float
+    end_s: float
+
+
+def parse_link_outage(text: str) -> LinkOutage:
+    """Parse one ``--link-outage`` value, ``SYSID:T_START:T_END`` (seconds of sim time).
+
+    Raises:
+        LinkSpecError: not three fields, not numbers, SYSID < 1 or T_END <= T_START.
+    """
+    parts = text.split(":")
+    try:
+        sysid, t0, t1 = int(parts[0]), float(parts[1]), float(parts[2])
+    except (IndexError, ValueError):
+        raise LinkSpecError(f"expected SYSID:T_START:T_END, got {text!r}") from None
+    if len(parts) != 3 or t1 <= t0 or sysid < 1:
+        raise LinkSpecError(f"expected SYSID:T_START:T_END with T_END > T_START, got {text!r}")
+    return LinkOutage(sysid, t0, t1)
+
+
+# ---------------------------------------------------------------- one channel
 
 
 class ImpairedChannel(Generic[P]):
@@ -208,8 +304,57 @@ class ImpairedChannel(Generic[P]):
 
     @property
     def pending(self) -> int:
+        """Frames submitted and neither lost nor delivered yet."""
         return len(self._queue)
 
     def next_due_s(self) -> float | None:
         """Sim time of the next delivery, None when nothing waits."""
         return self._queue[0][0] if self._queue else None
+
+
+# ---------------------------------------------------------------- the fleet's links
+
+
+class FleetLinks:
+    """The radio links of a fleet: impaired channels ``down[i]`` / ``up[i]`` and the outages.
+
+    ``down[i]`` (vehicle -> peers) and ``up[i]`` (peers -> vehicle) are None for a perfect
+    link. Vehicle ``i`` (0-based) is system id ``i + 1``.
+
+    Args:
+        specs: the ``--link`` specs in command-line order.
+        outages: the ``--link-outage`` windows.
+        count: vehicles in the fleet.
+        link_rng: the world's ``link`` stream (:func:`uavworld.seeding.world_streams`).
+    """
+
+    def __init__(self, specs: tuple[LinkSpec, ...], outages: tuple[LinkOutage, ...], count: int,
+                 link_rng: np.random.Generator) -> None:
+        gens = link_rng.spawn(2 * count)
+        self.outages = outages
+        self.down: list[ImpairedChannel[bytes] | None] = [None] * count
+        self.up: list[ImpairedChannel[Any] | None] = [None] * count
+        for i in range(count):
+            imp = impairment_for(specs, i + 1)
+            if imp is not None:
+                self.down[i] = ImpairedChannel(imp, gens[2 * i])
+                self.up[i] = ImpairedChannel(imp, gens[2 * i + 1])
+
+    @property
+    def any(self) -> bool:
+        """True when at least one vehicle's link is impaired."""
+        return any(ch is not None for ch in self.down)
+
+    def silent(self, index: int, t_s: float) -> bool:
+        """True when vehicle ``index`` is in a link outage at sim time ``t_s``."""
+        if not self.outages:
+            return False
+        sysid = index + 1
+        return any(o.sysid == sysid and o.start_s <= t_s < o.end_s for o in self.outages)
+
+    def counters(self, index: int) -> dict[str, int]:
+        """``link_dropped``, ``link_duplicated``, ``link_delayed`` of both directions."""
+        chans = [ch for ch in (self.down[index], self.up[index]) if ch is not None]
+        return {"link_dropped": sum(c.dropped for c in chans),
+                "link_duplicated": sum(c.duplicated for c in chans),
+                "link_delayed": sum(c.delayed for c in chans)}

@@ -205,9 +205,12 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     Raises:
         DemoArgumentError: naming the option and what is wrong with it.
     """
-    from sim_vehicle.__main__ import parse_link_outage
-    from sim_vehicle.impairments import LinkSpecError, parse_link_spec
-    from sim_vehicle.links import check_link_specs
+    from sim_vehicle.impairments import (
+        LinkSpecError,
+        check_link_specs,
+        parse_link_outage,
+        parse_link_spec,
+    )
     from sim_vehicle.scenario import ScenarioError, load_scenario
 
     methods = _methods()
@@ -240,7 +243,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     for text in args.link_outage:
         try:
             outage = parse_link_outage(text)
-        except argparse.ArgumentTypeError as exc:
+        except LinkSpecError as exc:
             raise DemoArgumentError(f"--link-outage: {exc}") from None
         if outage.sysid > count:
             raise DemoArgumentError(f"--link-outage {text}: there is no vehicle {outage.sysid} of {count}")

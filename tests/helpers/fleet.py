@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import time
 
-from sim_vehicle.fleet import SimConfig, SimFleet
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
 
 __all__ = ["PEER", "FakeTransport", "wired_fleet"]
 

@@ -124,3 +124,17 @@ def test_parse_link_spec():
 def test_parse_link_spec_rejects_bad_values_clearly(bad, what):
     with pytest.raises(LinkSpecError, match=what):
         parse_link_spec(bad)
+
+
+def test_link_outage_parser_and_the_silent_window() -> None:
+    from sim_vehicle.impairments import FleetLinks, LinkOutage, parse_link_outage
+
+    assert parse_link_outage("2:10:20") == LinkOutage(2, 10.0, 20.0)
+    for bad in ("1:5", "1:5:5", "0:1:2", "x:1:2", "1:2:3:4"):
+        with pytest.raises(LinkSpecError, match="SYSID:T_START:T_END"):
+            parse_link_outage(bad)
+    links = FleetLinks((), (LinkOutage(2, 10.0, 20.0),), 2, np.random.default_rng(0))
+    assert not links.any
+    assert [links.silent(1, t) for t in (9.99, 10.0, 19.99, 20.0)] == [False, True, True, False]
+    assert not any(links.silent(0, t) for t in (9.99, 10.0, 15.0, 20.0))  # sysid 1 is not named
+    assert not FleetLinks((), (), 2, np.random.default_rng(0)).silent(1, 15.0)

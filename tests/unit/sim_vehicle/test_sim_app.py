@@ -10,7 +10,9 @@ import pytest
 
 from protocol.mavlink_codec import MavlinkCodec, signing_key
 from sim_vehicle.__main__ import parse_args
-from sim_vehicle.fleet import LinkOutage, SimConfig, SimFleet
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
+from sim_vehicle.impairments import LinkOutage
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import TruthLogWriter
 

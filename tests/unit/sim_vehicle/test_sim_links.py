@@ -8,9 +8,9 @@ import pytest
 from protocol.lockstep import LOCKSTEP_COMMAND, release_message
 from protocol.mavlink_codec import MavlinkCodec, mavlink
 from sim_vehicle.__main__ import parse_args
-from sim_vehicle.fleet import SimConfig, SimFleet
-from sim_vehicle.impairments import LinkSpecError, parse_link_spec
-from sim_vehicle.links import impairment_for
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
+from sim_vehicle.impairments import LinkSpecError, impairment_for, parse_link_spec
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.fleet import PEER, FakeTransport, wired_fleet
 

@@ -6,7 +6,9 @@ import pytest
 
 from protocol.lockstep import HELD_TEXT, LOCKSTEP_COMMAND, release_message
 from protocol.mavlink_codec import MavlinkCodec, mavlink
-from sim_vehicle.fleet import LinkOutage, SimConfig, SimFleet
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
+from sim_vehicle.impairments import LinkOutage
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.fleet import PEER, FakeTransport, wired_fleet
 

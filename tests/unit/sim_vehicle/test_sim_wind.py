@@ -13,7 +13,8 @@ from dataclasses import replace
 import pytest
 
 from protocol.mavlink_codec import MavlinkCodec, mavlink
-from sim_vehicle.fleet import SimConfig, SimFleet
+from sim_vehicle.config import SimConfig
+from sim_vehicle.fleet import SimFleet
 from sim_vehicle.scenario import Scenario, WindConfig, load_scenario
 from sim_vehicle.wind_estimate import WIND_RATE_HZ
 
