@@ -1,37 +1,28 @@
-"""Rerun plumbing shared by the simulator and the ground station: sinks, streams, merging.
+"""Rerun sinks shared by the simulator and the ground station: the ``--rerun`` specs and the stream.
 
-Both processes of a run log into ONE Rerun recording: the same application id
-(:data:`APP_ID`) and the same recording id (made once by whoever launches the run, see
-:func:`new_recording_id`, and passed to both). A live viewer merges the two streams by
-itself. For a single ``.rrd`` file each process saves its own part (``save=PATH``) and the
-launcher merges the parts at the end with :func:`merge_recordings`, which runs the
-``rerun rrd optimize`` command of the bundled CLI (merge and compact). That choice (rather than a recorder
-process ``rerun --save`` that both connect to) is deliberate:
-
-- a part saved by a process that was killed still merges (its rows were flushed; only
-  the footer is missing), whereas a ``rerun --port P --save f.rrd`` recorder never writes
-  the footer, neither on SIGTERM nor on SIGINT (checked with rerun 0.41.0), so its file
-  must be post-processed anyway and a recorder crash loses both sides;
-- no extra process, port or display is needed, and each process keeps whatever live
-  sinks it was given.
+A process logs into one non-global recording stream (application id :data:`APP_ID`, the
+run's recording id from :func:`new_recording_id`) with every sink it was given attached
+(:func:`open_stream`, :func:`close_stream`). How the two processes' saved parts become one
+file is :mod:`protocol.rerun_merge`.
 
 Sink specs (the ``--rerun SINK`` flag, repeatable and combinable):
 
 - ``spawn``: start a local native viewer (gRPC port 9876) and stream to it. Without a
   display (neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``) this is skipped with a notice,
-  because ``rr.spawn`` would wait ~11 s for a viewer that can never start.
+  because ``rr.spawn`` would wait for a viewer that can never start.
 - ``connect`` or ``connect=URL``: stream to a running viewer; default
   :data:`DEFAULT_CONNECT_URL`. URL schemes: ``rerun://``, ``rerun+http://``,
   ``rerun+https://``; the path must be ``/proxy``. If nothing listens there within
-  ~2 s the sink is skipped with a notice (rerun's gRPC sink would otherwise stall the
-  process ~5 s at start and ~6 s at exit and then drop everything).
+  ``connect_wait_s`` (2 s) the sink is skipped with a notice: rerun's gRPC sink would
+  otherwise stall the process for seconds at start and at exit and then drop everything
+  (``docs/results/design-notes.md``).
 - ``save=PATH.rrd``: write a recording file (with footer).
 - ``serve`` or ``serve=GRPC_PORT[:WEB_PORT]``: host a gRPC server bound to 127.0.0.1
   (default port :data:`DEFAULT_SERVE_GRPC_PORT`, so it does not clash with a native viewer
   on 9876) and a web viewer for a browser (default port 9090). Note: rerun's static web
   server binds 0.0.0.0 (no bind option in rerun-sdk 0.41); the data server is loopback only.
 
-This module is I/O glue (sockets, files, a subprocess); nothing in the pure core uses it.
+This module is I/O glue (sockets, files, the viewer process); nothing in the pure core uses it.
 """
 
 from __future__ import annotations
@@ -40,7 +31,6 @@ import logging
 import os
 import shutil
 import socket
-import subprocess
 import time
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
@@ -60,12 +50,10 @@ __all__ = [
     "SinkSpec",
     "close_stream",
     "has_display",
-    "merge_recordings",
     "new_recording_id",
     "open_stream",
     "parse_sink_spec",
     "parse_sink_specs",
-    "part_path",
     "rerun_cli_binary",
     "viewer_listening",
 ]
@@ -211,12 +199,6 @@ def new_recording_id() -> str:
     return f"cotrack-{uuid.uuid4().hex[:16]}"
 
 
-def part_path(out: str | Path, app: str) -> Path:
-    """Where process ``app`` saves its part of the recording ``out`` (``run.rrd`` -> ``run.sim.rrd``)."""
-    p = Path(out)
-    return p.with_name(f"{p.stem}.{app}{p.suffix or '.rrd'}")
-
-
 class _Stream:
     """A ``rr.RecordingStream`` whose ``log`` applies this stream's strictness.
 
@@ -357,7 +339,7 @@ def open_stream(
                 sinks.append(rr.GrpcSink(s.url))
                 notices.append(f"rerun: streaming to the viewer at {s.url}")
             else:
-                # rerun's GrpcSink would block set_sinks ~5 s and disconnect ~6 s, then drop the data.
+                # rerun's GrpcSink would block set_sinks and disconnect for seconds, then drop the data.
                 notices.append(f"rerun: no viewer listening at {s.url}: 'connect' skipped (start `rerun` "
                                "first, or use --rerun serve / save=PATH.rrd)")
         elif s.kind == "save":
@@ -411,59 +393,3 @@ def close_stream(stream: Any, flush_timeout_s: float = 3.0) -> None:
         stream.disconnect()
     except Exception as exc:
         log.warning("rerun: error while closing the recording: %s", exc)
-
-
-def merge_recordings(
-    parts: Sequence[str | Path], out: str | Path, *, remove_parts: bool = False, timeout_s: float = 120.0
-) -> Path:
-    """Merge the ``.rrd`` parts of one run into a single recording file ``out``.
-
-    Runs ``rerun rrd optimize PART... -o OUT`` (rerun 0.41) with the bundled binary: it merges
-    the parts and compacts their chunks (a live recording logs many small chunks, which the
-    viewer reports as "may be unoptimized"; a 30 s demo went from 800 chunks to 98).
-    Parts that do not exist (a process that never logged) are skipped with a warning;
-    parts without a footer (a killed process) merge fine. The result has a footer, so
-    ``rerun.chunk.RrdReader(out).store()`` works on it. The CLI's one-time analytics
-    notice goes to its stderr, which is captured and logged at debug level
-    (``rerun analytics disable`` turns analytics off for good).
-
-    Args:
-        parts: the part files (e.g. :func:`part_path` of ``out`` for "planner" and "sim").
-        out: the merged file to write (replaced if it exists; may be one of ``parts``).
-        remove_parts: delete the parts after a successful merge.
-        timeout_s: give up after this long.
-
-    Returns:
-        ``out`` as a Path.
-
-    Raises:
-        FileNotFoundError: no part exists, or the rerun CLI is missing.
-        RuntimeError: the CLI failed (its message is included).
-    """
-    out_p = Path(out)
-    existing = [Path(p) for p in parts if Path(p).is_file()]
-    for p in parts:
-        if not Path(p).is_file():
-            log.warning("rerun merge: part %s does not exist, skipped", p)
-    if not existing:
-        raise FileNotFoundError(f"rerun merge: none of the parts exist: {[str(p) for p in parts]}")
-    out_p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_p.with_name(out_p.name + ".merging")
-    cmd = [str(rerun_cli_binary()), "rrd", "optimize", *map(str, existing), "-o", str(tmp)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
-    except subprocess.TimeoutExpired as exc:
-        tmp.unlink(missing_ok=True)
-        raise RuntimeError(f"rerun rrd optimize timed out after {timeout_s} s") from exc
-    log.debug("rerun rrd optimize stderr: %s", proc.stderr)
-    if proc.returncode != 0 or not tmp.is_file():
-        tmp.unlink(missing_ok=True)
-        tail = "\n".join(proc.stderr.strip().splitlines()[-5:])
-        raise RuntimeError(f"rerun rrd optimize failed (exit {proc.returncode}): {tail}")
-    os.replace(tmp, out_p)
-    if remove_parts:
-        for p in existing:
-            if p.resolve() != out_p.resolve():
-                p.unlink(missing_ok=True)
-    log.info("rerun: merged %d part(s) into %s", len(existing), out_p)
-    return out_p

@@ -265,7 +265,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
 def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base_port: int,
                    recording_id: str, viewer: bool) -> tuple[list[str], list[str]]:
     """The ground station's and the simulator's command lines (pure)."""
-    from protocol.rerun_sinks import part_path
+    from protocol.rerun_merge import part_path
 
     py = sys.executable
     rrd = run_dir / "run.rrd"
@@ -314,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     except DemoArgumentError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
         return 2
-    from protocol.rerun_sinks import has_display, merge_recordings, new_recording_id, part_path
+    from protocol.rerun_merge import merge_recordings, part_path
+    from protocol.rerun_sinks import has_display, new_recording_id
 
     scenario, count, duration = plan.scenario, plan.count, plan.duration_s
     try:

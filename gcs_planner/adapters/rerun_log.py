@@ -71,17 +71,16 @@ from scipy.spatial.transform import Rotation
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.planning.cost import is_obstacle
 from protocol.rerun_layout import EVENTS, SIM_TIME, log_map_static, text_log_level
+from protocol.rerun_merge import merge_recordings, part_path
 from protocol.rerun_sinks import (
     OpenedStream,
     RerunSinkError,
     SinkSpec,
     close_stream,
-    merge_recordings,
     new_recording_id,
     open_stream,
     parse_sink_spec,
     parse_sink_specs,
-    part_path,
 )
 from uavworld.arrays import F64
 from uavworld.map import CityMap

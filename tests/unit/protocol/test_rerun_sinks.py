@@ -14,13 +14,13 @@ from gcs_planner.adapters.rerun_log import (
     covariance_ellipse,
     footprint_circle,
 )
+from protocol.rerun_merge import part_path
 from protocol.rerun_sinks import (
     DEFAULT_CONNECT_URL,
     RerunSinkError,
     has_display,
     parse_sink_spec,
     parse_sink_specs,
-    part_path,
 )
 
 
