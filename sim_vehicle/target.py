@@ -2,22 +2,20 @@
 
 Route construction ([ours], ``docs/method.md`` §6):
 
-* **Free ground** (:class:`FreeGround`) is an occupancy grid of 10 m cells. A cell is free if
-  its centre lies ``street_margin_m`` inside the area and outside every building inflated by
-  ``street_margin_m`` plus a further 0.75 cell (so that a grid edge between two free cells
-  clears the inflated boxes). Moves are 8-connected without corner cutting, which joins
-  exactly the 4-connected components of the free cells. The target's **reachable ground** is
-  the component of its start (of the start's entry cell, the nearest free cell it reaches in a
-  straight line when the start lies inside the street margin).
+* **Free ground** (:class:`~sim_vehicle.free_ground.FreeGround`) is an occupancy grid of
+  10 m cells outside the buildings inflated by ``street_margin_m``, with its connected
+  components. The target's **reachable ground** is the component of its start (of the start's
+  entry cell, the nearest free cell it reaches in a straight line when the start lies inside
+  the street margin).
 * **Map check** (when the route is built, i.e. at ``World`` construction): a scenario raises
   :class:`~sim_vehicle.scenario.ScenarioError` naming its file if it has no free ground, if
   the reachable ground is less than half of the free ground (a disconnected map: the target
   would be shut in a pocket; streets narrower than ``2 street_margin_m + 15`` m are not
   drivable) or if no reachable cell is ``min_leg_m`` from the start (too small).
 * **Waypoints**: each leg first proposes a goal at a U(-pi, pi) bearing and U[min_leg_m,
-  max_leg_m] range from the current point (the original rule, kept so that routes of the
-  existing scenarios are unchanged); a proposal whose cell is reachable is accepted at once
-  (an O(1) look-up in the component labels, where the original ran a failing A* search).
+  max_leg_m] range from the current point (the first generator's rule, kept so that the
+  routes of the existing scenarios stay the same); a proposal whose cell is reachable is
+  accepted at once (an O(1) look-up in the component labels).
   After 200 proposals without one (maps whose reachable ground is a thin street network) the
   goal is drawn uniformly from the reachable cells in that annulus, or, if it holds none,
   from the farther half of the reachable cells; so the route always extends.
@@ -45,160 +43,22 @@ The planner never sees this module: to it the target's motion is unknown.
 from __future__ import annotations
 
 import bisect
-import heapq
 import math
-from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_vehicle.scenario import Area, Scenario, ScenarioError
+from sim_vehicle.free_ground import CELL_M, SEGMENT_Z_M, FreeGround
+from sim_vehicle.scenario import Scenario, ScenarioError
 from uavworld.arrays import F64
 from uavworld.visibility import line_of_sight_clear
 
-__all__ = ["FreeGround", "TargetRoute"]
+__all__ = ["TargetRoute"]
 
-_CELL_M = 10.0
-_Z = 0.5  # segments are tested at this height against inflated boxes
 _PROPOSALS = 200  # polar goal proposals per leg before drawing from the reachable cells
 _MIN_REACHABLE_SHARE = 0.5  # of the free ground; below it the map counts as disconnected
 _EVASIVE_CANDIDATES = 4
 _UTURN_CONE_RAD = math.radians(45.0)
-_STEPS = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, math.sqrt(2)),
-          (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
-
-
-class FreeGround:
-    """Free-ground occupancy grid of a map and its connected components (see module docstring).
-
-    Args:
-        area: the map's area.
-        buildings: (B, 5) boxes.
-        street_margin_m: clearance the target keeps from walls and the area edge.
-    """
-
-    def __init__(self, area: Area, buildings: F64, street_margin_m: float) -> None:
-        self.area = area
-        m = street_margin_m
-        b = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
-        self.buildings = b
-        self.inflated = np.column_stack(
-            [b[:, 0] - m, b[:, 1] - m, b[:, 2] + m, b[:, 3] + m, np.full(len(b), 10.0)]
-        ).reshape(-1, 5)
-        self.edge = max(m, 1.0)
-        self.nx = max(2, int(math.floor(area.width_m / _CELL_M)))
-        self.ny = max(2, int(math.floor(area.height_m / _CELL_M)))
-        self.xs = area.x_min + (np.arange(self.nx) + 0.5) * (area.width_m / self.nx)
-        self.ys = area.y_min + (np.arange(self.ny) + 0.5) * (area.height_m / self.ny)
-        X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
-        free = (X >= area.x_min + self.edge) & (X <= area.x_max - self.edge)
-        free &= (Y >= area.y_min + self.edge) & (Y <= area.y_max - self.edge)
-        pad = 0.75 * _CELL_M
-        for x0, y0, x1, y1, _h in self.inflated:
-            free &= ~((X >= x0 - pad) & (X <= x1 + pad) & (Y >= y0 - pad) & (Y <= y1 + pad))
-        self.free = free
-        #: Component label per cell (0 = not free); 4-connectivity (see module docstring).
-        self.labels, self.n_components = _label_components(free)
-        self.sizes = np.bincount(self.labels.ravel(), minlength=self.n_components + 1)
-        self.sizes[0] = 0
-
-    @property
-    def n_free(self) -> int:
-        return int(self.free.sum())
-
-    @property
-    def largest_component(self) -> int:
-        """Label of the largest component (0 if there is no free ground)."""
-        return int(np.argmax(self.sizes)) if self.n_free else 0
-
-    def centre(self, cell: tuple[int, int]) -> F64:
-        return np.array([self.xs[cell[0]], self.ys[cell[1]]])
-
-    def cell(self, p: F64) -> tuple[int, int]:
-        a = self.area
-        i = int(np.clip((p[0] - a.x_min) / (a.width_m / self.nx), 0, self.nx - 1))
-        j = int(np.clip((p[1] - a.y_min) / (a.height_m / self.ny), 0, self.ny - 1))
-        return i, j
-
-    def entry_cell(self, p: F64) -> tuple[int, int]:
-        """``p``'s own cell if free, else the nearest free cell ``p`` reaches in a straight line.
-
-        ``p`` (a start given in the scenario) may lie inside the street margin, where the
-        plain nearest free cell can be on the far side of a building corner.
-        """
-        c = self.cell(p)
-        if self.free[c]:
-            return c
-        ii, jj = np.nonzero(self.free)
-        if ii.size == 0:
-            raise ValueError("no free ground")
-        d = (self.xs[ii] - p[0]) ** 2 + (self.ys[jj] - p[1]) ** 2
-        order = np.argsort(d, kind="stable")[:2000]
-        ends = np.column_stack([self.xs[ii[order]], self.ys[jj[order]], np.full(order.size, _Z)])
-        clear = line_of_sight_clear(np.array([p[0], p[1], _Z]), ends, self.buildings)
-        k = int(order[int(np.argmax(clear))]) if clear.any() else int(order[0])
-        return int(ii[k]), int(jj[k])
-
-    def component_cells(self, label: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        ii, jj = np.nonzero(self.labels == label)
-        return ii, jj
-
-    def astar(self, a: tuple[int, int], b: tuple[int, int]) -> list[tuple[int, int]] | None:
-        """8-connected grid A* without corner cutting; None if ``b`` is not reachable."""
-        free = self.free
-        nx, ny = self.nx, self.ny
-        g = {a: 0.0}
-        parent: dict[tuple[int, int], tuple[int, int]] = {}
-        openq = [(math.dist(a, b), 0.0, a)]
-        closed: set[tuple[int, int]] = set()
-        while openq:
-            _, gc, cur = heapq.heappop(openq)
-            if cur == b:
-                path = [cur]
-                while cur in parent:
-                    cur = parent[cur]
-                    path.append(cur)
-                return path[::-1]
-            if cur in closed:
-                continue
-            closed.add(cur)
-            ci, cj = cur
-            for di, dj, c in _STEPS:
-                ni, nj = ci + di, cj + dj
-                if not (0 <= ni < nx and 0 <= nj < ny) or not free[ni, nj]:
-                    continue
-                if di and dj and not (free[ci + di, cj] and free[ci, cj + dj]):
-                    continue  # no corner cutting
-                ng = gc + c
-                nb = (ni, nj)
-                if ng < g.get(nb, math.inf):
-                    g[nb] = ng
-                    parent[nb] = cur
-                    heapq.heappush(openq, (ng + math.dist(nb, b), ng, nb))
-        return None
-
-
-def _label_components(free: NDArray[np.bool_]) -> tuple[NDArray[np.intp], int]:
-    """4-connected component labels of ``free`` (1, 2, ... in scan order; 0 = not free)."""
-    nx, ny = free.shape
-    labels = np.zeros((nx, ny), dtype=np.intp)
-    flat = free.ravel()
-    lab = labels.ravel()  # a view: filling it fills ``labels``
-    n = 0
-    for seed in np.flatnonzero(flat):
-        if lab[seed]:
-            continue
-        n += 1
-        lab[seed] = n
-        queue = deque([int(seed)])
-        while queue:
-            k = queue.popleft()
-            i, j = divmod(k, ny)
-            for nb, ok in ((k - ny, i > 0), (k + ny, i < nx - 1), (k - 1, j > 0), (k + 1, j < ny - 1)):
-                if ok and flat[nb] and not lab[nb]:
-                    lab[nb] = n
-                    queue.append(nb)
-    return labels, n
 
 
 def _heading(v: F64) -> float:
@@ -255,8 +115,8 @@ class TargetRoute:
             raise ScenarioError(
                 f"{src}: {where}: the free ground reachable from the target's start is "
                 f"{100 * share:.0f} % of the map's free ground ({ci.size} of {ground.n_free} cells of "
-                f"{_CELL_M:g} m; {ground.n_components} separate pieces): the map is disconnected "
-                f"(streets narrower than 2 x street_margin_m + {1.5 * _CELL_M:g} m are not drivable)")
+                f"{CELL_M:g} m; {ground.n_components} separate pieces): the map is disconnected "
+                f"(streets narrower than 2 x street_margin_m + {1.5 * CELL_M:g} m are not drivable)")
         far = float(np.hypot(*(self._comp_xy - start).T).max())
         if far < self._min_leg:
             raise ScenarioError(
@@ -276,8 +136,8 @@ class TargetRoute:
         return not bool(inside.any())
 
     def _segment_clear(self, a: F64, b: F64) -> bool:
-        s = np.array([a[0], a[1], _Z])
-        t = np.array([b[0], b[1], _Z])
+        s = np.array([a[0], a[1], SEGMENT_Z_M])
+        t = np.array([b[0], b[1], SEGMENT_Z_M])
         return bool(line_of_sight_clear(s, t, self._inflated)) and self.is_free(b)
 
     def _string_pull(self, pts: list[F64]) -> list[F64]:

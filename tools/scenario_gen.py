@@ -8,7 +8,7 @@ Usage::
 Every family shares the base layout of ``docs/method.md`` §6 ([ours] where the paper is
 silent): a square area (``--size``, 1.5 km), flight altitude 200 m, airspeed 30 m/s, a target
 start on the free ground the target can drive (the centre third of the area, in the main
-connected part of the street network, :class:`sim_vehicle.target.FreeGround`), and
+connected part of the street network, :class:`sim_vehicle.free_ground.FreeGround`), and
 ``--uavs`` UAVs within 300 m of it, at least 100 m apart, random headings. Ground cover is
 the share of the area under buildings (exact union of the boxes); it is measured and
 printed for every file and written in its header.
@@ -56,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_vehicle.free_ground import FreeGround
 from sim_vehicle.scenario import (
     Area,
     CityMap,
@@ -70,7 +71,6 @@ from sim_vehicle.scenario import (
     parse_scenario,
     scenario_to_toml,
 )
-from sim_vehicle.target import FreeGround
 from tools.cli import summary_line
 from uavworld.arrays import F64
 

@@ -274,8 +274,8 @@ def test_evasive_keys_parse_validate_and_round_trip() -> None:
 
 
 def test_components_are_what_the_route_search_can_reach() -> None:
+    from sim_vehicle.free_ground import FreeGround
     from sim_vehicle.scenario import Area
-    from sim_vehicle.target import FreeGround
 
     # Two open squares touching only at a corner: the search never cuts a corner, so they are
     # two components; a goal in the other one is never proposed.
