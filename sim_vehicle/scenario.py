@@ -28,11 +28,10 @@ names the file, the key and what is wrong.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,16 +43,14 @@ from uavworld.map import (
     MapError,
     Origin,
     SensorConfig,
-    TableReader,
     TimingConfig,
     VehicleConfig,
-    format_number,
-    format_table,
+    field_names,
     map_from_tables,
     map_to_toml,
-    parse_tables,
-    read_scenario_text,
+    section_values,
 )
+from uavworld.scenario_file import TableReader, parse_tables, read_scenario_text, toml_text
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -174,14 +171,14 @@ def parse_scenario(text: str, source: str = "<memory>", default_name: str = "sce
     area, buildings, vehicle = city.area, city.buildings, city.vehicle
     root = TableReader(source, data, "")
 
-    w = root.sub("wind")
+    w = root.sub("wind", keys=field_names(WindConfig))
     wind = WindConfig(w.number("east_mps", 0.0), w.number("north_mps", 0.0),
                       estimate_noise_mps=w.number("estimate_noise_mps", 0.5, minimum=0.0),
                       estimate_settle_s=w.number("estimate_settle_s", 5.0, minimum=0.0))
     if math.hypot(wind.east_mps, wind.north_mps) >= vehicle.airspeed_mps:
         raise w.fail("east_mps", "wind speed must be below the airspeed")
 
-    g = root.sub("target")
+    g = root.sub("target", keys=field_names(TargetConfig))
     target = TargetConfig(
         speed_mps=g.number("speed_mps", 15.0, minimum=0.0),
         route_seed=g.integer("route_seed", 0),
@@ -220,7 +217,7 @@ def parse_scenario(text: str, source: str = "<memory>", default_name: str = "sce
         if inside.any():
             raise g.fail("start_x", f"target start lies inside building {int(np.argmax(inside))}")
 
-    uav_tables = root.array_of_tables("uavs")
+    uav_tables = root.array_of_tables("uavs", keys=field_names(UavStart))
     if not uav_tables:
         raise root.fail("uavs", "at least one [[uavs]] table is required")
     uavs = tuple(
@@ -237,12 +234,16 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 
 def scenario_to_toml(sc: Scenario) -> str:
-    """Serialise a scenario back to the public TOML format (round-trips through parse)."""
-    lines = [map_to_toml(sc.map), ""]
-    target = {k: v for k, v in vars(sc.target).items() if k != "behaviour"}
-    lines += format_table("wind", sc.wind) + format_table("target", SimpleNamespace(**target))
+    """Serialise a scenario back to the public TOML format (round-trips through parse).
+
+    The map sections come first (:func:`uavworld.map.map_to_toml`), then the truth sections.
+    ``behaviour`` is written only when it is not the default ``"steady"``.
+    """
+    target = section_values(sc.target)  # the float fields; route_seed stays an integer
+    target.pop("behaviour")
     if sc.target.behaviour != "steady":
-        lines.insert(len(lines) - 1, f"behaviour = {json.dumps(sc.target.behaviour)}")
-    for u in sc.uavs:
-        lines += ["[[uavs]]", f"x = {format_number(u.x)}", f"y = {format_number(u.y)}", f"heading_deg = {format_number(u.heading_deg)}", ""]
-    return "\n".join(lines)
+        target["behaviour"] = sc.target.behaviour
+    truth: dict[str, Any] = {"wind": section_values(sc.wind), "target": target}
+    uavs = [section_values(u, floats=True) for u in sc.uavs]
+    # Two blank lines set the truth apart from the map (the layout files have always had).
+    return map_to_toml(sc.map) + "\n\n" + toml_text(truth, {"uavs": uavs})

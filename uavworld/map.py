@@ -24,46 +24,62 @@ Map sections (every key below is read; optional keys show their default)::
     [[buildings]] x_min, y_min, x_max, y_max, height   # one table per box building
 
 A broken file raises :class:`MapError` whose message names the file, the key and what is
-wrong.
+wrong; a key or section the format does not know is an error too (with the nearest known
+name), so a typo never leaves a run on a default. The TOML plumbing is
+:mod:`uavworld.scenario_file`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
-from dataclasses import dataclass, field
-from importlib import resources
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from uavworld.scenario_file import (
+    BUILTIN_SCENARIOS,
+    MapError,
+    TableReader,
+    parse_tables,
+    read_scenario_text,
+    toml_text,
+)
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+# BUILTIN_SCENARIOS and MapError live in uavworld.scenario_file and are part of this API too.
 __all__ = [
+    "BUILDING_KEYS",
     "BUILTIN_SCENARIOS",
+    "MAP_SECTIONS",
+    "TRUTH_SECTIONS",
     "Area",
     "CityMap",
     "MapError",
     "Origin",
     "SensorConfig",
-    "TableReader",
     "TimingConfig",
     "VehicleConfig",
-    "format_number",
-    "format_table",
+    "field_names",
     "load_map",
+    "map_from_tables",
+    "map_tables",
     "map_to_toml",
     "parse_map",
-    "read_scenario_text",
+    "section_values",
 ]
 
-#: Scenario files shipped with the package (``uavworld/scenarios/NAME.toml``).
-BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive")
-
-
-class MapError(ValueError):
-    """A map (or scenario) file that cannot be used; the message names file, key and problem."""
+#: The map's sections in file order; ``buildings`` is an array of tables (``[[buildings]]``).
+MAP_SECTIONS = ("origin", "area", "timing", "sensor", "vehicle", "buildings")
+#: The truth sections: read by the simulator only (``sim_vehicle.scenario``), which checks
+#: their keys; the map loader lets them pass unread.
+TRUTH_SECTIONS = ("wind", "target", "uavs")
+#: The keys of one ``[[buildings]]`` table, in the column order of :attr:`CityMap.buildings`.
+BUILDING_KEYS = ("x_min", "y_min", "x_max", "y_max", "height")
 
 
 @dataclass(frozen=True)
@@ -139,105 +155,16 @@ class CityMap:
         return self.vehicle.altitude_m * self.sensor.tan_fov
 
 
-def read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
-    """Return (source label, TOML text) for a built-in name or a file path."""
-    text_name = str(name_or_path)
-    if text_name in BUILTIN_SCENARIOS:
-        res = resources.files("uavworld") / "scenarios" / f"{text_name}.toml"
-        return f"builtin:{text_name}", res.read_text(encoding="utf-8")
-    path = Path(name_or_path)
-    if not path.exists():
-        raise MapError(
-            f"{path}: no such scenario file (built-ins are: {', '.join(BUILTIN_SCENARIOS)})"
-        )
-    try:
-        return str(path), path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"{path}: cannot read scenario file: {exc}") from exc
-
-
-class TableReader:
-    """Typed access to one TOML table with errors that name file and key."""
-
-    def __init__(self, source: str, table: dict[str, Any], prefix: str) -> None:
-        self.source = source
-        self.table = table
-        self.prefix = prefix
-
-    def _key(self, key: str) -> str:
-        return f"{self.prefix}{key}" if self.prefix else key
-
-    def fail(self, key: str, what: str) -> MapError:
-        return MapError(f"{self.source}: key '{self._key(key)}': {what}")
-
-    def number(
-        self,
-        key: str,
-        default: float | None = None,
-        *,
-        minimum: float | None = None,
-        maximum: float | None = None,
-        strict_min: bool = False,
-    ) -> float:
-        if key not in self.table:
-            if default is None:
-                raise self.fail(key, "missing (required)")
-            return float(default)
-        value = self.table[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"expected a number, got {type(value).__name__} {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(key, f"must be finite, got {value}")
-        if minimum is not None:
-            if strict_min and value <= minimum:
-                raise self.fail(key, f"must be > {minimum:g}, got {value:g}")
-            if not strict_min and value < minimum:
-                raise self.fail(key, f"must be >= {minimum:g}, got {value:g}")
-        if maximum is not None and value > maximum:
-            raise self.fail(key, f"must be <= {maximum:g}, got {value:g}")
-        return value
-
-    def optional_number(self, key: str) -> float | None:
-        if key not in self.table:
-            return None
-        return self.number(key)
-
-    def integer(self, key: str, default: int) -> int:
-        if key not in self.table:
-            return default
-        value = self.table[key]
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(key, f"expected an integer, got {value!r}")
-        return value
-
-    def sub(self, key: str, *, required: bool = False) -> TableReader:
-        if key not in self.table:
-            if required:
-                raise self.fail(key, "missing table (required)")
-            return TableReader(self.source, {}, self._key(key) + ".")
-        value = self.table[key]
-        if not isinstance(value, dict):
-            raise self.fail(key, f"expected a table, got {type(value).__name__}")
-        return TableReader(self.source, value, self._key(key) + ".")
-
-    def array_of_tables(self, key: str) -> list[TableReader]:
-        value = self.table.get(key, [])
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise self.fail(key, "expected an array of tables ([[...]])")
-        return [TableReader(self.source, v, f"{self._key(key)}[{i}].") for i, v in enumerate(value)]
-
-
-def parse_tables(text: str, source: str) -> dict[str, Any]:
-    """The TOML tables of a scenario file, or a :class:`MapError` naming ``source``."""
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise MapError(f"{source}: not valid TOML: {exc}") from exc
+def field_names(cls: type[DataclassInstance]) -> tuple[str, ...]:
+    """The field names of dataclass ``cls``: the keys of the file section it is read from."""
+    return tuple(f.name for f in fields(cls))
 
 
 def parse_map(text: str, source: str = "<memory>", default_name: str = "scenario") -> CityMap:
-    """Parse and validate the map sections of scenario TOML text (other sections are ignored).
+    """Parse and validate the map sections of scenario TOML text.
+
+    The truth sections (:data:`TRUTH_SECTIONS`) are left unread; any other section or key
+    the format does not know is an error.
 
     Raises:
         MapError: naming ``source``, the offending key and the problem.
@@ -246,38 +173,42 @@ def parse_map(text: str, source: str = "<memory>", default_name: str = "scenario
 
 
 def map_from_tables(data: dict[str, Any], source: str, default_name: str) -> CityMap:
-    """The :class:`CityMap` of already parsed TOML tables."""
-    root = TableReader(source, data, "")
+    """The :class:`CityMap` of already parsed TOML tables (see :func:`parse_map`).
+
+    Raises:
+        MapError: naming ``source``, the offending key and the problem.
+    """
+    root = TableReader(source, data, "").expect_keys(("name",), MAP_SECTIONS + TRUTH_SECTIONS)
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise root.fail("name", "expected a non-empty string")
 
-    o = root.sub("origin", required=True)
+    o = root.sub("origin", required=True, keys=field_names(Origin))
     origin = Origin(
         lat_deg=o.number("lat_deg", minimum=-90.0, maximum=90.0),
         lon_deg=o.number("lon_deg", minimum=-180.0, maximum=180.0),
         alt_m=o.number("alt_m", 0.0),
     )
-    a = root.sub("area", required=True)
+    a = root.sub("area", required=True, keys=field_names(Area))
     area = Area(a.number("x_min"), a.number("y_min"), a.number("x_max"), a.number("y_max"))
     if area.x_max <= area.x_min:
         raise a.fail("x_max", f"must be greater than x_min ({area.x_min:g})")
     if area.y_max <= area.y_min:
         raise a.fail("y_max", f"must be greater than y_min ({area.y_min:g})")
 
-    t = root.sub("timing")
+    t = root.sub("timing", keys=field_names(TimingConfig))
     timing = TimingConfig(
         duration_s=t.number("duration_s", 100.0, minimum=0.0, strict_min=True),
         sample_time_s=t.number("sample_time_s", 1.0, minimum=0.0, strict_min=True),
         physics_rate_hz=t.number("physics_rate_hz", 50.0, minimum=50.0),
     )
-    s = root.sub("sensor", required=True)
+    s = root.sub("sensor", required=True, keys=field_names(SensorConfig))
     sensor = SensorConfig(
         fov_half_angle_deg=s.number("fov_half_angle_deg", minimum=0.0, maximum=89.0, strict_min=True),
         noise_std_m=s.number("noise_std_m", 5.0, minimum=0.0),
         report_rate_hz=s.number("report_rate_hz", 2.0, minimum=0.0, strict_min=True),
     )
-    v = root.sub("vehicle")
+    v = root.sub("vehicle", keys=field_names(VehicleConfig))
     vehicle = VehicleConfig(
         airspeed_mps=v.number("airspeed_mps", 30.0, minimum=0.0, strict_min=True),
         altitude_m=v.number("altitude_m", 200.0, minimum=0.0, strict_min=True),
@@ -287,7 +218,7 @@ def map_from_tables(data: dict[str, Any], source: str, default_name: str) -> Cit
         min_separation_m=v.number("min_separation_m", 50.0, minimum=0.0),
     )
     rows = []
-    for b in root.array_of_tables("buildings"):
+    for b in root.array_of_tables("buildings", keys=BUILDING_KEYS):
         row = [b.number("x_min"), b.number("y_min"), b.number("x_max"), b.number("y_max")]
         height = b.number("height", minimum=0.0, strict_min=True)
         if row[2] <= row[0]:
@@ -308,30 +239,35 @@ def load_map(name_or_path: str | Path) -> CityMap:
     return parse_map(text, source=source, default_name=Path(str(name_or_path)).stem)
 
 
-def format_number(x: float) -> str:
-    return repr(float(x))
+def section_values(obj: DataclassInstance, *, floats: bool = False) -> dict[str, Any]:
+    """The fields of dataclass ``obj`` as the values of a file section.
 
-
-def format_table(title: str, obj: object) -> list[str]:
-    lines = [f"[{title}]"]
-    for key, value in vars(obj).items():
+    None (an optional key left out) is not written; a string stays a string and an integer
+    an integer (unless ``floats``); any other value is written as a float.
+    """
+    out: dict[str, Any] = {}
+    for key, value in asdict(obj).items():
         if value is None:
             continue
-        lines.append(f"{key} = {value}" if isinstance(value, int) and not isinstance(value, bool)
-                     else f"{key} = {format_number(value)}")
-    return lines + [""]
+        is_int = isinstance(value, int) and not isinstance(value, bool)
+        keep = isinstance(value, str) or (is_int and not floats)
+        out[key] = value if keep else float(value)
+    return out
+
+
+def map_tables(city: CityMap) -> tuple[dict[str, Any], list[dict[str, float]]]:
+    """The map's top-level values and sections, and its ``[[buildings]]`` tables, as plain data."""
+    tables: dict[str, Any] = {"name": city.name,
+                              "origin": section_values(city.origin, floats=True),
+                              "area": section_values(city.area, floats=True),
+                              "timing": section_values(city.timing),
+                              "sensor": section_values(city.sensor),
+                              "vehicle": section_values(city.vehicle)}
+    buildings = [dict(zip(BUILDING_KEYS, (float(x) for x in row), strict=True)) for row in city.buildings]
+    return tables, buildings
 
 
 def map_to_toml(city: CityMap) -> str:
     """Serialise the map sections alone (a file the ground station can fly; no truth)."""
-    lines = [f"name = {json.dumps(city.name)}", ""]  # JSON escapes are valid TOML basic-string escapes
-    lines += ["[origin]", f"lat_deg = {format_number(city.origin.lat_deg)}", f"lon_deg = {format_number(city.origin.lon_deg)}",
-              f"alt_m = {format_number(city.origin.alt_m)}", ""]
-    lines += ["[area]", f"x_min = {format_number(city.area.x_min)}", f"y_min = {format_number(city.area.y_min)}",
-              f"x_max = {format_number(city.area.x_max)}", f"y_max = {format_number(city.area.y_max)}", ""]
-    for title, obj in (("timing", city.timing), ("sensor", city.sensor), ("vehicle", city.vehicle)):
-        lines += format_table(title, obj)
-    for b in city.buildings:
-        lines += ["[[buildings]]", f"x_min = {format_number(b[0])}", f"y_min = {format_number(b[1])}", f"x_max = {format_number(b[2])}",
-                  f"y_max = {format_number(b[3])}", f"height = {format_number(b[4])}", ""]
-    return "\n".join(lines)
+    tables, buildings = map_tables(city)
+    return toml_text(tables, {"buildings": buildings})

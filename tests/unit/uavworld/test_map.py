@@ -97,3 +97,38 @@ def test_the_ground_station_cannot_be_handed_the_truth():
                            .replace("speed_mps = 15.0\n", ""), source="<x>")
     assert windy.target.speed_mps == 3.0
     assert default_config("cro", windy.map) == cfg
+
+
+def test_the_map_loader_rejects_unknown_keys_and_sections_with_the_nearest_known_one():
+    typo = MAP_ONLY.replace("fov_half_angle_deg = 40.0", "fov_half_angle_deg = 40.0\nfov_half_angle_dge = 30.0")
+    with pytest.raises(MapError) as err:
+        parse_map(typo, source="my_city.toml")
+    assert str(err.value) == ("my_city.toml: unknown key [sensor] fov_half_angle_dge "
+                              "(did you mean fov_half_angle_deg?)")
+    with pytest.raises(MapError) as err:
+        parse_map(MAP_ONLY + "\n[gimbal]\npitch_deg = -90.0\n", source="my_city.toml")
+    assert str(err.value).startswith("my_city.toml: unknown section [gimbal] (known sections: [origin], ")
+    with pytest.raises(MapError, match=r"^my_city.toml: unknown section \[vehicles\] \(did you mean \[vehicle\]\?\)$"):
+        parse_map(MAP_ONLY + "\n[vehicles]\naltitude_m = 150.0\n", source="my_city.toml")
+
+
+def test_the_map_loader_lets_the_truth_sections_pass_unread():
+    """The ground station reads the map; the truth's keys are the simulator's to check."""
+    truth = "\n[wind]\neast_mps = 3.0\n\n[target]\nsped_mps = 3.0\n\n[[uavs]]\nx = 1.0\ny = 2.0\n"
+    city, plain = parse_map(MAP_ONLY + truth, source="city.toml"), parse_map(MAP_ONLY, source="city.toml")
+    for field in ("name", "origin", "area", "timing", "sensor", "vehicle"):
+        assert getattr(city, field) == getattr(plain, field), field
+    np.testing.assert_array_equal(city.buildings, plain.buildings)
+    with pytest.raises(ScenarioError, match=r"unknown key \[target\] sped_mps \(did you mean speed_mps\?\)"):
+        parse_scenario(MAP_ONLY + truth, source="city.toml")
+
+
+@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+def test_map_to_toml_round_trips_every_builtin(name):
+    city = load_map(name)
+    text = map_to_toml(city)
+    assert text.count("\n[[buildings]]\n") == len(city.buildings)  # the documented layout, not inline
+    again = parse_map(text, source="<rt>")
+    for field in ("name", "origin", "area", "timing", "sensor", "vehicle"):
+        assert getattr(again, field) == getattr(city, field), field
+    np.testing.assert_array_equal(again.buildings, city.buildings)
