@@ -62,6 +62,13 @@ HELD_NOTICE_S = 2.0
 
 @dataclass(frozen=True)
 class Release:
+    """A parsed lockstep release.
+
+    Attributes:
+        ticks: the horizon: the world may run up to this many physics ticks since t = 0.
+        decision: index of the decision the release follows (for the logs; not used to pace).
+    """
+
     ticks: int
     decision: int
 

@@ -124,6 +124,7 @@ class RxCounters:
                 + self.wrong_target + self.unsigned + self.bad_signature)
 
     def as_dict(self) -> dict[str, int]:
+        """Every counter by field name (the ``stats`` line's ``key=value`` pairs)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
@@ -194,6 +195,7 @@ class MavlinkCodec:
 
     @property
     def system_id(self) -> int:
+        """The MAVLink system id this codec sends as."""
         return int(self._enc.srcSystem)
 
     # ------------------------------------------------------------------ encoding

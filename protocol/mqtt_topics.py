@@ -136,37 +136,46 @@ class Topics:
 
     @property
     def base(self) -> str:
+        """``cotrack/<fleet>``: the prefix of every topic of the fleet."""
         return f"{ROOT}/{self.fleet}"
 
     @property
     def status(self) -> str:
+        """The retained online/offline status (the bridge's last will)."""
         return f"{self.base}/status"
 
     def state(self, sysid: int) -> str:
+        """The reported state of vehicle ``sysid``."""
         return f"{self.base}/vehicle/{int(sysid)}/state"
 
     @property
     def estimate(self) -> str:
+        """The filtered target state and covariance."""
         return f"{self.base}/target/estimate"
 
     @property
     def plan(self) -> str:
+        """The latest decision (roll commands, horizons)."""
         return f"{self.base}/plan"
 
     @property
     def metrics(self) -> str:
+        """Scalar metrics (cost, decision time, ...)."""
         return f"{self.base}/metrics"
 
     @property
     def events(self) -> str:
+        """Event lines."""
         return f"{self.base}/events"
 
     @property
     def cmd(self) -> str:
+        """Commands to the ground station (the bridge subscribes, qos 1)."""
         return f"{self.base}/cmd"
 
     @property
     def cmd_reply(self) -> str:
+        """One reply per command received on :attr:`cmd`."""
         return f"{self.base}/cmd/reply"
 
 
@@ -269,10 +278,12 @@ def metrics_payload(t_s: float, scalars: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def event_payload(t_s: float, text: str, level: str = "INFO") -> dict[str, Any]:
+    """``{"t": ..., "level": "INFO"|"WARN"|..., "text": ...}``: one event line at sim time ``t_s``."""
     return {"t": _r(t_s), "level": str(level).upper(), "text": str(text)}
 
 
 def reply_payload(cmd_id: Any, ok: bool, error: str | None = None, result: Any = None) -> dict[str, Any]:
+    """The reply to one command (module docstring); ``cmd_id`` is the command's ``id``, echoed."""
     return {"id": cmd_id, "ok": bool(ok), "error": error, "result": result}
 
 

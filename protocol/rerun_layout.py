@@ -1,7 +1,8 @@
 """The layout of a cotrack Rerun recording, shared by the simulator and the ground station.
 
 Both processes log into one application id and one recording id (see
-:mod:`protocol.rerun_sinks` for the sink specs and how the parts become one ``.rrd``); this
+:mod:`protocol.rerun_sinks` for the sink specs and :mod:`protocol.rerun_merge` for how the
+parts become one ``.rrd``); this
 module names the timeline and the entity paths both use, as :mod:`protocol.mqtt_topics`
 does for MQTT, and logs the static scene (the map) that either side may write.
 

@@ -80,6 +80,7 @@ for the vehicles they name)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``sim-vehicle`` argument parser (its ``--help`` is the CLI reference of ``docs/simulator.md``)."""
     p = argparse.ArgumentParser(prog="sim-vehicle", description=DESCRIPTION, epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenario", default="urban1", help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or TOML path")

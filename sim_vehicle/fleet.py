@@ -134,6 +134,12 @@ class SimFleet:
     # ---------------------------------------------------------------- I/O
 
     def on_datagram(self, index: int, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram from ``addr`` arrived at vehicle ``index``'s socket (module docstring).
+
+        Dropped while the vehicle is silent. Its valid frames register the peer; a lockstep
+        release is answered here, every other message goes through the up channel (or
+        straight to the vehicle over a perfect link) and its replies are sent.
+        """
         t = self.world.t_s
         if self.links.silent(index, t):
             return
@@ -204,6 +210,7 @@ class SimFleet:
                 peers.popitem(last=False)
 
     def has_destinations(self, index: int) -> bool:
+        """True when vehicle ``index`` has anyone to send to (a peer heard, or an ``--out``)."""
         return bool(self.peers[index]) or bool(self.outs)
 
     def _destinations(self, index: int) -> list[tuple[str, int]]:
@@ -214,8 +221,11 @@ class SimFleet:
         return dests
 
     def send(self, index: int, msgs: list[Any], *, impaired: bool = True) -> None:
-        """Encode ``msgs`` once and send them to every peer and --out address of ``index``
-        (through its impaired down channel, if any, unless ``impaired`` is False)."""
+        """Encode ``msgs`` once and send them to every peer and ``--out`` address of ``index``.
+
+        They go through the vehicle's impaired down channel, if it has one, unless
+        ``impaired`` is False; nothing is sent while the vehicle is silent.
+        """
         tr = self.transports[index]
         t = self.world.t_s
         if tr is None or not msgs or self.links.silent(index, t):
@@ -263,8 +273,10 @@ class SimFleet:
     # ---------------------------------------------------------------- lockstep
 
     def lockstep_target(self) -> int:
-        """Ticks the world may reach now: the smallest released horizon over the vehicles
-        holding it (see ``sim_vehicle.lockstep_gate``); below or at :attr:`ticks`: held."""
+        """Ticks the world may reach now; at or below :attr:`ticks` the world is held.
+
+        The smallest released horizon over the vehicles holding it (``sim_vehicle.lockstep_gate``).
+        """
         t = self.world.t_s
         silent = [self.links.silent(i, t) for i in range(self.cfg.count)]
         return self.gate.target(self._ticks, silent)
@@ -280,9 +292,12 @@ class SimFleet:
                                           p.target_component)], impaired=False)
 
     def send_held(self, notice: bool) -> None:
-        """While the lockstep clock is held (wall-clock timed by the loop): every vehicle's
-        HEARTBEAT, and with ``notice`` a STATUSTEXT (NOTICE) starting with ``HELD_TEXT``.
-        They bypass the impairments (see the module docstring)."""
+        """Send the held notices: every vehicle's HEARTBEAT, and with ``notice`` a STATUSTEXT.
+
+        Called while the lockstep clock is held, timed by the loop's wall clock. The
+        STATUSTEXT (NOTICE) starts with ``HELD_TEXT``. Both bypass the impairments (module
+        docstring).
+        """
         t = self.world.t_s
         text = statustext(ml.MAV_SEVERITY_NOTICE, f"{HELD_TEXT} at t={t:.1f} s, no release")
         for i, v in enumerate(self.vehicles):
@@ -322,8 +337,11 @@ class SimFleet:
             self._next_sample += self._sample_dt
 
     def tick(self) -> None:
-        """One physics tick: (due uplink) -> (nav) -> physics -> telemetry -> camera -> truth log
-        -> due downlink -> lockstep ACKs."""
+        """Advance the world one physics tick and do what is due in it.
+
+        Order: due uplink -> (nav) -> physics -> telemetry -> camera -> truth log -> due
+        downlink -> lockstep ACKs.
+        """
         w = self.world
         if self._impaired:
             self._deliver_up(w.t_s)

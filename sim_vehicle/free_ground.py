@@ -68,6 +68,7 @@ class FreeGround:
 
     @property
     def n_free(self) -> int:
+        """Number of free cells."""
         return int(self.free.sum())
 
     @property
@@ -76,9 +77,11 @@ class FreeGround:
         return int(np.argmax(self.sizes)) if self.n_free else 0
 
     def centre(self, cell: tuple[int, int]) -> F64:
+        """(2,) local position (m) of the centre of ``cell`` = (i, j)."""
         return np.array([self.xs[cell[0]], self.ys[cell[1]]])
 
     def cell(self, p: F64) -> tuple[int, int]:
+        """The (i, j) grid cell holding point ``p`` (2,), clamped to the grid."""
         a = self.area
         i = int(np.clip((p[0] - a.x_min) / (a.width_m / self.nx), 0, self.nx - 1))
         j = int(np.clip((p[1] - a.y_min) / (a.height_m / self.ny), 0, self.ny - 1))
@@ -104,6 +107,7 @@ class FreeGround:
         return int(ii[k]), int(jj[k])
 
     def component_cells(self, label: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """(i indices, j indices) of the cells of component ``label``, in scan order."""
         ii, jj = np.nonzero(self.labels == label)
         return ii, jj
 

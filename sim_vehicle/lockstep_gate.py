@@ -1,6 +1,6 @@
-"""The simulator's side of cotrack's lockstep release (``protocol.lockstep``): how far the world
-may run, and which ACKs are owed (pure: no sockets, no clock).
+"""The simulator's side of the lockstep release: how far the world may run, which ACKs are owed.
 
+The release itself is ``protocol.lockstep``; this module is pure (no sockets, no clock).
 Each vehicle's link carries its own released horizon (physics ticks). The world may advance to
 the smallest horizon over the vehicles that are *holding*: not silent (``--link-outage`` at the
 current sim time) and not passed by the world while they were silent (their old horizon is
@@ -55,8 +55,12 @@ class LockstepGate:
         self.acks_lost = [0] * count
 
     def release(self, index: int, rel: Release, src: tuple[int, int], ticks_now: int) -> bool:
-        """Record a release from ``src`` (system, component); True when it is reached already
-        (the caller ACKs it at once with ``ticks_now``)."""
+        """Record a release from ``src`` (system, component) on vehicle ``index``'s link.
+
+        Returns:
+            True when the world has reached it already (the caller ACKs it at once with
+            ``ticks_now``); otherwise the ACK is owed and :meth:`reached` hands it out later.
+        """
         self.releases[index] += 1
         self.horizon[index] = max(self.horizon[index], rel.ticks)
         if rel.ticks <= ticks_now:
@@ -69,17 +73,22 @@ class LockstepGate:
         return False
 
     def target(self, ticks_now: int, silent: list[bool]) -> int:
-        """Ticks the world may reach now, given which vehicles are ``silent`` at this sim time:
-        the smallest horizon of the holding vehicles, else the largest of all (a value at or
-        below ``ticks_now`` means held)."""
+        """Ticks the world may reach now, given which vehicles are ``silent`` at this sim time.
+
+        The smallest horizon of the holding vehicles, else the largest of all (module
+        docstring); a value at or below ``ticks_now`` means held.
+        """
         holding = [h for h, s in zip(self.horizon, silent) if not s and h >= ticks_now]
         if holding:
             return min(holding)
         return max(self.horizon) if self.horizon else ticks_now
 
     def reached(self, index: int, ticks_now: int, silent: bool) -> list[PendingAck]:
-        """The pending releases of ``index`` reached at ``ticks_now`` (removed). A silent vehicle
-        sends nothing: its reached releases are dropped (counted in ``acks_lost``)."""
+        """The pending releases of ``index`` reached at ``ticks_now``, removed from the pending list.
+
+        A silent vehicle sends nothing: its reached releases are dropped (counted in
+        ``acks_lost``) and the list returned is empty.
+        """
         pend = self._pending[index]
         k = 0
         while k < len(pend) and pend[k].horizon <= ticks_now:
@@ -94,4 +103,5 @@ class LockstepGate:
         return done
 
     def pending(self, index: int) -> int:
+        """Releases of vehicle ``index`` not reached yet (ACKs owed)."""
         return len(self._pending[index])

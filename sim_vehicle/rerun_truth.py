@@ -3,8 +3,8 @@
 ``sim-vehicle --rerun SINK ... --rerun-recording-id ID`` logs, at the sample rate, what
 only the simulator knows; the ground station (``gcs_planner.adapters.rerun_log``) logs
 into the same application id and recording id, so one view shows truth beside estimate.
-See :mod:`protocol.rerun_sinks` for the sink specs and how the two parts become one
-``.rrd`` file.
+See :mod:`protocol.rerun_sinks` for the sink specs and :mod:`protocol.rerun_merge` for how
+the two parts become one ``.rrd`` file.
 
 Entities written here (all on the ``sim_time`` timeline, duration seconds of sim time):
 
@@ -97,6 +97,7 @@ class TruthRecorder:
 
     @property
     def enabled(self) -> bool:
+        """True when a recording stream is open (False: every requested sink was skipped)."""
         return self._rec is not None
 
     @property

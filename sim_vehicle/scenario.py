@@ -86,6 +86,26 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class TargetConfig:
+    """``[target]``: the ground target's route and speed (truth; ``sim_vehicle.target``).
+
+    Attributes:
+        speed_mps: ground speed (the nominal speed of an evasive target), m/s.
+        route_seed: seed of the random route, combined with the run's world seed.
+        start_x: start east, m (with ``start_y``; None: a random free point).
+        start_y: start north, m.
+        street_margin_m: clearance the route keeps from every building, m.
+        min_leg_m: least distance between consecutive random waypoints, m.
+        max_leg_m: largest distance between consecutive random waypoints, m.
+        behaviour: ``"steady"`` or ``"evasive"``; the evasive keys below are None for the
+            defaults of ``sim_vehicle.target``.
+        speed_min_mps: least evasive speed, m/s.
+        speed_max_mps: largest evasive speed, m/s.
+        speed_hold_s: each evasive speed is held U[0.5, 1.5] x this, s.
+        stop_probability: probability that a new evasive speed is a stop.
+        stop_s: a stop lasts U[0.5, 1.5] x this, s.
+        uturn_probability: probability of a U-turn at a waypoint.
+    """
+
     speed_mps: float = 15.0
     route_seed: int = 0
     start_x: float | None = None
@@ -93,7 +113,7 @@ class TargetConfig:
     street_margin_m: float = 10.0
     min_leg_m: float = 150.0
     max_leg_m: float = 500.0
-    behaviour: str = "steady"  # or "evasive": the keys below (None: sim_vehicle.target's default)
+    behaviour: str = "steady"
     speed_min_mps: float | None = None
     speed_max_mps: float | None = None
     speed_hold_s: float | None = None
@@ -104,6 +124,8 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class UavStart:
+    """One ``[[uavs]]`` table: a UAV's start position (local ENU, m) and heading (deg from north)."""
+
     x: float
     y: float
     heading_deg: float
@@ -121,42 +143,52 @@ class Scenario:
     # The map's fields, for the simulator's convenience.
     @property
     def name(self) -> str:
+        """The map's name."""
         return self.map.name
 
     @property
     def origin(self) -> Origin:
+        """The map's geodetic origin."""
         return self.map.origin
 
     @property
     def area(self) -> Area:
+        """The map's area."""
         return self.map.area
 
     @property
     def timing(self) -> TimingConfig:
+        """The map's timing."""
         return self.map.timing
 
     @property
     def sensor(self) -> SensorConfig:
+        """The camera every vehicle carries."""
         return self.map.sensor
 
     @property
     def vehicle(self) -> VehicleConfig:
+        """The nominal vehicle limits."""
         return self.map.vehicle
 
     @property
     def buildings(self) -> NDArray[np.float64]:
+        """(B, 5) boxes: x_min, y_min, x_max, y_max, height (m)."""
         return self.map.buildings
 
     @property
     def source(self) -> str:
+        """Where the scenario was read from (a path, ``builtin:NAME``, ...)."""
         return self.map.source
 
     @property
     def n_uavs(self) -> int:
+        """Number of ``[[uavs]]`` starts (the default fleet size)."""
         return len(self.uavs)
 
     @property
     def footprint_radius_m(self) -> float:
+        """Camera footprint radius at the nominal altitude, m."""
         return self.map.footprint_radius_m
 
 

@@ -129,6 +129,7 @@ class TargetRoute:
     # ------------------------------------------------------------------ geometry helpers
 
     def is_free(self, p: F64, *, inflated: bool = True) -> bool:
+        """True when point ``p`` (2,) lies outside every building (``inflated``: every inflated box)."""
         boxes = self._inflated if inflated else self._buildings
         if boxes.shape[0] == 0:
             return True
@@ -155,7 +156,7 @@ class TargetRoute:
         return bool(self.ground.labels[cell] == self._label)
 
     def _propose(self, cur: F64, start_cell: tuple[int, int]) -> tuple[int, int] | None:
-        """The original polar proposals (same draws), accepted only on reachable cells."""
+        """Polar goal proposals (the first generator's rule and draws), accepted only on reachable cells."""
         a = self._area
         for _ in range(_PROPOSALS):
             ang = self._rng.uniform(-math.pi, math.pi)

@@ -26,6 +26,7 @@ __all__ = ["TruthLogWriter", "truth_log_header"]
 
 
 def truth_log_header(n_uavs: int) -> list[str]:
+    """The truth log's column names for ``n_uavs`` UAVs (module docstring)."""
     cols = ["t", "target_x", "target_y", "visible"]
     for i in range(1, n_uavs + 1):
         cols += [f"uav{i}_x", f"uav{i}_y", f"uav{i}_z", f"uav{i}_roll_deg"]
@@ -65,6 +66,7 @@ class TruthLogWriter:
         return bool(sees.any())
 
     def close(self) -> None:
+        """Close the file (idempotent)."""
         if not self._fh.closed:
             self._fh.close()
 

@@ -50,6 +50,7 @@ class WindEstimate:
 
     @property
     def t_s(self) -> float:
+        """Sim time the estimate has been advanced to, s."""
         return self._ticks * TICK_S
 
     def advance(self, t_s: float) -> None:

@@ -6,7 +6,7 @@ same object: set each UAV's roll command, call :meth:`World.step`, read state an
 detections.
 
 Fleet state is held as arrays of shape (N,) so one physics tick steps every UAV in a
-handful of numpy operations (100 vehicles at 50 Hz is a small fraction of one core).
+handful of numpy operations, whatever the fleet size (``docs/results/design-notes.md``).
 Per-vehicle parameters (airspeed, altitude, roll limit, camera field of view) are arrays
 too, because each vehicle's parameters can be changed over MAVLink.
 """

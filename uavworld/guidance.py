@@ -35,6 +35,8 @@ K_HEADING = 0.5
 
 
 class NavKind(IntEnum):
+    """What a UAV's navigation target is (module docstring): the row's ``FleetNav.kind``."""
+
     LEVEL = 0
     FIXED_ROLL = 1
     LOITER = 2
@@ -91,17 +93,21 @@ class FleetNav:
         self.roll = np.zeros(n)
 
     def level(self, i: int) -> None:
+        """UAV ``i`` flies wings level."""
         self.kind[i] = NavKind.LEVEL
 
     def fixed_roll(self, i: int, roll_rad: float) -> None:
+        """UAV ``i`` holds roll ``roll_rad`` (rad, right wing down positive; clamped to its limit)."""
         self.kind[i] = NavKind.FIXED_ROLL
         self.roll[i] = roll_rad
 
     def loiter(self, i: int, cx: float, cy: float, radius_m: float) -> None:
+        """UAV ``i`` circles (``cx``, ``cy``) (local ENU, m); ``radius_m`` > 0 clockwise, < 0 counter-clockwise."""
         self.kind[i] = NavKind.LOITER
         self.cx[i], self.cy[i], self.radius[i] = cx, cy, radius_m
 
     def goto(self, i: int, tx: float, ty: float) -> None:
+        """UAV ``i`` flies straight at the point (``tx``, ``ty``) (local ENU, m)."""
         self.kind[i] = NavKind.GOTO
         self.cx[i], self.cy[i] = tx, ty
 

@@ -84,6 +84,14 @@ BUILDING_KEYS = ("x_min", "y_min", "x_max", "y_max", "height")
 
 @dataclass(frozen=True)
 class Origin:
+    """``[origin]``: the geodetic point (WGS84) at the local frame's (0, 0, 0).
+
+    Attributes:
+        lat_deg: latitude, degrees (-90..90).
+        lon_deg: longitude, degrees (-180..180).
+        alt_m: altitude of the ground (z = 0) above mean sea level, m.
+    """
+
     lat_deg: float
     lon_deg: float
     alt_m: float
@@ -91,6 +99,8 @@ class Origin:
 
 @dataclass(frozen=True)
 class Area:
+    """``[area]``: the flyable and ground area, an axis-aligned box of the local frame, metres."""
+
     x_min: float
     y_min: float
     x_max: float
@@ -98,19 +108,30 @@ class Area:
 
     @property
     def width_m(self) -> float:
+        """East-west extent, m."""
         return self.x_max - self.x_min
 
     @property
     def height_m(self) -> float:
+        """North-south extent, m."""
         return self.y_max - self.y_min
 
     @property
     def center(self) -> tuple[float, float]:
+        """(x, y) of the area's centre, m."""
         return (0.5 * (self.x_min + self.x_max), 0.5 * (self.y_min + self.y_max))
 
 
 @dataclass(frozen=True)
 class TimingConfig:
+    """``[timing]``: the run's clock.
+
+    Attributes:
+        duration_s: run length, seconds of sim time.
+        sample_time_s: Ts, the planner's decision period and the truth-log period, s.
+        physics_rate_hz: the simulator's physics rate (>= 50 Hz).
+    """
+
     duration_s: float = 100.0
     sample_time_s: float = 1.0
     physics_rate_hz: float = 50.0
@@ -118,17 +139,37 @@ class TimingConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
+    """``[sensor]``: the gimbaled nadir camera every vehicle carries.
+
+    Attributes:
+        fov_half_angle_deg: half angle of the camera cone, degrees (0 < angle <= 89).
+        noise_std_m: geolocation noise of a detection, 1 sigma per axis, m.
+        report_rate_hz: rate of ``CAMERA_TRACKING_GEO_STATUS`` while the target is visible.
+    """
+
     fov_half_angle_deg: float
     noise_std_m: float = 5.0
     report_rate_hz: float = 2.0
 
     @property
     def tan_fov(self) -> float:
+        """Tangent of the half angle: footprint radius per metre of height above the target."""
         return math.tan(math.radians(self.fov_half_angle_deg))
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
+    """``[vehicle]``: the nominal vehicle limits (each simulated vehicle reports its own values).
+
+    Attributes:
+        airspeed_mps: airspeed, m/s.
+        altitude_m: flight height above the ground, m.
+        roll_limit_deg: roll limit, degrees.
+        roll_time_constant_s: time constant of the roll autopilot, s.
+        roll_rate_limit_dps: roll rate limit, degrees per second.
+        min_separation_m: the safety distance the metrics and Rerun report against, m.
+    """
+
     airspeed_mps: float = 30.0
     altitude_m: float = 200.0
     roll_limit_deg: float = 45.0
@@ -152,6 +193,7 @@ class CityMap:
 
     @property
     def footprint_radius_m(self) -> float:
+        """Radius of the camera footprint on the ground at the nominal altitude, m."""
         return self.vehicle.altitude_m * self.sensor.tan_fov
 
 

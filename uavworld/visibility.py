@@ -99,6 +99,10 @@ def visible(
         target_xy: (..., 2) target ground positions, broadcast against ``uav_xyz``.
         buildings: (B, 5) boxes.
         tan_fov: tangent of the camera cone half angle.
+        target_height_m: height of the target's sight point above the ground, m.
+
+    Returns:
+        The broadcast shape of the inputs without their last axis: True where visible.
     """
     u = np.asarray(uav_xyz, dtype=np.float64)
     g = np.asarray(target_xy, dtype=np.float64)

@@ -57,6 +57,7 @@ class AutoExecutor:
         self._prev: XY | None = None
 
     def start(self, here: XY, seq: int) -> None:
+        """Enter AUTO at (local ENU, m) position ``here``, flying from mission item ``seq`` (at least 1)."""
         self.seq = max(1, seq)
         self._arrived_t = None
         self._prev = here
@@ -64,6 +65,7 @@ class AutoExecutor:
         self.done = len(self.mission.mission) <= self.seq
 
     def item(self) -> MissionItem | None:
+        """The mission item being flown (None when the mission is done or empty)."""
         items = self.mission.mission
         return items[self.seq] if not self.done and 0 < self.seq < len(items) else None
 

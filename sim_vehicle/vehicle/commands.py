@@ -97,6 +97,7 @@ def cmd_get_message_interval(v: VehicleState, msg: Any, t_s: float) -> tuple[int
 
 
 def message_interval(v: VehicleState, mid: int) -> Any:
+    """The MESSAGE_INTERVAL reply for message id ``mid``: its interval in us, -1 off, 0 not available."""
     if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
         us = int(round(v.camera_interval_s * 1e6)) if v.camera_interval_s > 0 else -1
     elif mid in BUILDABLE:

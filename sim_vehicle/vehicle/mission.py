@@ -85,6 +85,7 @@ class MissionProtocol:
 
     @property
     def mission(self) -> list[MissionItem]:
+        """The stored mission (type 0) items; item 0 is home."""
         return self.items[_TYPE_MISSION]
 
     def handle(self, msg: Any, t_s: float) -> list[Any]:
@@ -161,6 +162,7 @@ class MissionProtocol:
         return [ml.MAVLink_mission_request_int_message(up.sysid, up.compid, len(up.items), up.mtype)]
 
     def current_msg(self) -> Any:
+        """MISSION_CURRENT for the current item and the mission's length."""
         return ml.MAVLink_mission_current_message(self.current, len(self.mission))
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:

@@ -82,6 +82,7 @@ class ParamSpec:
 
     @property
     def is_int(self) -> bool:
+        """True for an integer MAVLink parameter type (its values are rounded when set)."""
         return self.ptype in _INT_TYPES
 
 
@@ -116,21 +117,27 @@ class ParamTable:
 
     @property
     def names(self) -> list[str]:
+        """Every parameter name, in index order."""
         return [s.name for s in self._specs]
 
     def index_of(self, name: str) -> int | None:
+        """The ``param_index`` of ``name`` (None: no such parameter)."""
         return self._index.get(name)
 
     def spec(self, index: int) -> ParamSpec:
+        """The spec of the parameter at ``index``."""
         return self._specs[index]
 
     def value(self, index: int) -> float:
+        """The current value of the parameter at ``index``."""
         return self._values[index]
 
     def set(self, name: str, value: float, *, force: bool = False) -> SetResult:
         """Set ``name`` to ``value`` (rounded for integer types) if allowed.
 
         Args:
+            name: the parameter's name.
+            value: the new value (checked against the spec's range).
             force: bypass the read-only flag (used for start-up values, never over MAVLink).
         """
         k = self._index.get(name)

@@ -57,6 +57,7 @@ class VehicleCounters:
     ftp_nak: int = 0
 
     def as_dict(self) -> dict[str, int]:
+        """Every counter by field name (the ``stats`` line's ``key=value`` pairs)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
@@ -114,6 +115,7 @@ class VehicleState:
     # ---------------------------------------------------------------- state
 
     def position(self) -> tuple[float, float]:
+        """The vehicle's local (east, north) position now, metres."""
         i = self.index
         return float(self.world.east[i]), float(self.world.north[i])
 
@@ -123,6 +125,7 @@ class VehicleState:
         return float(e), float(n)
 
     def base_mode(self) -> int:
+        """HEARTBEAT ``base_mode`` flags of the current mode and arming state."""
         return base_mode_flags(self.mode, self.armed)
 
     def snapshot(self) -> tm.FleetSnapshot:
@@ -130,6 +133,7 @@ class VehicleState:
         return self._snapshot()
 
     def loiter_radius(self) -> float:
+        """Loiter radius, m: WP_LOITER_RAD (negative: counter-clockwise), ArduPlane's default when 0."""
         r = self.params["WP_LOITER_RAD"]
         return r if r != 0 else _DEFAULT_LOITER_RADIUS_M
 

@@ -170,6 +170,7 @@ class StreamSchedule:
         self.min_due = min(self.next_due.values(), default=math.inf)
 
     def set_rate(self, msg_id: int, hz: float, t_s: float) -> None:
+        """Stream ``msg_id`` at ``hz`` from sim time ``t_s`` (``hz`` <= 0: stop streaming it)."""
         self.set_interval(msg_id, 1.0 / hz if hz > 0 else None, t_s)
 
     def reset(self, msg_id: int, t_s: float) -> None:
