@@ -20,7 +20,34 @@ __all__ = ["SimConfig"]
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Everything ``sim-vehicle`` needs (built from the CLI in ``sim_vehicle.__main__``)."""
+    """Everything ``sim-vehicle`` needs (built from the CLI in ``sim_vehicle.__main__``).
+
+    Each field is the option of the same name (``docs/simulator.md``).
+
+    Attributes:
+        scenario: the loaded scenario (``--scenario``).
+        count: vehicles; vehicle i (0-based) is system id i + 1 (``--count``, 1..254).
+        base_port: UDP port of system id 1; +10 per vehicle (``--base-port``).
+        bind: local address the sockets bind (``--bind``).
+        speedup: sim clock / wall clock; with ``lockstep`` a pace cap, 0 for none (``--speedup``).
+        seed: world seed (``--seed``).
+        outs: (host, port) every vehicle also pushes its stream to (``--out``).
+        signing_key: 32-byte MAVLink 2 signing key, None unsigned (``--signing-key``).
+        truth_log: CSV truth log path (``--truth-log``).
+        duration_s: stop after this much sim time, s; None: run until a signal (``--duration``).
+        link_outages: silent windows (``--link-outage``).
+        params: start-up parameter values by name (``--param``).
+        nav_rate_hz: guidance rate (``--nav-rate-hz``).
+        peer_timeout_s: forget a peer after this many wall seconds without a frame; 0 never.
+        rerun_sinks: ``--rerun`` sink specs.
+        rerun_recording_id: the run's shared Rerun recording id.
+        roll_lag_s: hidden first-order roll lag, s (``--roll-lag``).
+        truth_duration_s: truth log rows up to this sim time only (``--truth-duration``).
+        lockstep: the world advances only as far as the ground station released it
+            (``--lockstep``, ``protocol.lockstep``).
+        links: ``--link`` specs in command-line order (later ones override earlier for
+            their vehicles).
+    """
 
     scenario: Scenario
     count: int
@@ -40,9 +67,7 @@ class SimConfig:
     rerun_recording_id: str | None = None
     roll_lag_s: float = 0.0
     truth_duration_s: float | None = None
-    #: the world advances only as far as the ground station released it (``protocol.lockstep``)
     lockstep: bool = False
-    #: ``--link`` specs in command-line order (later ones override earlier for their vehicles)
     links: tuple[LinkSpec, ...] = ()
 
     def __post_init__(self) -> None:
