@@ -28,11 +28,10 @@ names the file, the key and what is wrong.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,16 +43,14 @@ from uavworld.map import (
     MapError,
     Origin,
     SensorConfig,
-    TableReader,
     TimingConfig,
     VehicleConfig,
-    format_number,
-    format_table,
+    field_names,
     map_from_tables,
     map_to_toml,
-    parse_tables,
-    read_scenario_text,
+    section_values,
 )
+from uavworld.scenario_file import TableReader, parse_tables, read_scenario_text, toml_text
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -89,6 +86,26 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class TargetConfig:
+    """``[target]``: the ground target's route and speed (truth; ``sim_vehicle.target``).
+
+    Attributes:
+        speed_mps: ground speed (the nominal speed of an evasive target), m/s.
+        route_seed: seed of the random route, combined with the run's world seed.
+        start_x: start east, m (with ``start_y``; None: a random free point).
+        start_y: start north, m.
+        street_margin_m: clearance the route keeps from every building, m.
+        min_leg_m: least distance between consecutive random waypoints, m.
+        max_leg_m: largest distance between consecutive random waypoints, m.
+        behaviour: ``"steady"`` or ``"evasive"``; the evasive keys below are None for the
+            defaults of ``sim_vehicle.target``.
+        speed_min_mps: least evasive speed, m/s.
+        speed_max_mps: largest evasive speed, m/s.
+        speed_hold_s: each evasive speed is held U[0.5, 1.5] x this, s.
+        stop_probability: probability that a new evasive speed is a stop.
+        stop_s: a stop lasts U[0.5, 1.5] x this, s.
+        uturn_probability: probability of a U-turn at a waypoint.
+    """
+
     speed_mps: float = 15.0
     route_seed: int = 0
     start_x: float | None = None
@@ -96,7 +113,7 @@ class TargetConfig:
     street_margin_m: float = 10.0
     min_leg_m: float = 150.0
     max_leg_m: float = 500.0
-    behaviour: str = "steady"  # or "evasive": the keys below (None: sim_vehicle.target's default)
+    behaviour: str = "steady"
     speed_min_mps: float | None = None
     speed_max_mps: float | None = None
     speed_hold_s: float | None = None
@@ -107,6 +124,8 @@ class TargetConfig:
 
 @dataclass(frozen=True)
 class UavStart:
+    """One ``[[uavs]]`` table: a UAV's start position (local ENU, m) and heading (deg from north)."""
+
     x: float
     y: float
     heading_deg: float
@@ -124,42 +143,52 @@ class Scenario:
     # The map's fields, for the simulator's convenience.
     @property
     def name(self) -> str:
+        """The map's name."""
         return self.map.name
 
     @property
     def origin(self) -> Origin:
+        """The map's geodetic origin."""
         return self.map.origin
 
     @property
     def area(self) -> Area:
+        """The map's area."""
         return self.map.area
 
     @property
     def timing(self) -> TimingConfig:
+        """The map's timing."""
         return self.map.timing
 
     @property
     def sensor(self) -> SensorConfig:
+        """The camera every vehicle carries."""
         return self.map.sensor
 
     @property
     def vehicle(self) -> VehicleConfig:
+        """The nominal vehicle limits."""
         return self.map.vehicle
 
     @property
     def buildings(self) -> NDArray[np.float64]:
+        """(B, 5) boxes: x_min, y_min, x_max, y_max, height (m)."""
         return self.map.buildings
 
     @property
     def source(self) -> str:
+        """Where the scenario was read from (a path, ``builtin:NAME``, ...)."""
         return self.map.source
 
     @property
     def n_uavs(self) -> int:
+        """Number of ``[[uavs]]`` starts (the default fleet size)."""
         return len(self.uavs)
 
     @property
     def footprint_radius_m(self) -> float:
+        """Camera footprint radius at the nominal altitude, m."""
         return self.map.footprint_radius_m
 
 
@@ -174,14 +203,14 @@ def parse_scenario(text: str, source: str = "<memory>", default_name: str = "sce
     area, buildings, vehicle = city.area, city.buildings, city.vehicle
     root = TableReader(source, data, "")
 
-    w = root.sub("wind")
+    w = root.sub("wind", keys=field_names(WindConfig))
     wind = WindConfig(w.number("east_mps", 0.0), w.number("north_mps", 0.0),
                       estimate_noise_mps=w.number("estimate_noise_mps", 0.5, minimum=0.0),
                       estimate_settle_s=w.number("estimate_settle_s", 5.0, minimum=0.0))
     if math.hypot(wind.east_mps, wind.north_mps) >= vehicle.airspeed_mps:
         raise w.fail("east_mps", "wind speed must be below the airspeed")
 
-    g = root.sub("target")
+    g = root.sub("target", keys=field_names(TargetConfig))
     target = TargetConfig(
         speed_mps=g.number("speed_mps", 15.0, minimum=0.0),
         route_seed=g.integer("route_seed", 0),
@@ -220,7 +249,7 @@ def parse_scenario(text: str, source: str = "<memory>", default_name: str = "sce
         if inside.any():
             raise g.fail("start_x", f"target start lies inside building {int(np.argmax(inside))}")
 
-    uav_tables = root.array_of_tables("uavs")
+    uav_tables = root.array_of_tables("uavs", keys=field_names(UavStart))
     if not uav_tables:
         raise root.fail("uavs", "at least one [[uavs]] table is required")
     uavs = tuple(
@@ -237,12 +266,16 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 
 def scenario_to_toml(sc: Scenario) -> str:
-    """Serialise a scenario back to the public TOML format (round-trips through parse)."""
-    lines = [map_to_toml(sc.map), ""]
-    target = {k: v for k, v in vars(sc.target).items() if k != "behaviour"}
-    lines += format_table("wind", sc.wind) + format_table("target", SimpleNamespace(**target))
+    """Serialise a scenario back to the public TOML format (round-trips through parse).
+
+    The map sections come first (:func:`uavworld.map.map_to_toml`), then the truth sections.
+    ``behaviour`` is written only when it is not the default ``"steady"``.
+    """
+    target = section_values(sc.target)  # the float fields; route_seed stays an integer
+    target.pop("behaviour")
     if sc.target.behaviour != "steady":
-        lines.insert(len(lines) - 1, f"behaviour = {json.dumps(sc.target.behaviour)}")
-    for u in sc.uavs:
-        lines += ["[[uavs]]", f"x = {format_number(u.x)}", f"y = {format_number(u.y)}", f"heading_deg = {format_number(u.heading_deg)}", ""]
-    return "\n".join(lines)
+        target["behaviour"] = sc.target.behaviour
+    truth: dict[str, Any] = {"wind": section_values(sc.wind), "target": target}
+    uavs = [section_values(u, floats=True) for u in sc.uavs]
+    # Two blank lines set the truth apart from the map (the layout files have always had).
+    return map_to_toml(sc.map) + "\n\n" + toml_text(truth, {"uavs": uavs})

@@ -205,9 +205,12 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     Raises:
         DemoArgumentError: naming the option and what is wrong with it.
     """
-    from sim_vehicle.__main__ import parse_link_outage
-    from sim_vehicle.impairments import LinkSpecError, parse_link_spec
-    from sim_vehicle.links import check_link_specs
+    from sim_vehicle.impairments import (
+        LinkSpecError,
+        check_link_specs,
+        parse_link_outage,
+        parse_link_spec,
+    )
     from sim_vehicle.scenario import ScenarioError, load_scenario
 
     methods = _methods()
@@ -240,7 +243,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     for text in args.link_outage:
         try:
             outage = parse_link_outage(text)
-        except argparse.ArgumentTypeError as exc:
+        except LinkSpecError as exc:
             raise DemoArgumentError(f"--link-outage: {exc}") from None
         if outage.sysid > count:
             raise DemoArgumentError(f"--link-outage {text}: there is no vehicle {outage.sysid} of {count}")
@@ -262,7 +265,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
 def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base_port: int,
                    recording_id: str, viewer: bool) -> tuple[list[str], list[str]]:
     """The ground station's and the simulator's command lines (pure)."""
-    from protocol.rerun_sinks import part_path
+    from protocol.rerun_merge import part_path
 
     py = sys.executable
     rrd = run_dir / "run.rrd"
@@ -311,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     except DemoArgumentError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
         return 2
-    from protocol.rerun_sinks import has_display, merge_recordings, new_recording_id, part_path
+    from protocol.rerun_merge import merge_recordings, part_path
+    from protocol.rerun_sinks import has_display, new_recording_id
 
     scenario, count, duration = plan.scenario, plan.count, plan.duration_s
     try:
