@@ -8,8 +8,10 @@ Rooms:
   sweeps, the CRO ablation;
 - :mod:`tools.reports`: tables, figures and analyses of campaign output directories;
 - :mod:`tools.bench`: speed benchmarks (planner, live loop, simulator, estimators);
-- :mod:`tools.demo` (the launcher behind ``gcs-planner demo``), :mod:`tools.scenario_gen`,
-  :mod:`tools.cli` (what every command's command line shares).
+- :mod:`tools.demo` (the launcher behind ``gcs-planner demo``), :mod:`tools.scenario_gen`;
+- :mod:`tools.cli` (what every command's command line shares), :mod:`tools.ports` (free
+  loopback ports), :mod:`tools.extras` (the optional ``tools`` extra: figures, progress bars,
+  Dask, imported where they are used).
 
 The commands keep the names the README and the docs give them: ``python -m tools.experiment``
 runs :mod:`tools.campaigns.experiment`, and ``import tools.experiment`` is that module.

@@ -149,6 +149,7 @@ DESCRIPTION = ("The cotrack quick start: the ground station and the simulator as
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``gcs-planner demo`` (one-line errors, exit status 2)."""
     p = _Parser(prog="gcs-planner demo", description=DESCRIPTION)
     p.add_argument("--scenario", default="urban1", help="built-in name or scenario TOML (default urban1)")
     p.add_argument("--count", type=int, default=None, help="UAVs, >= 1 (default: the scenario's, 3)")
@@ -305,6 +306,7 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the demo with ``argv``: both processes, the merged recording, the summary; the exit status."""
     args = build_parser().parse_args(argv)
     try:
         plan = validate(args)

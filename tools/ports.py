@@ -3,8 +3,8 @@
 One home for picking ports. Blocks are chosen below the kernel's ephemeral range (32768-60999
 on Linux): a port there can be taken at any moment by some client's outgoing socket, and a TCP
 client that connects to a closed port in that range can even connect to itself (the kernel
-may pick the destination as its own source port), which once made a test's MQTT client talk to
-itself. The scan starts at a point derived from the process id, so concurrent runs (pytest
+may pick the destination as its own source port; docs/results/design-notes.md, "Tools"). The
+scan starts at a point derived from the process id, so concurrent runs (pytest
 workers, parallel campaigns) start apart; a block is taken when every port of it binds and none
 of it was handed out before by this process (two blocks asked for in a row, before either is
 bound, never overlap).

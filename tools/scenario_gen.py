@@ -47,7 +47,6 @@ city. The same arguments always give the same file.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from collections.abc import Sequence
@@ -71,7 +70,7 @@ from sim_vehicle.scenario import (
     scenario_to_toml,
 )
 from sim_vehicle.target import FreeGround
-from tools.cli import summary_line
+from tools import cli
 from uavworld.arrays import F64
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
@@ -289,7 +288,8 @@ def scenario_file_text(sc: Scenario, command: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.scenario_gen", description=summary_line(__doc__))
+    """Run ``python -m tools.scenario_gen`` with ``argv``: write one scenario file."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--family", default="sparse", choices=FAMILIES, help="scenario family (default sparse)")
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--out", type=Path, required=True, help="output .toml path ('-' for stdout)")
@@ -319,4 +319,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

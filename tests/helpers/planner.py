@@ -43,17 +43,17 @@ def fix(t, pos, vel=None, h_acc=5.0, sysid=1):
 def run_loop(scenario, planner, seconds, seed=0):
     """Closed loop on the sim World (as tools.closed_loop does): (visible rows, min separation)."""
     from sim_vehicle.world import World
-    from tools.closed_loop.loop import (
+    from tools.closed_loop import (
         apply_roll_commands,
-        detection_to_fix,
+        camera_fixes,
+        sample_ticks,
         step_sample,
         uav_observations,
     )
 
     world = World(scenario, seed=seed)
-    pending = [detection_to_fix(d) for d in world.detections()]
-    ticks = int(round(scenario.timing.sample_time_s / world.dt_phys))
-    per_report = max(1, int(round(1.0 / (scenario.sensor.report_rate_hz * world.dt_phys))))
+    pending = camera_fixes(world)
+    ticks, per_report = sample_ticks(scenario, world)
     visible_rows, min_sep, count = 0, math.inf, 0
 
     def track(w):

@@ -18,7 +18,7 @@ from gcs_planner.contract import Decision
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.truth_log import truth_log_header
 from tools.campaigns import experiment
-from tools.closed_loop.loop import SUMMARY_COLUMNS
+from tools.closed_loop import SUMMARY_COLUMNS
 from tools.reports import report
 from uavworld.map import CityMap
 from uavworld.visibility import visible

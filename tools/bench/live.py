@@ -3,7 +3,7 @@
 Runs the live system (``tools.demo``: simulator and ground station as two processes over
 loopback UDP) in lockstep at ``--speedup 0``, so every variant makes the same decisions on the
 same states, and compares its decision times with the in-process reference
-(``tools.bench_planner.run_case``: the same planner called directly, N = 3, L = 5, 5000
+(``tools.bench.planner.run_case``: the same planner called directly, N = 3, L = 5, 5000
 evaluations) measured in the same invocation on the same machine. Variants:
 
 - ``process``: the default ground station (planner in a worker process, Rerun recording on);
@@ -24,22 +24,23 @@ percentiles of per-decision wall times, in ms.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tools.cli import summary_line
+from tools import cli
 
 __all__ = ["VARIANTS", "decision_times", "main"]
 
+#: Ground-station variants compared: name -> extra ``tools.demo`` arguments.
 VARIANTS: dict[str, list[str]] = {
     "process": [],
     "process-no-rerun": ["--no-rerun"],
@@ -57,12 +58,18 @@ def decision_times(summary: dict[str, Any], warmup: int) -> dict[str, np.ndarray
 
 
 def _pct(a: np.ndarray) -> str:
+    """``median / p95`` of ``a`` with one decimal ("n/a" if empty)."""
     if a.size == 0:
         return "n/a"
     return f"{np.median(a):.1f} / {np.percentile(a, 95):.1f}"
 
 
 def _run_demo(extra: list[str], duration: float, seed: int, scenario: str) -> dict[str, Any]:
+    """One lockstep demo at full speed with ``extra`` arguments; its ground-station summary.
+
+    Raises:
+        RuntimeError: the demo failed (its output's tail is in the message).
+    """
     with tempfile.TemporaryDirectory(prefix="bench_live_") as d:
         cmd = [sys.executable, "-m", "tools.demo", "--scenario", scenario, "--lockstep", "--speedup", "0",
                "--duration", str(duration), "--seed", str(seed), "--no-viewer", "--run-dir", d, *extra]
@@ -73,19 +80,19 @@ def _run_demo(extra: list[str], duration: float, seed: int, scenario: str) -> di
         return json.loads(summ.read_text(encoding="utf-8"))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench_live", description=summary_line(__doc__))
-    p.add_argument("--scenario", default="urban1")
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.bench_live`` with ``argv``; prints the Markdown table."""
+    p = cli.ToolParser(__name__, __doc__)
+    p.add_argument("--scenario", default="urban1", help="scenario (default urban1)")
     p.add_argument("--duration", type=float, default=100.0, help="sim seconds per live run (default 100)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     p.add_argument("--warmup", type=int, default=3, help="decisions not counted (default 3)")
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma list of: " + ", ".join(VARIANTS))
     a = p.parse_args(argv)
-    names = [v.strip() for v in a.variants.split(",") if v.strip()]
+    names = cli.comma_list(a.variants)
     unknown = [v for v in names if v not in VARIANTS]
     if unknown:
-        print(f"bench_live: error: unknown variant(s) {unknown}; known: {list(VARIANTS)}", file=sys.stderr)
-        return 2
+        return p.fail(f"unknown variant(s) {unknown}; known: {list(VARIANTS)}")
     from tools.bench.planner import cpu_model, run_case
 
     ref = run_case("cro", 3, 5, decisions=int(a.duration), warmup=a.warmup, seed=a.seed, guard=False,
@@ -107,4 +114,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

@@ -21,17 +21,27 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
              "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from gcs_planner.planning.rhc import default_config, make_planner  # noqa: E402
 from sim_vehicle.scenario import load_scenario  # noqa: E402
 from sim_vehicle.world import World  # noqa: E402
-from tools.closed_loop.loop import detection_to_fix, uav_observations  # noqa: E402
+from tools import cli  # noqa: E402
+from tools.closed_loop import (  # noqa: E402
+    apply_roll_commands,
+    camera_fixes,
+    sample_ticks,
+    step_sample,
+    uav_observations,
+)
+
+__all__ = ["bench_cost", "cpu_model", "main", "run_case"]
 
 
 def cpu_model() -> str:
@@ -48,15 +58,31 @@ def cpu_model() -> str:
 
 def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int, guard: bool,
              max_evals: int) -> dict[str, float]:
+    """Time the decisions of one closed loop on ``urban1`` with ``n`` UAVs and horizon ``L``.
+
+    Args:
+        method: planner method.
+        n: fleet size.
+        L: horizon steps.
+        decisions: decisions timed (after the warm-up).
+        warmup: decisions run first and not counted.
+        seed: world seed and planner generator seed.
+        guard: keep the planner's wall-clock guard.
+        max_evals: cost evaluations per decision.
+
+    Returns:
+        Wall and CPU median / p95 (ms), the wall maximum, evaluations per decision, and the
+        cost-only timings of :func:`bench_cost` at the first counted decision.
+    """
     sc = load_scenario("urban1")
     world = World(sc, seed=seed, n_uavs=n)
     cfg = default_config(method, sc.map)
     cfg = dataclasses.replace(cfg, horizon_steps=L, max_evals=max_evals,
                               max_time_s=cfg.max_time_s if guard else None)
     planner = make_planner(method, sc.map, np.random.default_rng(seed), cfg)
-    ticks = int(round(sc.timing.sample_time_s / world.dt_phys))
-    per_report = max(1, int(round(1.0 / (sc.sensor.report_rate_hz * world.dt_phys))))
-    pending = [detection_to_fix(d) for d in world.detections()]
+    ticks, per_report = sample_ticks(sc, world)
+    pending = camera_fixes(world)
+    count = 0
     times, cpu, nfev = [], [], []
     cost_bench: dict[str, float] = {}
     for k in range(warmup + decisions):
@@ -71,14 +97,8 @@ def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int
             nfev.append(d.nfev)
             if not cost_bench and getattr(planner, "last_problem", None) is not None:
                 cost_bench = bench_cost(planner.last_problem, max_evals, seed)
-        cmd = np.zeros(world.n)
-        for s, r in zip(d.sysids, d.roll_cmd):
-            cmd[s - 1] = r
-        world.set_roll_commands(cmd)
-        for i in range(ticks):
-            world.tick()
-            if (i + 1) % per_report == 0:
-                pending.extend(detection_to_fix(x) for x in world.detections())
+        apply_roll_commands(world, d, method)
+        pending, count = step_sample(world, ticks, per_report, count)
     ms = np.array(times) * 1e3
     cms = np.array(cpu) * 1e3
     out = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
@@ -88,8 +108,14 @@ def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int
     return out
 
 
-def bench_cost(problem, evals: int, seed: int) -> dict[str, float]:
-    """Wall time of ``evals`` cost evaluations in batches of 1, 2 and 100 (ms)."""
+def bench_cost(problem: Any, evals: int, seed: int) -> dict[str, float]:
+    """Wall time of ``evals`` cost evaluations in batches of 1, 2 and 100 (ms).
+
+    Args:
+        problem: a planner's ``last_problem`` (``lower``, ``upper``, ``dim``, vectorised ``cost``).
+        evals: candidates evaluated per batch size, uniform in the bounds.
+        seed: seed of the candidates.
+    """
     rng = np.random.default_rng(seed)
     X = rng.uniform(problem.lower, problem.upper, (evals, problem.dim))
     res = {}
@@ -101,15 +127,25 @@ def bench_cost(problem, evals: int, seed: int) -> dict[str, float]:
     return res
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="RHC planner decision-time benchmark (one core)")
-    ap.add_argument("--method", default="cro")
-    ap.add_argument("--fleets", default="3,6,10")
-    ap.add_argument("--horizons", default="5,10")
-    ap.add_argument("--decisions", type=int, default=30)
-    ap.add_argument("--warmup", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-evals", type=int, default=5000)
+def _int_list(text: str) -> list[int]:
+    """``"3,6,10"`` -> [3, 6, 10], every entry >= 1."""
+    return [cli.positive_int(x.strip()) for x in text.split(",") if x.strip()]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.bench_planner`` with ``argv``; prints the Markdown tables."""
+    ap = cli.ToolParser(__name__, __doc__)
+    ap.add_argument("--method", default="cro", help="planner method (default cro)")
+    ap.add_argument("--fleets", type=cli.arg_type(_int_list), default="3,6,10", metavar="N[,N...]",
+                    help="fleet sizes (default 3,6,10)")
+    ap.add_argument("--horizons", type=cli.arg_type(_int_list), default="5,10", metavar="L[,L...]",
+                    help="horizon steps (default 5,10)")
+    ap.add_argument("--decisions", type=cli.arg_type(cli.positive_int), default=30,
+                    help="decisions timed per case (default 30)")
+    ap.add_argument("--warmup", type=int, default=3, help="decisions not counted first (default 3)")
+    ap.add_argument("--seed", type=int, default=0, help="world and planner seed (default 0)")
+    ap.add_argument("--max-evals", type=cli.arg_type(cli.positive_int), default=5000,
+                    help="cost evaluations per decision (default 5000)")
     ap.add_argument("--guard", action="store_true", help="keep the planner's wall-clock guard")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -123,8 +159,8 @@ def main(argv: list[str] | None = None) -> None:
     print("| N | L | wall median ms | wall p95 ms | wall max ms | CPU median ms | CPU p95 ms | nfev/decision "
           "| cost only: 5000 evals b=1 / b=2 / b=100 ms (wall) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for n in (int(v) for v in args.fleets.split(",")):
-        for L in (int(v) for v in args.horizons.split(",")):
+    for n in args.fleets:
+        for L in args.horizons:
             r = run_case(args.method, n, L, args.decisions, args.warmup, args.seed, args.guard, args.max_evals)
             rows.append(r)
             cb = (f"{r.get('cost_b1_ms', float('nan')):.1f} / {r.get('cost_b2_ms', float('nan')):.1f} / "
@@ -134,7 +170,8 @@ def main(argv: list[str] | None = None) -> None:
     print()
     print("CPU = time.process_time() of this single-threaded process: the one-core figure when the "
           "machine is shared (wall time includes waiting for the CPU).")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)

@@ -25,7 +25,6 @@ shared with other work, so the load average is printed with the results.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -39,13 +38,13 @@ import tempfile
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import psutil
-
 from sim_vehicle.vehicle.telemetry import DEFAULT_RATES_HZ
-from tools.cli import summary_line
+from tools import cli
+from tools.extras import require
 from tools.ports import free_udp_block
 
 __all__ = ["BenchResult", "FrameCounter", "bench_fleet", "main"]
@@ -57,7 +56,7 @@ MSG_NAMES = {
     32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT", 42: "MISSION_CURRENT", 74: "VFR_HUD",
     242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE", 253: "STATUSTEXT", 276: "CAMERA_TRACKING_GEO_STATUS",
 }
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the checkout: tools/bench/sim.py
 
 
 class FrameCounter:
@@ -70,6 +69,7 @@ class FrameCounter:
         self.bad = 0
 
     def feed(self, data: bytes) -> None:
+        """Count the frames of one datagram; a truncated or unknown frame stops it (``bad`` += 1)."""
         self.datagrams += 1
         i, n = 0, len(data)
         counts = self.counts
@@ -100,10 +100,13 @@ class FrameCounter:
             i += size
 
     def snapshot(self) -> tuple[dict[tuple[int, int], int], dict[int, int]]:
+        """Copies of (frame counts per (sysid, msgid), latest ATTITUDE time_boot_ms per sysid)."""
         return dict(self.counts), dict(self.sim_ms)
 
 
 class _Receiver(threading.Thread):
+    """A thread feeding every datagram of ``sock`` to a :class:`FrameCounter` (pinned to ``core``)."""
+
     def __init__(self, sock: socket.socket, counter: FrameCounter, core: int | None) -> None:
         super().__init__(name="bench.receiver", daemon=True)
         self.sock = sock
@@ -113,6 +116,7 @@ class _Receiver(threading.Thread):
         self.stop = threading.Event()
 
     def run(self) -> None:
+        """Receive until :attr:`stop` is set or the socket closes."""
         if self.core is not None:
             os.sched_setaffinity(threading.get_native_id(), {self.core})
         self.sock.settimeout(0.2)
@@ -127,6 +131,7 @@ class _Receiver(threading.Thread):
                 self.counter.feed(data)
 
     def snapshot(self) -> tuple[float, dict[tuple[int, int], int], dict[int, int]]:
+        """(monotonic time, frame counts, sim clocks) at one instant."""
         with self.lock:
             counts, sim = self.counter.snapshot()
             return time.monotonic(), counts, sim
@@ -134,6 +139,14 @@ class _Receiver(threading.Thread):
 
 @dataclass
 class BenchResult:
+    """One fleet size's measurements (see the module docstring; rates keyed by MAVLink message id).
+
+    ``rtf_*`` are real-time factors, ``run_rtf`` the simulator's own whole-run figure, ``cpu_*``
+    percent of one core, ``rates_*`` frames per second per vehicle, ``lag_s`` how far the
+    slowest vehicle's sim clock trails the wall clock x speed-up, ``peer_*`` what a second
+    (GCS) destination received.
+    """
+
     n: int
     window_s: float
     rtf_mean: float
@@ -161,6 +174,7 @@ def bench_fleet(n: int, duration_s: float, *, scenario: str = "urban1", warmup_s
     two destinations, as with a planner plus QGroundControl. Unsigned: with a signing key
     the vehicles ignore it.
     """
+    psutil = require("psutil", "tools.bench_sim (the simulator's CPU time)")
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
     sock.bind(("127.0.0.1", 0))
@@ -273,6 +287,7 @@ def _gcs_heartbeats(sock: socket.socket, base: int, n: int, stop: threading.Even
 
 
 def machine_info() -> dict[str, object]:
+    """CPU model, logical cores, Python, kernel and load average of this machine."""
     model = platform.processor() or "unknown"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -288,6 +303,7 @@ def machine_info() -> dict[str, object]:
 
 
 def render(results: list[BenchResult], info: dict[str, object], cmdline: str) -> str:
+    """The Markdown report: the command, the machine, one row per fleet size, the rate table."""
     lines = [f"Command: `{cmdline}`", "",
              f"Machine: {info['cpu']}, {info['logical_cores']} logical cores, Python {info['python']}, "
              f"load average at start {tuple(round(x, 2) for x in info['loadavg'])}"
@@ -320,8 +336,9 @@ def render(results: list[BenchResult], info: dict[str, object], cmdline: str) ->
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.bench_sim", description=summary_line(__doc__))
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.bench_sim`` with ``argv``; prints the Markdown report."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--vehicles", default="1,10,50,100", help="comma-separated fleet sizes")
     ap.add_argument("--duration", type=float, default=30.0, help="measured wall seconds per fleet size")
     ap.add_argument("--warmup", type=float, default=3.0, help="wall seconds after 'ready' before measuring")
@@ -350,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"N={n}: RTF {r.rtf_mean:.3f} (min {r.rtf_min:.3f}), CPU/vehicle {r.cpu_per_vehicle_pct:.2f} %, "
               f"core load {r.cpu_total_pct:.1f} %", file=sys.stderr, flush=True)
         results.append(r)
-    cmdline = "python -m tools.bench_sim " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmdline = ap.command_line(argv)
     print(render(results, info, cmdline))
     if a.json is not None:
         a.json.write_text(json.dumps({"machine": info, "results": [r.__dict__ for r in results]}, indent=2))
@@ -358,4 +375,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

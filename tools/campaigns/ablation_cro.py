@@ -1,14 +1,14 @@
-"""CRO ablation on the planner's own problems: why does CRO lose to GA, PSO and CMA-ES?
+"""CRO ablation on the planner's own problems: CRO variants against GA, PSO, CMA-ES and random search.
 
 ``python -m tools.ablation_cro --scenario urban1,urban2 --seeds 0-2 --at 10,25,40,55,70,85
 --reps 3 --out DIR [--workers 2] [--set KEY=VALUE ...]``
 
-For each (scenario, seed) a CRO closed loop runs (``tools.closed_loop``, planner defaults, no
+For each (scenario, seed) a CRO closed loop runs (:mod:`tools.closed_loop`, planner defaults, no
 wall-clock guard; ``--set`` overrides as in ``tools.experiment``). Right after the decisions at
 the instants ``--at``, the planner's own problem of that instant (``planner.last_problem``,
-as :mod:`tools.convergence`) is solved again by every variant below, each with the run's
-evaluation budget, no time guard, and the same initial population
-(:func:`tools.convergence.shared_initial_rows`: warm start, hold row, uniform rows from
+as :mod:`tools.closed_loop.convergence`) is solved again by every variant below, each with the
+run's evaluation budget, no time guard, and the same initial population
+(:func:`tools.closed_loop.convergence.shared_initial_rows`: warm start, hold row, uniform rows from
 ``SeedSequence([seed, k, rep, 1])``, the convergence study's draws). Every CRO variant uses the
 same optimizer stream (``SeedSequence([seed, k, rep, 2, 0])``, common random numbers); GA, PSO,
 CMA-ES and random search use the convergence study's streams. The compiled CRO engine is used
@@ -36,7 +36,6 @@ CRO's reaction counts), ``DIR/curves.csv`` (best-so-far every 100 evaluations),
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import math
@@ -51,15 +50,20 @@ from typing import Any
 
 import numpy as np
 
-from tools.cli import parse_seeds, parse_times, summary_line
-from tools.closed_loop.convergence import lead_rows, shared_initial_rows
-from tools.closed_loop.loop import (
+from sim_vehicle.scenario import parse_scenario
+from tools import cli
+from tools.closed_loop import (
     DEFAULT_PLANNER_FACTORY,
+    build_config,
+    lead_rows,
     load_factory,
+    plans_by_sysid,
     read_scenario_text,
     run_closed_loop,
     seed_streams,
+    shared_initial_rows,
 )
+from tools.extras import pyplot
 
 __all__ = ["REFERENCES", "default_variants", "main", "run_ablation", "summarise"]
 
@@ -84,6 +88,11 @@ def default_variants() -> list[tuple[str, dict[str, Any]]]:
 
 
 def _parse_extra(text: str) -> tuple[str, dict[str, Any]]:
+    """``--extra LABEL=KEY=VALUE,...`` -> (label, spec) of one more CRO variant.
+
+    Raises:
+        ValueError: a malformed variant, or CROConfig fields it does not have.
+    """
     label, _, rest = text.partition("=")
     cfg: dict[str, Any] = {}
     warm = True
@@ -168,11 +177,7 @@ def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed:
 
 def run_ablation(task: dict[str, Any]) -> list[dict[str, Any]]:
     """One (scenario, seed): the CRO closed loop with the re-solves at ``task["at"]``."""
-    from tools.closed_loop.planner_config import build_config
-
     name, text = task["scenario_name"], task["scenario_toml"]
-    from sim_vehicle.scenario import parse_scenario
-
     scenario = parse_scenario(text, source=f"<{name}>", default_name=name)
     seed = int(task["seed"])
     world_seed, planner_rng = seed_streams(seed)
@@ -194,9 +199,7 @@ def run_ablation(task: dict[str, Any]) -> list[dict[str, Any]]:
                                 int(cfg.init_rows), scenario.map, task["variants"]):
                 r.update({"scenario": name, "seed": seed, "t": round(t_s, 6)})
                 out.append(r)
-        plan = np.asarray(decision.plan, dtype=float)
-        if plan.ndim == 2 and plan.shape[0] == len(decision.sysids):
-            prev_plans = {int(s): plan[i].copy() for i, s in enumerate(decision.sysids)}
+        prev_plans = plans_by_sysid(decision, prev_plans)
         return out
 
     with tempfile.TemporaryDirectory(prefix="cotrack-ablation-") as tmp:
@@ -267,6 +270,7 @@ def summarise(rows: list[dict[str, Any]], max_evals: int) -> tuple[list[dict[str
 
 
 def markdown(table: list[dict[str, Any]], scenario: str = "all") -> str:
+    """The Markdown table of :func:`summarise`'s table rows of one scenario (or "all")."""
     head = ("| variant | gap mean | gap median | rank mean | gap@1000 (median) | gap@2500 (median) "
             "| evals to 1% (median) | final pop | syntheses | decompositions | ms/solve |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|\n")
@@ -293,10 +297,8 @@ def _write_csv(path: Path, rows: Sequence[dict[str, Any]], skip: Sequence[str] =
 
 
 def _figure(path: Path, rows: list[dict[str, Any]], grid: np.ndarray, labels: Sequence[str]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Median normalised gap against evaluations, one curve per variant."""
+    plt = pyplot("the convergence figure")
 
     fig, ax = plt.subplots(figsize=(9, 5.5))
     for lab in labels:
@@ -317,40 +319,42 @@ def _figure(path: Path, rows: list[dict[str, Any]], grid: np.ndarray, labels: Se
     plt.close(fig)
 
 
-def make_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m tools.ablation_cro", description=summary_line(__doc__))
+def make_parser() -> cli.ToolParser:
+    """The command line of ``python -m tools.ablation_cro``."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--scenario", default="urban1,urban2", help="comma-separated built-ins or paths")
-    ap.add_argument("--seeds", type=parse_seeds, default=[0, 1, 2])
-    ap.add_argument("--at", type=parse_times, default=(10.0, 25.0, 40.0, 55.0, 70.0, 85.0),
-                    help="decision instants (s) to re-solve")
-    ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_seeds("0-2")
+    ap.add_argument("--at", type=cli.arg_type(cli.parse_times), default=(10.0, 25.0, 40.0, 55.0, 70.0, 85.0),
+                    metavar="T[,T...]", help="decision instants (s) to re-solve (default 10,25,40,55,70,85)")
+    ap.add_argument("--reps", type=cli.arg_type(cli.positive_int), default=3,
+                    help="optimizer seeds per variant and decision (default 3)")
+    ap.add_out()
+    ap.add_workers(2)
     ap.add_argument("--duration", type=float, default=None,
                     help="sim seconds of each loop (default: just past the last --at)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="planner config override of the closed loops (as tools.experiment)")
+    ap.add_overrides("planner config override of the closed loops (as tools.experiment)")
     ap.add_argument("--extra", action="append", default=[], metavar="LABEL=KEY=VALUE,...",
+                    type=cli.arg_type(_parse_extra),
                     help="another CRO variant, e.g. u100-c1=energy_unit=100,c1=0.3 (warm=0 drops the warm row)")
     ap.add_argument("--only", default=None, help="comma-separated built-in CRO variant labels to keep (references and --extra always run)")
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+    """Run ``python -m tools.ablation_cro`` with ``argv``; writes the tables and the figure."""
+    ap = make_parser()
+    args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     variants = default_variants()
     if args.only:
-        keep = set(args.only.split(","))
+        keep = set(cli.comma_list(args.only))
         variants = [v for v in variants if v[0] in keep]
-    variants += [_parse_extra(e) for e in args.extra]
-    overrides = tuple(tuple(o.split("=", 1)) for o in args.overrides)
-    if any(len(o) != 2 for o in overrides):
-        raise SystemExit("--set expects KEY=VALUE")
+    variants += args.extra
+    overrides = tuple(args.overrides)
     duration = args.duration if args.duration is not None else max(args.at) + 1.0
     tasks = []
-    for scen in filter(None, args.scenario.split(",")):
+    for scen in cli.comma_list(args.scenario):
         name, text = read_scenario_text(scen)
         for seed in args.seeds:
             tasks.append({"scenario_name": name, "scenario_toml": text, "seed": seed, "at": args.at,
@@ -368,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows.extend(run_ablation(task))
             print(f"[{i}/{len(tasks)}] done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     if not rows:
-        raise SystemExit("no decision was re-solved (check --at against the run's duration)")
+        return ap.fail("no decision was re-solved (check --at against the run's duration)", status=1)
     max_evals = max(r["nfev"] for r in rows)
     rows, table, grid = summarise(rows, max_evals)
     _write_csv(out / "results.csv", rows, skip=("hist", "curve_gap"))
@@ -376,7 +380,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                "nfev": int(n), "gap": float(g)} for r in rows for n, g in zip(grid, r["curve_gap"])]
     _write_csv(out / "curves.csv", curves)
     _write_csv(out / "table.csv", table)
-    cmd = "python -m tools.ablation_cro " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = ap.command_line(argv)
     n_dec = len({(r["scenario"], r["seed"], r["t"]) for r in rows})
     text = (f"Command: `{cmd}`\n\n{n_dec} decisions x {args.reps} reps, budget {max_evals} evaluations.\n\n"
             "All scenarios:\n\n" + markdown(table))
@@ -390,4 +394,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

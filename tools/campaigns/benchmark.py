@@ -11,7 +11,7 @@ Usage::
    seeds 0 .. M-1 (default M = 1, so map 0 is the family's built-in city) are generated into
    ``DIR/maps/<family>-m<k>.toml``.
 2. Campaign: every (map, method, seed) is one closed-loop run of
-   :func:`tools.closed_loop.run_one`, driven by :func:`tools.experiment.run_campaign` (same
+   :func:`tools.closed_loop.run_one`, driven by :func:`tools.campaigns.experiment.run_campaign` (same
    seeding, outputs and ``--workers`` / ``--dask`` execution as ``python -m tools.experiment``:
    ``DIR/summary.csv``, ``DIR/runs/``, ``DIR/scenarios/``, ``DIR/manifest.json``). It is always
    resumable: runs whose results are already in ``DIR`` are skipped, so an interrupted
@@ -22,11 +22,11 @@ Usage::
 3. Budget: every optimizer method gets the same number of cost evaluations per decision
    (the planner's ``max_evals``, 5000 unless ``--max-evals`` / ``--set``) and no wall-clock
    guard, so a run is the same on any machine and under any load. LGVF evaluates nothing.
-4. Leaderboard (:mod:`tools.benchmark_stats`): ``DIR/leaderboard.csv`` and
+4. Leaderboard (:mod:`tools.reports.benchmark_stats`): ``DIR/leaderboard.csv`` and
    ``DIR/leaderboard.md``, one row per family and method (visibility mean with a seeded 95 %
    bootstrap interval, minimum and std; longest occlusion gap; median time to re-acquire after
    a loss; minimum separation and runs under the limit; decision time p50 / p95; evaluations
-   per decision), and figures in ``DIR/figures/`` (:mod:`tools.benchmark_figures`).
+   per decision), and figures in ``DIR/figures/`` (:mod:`tools.reports.benchmark_figures`).
 """
 
 from __future__ import annotations
@@ -40,15 +40,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.campaigns.experiment import (
-    _git_provenance,
-    _split_list,
-    build_specs,
-    run_campaign,
-)
-from tools.cli import parse_seeds, summary_line
-from tools.closed_loop.loop import DEFAULT_PLANNER_FACTORY
-from tools.closed_loop.planner_config import parse_set_args
+from tools import cli
+from tools.campaigns.experiment import build_specs, check_methods, git_provenance, run_campaign
+from tools.closed_loop import DEFAULT_PLANNER_FACTORY, build_config
 from tools.scenario_gen import FAMILIES, describe, generate_family, scenario_file_text
 
 __all__ = ["main", "write_leaderboard", "write_maps"]
@@ -123,56 +117,45 @@ def write_leaderboard(out: Path, *, bootstrap_seed: int = 0, figures: bool = Tru
     return rows
 
 
-def make_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m tools.benchmark", description=summary_line(__doc__))
+def make_parser() -> cli.ToolParser:
+    """The command line of ``python -m tools.benchmark``."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--families", default="all", help=f"all or a comma list of {','.join(FAMILIES)}")
     ap.add_argument("--methods", default="cro,ga,pso,cmaes,lgvf", help="comma list of planner methods")
-    ap.add_argument("--seeds", default="0-19", help="run seeds, e.g. 0-19 or 0,3,5 (default 0-19)")
-    ap.add_argument("--maps-per-family", type=int, default=1, help="maps per family, seeds 0..M-1 (default 1)")
-    ap.add_argument("--out", required=True, help="benchmark directory (resumed if it exists)")
-    grp = ap.add_mutually_exclusive_group()
-    grp.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    grp.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    ap.add_seeds("0-19")
+    ap.add_argument("--maps-per-family", type=cli.arg_type(cli.positive_int), default=1, metavar="M",
+                    help="maps per family, seeds 0..M-1 (default 1)")
+    ap.add_out("benchmark directory (resumed if it exists)")
+    ap.add_workers(dask=True)
     ap.add_argument("--duration", type=float, default=None, help="sim seconds per run (default: the map's, 100 s)")
-    ap.add_argument("--max-evals", type=int, default=None, help="cost evaluations per decision, every optimizer")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="planner config override for every run (tools.planner_config), repeatable")
+    ap.add_max_evals()
+    ap.add_overrides("planner config override for every run (tools.closed_loop.planner_config), repeatable")
     ap.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap intervals (default 0)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
     ap.add_argument("--oracle-fixes", action="store_true",
                     help="DIAGNOSTIC, not a result: the planners get a noise-free fix of the true target every "
                          "report, seen or not (what is lost then is lost to geometry, not to estimation or search)")
-    ap.add_argument("--no-figures", action="store_true", help="tables only")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-figures", action="store_true", help="tables only (no matplotlib needed)")
+    ap.add_progress()
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    """Run ``python -m tools.benchmark`` with ``argv``; 0 if every run succeeded, 1 otherwise."""
+    cli.setup_logging()
     ap = make_parser()
     args = ap.parse_args(argv)
     wall0 = time.perf_counter()
     out = Path(args.out)
     try:
-        families = list(FAMILIES) if args.families.strip() == "all" else _split_list([args.families])
+        families = list(FAMILIES) if args.families.strip() == "all" else cli.comma_list(args.families)
         unknown = [f for f in families if f not in FAMILIES]
         if unknown or not families:
             raise ValueError(f"unknown famil{'y' if len(unknown) == 1 else 'ies'} {unknown}; known: {', '.join(FAMILIES)}")
-        methods = _split_list([args.methods])
-        if args.planner_factory == DEFAULT_PLANNER_FACTORY:
-            from gcs_planner.planning.rhc import METHODS as known
-
-            bad = [m for m in methods if m not in known]
-            if bad or not methods:
-                raise ValueError(f"unknown method(s) {bad}; known: {', '.join(known)}")
-        seeds = parse_seeds(args.seeds)
-        if args.maps_per_family < 1 or args.workers < 1:
-            raise ValueError("--maps-per-family and --workers must be >= 1")
-        overrides = list(parse_set_args(args.overrides))
-        if args.max_evals is not None:
-            if args.max_evals < 1:
-                raise ValueError("--max-evals must be >= 1")
-            overrides.append(("max_evals", args.max_evals))
+        methods = cli.comma_list(args.methods)
+        check_methods(methods, args.planner_factory)
+        seeds = args.seeds
+        overrides = cli.overrides_of(args)
         _check_options(out, {"duration_s": args.duration, "overrides": [list(o) for o in overrides],
                              "planner_factory": args.planner_factory, "time_guard": False,
                              **({"oracle_fixes": True} if args.oracle_fixes else {})})
@@ -186,14 +169,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     manifest = {"argv": argv_list, "families": families, "methods": methods, "seeds": seeds,
                 "maps_per_family": args.maps_per_family, "duration_s": args.duration,
                 "overrides": [list(o) for o in overrides], "time_guard": False, "oracle_fixes": args.oracle_fixes,
-                **_git_provenance()}
+                **git_provenance()}
     print(f"{len(specs)} runs ({len(maps)} maps x {len(methods)} methods x {len(seeds)} seeds) -> {out}", flush=True)
     _, failures = run_campaign(specs, out, workers=args.workers, dask=args.dask, progress=not args.no_progress,
                                manifest=manifest, resume=True)
     doc = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
     budget = _budget_line(args.planner_factory, maps[0], overrides)
     header = ["# Benchmark leaderboard", "",
-              "Command: `python -m tools.benchmark " + " ".join(argv_list) + "`", ""]
+              f"Command: `{ap.command_line(argv)}`", ""]
     if args.oracle_fixes:
         header += ["**DIAGNOSTIC (`--oracle-fixes`), not a result:** every planner was handed a noise-free fix of "
                    "the true target at every report instant, seen or not. It knew where the target was and how "
@@ -220,7 +203,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _budget_line(factory: str, a_map: Path, overrides: Sequence[tuple[str, Any]]) -> str:
     """The evaluation budget every optimizer gets, from the planner config the runs use."""
     from sim_vehicle.scenario import load_scenario
-    from tools.closed_loop.planner_config import build_config
 
     try:
         cfg = build_config(factory, "cro", load_scenario(a_map), overrides, time_guard=False)
@@ -234,4 +216,4 @@ def _budget_line(factory: str, a_map: Path, overrides: Sequence[tuple[str, Any]]
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -40,7 +40,7 @@ Budgets: by default each solve stops on its evaluation budget only (the planner'
 guard ``max_time_s`` is switched off), so every optimizer gets exactly the same number of
 evaluations and a run is identical on any machine; ``--time-guard`` restores the guard
 (``time_guard_stops`` in the summary then counts the solves it cut). ``--set`` overrides the
-planner config (``tools.planner_config``), e.g. ``--set cro.c1=0.3 --set cost.w_ac=50``;
+planner config (``tools.closed_loop.planner_config``), e.g. ``--set cro.c1=0.3 --set cost.w_ac=50``;
 ``--max-evals N`` is ``--set max_evals=N``. ``--variant cro-ke20=cro:initial_ke=20`` adds a
 method column "cro-ke20" (CRO with that override) next to the others, on the same seeds, for
 ablations in one report.
@@ -57,44 +57,44 @@ import csv
 import json
 import logging
 import multiprocessing
+import subprocess
 import sys
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from tools.cli import parse_seeds, parse_times, summary_line
-from tools.closed_loop.loop import (
+from tools import cli
+from tools.closed_loop import (
     DEFAULT_PLANNER_FACTORY,
     SUMMARY_COLUMNS,
     RunResult,
     RunSpec,
+    format_cell,
     read_scenario_text,
     rows_to_csv,
     run_one,
 )
-from tools.closed_loop.planner_config import parse_set_args
+from tools.extras import require
 from uavworld.map import BUILTIN_SCENARIOS
 
-__all__ = ["build_specs", "main", "run_campaign", "write_result"]
+__all__ = ["METHODS", "build_specs", "check_methods", "git_provenance", "main", "make_parser", "parse_variant",
+           "run_campaign", "write_result", "write_summary"]
 
 log = logging.getLogger(__name__)
 
+#: The planner methods named in ``--help`` (the ground station's list is the one checked).
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf")
-
-
-def _split_list(values: Iterable[str]) -> list[str]:
-    out: list[str] = []
-    for v in values:
-        out.extend(x.strip() for x in v.split(",") if x.strip())
-    return list(dict.fromkeys(out))
 
 
 def parse_variant(text: str) -> tuple[str, str, tuple[tuple[str, str], ...]]:
     """``"cro-ke20=cro:initial_ke=20,c1=0.3"`` -> ``("cro-ke20", "cro", (("initial_ke", "20"), ...))``.
 
     The overrides are scoped to the base method (``cro.initial_ke``...) so they apply to its
-    optimizer config first (see ``tools.planner_config``).
+    optimizer config first (see :mod:`tools.closed_loop.planner_config`).
+
+    Raises:
+        ValueError: a malformed variant, or a label that is a method name.
     """
     label, sep, rest = text.partition("=")
     base, _, sets = rest.partition(":")
@@ -103,7 +103,7 @@ def parse_variant(text: str) -> tuple[str, str, tuple[tuple[str, str], ...]]:
         raise ValueError(f"--variant expects LABEL=METHOD[:KEY=VALUE,...], got {text!r}")
     if label in METHODS:
         raise ValueError(f"--variant label {label!r} is a method name; pick another label")
-    pairs = parse_set_args([x for x in sets.split(",") if x.strip()])
+    pairs = cli.parse_set_args([x for x in sets.split(",") if x.strip()])
     scoped = tuple((k if k.split(".")[0] == base else f"{base}.{k}", v) for k, v in pairs)
     return label, base, scoped
 
@@ -169,6 +169,7 @@ def write_result(out: Path, res: RunResult) -> None:
 
 
 def write_summary(out: Path, summaries: Sequence[dict[str, Any]]) -> Path:
+    """Write ``out/summary.csv``: :data:`SUMMARY_COLUMNS`, then every extra in first-seen order."""
     path = out / "summary.csv"
     extras: list[str] = []
     for s in summaries:
@@ -177,19 +178,23 @@ def write_summary(out: Path, summaries: Sequence[dict[str, Any]]) -> Path:
         w = csv.DictWriter(fh, fieldnames=list(SUMMARY_COLUMNS) + extras, restval="", lineterminator="\n")
         w.writeheader()
         for s in summaries:
-            w.writerow({k: (repr(round(v, 6)) if isinstance(v, float) else v) for k, v in s.items()})
+            w.writerow({k: format_cell(v) for k, v in s.items()})
     return path
 
 
-def _iter_results(specs: Sequence[RunSpec], workers: int, dask: str | None) -> Iterator[tuple[RunSpec, RunResult | BaseException]]:
-    if dask:
-        from dask.distributed import Client
-        from dask.distributed import as_completed as dask_completed
+def _iter_results(specs: Sequence[RunSpec], workers: int,
+                  dask: str | None) -> Iterator[tuple[RunSpec, RunResult | BaseException]]:
+    """(spec, result or the exception it raised) of every run, in completion order.
 
-        with Client(dask, timeout=30) as client:
+    Serial with one worker, else a pool of ``workers`` spawned processes, or the Dask cluster at
+    ``dask``; a run that fails is yielded with its exception and the others go on.
+    """
+    if dask:
+        distributed = require("dask.distributed", "--dask")
+        with distributed.Client(dask, timeout=30) as client:
             futs = client.map(run_one, list(specs), pure=False, key=[f"cotrack-{s.run_name}" for s in specs])
             spec_of = {f.key: s for f, s in zip(futs, specs, strict=True)}
-            for fut in dask_completed(futs):
+            for fut in distributed.as_completed(futs):
                 try:
                     yield spec_of[fut.key], fut.result()
                 except Exception as exc:  # a failed run is reported, the campaign goes on
@@ -234,6 +239,25 @@ def _finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[str, dict[str, A
     return done
 
 
+class _NoBar:
+    """The progress bar's interface, doing nothing (``progress=False``: no tqdm needed)."""
+
+    def set_postfix_str(self, text: str) -> None:
+        pass
+
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, initial: int) -> Any:
+    """A tqdm bar of runs on standard error."""
+    tqdm = require("tqdm", "the progress bar (or --no-progress)").tqdm
+    return tqdm(total=total, initial=initial, desc="runs", unit="run", file=sys.stderr)
+
+
 def run_campaign(
     specs: Sequence[RunSpec], out: str | Path, *, workers: int = 1, dask: str | None = None,
     progress: bool = True, manifest: dict[str, Any] | None = None, resume: bool = False,
@@ -242,9 +266,16 @@ def run_campaign(
 
     With ``resume``, runs already recorded in ``out/summary.csv`` (with their files) are kept
     and not run again; the caller must use the same options as the first invocation.
-    """
-    from tqdm import tqdm
 
+    Args:
+        specs: the runs, in the order of the summary.
+        out: the campaign directory.
+        workers: local worker processes (1: in this process).
+        dask: a Dask scheduler address instead of local workers.
+        progress: show a progress bar on standard error (needs the 'tools' extra's tqdm).
+        manifest: more entries for ``manifest.json`` (the command line, provenance).
+        resume: keep the finished runs already in ``out``.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     order = {s.run_name: i for i, s in enumerate(specs)}
@@ -255,8 +286,7 @@ def run_campaign(
         (out / "scenarios" / f"{s.scenario_name}.toml").write_text(s.scenario_toml, encoding="utf-8")
     summaries: list[dict[str, Any]] = list(kept.values())
     failures: list[tuple[str, str]] = []
-    bar = tqdm(total=len(specs), initial=len(kept), desc="runs", unit="run", disable=not progress,
-               file=sys.stderr)
+    bar = _progress_bar(len(specs), len(kept)) if progress else _NoBar()
     try:
         for spec, res in _iter_results(todo, workers, dask) if todo else ():
             if isinstance(res, BaseException):
@@ -283,6 +313,7 @@ def run_campaign(
 
 
 def _check_optimizers(names: Sequence[str]) -> None:
+    """Refuse optimizer names the registry does not know (ValueError naming them)."""
     from gcs_planner.optimizers import OPTIMIZERS
 
     unknown = [n for n in names if n not in OPTIMIZERS]
@@ -290,48 +321,58 @@ def _check_optimizers(names: Sequence[str]) -> None:
         raise ValueError(f"--convergence-methods: unknown optimizer(s) {unknown}; registered: {sorted(OPTIMIZERS)}")
 
 
-def _git_provenance() -> dict[str, Any]:
-    """Commit and dirty files of the code that ran (best effort; empty outside a git tree)."""
-    import subprocess
+def check_methods(methods: Sequence[str], planner_factory: str) -> None:
+    """Refuse planner methods the default factory does not know; other factories check their own.
 
-    root = Path(__file__).resolve().parent.parent
+    Raises:
+        ValueError: naming the unknown methods and the known ones.
+    """
+    if planner_factory != DEFAULT_PLANNER_FACTORY:
+        return
+    from gcs_planner.planning.rhc import METHODS as known
+
+    bad = [m for m in methods if m not in known]
+    if bad or not methods:
+        raise ValueError(f"unknown method(s) {bad}; known: {', '.join(known)}")
+
+
+def git_provenance() -> dict[str, Any]:
+    """Commit and dirty files of the code that ran (best effort; empty outside a git tree)."""
+    root = Path(__file__).resolve().parents[2]  # the checkout: tools/campaigns/experiment.py
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                              timeout=10, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                "gcs_planner", "sim_vehicle", "tools"], cwd=root, capture_output=True,
+                                "uavworld", "protocol", "gcs_planner", "sim_vehicle", "tools"], cwd=root, capture_output=True,
                                text=True, timeout=10, check=True).stdout.split("\n")
     except (OSError, subprocess.SubprocessError):
         return {}
     return {"git_commit": rev, "git_modified": sorted(x[3:] for x in dirty if x.strip())}
 
 
-def make_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m tools.experiment", description=summary_line(__doc__))
+def make_parser() -> cli.ToolParser:
+    """The command line of ``python -m tools.experiment``."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--scenario", action="append", required=True,
                     help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or scenario TOML path; repeat or comma-list")
     ap.add_argument("--method", action="append", required=True,
                     help=f"planner method ({'|'.join(METHODS)}); repeat or comma-list")
-    ap.add_argument("--seeds", default="0-9", help="seed list, e.g. 0-9 or 0,3,5 (default 0-9)")
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_seeds("0-9")
+    ap.add_out()
     ap.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's)")
-    grp = ap.add_mutually_exclusive_group()
-    grp.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    grp.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
-    ap.add_argument("--max-evals", type=int, default=None,
-                    help="cost evaluations per decision for the optimizer methods (config key max_evals)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="planner config override, e.g. cro.c1=0.3 (repeatable)")
+    ap.add_workers(dask=True)
+    ap.add_max_evals()
+    ap.add_overrides()
     ap.add_argument("--variant", action="append", default=[], metavar="LABEL=METHOD[:KEY=VALUE,...]",
                     help="an extra method column: METHOD with config overrides, e.g. "
                          "cro-ke20=cro:initial_ke=20 (ablations side by side; repeatable)")
-    ap.add_argument("--convergence-at", type=parse_times, default=(), metavar="T[,T...]",
+    ap.add_argument("--convergence-at", type=cli.arg_type(cli.parse_times), default=(), metavar="T[,T...]",
                     help="decision instants (s) at which CRO runs re-solve the problem with every optimizer")
-    ap.add_argument("--convergence-seeds", type=parse_seeds, default=None,
+    ap.add_argument("--convergence-seeds", type=cli.arg_type(cli.parse_seeds), default=None, metavar="LIST",
                     help="seeds whose CRO run gets the convergence study (default: the first seed)")
     ap.add_argument("--convergence-methods", default="cro,ga,pso,cmaes",
                     help="optimizers compared in the convergence study (default cro,ga,pso,cmaes)")
-    ap.add_argument("--convergence-reps", type=int, default=3,
+    ap.add_argument("--convergence-reps", type=cli.arg_type(cli.positive_int), default=3, metavar="R",
                     help="optimizer seeds per optimizer in the convergence study (default 3)")
     ap.add_argument("--time-guard", action="store_true",
                     help="keep the planner's per-solve wall-clock guard (default: evaluations only, "
@@ -341,37 +382,25 @@ def make_parser() -> argparse.ArgumentParser:
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
     ap.add_argument("--resume", action="store_true",
                     help="keep runs already in DIR/summary.csv (same options as before) and run the rest")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_progress()
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    """Run ``python -m tools.experiment`` with ``argv``; 0 if every run succeeded, 1 otherwise."""
+    cli.setup_logging()
     ap = make_parser()
     args = ap.parse_args(argv)
     try:
-        seeds = parse_seeds(args.seeds)
-        methods = _split_list(args.method)
-        scenarios = _split_list(args.scenario)
-        overrides = list(parse_set_args(args.overrides))
-        if args.max_evals is not None:
-            if args.max_evals < 1:
-                raise ValueError("--max-evals must be >= 1")
-            overrides.append(("max_evals", args.max_evals))
-        if args.workers < 1:
-            raise ValueError("--workers must be >= 1")
-        conv_methods = _split_list([args.convergence_methods])
+        seeds = args.seeds
+        methods = cli.comma_list(args.method)
+        scenarios = cli.comma_list(args.scenario)
+        overrides = cli.overrides_of(args)
+        conv_methods = cli.comma_list(args.convergence_methods)
         if args.convergence_at:
             _check_optimizers(conv_methods)
-        if args.convergence_reps < 1:
-            raise ValueError("--convergence-reps must be >= 1")
         variants = [parse_variant(v) for v in args.variant]
-        if args.planner_factory == DEFAULT_PLANNER_FACTORY:
-            from gcs_planner.planning.rhc import METHODS as known
-
-            bad = [m for m in methods + [v[1] for v in variants] if m not in known]
-            if bad:
-                raise ValueError(f"unknown method(s) {bad}; known: {', '.join(known)}")
+        check_methods(methods + [v[1] for v in variants], args.planner_factory)
         specs = build_specs(
             scenarios, methods, seeds, variants=variants, duration_s=args.duration, planner_factory=args.planner_factory,
             overrides=overrides, convergence_at=args.convergence_at,
@@ -383,7 +412,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     manifest = {"argv": list(sys.argv[1:] if argv is None else argv), "scenarios": scenarios, "methods": methods,
                 "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides],
                 "variants": [[lab, base, [list(x) for x in sets]] for lab, base, sets in variants],
-                "time_guard": args.time_guard, "roll_lag_s": args.roll_lag, **_git_provenance()}
+                "time_guard": args.time_guard, "roll_lag_s": args.roll_lag, **git_provenance()}
     print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
                                        progress=not args.no_progress, manifest=manifest,
@@ -401,4 +430,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -1,9 +1,9 @@
 """In-process closed loop with a late start: the fleet loiters on its own before the planner engages.
 
 Live runs (``gcs-planner demo``) start the way ``sim-vehicle`` starts: every vehicle loiters
-around its start point (the simulator's own loiter law, 150 m radius) until the ground station
-has identified it and made its first decision (about 0.4 s of sim time; 1.1 s before the
-ground station took the heartbeat that comes with the mode ack). ``tools.experiment`` starts
+around its start point (the simulator's own loiter law, :data:`protocol.arduplane.LOITER_RADIUS_M`)
+until the ground station has identified it and made its first decision, a fraction of a second
+to a second of sim time (docs/results/design-notes.md, "Tools"). ``tools.experiment`` starts
 planning at t = 0 with wings level. This tool reproduces the live start in-process, to measure
 how much of the live/in-process visibility gap the start-up alone explains::
 
@@ -17,26 +17,27 @@ The planner keeps its wall-clock guard (0.8 Ts per solve), as the live ground st
 
 from __future__ import annotations
 
-import argparse
 import multiprocessing
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
 from gcs_planner.planning.rhc import make_planner
+from protocol.arduplane import LOITER_RADIUS_M
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
-from tools.cli import parse_seeds, summary_line
-from tools.closed_loop.loop import (
+from tools import cli
+from tools.closed_loop import (
     DEFAULT_PLANNER_FACTORY,
     WindReports,
     apply_roll_commands,
-    detection_to_fix,
+    build_config,
+    camera_fixes,
+    sample_ticks,
     seed_streams,
     step_sample,
     uav_observations,
 )
-from tools.closed_loop.planner_config import build_config, parse_set_args
 from uavworld.guidance import FleetNav, roll_commands
 
 __all__ = ["late_start_run", "main"]
@@ -45,10 +46,20 @@ _NAV_EVERY_TICKS = 5  # the simulator's 10 Hz navigation rate at 50 Hz physics
 
 
 def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "cro",
-                   loiter_radius_m: float = 150.0, overrides: tuple[tuple[str, str], ...] = ()) -> str:
-    """Visibility string of one 100 s run whose planner engages at ``late_s`` (sim seconds).
+                   loiter_radius_m: float = LOITER_RADIUS_M, overrides: tuple[tuple[str, str], ...] = ()) -> str:
+    """Visibility string of one run whose planner engages at ``late_s`` (sim seconds).
 
-    ``overrides`` are ``--set`` pairs (``tools.planner_config``) applied to the default config.
+    Args:
+        scenario_name: built-in name or scenario file.
+        seed: run seed (the same world and planner streams as ``tools.experiment``).
+        late_s: sim seconds the vehicles loiter before the planner's first decision.
+        method: planner method.
+        loiter_radius_m: radius of the vehicles' own loiter, m.
+        overrides: ``--set`` pairs (:mod:`tools.closed_loop.planner_config`) applied to the
+            default config.
+
+    Returns:
+        One character per sample time over the scenario's duration: ``1`` seen, ``.`` unseen.
     """
     sc = load_scenario(scenario_name)
     world_seed, planner_rng = seed_streams(seed)
@@ -59,11 +70,9 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
     nav = FleetNav(world.n)
     for i in range(world.n):
         nav.loiter(i, float(world.east[i]), float(world.north[i]), loiter_radius_m)
-    ts = sc.timing.sample_time_s
-    ticks = int(round(ts / world.dt_phys))
-    per_report = max(1, int(round(1.0 / (sc.sensor.report_rate_hz * world.dt_phys))))
+    ticks, per_report = sample_ticks(sc, world)
     count = 0
-    pending = [detection_to_fix(d) for d in world.detections()]
+    pending = camera_fixes(world)
     vis = []
     wind = WindReports(world.n)
     wind.on_tick(world)
@@ -75,7 +84,7 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
         wind.on_tick(world)
         count += 1
         if count % per_report == 0:
-            pending += [detection_to_fix(d) for d in world.detections()]
+            pending += camera_fixes(world)
         if count % ticks == 0:
             vis.append(bool(world.visibility().any()))
     while world.t_s < sc.timing.duration_s - 1e-6:
@@ -87,23 +96,25 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
 
 
 def _run(job: tuple[str, int, float, str, tuple[tuple[str, str], ...]]) -> str:
+    """:func:`late_start_run` of one job (top-level: a pool's workers call it)."""
     scenario, seed, late, method, overrides = job
     return late_start_run(scenario, seed, late, method, overrides=overrides)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.late_start", description=summary_line(__doc__))
-    ap.add_argument("--scenario", default="urban1", help="scenario name or comma list")
-    ap.add_argument("--seeds", default="0")
-    ap.add_argument("--late", default="0,1,2", help="comma list of late-start times, sim seconds")
-    ap.add_argument("--method", default="cro")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="planner config override, as in tools.experiment (repeatable)")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes")
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.late_start`` with ``argv``; prints one line per run and the totals."""
+    ap = cli.ToolParser(__name__, __doc__)
+    ap.add_argument("--scenario", default="urban1", help="scenario name or comma list (default urban1)")
+    ap.add_seeds("0")
+    ap.add_argument("--late", type=cli.arg_type(cli.parse_times), default="0,1,2", metavar="T[,T...]",
+                    help="comma list of late-start times, sim seconds (default 0,1,2)")
+    ap.add_argument("--method", default="cro", help="planner method (default cro)")
+    ap.add_overrides("planner config override, as in tools.experiment (repeatable)")
+    ap.add_workers()
     args = ap.parse_args(argv)
-    overrides = parse_set_args(args.set)
-    jobs = [(sc, seed, float(late), args.method, overrides) for sc in args.scenario.split(",")
-            for seed in parse_seeds(args.seeds) for late in args.late.split(",")]
+    overrides = tuple(args.overrides)
+    jobs = [(sc, seed, late, args.method, overrides) for sc in cli.comma_list(args.scenario)
+            for seed in args.seeds for late in args.late]
     if args.workers > 1:
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
             results = pool.imap(_run, jobs)
@@ -118,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _report(jobs: list[tuple[str, int, float, str, tuple[tuple[str, str], ...]]],
             results: Iterable[str]) -> list[int]:
+    """Print each run's line as its result comes in; returns the visible seconds of each."""
     out = []
     for (sc, seed, late, _m, _o), v in zip(jobs, results):
         out.append(v.count("1"))
@@ -126,4 +138,4 @@ def _report(jobs: list[tuple[str, int, float, str, tuple[tuple[str, str], ...]]]
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

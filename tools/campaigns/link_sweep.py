@@ -1,4 +1,4 @@
-"""Live campaign over a grid of link impairments, with a table and a figure of visibility vs loss.
+r"""Live campaign over a grid of link impairments, with a table and a figure of visibility vs loss.
 
     python -m tools.link_sweep --scenarios urban1,urban2 --seeds 0-4 --loss 0,0.1,0.3,0.5 \\
         --delay 0,0.1,0.3 --workers 2 --out DIR
@@ -17,28 +17,32 @@ import argparse
 import csv
 import json
 import statistics
-import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from tools import cli
 from tools.campaigns import live_campaign
-from tools.cli import summary_line
+from tools.extras import pyplot
 
 __all__ = ["cell_name", "main", "summarise"]
 
 
 def cell_name(loss: float, delay: float) -> str:
+    """The directory name of one grid cell, e.g. ``loss0.1-delay0.05``."""
     return f"loss{loss:g}-delay{delay:g}"
 
 
-def _floats(text: str, what: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise SystemExit(f"link_sweep: error: --{what} needs a comma list of numbers, got {text!r}") from None
-    if not vals:
-        raise SystemExit(f"link_sweep: error: --{what} is empty")
-    return vals
+def _grid_values(what: str) -> Any:
+    """An argparse type: a non-empty comma list of numbers for ``--<what>``."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        values = cli.parse_floats(text, what)
+        if not values:
+            raise ValueError(f"--{what} needs at least one number")
+        return values
+
+    return cli.arg_type(parse)
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -67,10 +71,8 @@ def _fmt(v: Any, nd: int = 1) -> str:
 
 
 def _figure(cells: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Mean (line) and worst (triangles) visible time against the loss, one line per delay."""
+    plt = pyplot("the visibility-vs-loss figure")
 
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     for delay in sorted({c["delay"] for c in cells}):
@@ -86,18 +88,22 @@ def _figure(cells: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.link_sweep", description=summary_line(__doc__))
-    p.add_argument("--scenarios", default="urban1,urban2")
-    p.add_argument("--seeds", default="0-4")
-    p.add_argument("--method", default="cro")
-    p.add_argument("--loss", default="0,0.1,0.3,0.5", help="loss probabilities (comma list)")
-    p.add_argument("--delay", default="0,0.1,0.3", help="one-way delays, s (comma list)")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--out", required=True)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.link_sweep`` with ``argv``; 0 if no run of any cell failed."""
+    p = cli.ToolParser(__name__, __doc__)
+    p.add_argument("--scenarios", default="urban1,urban2", help="comma list (default urban1,urban2)")
+    p.add_seeds("0-4")
+    p.add_argument("--method", default="cro", help="planner method (default cro)")
+    p.add_argument("--loss", type=_grid_values("loss"), default="0,0.1,0.3,0.5",
+                   help="loss probabilities (comma list, default 0,0.1,0.3,0.5)")
+    p.add_argument("--delay", type=_grid_values("delay"), default="0,0.1,0.3",
+                   help="one-way delays, s (comma list, default 0,0.1,0.3)")
+    p.add_workers(help="runs in parallel per cell")
+    p.add_out()
     p.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more arguments for the demo")
     a = p.parse_args(argv)
-    losses, delays = _floats(a.loss, "loss"), _floats(a.delay, "delay")
+    losses, delays = a.loss, a.delay
+    seeds = ",".join(str(s) for s in a.seeds)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
@@ -105,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         for loss in losses:
             cell = out / cell_name(loss, delay)
             if not (cell / "live_summary.json").exists():
-                args = ["--scenarios", a.scenarios, "--seeds", a.seeds, "--method", a.method,
+                args = ["--scenarios", a.scenarios, "--seeds", seeds, "--method", a.method,
                         "--workers", str(a.workers), "--out", str(cell)]
                 if loss > 0 or delay > 0:
                     args += ["--link", f"all:loss={loss:g},delay={delay:g}"]
@@ -122,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         w.writeheader()
         w.writerows(rows)
     cells = summarise(rows)
-    lines = [f"Command: `python -m tools.link_sweep {' '.join(sys.argv[1:] if argv is None else argv)}`", "",
+    lines = [f"Command: `{p.command_line(argv)}`", "",
              "| loss | delay (s) | runs | mean visible (s) | min visible (s) | min true sep (m) | runs with a "
              "vehicle declared lost | measured loss (max over links) |", "|---|---|---|---|---|---|---|---|"]
     for c in cells:
@@ -137,4 +143,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

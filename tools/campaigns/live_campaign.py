@@ -1,5 +1,6 @@
-"""Live end-to-end campaign: ``gcs-planner demo`` (simulator + ground station as separate
-processes over loopback UDP) for each scenario x seed, then a Markdown table and a CSV.
+"""Live end-to-end campaign: ``gcs-planner demo`` for each scenario x seed, a Markdown table and a CSV.
+
+Each run is the simulator and the ground station as separate processes over loopback UDP.
 
 Usage::
 
@@ -35,21 +36,28 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from tools.cli import parse_seeds, summary_line
+from tools import cli
+from tools.extras import require
+from tools.ports import free_udp_block
 
+__all__ = ["COLUMNS", "PORTS_PER_RUN", "build_parser", "demo_command", "main", "run_one", "table"]
+
+#: Ports reserved per run: run i scans for its block from ``--base-port + PORTS_PER_RUN * i``.
 PORTS_PER_RUN = 500
 
+#: Columns of ``live_summary.csv`` (one row per run).
 COLUMNS = ("scenario", "seed", "method", "lockstep", "visible_s", "min_sep_m", "inprocess_visible_s",
            "inprocess_min_sep_m", "detected_s", "min_sep_reported_m", "decisions", "p50_ms", "p95_ms", "skipped",
            "vehicles_lost", "link_loss_max", "wall_s", "load1", "base_port", "status", "cmd")
 
 
 def _load_inprocess(paths: list[str]) -> dict[tuple[str, str, int], dict[str, str]]:
+    """``summary.csv`` rows of ``tools.experiment`` directories by (scenario, method, seed)."""
     rows: dict[tuple[str, str, int], dict[str, str]] = {}
     for d in paths:
         f = Path(d) / "summary.csv"
@@ -74,8 +82,6 @@ def demo_command(spec: dict[str, Any], base_port: int) -> list[str]:
 
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """One demo run (blocking; picklable for a process pool or a dask worker); its table row."""
-    from tools.ports import free_udp_block
-
     base = free_udp_block(spec.get("count", 3), first=spec["base_port"])
     cmd = demo_command(spec, base)
     run_dir = Path(spec["run_dir"])
@@ -104,17 +110,18 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def _map_local(specs: list[dict[str, Any]], workers: int) -> Iterable[dict[str, Any]]:
+    """The runs' rows in order, ``workers`` at a time on this machine."""
     # Threads suffice: each run is two child processes; a thread only waits for them.
     with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
         yield from ex.map(run_one, specs)
 
 
 def _map_dask(specs: list[dict[str, Any]], address: str) -> Iterable[dict[str, Any]]:
-    from distributed import Client, as_completed
-
-    with Client(address) as client:  # type: ignore[no-untyped-call]
+    """The runs' rows as they complete on the Dask cluster at ``address``."""
+    distributed = require("distributed", "--dask")
+    with distributed.Client(address) as client:
         futures = client.map(run_one, specs, pure=False)
-        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+        for fut in distributed.as_completed(futures):
             yield fut.result()
 
 
@@ -123,6 +130,7 @@ def _f(v: Any, nd: int = 0) -> str:
 
 
 def table(results: list[dict[str, Any]]) -> str:
+    """``live_table.md``: one Markdown row per run (a failed run: its status and wall time)."""
     lines = ["| scenario | seed | visible (truth) s | min sep (truth) m | in-process visible s | in-process min sep m "
              "| GCS detected s | decisions | decide p50 / p95 ms | link loss max | lost | wall s | load avg |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -138,44 +146,43 @@ def table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m tools.live_campaign", description=summary_line(__doc__))
-    p.add_argument("--scenarios", default="urban1,urban2")
-    p.add_argument("--seeds", default="0-2")
-    p.add_argument("--method", default="cro")
+def build_parser() -> cli.ToolParser:
+    """The command line of ``python -m tools.live_campaign``."""
+    p = cli.ToolParser(__name__, __doc__)
+    p.add_argument("--scenarios", default="urban1,urban2", help="comma list (default urban1,urban2)")
+    p.add_seeds("0-2")
+    p.add_argument("--method", default="cro", help="planner method (default cro)")
     p.add_argument("--speedup", type=float, default=None,
                    help="pace cap in lockstep (default 0: as fast as possible); speed-up without (default 4)")
-    p.add_argument("--no-lockstep", action="store_true", help="free-running clocks (the old mode)")
-    p.add_argument("--workers", type=int, default=1, help="runs in parallel on this machine (default 1)")
-    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on a dask cluster (distributed.Client)")
+    p.add_argument("--no-lockstep", action="store_true",
+                   help="free-running clocks: the wall-clock solve guard and the load shape the results")
+    p.add_workers(dask=True, help="runs in parallel on this machine")
     p.add_argument("--link", action="append", default=[], metavar="SPEC",
                    help="link impairment for the simulator, e.g. all:loss=0.3,delay=0.1 (repeatable)")
     p.add_argument("--base-port", type=int, default=20000, help="ports of run i from base + 500 i (default 20000)")
-    p.add_argument("--out", default="runs/live")
+    p.add_out(default="runs/live")
     p.add_argument("--inprocess", nargs="*", default=[], help="tools.experiment output dirs to compare with")
     p.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more arguments for the demo")
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
-    if a.workers < 1:
-        print("live_campaign: error: --workers must be >= 1", file=sys.stderr)
-        return 2
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.live_campaign`` with ``argv``; 0 if every run succeeded."""
+    ap = build_parser()
+    a = ap.parse_args(argv)
     lockstep = not a.no_lockstep
     speedup = a.speedup if a.speedup is not None else (0.0 if lockstep else 4.0)
     if not lockstep and speedup <= 0:
-        print("live_campaign: error: --speedup must be > 0 without lockstep", file=sys.stderr)
-        return 2
+        return ap.fail("--speedup must be > 0 without lockstep")
     if not lockstep and (a.workers > 1 or a.dask):
-        print("live_campaign: warning: parallel runs without lockstep share the cores: the wall-clock "
+        print(f"{ap.prog}: warning: parallel runs without lockstep share the cores: the wall-clock "
               "solve guard makes their results depend on the load", file=sys.stderr)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     inproc = _load_inprocess(a.inprocess)
     specs: list[dict[str, Any]] = []
-    for sc in a.scenarios.split(","):
-        for seed in parse_seeds(a.seeds):
+    for sc in cli.comma_list(a.scenarios):
+        for seed in a.seeds:
             i = len(specs)
             specs.append({"scenario": sc, "seed": seed, "method": a.method, "speedup": speedup,
                           "lockstep": lockstep, "links": list(a.link), "extra": list(a.extra),
@@ -212,4 +219,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

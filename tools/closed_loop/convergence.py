@@ -10,9 +10,11 @@ same fleet state, same target forecast, same cost) is solved again by each optim
   histories are complete whatever the machine load;
 * the same initial population for every optimizer: the planner's composition (warm start =
   the previous decision's plan shifted one step, then "hold the current roll", then uniform
-  rows) with the uniform rows drawn from ``SeedSequence([seed, decision index, rep])``,
-  capped at each optimizer's population size (shared leading rows);
-* ``convergence_reps`` independent optimizer seeds per optimizer.
+  rows) with the uniform rows drawn from ``SeedSequence([seed, k, rep, 1])`` (k: the decision
+  index), each optimizer given as many leading rows as it takes
+  (:func:`gcs_planner.optimizers.registry.init_rows`, capped at the planner's ``init_rows``);
+* ``convergence_reps`` independent optimizer seeds per optimizer (optimizer ``j`` of
+  ``RunSpec.convergence_methods`` draws from ``SeedSequence([seed, k, rep, 2, j])``).
 
 The study never touches the run's own generators, so the closed loop is identical with or
 without it. Rows: ``t, optimizer, rep, nfev, best_cost`` (best cost so far after each tell).
@@ -20,30 +22,20 @@ without it. Rows: ``t, optimizer, rep, nfev, best_cost`` (best cost so far after
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from gcs_planner.contract import Decision, Planner, UavObs
+from tools.closed_loop.planner_config import apply_overrides
+from tools.closed_loop.run_spec import RunSpec
 from uavworld.map import CityMap
 
-__all__ = ["lead_rows", "make_convergence_hook", "shared_initial_rows"]
+__all__ = ["lead_rows", "make_convergence_hook", "plans_by_sysid", "shared_initial_rows"]
 
 log = logging.getLogger(__name__)
-
-_POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_size")
-
-
-def _pop_size(opt_config: Any, default_rows: int) -> int:
-    if opt_config is not None and dataclasses.is_dataclass(opt_config):
-        for name in _POP_FIELDS:
-            value = getattr(opt_config, name, None)
-            if isinstance(value, int) and not isinstance(value, bool) and value > 0:
-                return min(default_rows, value)
-    return default_rows
 
 
 def shared_initial_rows(lower: np.ndarray, upper: np.ndarray, hold: np.ndarray, warm: np.ndarray | None,
@@ -58,8 +50,11 @@ def shared_initial_rows(lower: np.ndarray, upper: np.ndarray, hold: np.ndarray, 
 
 def lead_rows(uavs: Sequence[UavObs], prev_plans: dict[int, np.ndarray],
               L: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """(hold, warm) rows of a decision: "hold the roll now applied", and the previous plan
-    shifted one step (last element repeated) when every UAV has one, else None."""
+    """(hold, warm) leading rows of a decision's initial population, each of length N * L.
+
+    ``hold`` holds every UAV's roll now applied over the horizon; ``warm`` is the previous
+    plan shifted one step (its last element repeated) when every UAV has one, else None.
+    """
     hold = np.repeat(np.array([u.roll_rad for u in uavs])[:, None], L, axis=1).reshape(-1)
     warm = None
     if prev_plans and all(u.sysid in prev_plans for u in uavs):
@@ -67,10 +62,20 @@ def lead_rows(uavs: Sequence[UavObs], prev_plans: dict[int, np.ndarray],
     return hold, warm
 
 
-def _optimizer_config(spec: Any, opt: str, city_map: CityMap) -> Any:
+def plans_by_sysid(decision: Decision, previous: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """``{sysid: (L,) roll plan}`` of ``decision``, or ``previous`` if it holds no plan per UAV.
+
+    What :func:`lead_rows` warm-starts the next decision's re-solve from.
+    """
+    plan = np.asarray(decision.plan, dtype=float)
+    if plan.ndim == 2 and plan.shape[0] == len(decision.sysids):
+        return {int(s): plan[i].copy() for i, s in enumerate(decision.sysids)}
+    return previous
+
+
+def _optimizer_config(spec: RunSpec, opt: str, city_map: CityMap) -> Any:
     """The optimizer's config as the run would build it (``--set`` overrides included)."""
     from gcs_planner.planning.rhc import default_config
-    from tools.closed_loop.planner_config import apply_overrides
 
     cfg = default_config(opt, city_map)
     if spec.config:
@@ -80,10 +85,18 @@ def _optimizer_config(spec: Any, opt: str, city_map: CityMap) -> Any:
     return cfg.optimizer
 
 
-def make_convergence_hook(spec: Any, city_map: CityMap):  # type: ignore[no-untyped-def]
-    """The per-decision hook of :func:`tools.closed_loop.run_closed_loop` for ``spec``
-    (``city_map``: the map the planner knows, for the optimizers' default configs)."""
+def make_convergence_hook(
+    spec: RunSpec, city_map: CityMap,
+) -> Callable[[int, float, Sequence[UavObs], Planner, Decision], list[dict[str, Any]]]:
+    """The per-decision hook of :func:`tools.closed_loop.loop.run_closed_loop` for ``spec``.
+
+    Args:
+        spec: the run (``convergence_at``, ``convergence_methods``, ``convergence_reps``,
+            ``config`` and ``seed`` are read).
+        city_map: the map the planner knows, for the optimizers' default configs.
+    """
     from gcs_planner.optimizers import Budget, Problem, minimize
+    from gcs_planner.optimizers.registry import init_rows as accepted_rows
 
     targets = sorted(float(t) for t in spec.convergence_at)
     prev_plans: dict[int, np.ndarray] = {}
@@ -114,13 +127,11 @@ def make_convergence_hook(spec: Any, city_map: CityMap):  # type: ignore[no-unty
                     opt_cfg = _optimizer_config(spec, opt, city_map)
                     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k, rep, 2, j]))
                     res = minimize(prob, opt, Budget(max_evals=max_evals), rng,
-                                   init=pop[:_pop_size(opt_cfg, init_rows)], config=opt_cfg)
+                                   init=pop[:min(init_rows, accepted_rows(opt, opt_cfg))], config=opt_cfg)
                     for nfev, best in np.asarray(res.history).reshape(-1, 2):
                         rows.append({"t": round(t_s, 6), "optimizer": opt, "rep": rep,
                                      "nfev": int(nfev), "best_cost": float(best)})
-        plan = np.asarray(decision.plan, dtype=float)
-        if plan.ndim == 2 and plan.shape[0] == len(decision.sysids):
-            prev_plans = {int(s): plan[i].copy() for i, s in enumerate(decision.sysids)}
+        prev_plans = plans_by_sysid(decision, prev_plans)
         return rows
 
     return hook

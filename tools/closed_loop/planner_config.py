@@ -1,5 +1,7 @@
 """Planner configuration overrides from the command line (``--set cro.c1=0.3``, ``--max-evals``).
 
+The ``KEY=VALUE`` grammar is :func:`tools.cli.parse_set_args`; this module says what a key means.
+
 The planner factory's module may expose ``default_config(method, city_map)`` returning a
 (nested) frozen dataclass. Overrides are ``dotted.path=value`` pairs applied with
 ``dataclasses.replace``; a value string is converted to the type of the field it replaces
@@ -10,7 +12,8 @@ that method's runs: the rest is looked up under the config's ``optimizer`` field
 optimizer's own config), then anywhere in the tree; runs of other methods ignore it.
 Unknown keys and unconvertible values raise ``ValueError`` naming the key.
 
-With no overrides the factory receives ``config=None`` (its own defaults).
+With no overrides and the wall-clock guard kept, the factory receives ``config=None`` (its own
+defaults).
 """
 
 from __future__ import annotations
@@ -22,22 +25,11 @@ from typing import Any
 
 from uavworld.map import CityMap
 
-__all__ = ["apply_overrides", "build_config", "parse_set_args"]
-
-
-def parse_set_args(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
-    """``["cro.c1=0.3", ...]`` -> ``(("cro.c1", "0.3"), ...)``."""
-    out = []
-    for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        out.append((key, value.strip()))
-    return tuple(out)
+__all__ = ["apply_overrides", "build_config"]
 
 
 def _convert(key: str, current: Any, value: Any) -> Any:
+    """``value`` (a command-line string) as the type of the field's ``current`` value."""
     if not isinstance(value, str):
         return value
     if value.lower() in ("none", "null"):
@@ -69,6 +61,7 @@ def _convert(key: str, current: Any, value: Any) -> Any:
 
 
 def _field_paths(cfg: Any, prefix: str = "") -> list[str]:
+    """Every field's dotted path in a nested dataclass, parents before their fields."""
     paths = []
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
@@ -80,6 +73,7 @@ def _field_paths(cfg: Any, prefix: str = "") -> list[str]:
 
 
 def _replace_path(cfg: Any, parts: list[str], value: Any, key: str) -> Any:
+    """``cfg`` with the field at ``parts`` set to ``value`` (converted); ValueError if unknown."""
     name = parts[0]
     if not dataclasses.is_dataclass(cfg) or name not in {f.name for f in dataclasses.fields(cfg)}:
         raise ValueError(f"unknown config key {key!r}")
@@ -111,7 +105,17 @@ def apply_overrides(
     cfg: Any, overrides: Sequence[tuple[str, Any]], method: str = "",
     methods: Sequence[str] = ("cro", "ga", "pso", "cmaes", "lgvf", "random"),
 ) -> Any:
-    """Apply dotted-path overrides to a nested frozen dataclass (returns a new one)."""
+    """Apply dotted-path overrides to a nested frozen dataclass (returns a new one).
+
+    Args:
+        cfg: the planner's config (a nested frozen dataclass).
+        overrides: ``(key, value)`` pairs, applied in order (a later one wins).
+        method: the run's method: keys scoped to another method (``ga.pop_size``) are skipped.
+        methods: the method names a key's first part may be.
+
+    Raises:
+        ValueError: an unknown or ambiguous key, or a value that does not convert.
+    """
     for key0, value in overrides:
         key = _resolve_method_key(cfg, key0, method, methods)
         if key is None:

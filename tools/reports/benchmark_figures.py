@@ -4,7 +4,7 @@
   (with the runs as points, fixed jitter) per method;
 * ``figures/topview_<map>_<method>.png``: the worst run of each family (lowest visibility over
   its maps, methods and seeds; ties: report method order, then seed), drawn by
-  :func:`tools.report_figures.topview`.
+  :func:`tools.reports.report_figures.topview`.
 """
 
 from __future__ import annotations

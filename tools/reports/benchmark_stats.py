@@ -14,10 +14,11 @@ One row per (family, method), pooled over the family's maps and the run seeds:
 * ``min_sep_m`` (minimum over runs of the sampled inter-UAV distance) and
   ``runs_below_min_sep`` (runs ever closer than the map's ``vehicle.min_separation_m``);
 * decision time p50 / p95 (ms) over every decision of every run
-  (:func:`tools.report_data.decision_times_ms`) and the mean evaluations per decision.
+  (:func:`tools.reports.report_data.decision_times_ms`) and the mean evaluations per decision.
 
-The run data are read with :mod:`tools.report`'s loaders (``summary.csv``, truth logs,
-decision logs), so the numbers are the ones ``python -m tools.report`` prints per scenario.
+The run data are read with the report's loaders (:mod:`tools.reports.report_data`:
+``summary.csv``, truth logs, decision logs), so the numbers are the ones ``python -m tools.report``
+prints per scenario.
 """
 
 from __future__ import annotations
@@ -30,8 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.reports.report import _min_sep_limit
-from tools.reports.report_data import Campaign, RunRow, decision_times_ms, label, read_csv_columns
+from tools.closed_loop import format_cell
+from tools.reports.report_data import (
+    Campaign,
+    RunRow,
+    decision_times_ms,
+    label,
+    min_sep_limit,
+    read_csv_columns,
+)
 
 __all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "leaderboard", "occlusion_gaps",
            "render_markdown", "write_csv"]
@@ -84,6 +92,14 @@ def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) 
 
 @dataclass(frozen=True)
 class LeaderRow:
+    """One leaderboard row: a (family, method) pooled over the family's maps and the seeds.
+
+    The fields are the module docstring's figures: visibility in s (mean, its bootstrap
+    interval, minimum, std), the longest occlusion gap and the median re-acquisition time in s,
+    recovered and open losses, the minimum separation in m and the runs under the limit,
+    decision-time percentiles in ms and the mean evaluations per decision.
+    """
+
     family: str
     method: str
     runs: int
@@ -137,7 +153,7 @@ def leaderboard(camp: Campaign, seed: int = 0,
                 reacquire_median_s=float(np.median(recovered)) if recovered else math.nan,
                 losses_recovered=len(recovered), losses_unrecovered=unrecovered,
                 min_sep_m=float(min(r["min_sep_m"] for _, r in runs)),
-                runs_below_min_sep=sum(r["min_sep_m"] < _min_sep_limit(camp, sc) for sc, r in runs),
+                runs_below_min_sep=sum(r["min_sep_m"] < min_sep_limit(camp, sc) for sc, r in runs),
                 decision_ms_p50=float(np.percentile(times, 50)) if times.size else math.nan,
                 decision_ms_p95=float(np.percentile(times, 95)) if times.size else math.nan,
                 nfev_per_decision=float(np.mean([r["nfev_per_decision"] for _, r in runs])),
@@ -146,11 +162,12 @@ def leaderboard(camp: Campaign, seed: int = 0,
 
 
 def write_csv(path: Path, rows: Sequence[LeaderRow]) -> Path:
+    """Write ``leaderboard.csv`` (:data:`LEADERBOARD_COLUMNS`, the campaigns' number format)."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(LEADERBOARD_COLUMNS), lineterminator="\n")
         w.writeheader()
         for r in rows:
-            w.writerow({k: (repr(round(v, 6)) if isinstance(v, float) else v) for k, v in asdict(r).items()})
+            w.writerow({k: format_cell(v) for k, v in asdict(r).items()})
     return path
 
 

@@ -15,22 +15,21 @@ sample at which no UAV saw the target into:
 
 and reports the estimate error at those samples (from the decision log) and the longest run of
 unseen samples. With ``--episodes`` it adds, per worst run, each loss episode (a maximal run of
-unseen samples, :mod:`tools.loss_episodes`): its causes, the planner's mode, the estimate error, how
+unseen samples, :mod:`tools.reports.loss_episodes`): its causes, the planner's mode, the estimate error, how
 far out of reach the target was and whether it had just turned, in a few sentences and a table.
 Pure post-processing of files: it reruns nothing.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
-import sys
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from tools.cli import summary_line
+from tools import cli
 from tools.reports.loss_episodes import (
     TURN_DEG,
     TURN_WINDOW_S,
@@ -48,6 +47,13 @@ EPISODE_CAP = 8  # episodes per run in the --episodes tables (the longest)
 
 @dataclass(frozen=True)
 class RunLoss:
+    """One run's unseen samples by cause (counts of sample times), see the module docstring.
+
+    ``visible_s`` is seen samples x 1 (one per sample time), ``longest_gap`` the longest run of
+    unseen samples, ``median_est_err_m`` the median estimate error over the occluded and
+    out-of-reach samples (nan without a decision log).
+    """
+
     scenario: str
     method: str
     seed: int
@@ -90,8 +96,9 @@ def classify_run(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
                    causes["occluded"], causes["out_of_reach"], longest, med)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.loss_analysis", description=summary_line(__doc__))
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m tools.loss_analysis`` with ``argv``; 2 for a missing or malformed log."""
+    p = cli.ToolParser(__name__, __doc__)
     p.add_argument("dir", help="tools.experiment or tools.benchmark output directory")
     p.add_argument("--methods", default="", help="comma list (default: all)")
     p.add_argument("--out", default=None, help="also write the Markdown table here")
@@ -101,10 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     root = Path(a.dir)
     if not (root / "summary.csv").is_file():
-        print(f"loss_analysis: error: {root / 'summary.csv'} not found", file=sys.stderr)
-        return 2
-    methods = {m.strip() for m in a.methods.split(",") if m.strip()} or None
-    lines = [f"Command: `python -m tools.loss_analysis {' '.join(sys.argv[1:] if argv is None else argv)}`", "",
+        return p.fail(f"{root / 'summary.csv'} not found")
+    methods = set(cli.comma_list(a.methods)) or None
+    lines = [f"Command: `{p.command_line(argv)}`", "",
              "| scenario | method | worst seed | visible s | unseen s | searching | occluded | out of reach | "
              "longest gap s | median estimate error m |", "|---|---|---|---|---|---|---|---|---|---|"]
     sections: list[str] = []
@@ -118,8 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             loss = classify_run(truth, dec, reach, sc, method, seed)
             eps = episodes(truth, dec, reach) if a.episodes else []
         except (OSError, ValueError) as e:
-            print(f"loss_analysis: error: {e}", file=sys.stderr)
-            return 2
+            return p.fail(str(e))
         if a.episodes:
             sections += ["", f"### {sc} / {method}, seed {seed}", "", narrate(loss, eps)]
             if dec is None:
@@ -140,4 +145,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

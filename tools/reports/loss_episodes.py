@@ -1,7 +1,7 @@
 """Loss episodes of one run: each maximal run of unseen samples, why it happened and what the planner did.
 
 Pure post-processing of a run's truth log and decision log (the files :mod:`tools.loss_analysis`
-reads). A sample is put into one cause by the rules of :func:`tools.loss_analysis.classify_run`
+reads). A sample is put into one cause by the rules of :func:`tools.reports.loss_analysis.classify_run`
 (both use :func:`load_samples`): *searching* (the decision that flew it had no target estimate),
 *occluded* (some UAV's footprint, horizontal distance <= h tan theta, covered the target but no UAV
 saw it) or *out of reach* (no footprint covered it). :func:`episodes` groups the unseen samples into
@@ -33,14 +33,22 @@ _MODE_WORDS = {"track": "planner tracking", "search prior": "planner in the prio
 
 
 class RunTotals(Protocol):
-    """What :func:`narrate` needs of a run (:class:`tools.loss_analysis.RunLoss` has it)."""
+    """What :func:`narrate` needs of a run (:class:`tools.reports.loss_analysis.RunLoss` has it)."""
 
     @property
-    def seed(self) -> int: ...
+    def seed(self) -> int:
+        """The run's seed."""
+        ...
+
     @property
-    def visible_s(self) -> float: ...
+    def visible_s(self) -> float:
+        """Samples with the target seen (s at one sample per second)."""
+        ...
+
     @property
-    def unseen(self) -> int: ...
+    def unseen(self) -> int:
+        """Samples with the target unseen by every UAV."""
+        ...
 
 
 def _truthy(v: str | None) -> bool:
@@ -156,6 +164,7 @@ class Episode:
 
     @property
     def open(self) -> bool:
+        """Still lost when the run ended (no re-acquisition)."""
         return self.end_t is None
 
 

@@ -19,17 +19,15 @@ side:
   difference zero the test is undefined and says so.
 * Per-seed visibility matrix.
 
-and PNG figures (see :mod:`tools.report_figures`; both read the campaign through
-:mod:`tools.report_data`). The representative run of a method is
+and PNG figures (see :mod:`tools.reports.report_figures`; both read the campaign through
+:mod:`tools.reports.report_data`). The representative run of a method is
 the seed whose visibility is closest to that method's median (lowest seed on ties).
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
-import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,8 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.cli import summary_line
-from tools.reports.report_data import Campaign, RunRow, decision_times_ms, label, load_campaign
+from tools import cli
+from tools.reports.report_data import (
+    Campaign,
+    RunRow,
+    decision_times_ms,
+    label,
+    load_campaign,
+    min_sep_limit,
+)
 
 __all__ = ["Campaign", "PairedTest", "RunRow", "load_campaign", "main", "render_markdown", "wilcoxon_vs"]
 
@@ -114,12 +119,12 @@ def scenario_table(camp: Campaign, scenario: str) -> list[str]:
         lo = min(r["min_sep_m"] for r in runs)
         hi = max(r["max_sep_m"] for r in runs)
         rng_cells.append(f"[{_fmt(lo, 0)}, {_fmt(hi, 0)}]")
-        limit = _min_sep_limit(camp, scenario)
+        limit = min_sep_limit(camp, scenario)
         below_runs.append(f"{sum(r['min_sep_m'] < limit for r in runs)} / {len(runs)}")
         steps = [r["steps_below_min_sep"] for r in runs]
         below_steps.append(str(int(np.nansum(steps))) if np.isfinite(steps).any() else "n/a")
     row("Range of relative distances (m)", rng_cells)
-    limit = _min_sep_limit(camp, scenario)
+    limit = min_sep_limit(camp, scenario)
     row(f"Runs ever closer than {limit:g} m", below_runs)
     row(f"Sample steps closer than {limit:g} m (all runs)", below_steps)
     tick = [min(r["min_sep_tick_m"] for r in camp.runs(scenario, m)) for m in methods]
@@ -142,12 +147,6 @@ def scenario_table(camp: Campaign, scenario: str) -> list[str]:
         [_fmt(float(np.nanmean([r["mean_est_err_m"] for r in camp.runs(scenario, m)])), 1) for m in methods])
     row("Cost evaluations per decision", [_fmt(float(np.mean([r["nfev_per_decision"] for r in camp.runs(scenario, m)])), 0) for m in methods])
     return lines
-
-
-def _min_sep_limit(camp: Campaign, scenario: str) -> float:
-    """The scenario's ``vehicle.min_separation_m`` (50 m if the scenario cannot be loaded)."""
-    sc = camp.scenario(scenario)
-    return 50.0 if sc is None else float(sc.vehicle.min_separation_m)
 
 
 def wilcoxon_table(camp: Campaign, scenario: str, base: str = "cro") -> list[str]:
@@ -243,20 +242,19 @@ def render_markdown(camp: Campaign, figures: dict[str, list[Path]], out_dir: Pat
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    ap = argparse.ArgumentParser(prog="python -m tools.report", description=summary_line(__doc__))
+    """Run ``python -m tools.report`` with ``argv``; 2 if the directory holds no campaign."""
+    cli.setup_logging()
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("dir", help="experiment directory (with summary.csv and runs/)")
     ap.add_argument("--out", default=None, help="report directory (default DIR/report)")
-    ap.add_argument("--no-figures", action="store_true", help="tables only")
+    ap.add_argument("--no-figures", action="store_true", help="tables only (no matplotlib needed)")
     args = ap.parse_args(argv)
     try:
         camp = load_campaign(args.dir)
     except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return ap.fail(str(exc))
     if not camp.rows:
-        print(f"error: {args.dir}/summary.csv has no runs", file=sys.stderr)
-        return 2
+        return ap.fail(f"{args.dir}/summary.csv has no runs")
     out = Path(args.out) if args.out else Path(args.dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     figures: dict[str, list[Path]] = {}
@@ -271,4 +269,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -1,6 +1,6 @@
 """An experiment directory as data: the ``summary.csv`` rows, the run files and the scenarios.
 
-Shared by the report's tables (:mod:`tools.report`) and figures (:mod:`tools.report_figures`),
+Shared by the report's tables (:mod:`tools.report`) and figures (:mod:`tools.reports.report_figures`),
 which both import it (and not each other). Reads what ``python -m tools.experiment`` wrote.
 The scenarios (truth sections included) are loaded here for drawing the world after the
 fact; nothing here feeds a planner.
@@ -27,6 +27,7 @@ __all__ = [
     "decision_times_ms",
     "label",
     "load_campaign",
+    "min_sep_limit",
     "order_methods",
     "read_csv_columns",
 ]
@@ -39,6 +40,7 @@ METHOD_LABEL = {"cro": "CRO", "ga": "GA", "pso": "PSO", "cmaes": "CMA-ES", "lgvf
 
 
 def label(method: str) -> str:
+    """The display name of a method (``cmaes`` -> ``CMA-ES``; unknown names unchanged)."""
     return METHOD_LABEL.get(method, method)
 
 
@@ -56,12 +58,16 @@ class RunRow:
 
     @property
     def name(self) -> str:
+        """``<scenario>_<method>_seed<k>``: the stem of the run's files under ``runs/``."""
         return f"{self.scenario}_{self.method}_seed{self.seed}"
 
 
 @dataclass
 class Campaign:
-    """An experiment directory, loaded."""
+    """An experiment directory, loaded: its summary rows, scenarios and methods (report order).
+
+    The scenario files are loaded on first use (:meth:`scenario`) and kept.
+    """
 
     root: Path
     rows: list[RunRow]
@@ -70,12 +76,15 @@ class Campaign:
     _scenarios: dict[str, Scenario | None] = field(default_factory=dict, repr=False)
 
     def runs(self, scenario: str, method: str) -> list[RunRow]:
+        """The runs of one scenario and method, by seed."""
         return sorted((r for r in self.rows if r.scenario == scenario and r.method == method), key=lambda r: r.seed)
 
     def truth_path(self, run: RunRow) -> Path:
+        """The run's truth log (``runs/<name>.csv``)."""
         return self.root / "runs" / f"{run.name}.csv"
 
     def decisions_path(self, run: RunRow) -> Path:
+        """The run's decision log (``runs/<name>_decisions.csv``; may be absent)."""
         return self.root / "runs" / f"{run.name}_decisions.csv"
 
     def scenario(self, name: str) -> Scenario | None:
@@ -94,6 +103,7 @@ class Campaign:
         return self._scenarios[name]
 
     def representative(self, scenario: str, method: str) -> RunRow | None:
+        """The run whose visibility is closest to the method's median (lowest seed on ties)."""
         runs = self.runs(scenario, method)
         if not runs:
             return None
@@ -103,6 +113,7 @@ class Campaign:
 
 
 def _num(text: str) -> float:
+    """A CSV cell as a float (NaN if blank or not a number)."""
     try:
         return float(text)
     except (TypeError, ValueError):
@@ -110,6 +121,7 @@ def _num(text: str) -> float:
 
 
 def order_methods(methods: Sequence[str]) -> list[str]:
+    """``methods`` in :data:`METHOD_ORDER`, the others after them alphabetically."""
     known = [m for m in METHOD_ORDER if m in methods]
     return known + sorted(m for m in set(methods) if m not in METHOD_ORDER)
 
@@ -145,6 +157,12 @@ def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
     for j, name in enumerate(header):
         cols[name] = np.array([_num(r[j]) if j < len(r) else math.nan for r in data], dtype=float)
     return cols
+
+
+def min_sep_limit(camp: Campaign, scenario: str) -> float:
+    """The scenario's ``vehicle.min_separation_m`` (50 m if the scenario cannot be loaded)."""
+    sc = camp.scenario(scenario)
+    return 50.0 if sc is None else float(sc.vehicle.min_separation_m)
 
 
 def decision_times_ms(camp: Campaign, scenario: str, method: str) -> np.ndarray:

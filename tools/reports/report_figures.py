@@ -18,24 +18,26 @@ Per scenario (paper Figs. 6-11 and 8-9):
 
 from __future__ import annotations
 
+import csv
 import logging
 import math
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
-
-from tools.reports.report_data import (  # noqa: E402
+from tools.extras import pyplot, require
+from tools.reports.report_data import (
     Campaign,
     RunRow,
     decision_times_ms,
     label,
+    min_sep_limit,
     read_csv_columns,
 )
+
+plt = pyplot("the report's figures (or --no-figures)")
+Rectangle = require("matplotlib.patches", "the report's figures (or --no-figures)").Rectangle
 
 __all__ = ["make_figures"]
 
@@ -72,7 +74,7 @@ def _ms(v: float) -> str:
     return f"{v:.0f}" if v >= 100 else f"{v:.3g}"
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
@@ -131,7 +133,7 @@ def topview(camp: Campaign, sc: str, run: RunRow, out: Path) -> Path | None:
 
 
 def separation(camp: Campaign, sc: str, runs: list[RunRow], out: Path) -> Path:
-    limit = 50.0 if camp.scenario(sc) is None else camp.scenario(sc).vehicle.min_separation_m  # type: ignore[union-attr]
+    limit = min_sep_limit(camp, sc)
     fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.3 * len(runs) + 0.6), sharex=True,
                              squeeze=False, constrained_layout=True)
     for ax, run in zip(axes[:, 0], runs, strict=True):
@@ -238,8 +240,6 @@ def convergence(camp: Campaign, sc: str, out: Path) -> Path | None:
     files = sorted((camp.root / "convergence").glob(f"{sc}_*.csv")) if (camp.root / "convergence").is_dir() else []
     panels: list[tuple[str, float, dict[str, list[tuple[np.ndarray, np.ndarray]]]]] = []
     for f in files:
-        import csv
-
         with open(f, newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
         by_t: dict[float, dict[str, dict[str, list[tuple[float, float]]]]] = {}

@@ -66,7 +66,7 @@ def test_resume_skips_done_runs_and_runs_only_new_ones(tiny: Path, monkeypatch) 
     monkeypatch.setattr(experiment, "run_one", no_rerun)
     assert benchmark.main(TINY + ["--out", str(tiny)]) == 0
     assert (tiny / "leaderboard.csv").read_text(encoding="utf-8") == before
-    from tools.closed_loop.loop import run_one
+    from tools.closed_loop import run_one
 
     def counting(spec):
         calls.append(spec.run_name)

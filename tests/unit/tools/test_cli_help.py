@@ -7,10 +7,25 @@ import importlib
 import pytest
 
 import tools
-from tools.cli import parse_seeds, parse_times, plain, summary_line
+from tools.cli import (
+    ToolParser,
+    comma_list,
+    command_name,
+    overrides_of,
+    parse_seeds,
+    parse_times,
+    plain,
+    summary_line,
+)
 
-TOOLS = ["ablation_cro", "bench_estimator", "bench_live", "bench_sim", "benchmark", "experiment", "late_start",
-         "link_sweep", "live_campaign", "loss_analysis", "report", "scenario_gen"]
+#: Every command of tools.COMMANDS, and the scenario generator (a module of its own name).
+TOOLS = sorted(name.removeprefix("tools.") for name in tools.COMMANDS) + ["scenario_gen"]
+
+
+def test_every_documented_command_is_checked():
+    assert {"ablation_cro", "bench_estimator", "bench_live", "bench_planner", "bench_sim", "benchmark",
+            "experiment", "late_start", "link_sweep", "live_campaign", "loss_analysis", "report",
+            "scenario_gen"} <= set(TOOLS)
 
 
 def test_plain_strips_markup():
@@ -28,6 +43,55 @@ def test_tool_help_has_no_markup(name, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "usage:" in out and "``" not in out and ":func:" not in out, out
+
+
+@pytest.mark.parametrize("name", TOOLS)
+def test_tool_help_names_the_command_users_type(name, capsys):
+    """``usage: python -m tools.bench_planner``, not the moved module's file name (``planner.py``)."""
+    mod = importlib.import_module(f"tools.{name}")
+    with pytest.raises(SystemExit):
+        mod.main(["--help"])
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: python -m tools.{name} "), out.splitlines()[0]
+
+
+def test_command_name_maps_moved_modules_to_their_documented_names():
+    assert command_name("tools.bench.planner") == "python -m tools.bench_planner"
+    assert command_name("tools.campaigns.experiment") == "python -m tools.experiment"
+    assert command_name("tools.scenario_gen") == "python -m tools.scenario_gen"
+
+
+def test_a_bad_option_value_is_refused_by_the_parser_with_its_message(capsys):
+    from tools.campaigns import late_start
+
+    with pytest.raises(SystemExit) as exc:
+        late_start.main(["--seeds", "3-1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "python -m tools.late_start: error: argument --seeds: bad seed list '3-1'" in err
+    with pytest.raises(SystemExit):
+        late_start.main(["--workers", "0"])
+    assert "--workers: must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        late_start.main(["--set", "max_evals"])
+    assert "--set expects KEY=VALUE" in capsys.readouterr().err
+
+
+def test_comma_lists_and_overrides():
+    assert comma_list("cro, ga,,cro") == ["cro", "ga"]
+    assert comma_list(["urban1,urban2", "urban1", " dense "]) == ["urban1", "urban2", "dense"]
+    ap = ToolParser("tools.campaigns.experiment", None)
+    ap.add_overrides()
+    ap.add_max_evals()
+    args = ap.parse_args(["--set", "cro.c1 = 0.3", "--max-evals", "40", "--set", "w=a=b"])
+    assert overrides_of(args) == [("cro.c1", "0.3"), ("w", "a=b"), ("max_evals", 40)]
+    assert ap.command_line(["--max-evals", "40"]) == "python -m tools.experiment --max-evals 40"
+
+
+def test_fail_reports_like_argparse_and_returns_the_status(capsys):
+    ap = ToolParser("tools.reports.report", None)
+    assert ap.fail("no runs") == 2 and ap.fail("late", status=1) == 1
+    assert capsys.readouterr().err == "python -m tools.report: error: no runs\npython -m tools.report: error: late\n"
 
 
 @pytest.mark.parametrize(("text", "seeds"), [("0-9", list(range(10))), ("0,3,5", [0, 3, 5]),

@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from tools.closed_loop.planner_config import apply_overrides, parse_set_args
+from tools.cli import parse_set_args
+from tools.closed_loop.planner_config import apply_overrides
 
 
 @dataclass(frozen=True)

@@ -157,7 +157,7 @@ def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_
                     for c in (_cfg(scenario), raw))
     assert not np.array_equal(d_new.plan, d_raw.plan)
     # ... and a GA planner's decision is the same whatever CRO's unit is (scoped override).
-    from tools.closed_loop.planner_config import apply_overrides
+    from tools.closed_loop import apply_overrides
 
     ga_cfg = apply_overrides(_cfg(scenario, "ga"), (("cro.energy_unit", "1"),), "ga")
     d1, d2 = (make_planner("ga", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
