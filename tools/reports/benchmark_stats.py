@@ -4,8 +4,9 @@ One row per (family, method), pooled over the family's maps and the run seeds:
 
 * ``runs``, ``maps``;
 * visibility time (s): mean, a 95 % percentile-bootstrap interval of the mean
-  (:func:`bootstrap_ci`: 10,000 resamples of the runs from ``default_rng(seed)``, so the same
-  results always give the same interval), minimum and standard deviation (ddof = 1);
+  (:func:`bootstrap_ci`, ``scipy.stats.bootstrap`` with 10,000 resamples of the runs drawn by
+  ``default_rng(seed)``, so the same results always give the same interval), minimum and
+  standard deviation (ddof = 1);
 * ``longest_gap_s``: the longest stretch of consecutive truth-log rows in which no UAV sees the
   target, over every run (sample time x rows, so 1 s resolution at Ts = 1 s);
 * ``reacquire_median_s``: median duration of the losses that ended with the target seen again
@@ -55,18 +56,33 @@ def family_of(scenario: str) -> str:
 
 def bootstrap_ci(values: Sequence[float] | np.ndarray, seed: int = 0, level: float = 0.95,
                  resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the mean of ``values`` (deterministic for a seed).
+    """Two-sided percentile-bootstrap interval of the mean of ``values`` (deterministic for a seed).
 
-    One value gives the degenerate interval (v, v); no value gives (nan, nan).
+    ``scipy.stats.bootstrap`` with ``method="percentile"``: ``resamples`` resamples of the values
+    with replacement, drawn by ``np.random.default_rng(seed)``; the interval is the
+    ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles of the resampled means. It describes
+    the uncertainty of the mean over these runs' seeds, not over other maps.
+
+    Args:
+        values: one number per run (visible seconds).
+        seed: seed of the resampling generator.
+        level: confidence level, in (0, 1).
+        resamples: number of bootstrap resamples.
+
+    Returns:
+        (low, high). One value gives the degenerate interval (v, v) (scipy needs two);
+        no value gives (nan, nan).
     """
+    from scipy.stats import bootstrap
+
     v = np.asarray(values, dtype=np.float64)
     if v.size == 0:
         return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, v.size, size=(resamples, v.size))].mean(axis=1)
-    a = 100.0 * (1.0 - level) / 2.0
-    lo, hi = np.percentile(means, [a, 100.0 - a])
-    return float(lo), float(hi)
+    if v.size == 1:
+        return float(v[0]), float(v[0])
+    res = bootstrap((v,), np.mean, n_resamples=resamples, confidence_level=level, method="percentile",
+                    vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) -> tuple[float, list[float], int]:
