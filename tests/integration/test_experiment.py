@@ -25,7 +25,7 @@ from tests.helpers.determinism import (
     file_bytes,
 )
 from tools.campaigns import experiment
-from tools.closed_loop.loop import SUMMARY_COLUMNS
+from tools.closed_loop import SUMMARY_COLUMNS
 from tools.reports import report
 from uavworld.map import CityMap
 from uavworld.visibility import visible
