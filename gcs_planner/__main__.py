@@ -26,6 +26,7 @@ import signal
 import sys
 
 from gcs_planner.app import AppConfig, GroundStation
+from gcs_planner.fleet.obstacles import ObstacleConfig
 from gcs_planner.summary import format_summary
 from protocol.udp_url import parse_udp_url
 from uavworld.map import BUILTIN_SCENARIOS, MapError, load_map
@@ -105,7 +106,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         recording_id=args.recording_id, mqtt_url=args.mqtt, fleet_id=args.fleet_id,
         max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
         timeout_s=args.timeout, planner_executor=args.planner_executor,
-        lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget),
+        obstacles=ObstacleConfig(lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget)),
         lockstep=args.lockstep, ack_timeout_s=args.ack_timeout,
     )
 
@@ -163,9 +164,8 @@ def _main(args: argparse.Namespace) -> int:
         asyncio.run(_amain(gs))
     except (KeyboardInterrupt, asyncio.CancelledError):
         pass
-    summary = getattr(gs, "summary", None)
-    if summary is not None:
-        print(format_summary(summary), flush=True)
+    if gs.summary is not None:
+        print(format_summary(gs.summary), flush=True)
     if gs.error is not None:
         print(f"gcs-planner: error: {gs.error}", file=sys.stderr, flush=True)
         return 2

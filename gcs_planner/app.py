@@ -2,36 +2,33 @@
 
 Wiring only; each concept is its own module:
 
-- :mod:`gcs_planner.link.vehicle_link` (with :mod:`~gcs_planner.link.transport`, :mod:`~gcs_planner.link.bringup`,
-  :mod:`~gcs_planner.link.plan_follower`): one ``link[<url>]`` task per vehicle (heartbeat /
-  setpoint / watchdog / bring-up sub-tasks); links are async context managers (their
-  sockets) entered before the TaskGroup starts and closed after its tasks are done;
-- :mod:`gcs_planner.fleet.known_fleet` (with :mod:`~gcs_planner.fleet.vehicle_clock`, :mod:`~gcs_planner.fleet.vehicle_track`,
-  :mod:`~gcs_planner.fleet.vehicle_prediction`, :mod:`~gcs_planner.fleet.wind`): what is known of each vehicle;
-- :mod:`gcs_planner.decision_loop`: the ``planner.tick`` task (decision timing, pause, commands);
-- :mod:`gcs_planner.fleet.obstacles`: piloted and lost vehicles as obstacle rows;
+- :mod:`gcs_planner.link.vehicle_link` (with the rest of :mod:`gcs_planner.link`): one
+  ``link[<url>]`` task per vehicle (heartbeat / setpoint / watchdog / bring-up sub-tasks);
+  links are async context managers (their sockets) entered before the TaskGroup starts and
+  closed after its tasks are done;
+- :mod:`gcs_planner.fleet.known_fleet` (with :mod:`gcs_planner.fleet`): what is known of each
+  vehicle; :mod:`gcs_planner.fleet.obstacles`: piloted and lost vehicles as obstacle rows;
+- :mod:`gcs_planner.decision_loop`: the ``planner.tick`` task (decision timing, pause, commands),
+  paced in lockstep by :mod:`gcs_planner.link.lockstep`;
 - :mod:`gcs_planner.planner_worker`: the planner off the event loop (a spawned worker process by
   default, ``--planner-executor thread`` for a worker thread), so heartbeats and setpoints
   keep flowing whatever a decision costs (the summary records each link's largest gap
   between two setpoints as evidence);
-- :mod:`gcs_planner.adapters.observers`: Rerun / MQTT behind one :class:`~gcs_planner.adapters.observers.Observer`
-  protocol (async context managers too, entered like the links);
+- :mod:`gcs_planner.adapters.observers`: Rerun / MQTT behind one
+  :class:`~gcs_planner.adapters.observers.Observer` protocol (async context managers too,
+  entered like the links);
 - ``router[<url>]`` per ``--out`` (:mod:`gcs_planner.link.router`) and ``run.stop`` (duration /
   idle guard, :meth:`GroundStation._stop_guard`).
 
-Lockstep. With ``lockstep`` (``--lockstep``) the ground station paces the simulator
-(:mod:`protocol.lockstep`; the loop is :meth:`gcs_planner.decision_loop.DecisionLoop.run_lockstep`):
-decisions at t_k = k Ts of sim time, each after the simulator acknowledged t_k on every live
-link; the fleet clock is the acknowledged horizon. A vehicle that refuses the handshake ends
-the run (:attr:`GroundStation.error`, the CLI exits 2). Without it, a simulator held in
-lockstep (its HELD_TEXT STATUSTEXT, no sim progress for ``min(idle_exit_s, 10)`` wall
+Lockstep (``--lockstep``): the ground station paces the simulator; a vehicle that refuses the
+handshake ends the run (:attr:`GroundStation.error`, the CLI exits 2). Without it, a simulator
+held in lockstep (its HELD_TEXT STATUSTEXT, no sim progress for ``min(idle_exit_s, 10)`` wall
 seconds) ends the run the same way, with the hint to run with ``--lockstep``.
 
 Duration. ``duration_s`` (``--duration``) counts from the first decision: the run ends at
 the sim time of the first decision + ``duration_s`` (a planner started after the vehicles
 booted still flies the whole duration; before the first decision the vehicles loiter on
-their own). Pause. A ``pause`` command holds every vehicle at the roll commanded at that
-instant until ``resume``, whenever it arrives: a decision computed meanwhile is discarded.
+their own).
 """
 
 from __future__ import annotations
@@ -42,41 +39,42 @@ import dataclasses
 import logging
 import math
 import time
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from gcs_planner.adapters.observers import Observer
-from gcs_planner.contract import TargetFix, UavObs
+from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.decision_loop import DecisionLoop
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.fleet.obstacles import LOST_POINT_SYSID_BASE, ObstacleConfig, ObstacleModel
-from gcs_planner.link.bringup import LinkState
+from gcs_planner.fleet.obstacles import ObstacleConfig, ObstacleModel
+from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.lockstep import HeldSimulatorWatch, LockstepPacer
 from gcs_planner.link.router import Router
+from gcs_planner.link.state import LinkState
 from gcs_planner.link.tlog import TlogWriter
-from gcs_planner.link.vehicle_link import LinkConfig, VehicleLink
+from gcs_planner.link.vehicle_link import VehicleLink
 from gcs_planner.planner_worker import PlannerWorker
-from gcs_planner.summary import LinkEvent, RunSummary, build_summary, format_summary, write_summary
+from gcs_planner.summary import LinkEvent, RunSummary, build_summary, final_events, write_summary
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import signing_key
 from uavworld.map import CityMap, load_map
 
-__all__ = ["AppConfig", "GroundStation", "LOST_POINT_SYSID_BASE", "run"]
+__all__ = ["AppConfig", "GroundStation"]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class AppConfig:
-    """Everything the CLI decides (see :mod:`gcs_planner.__main__`).
+    """Everything the CLI decides (the flags of :mod:`gcs_planner.__main__`, same names and units).
 
-    Lost vehicles (see :meth:`GroundStation._obstacles`): ``lost_obstacles`` keeps a vehicle
-    whose link went silent in the plan as an obstacle for ``lost_forget_s`` of sim time after
-    it was last heard; ``lost_horizon_s`` is how far ahead of a decision its predicted path is
-    covered (the planner's horizon plus terminal extension, (5 + 3) x Ts = 8 s by default),
-    ``lost_fit_tol_m`` how close one constant-roll row must follow that path to stand for it,
-    and ``lost_spacing_s`` the spacing in time of the obstacle points used otherwise.
+    ``obstacles`` are the piloted and lost vehicles' settings (:class:`ObstacleConfig`), ``link``
+    the link tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s``
+    is the wall time without an answer after which a bring-up is taken to need sim time (an
+    impaired uplink) and a span is released (long enough for a loaded machine).
     """
 
     scenario: str
@@ -97,19 +95,12 @@ class AppConfig:
     solve_guard_s: float | None = None
     idle_exit_s: float = 10.0
     planner_executor: str = "process"
-    pilot_obstacles: bool = True
     timeout_s: float | None = None
     silence_s: float = 2.5
-    lost_obstacles: bool = True
-    lost_forget_s: float = 60.0
-    lost_horizon_s: float = 8.0
-    lost_spacing_s: float = 2.0
-    lost_fit_tol_m: float = 10.0
+    obstacles: ObstacleConfig = dataclasses.field(default_factory=ObstacleConfig)
     link: LinkConfig = dataclasses.field(default_factory=LinkConfig)
     lockstep: bool = False
     ack_timeout_s: float = 10.0
-    #: lockstep: wall seconds without an answer after which a bring-up is taken to need sim
-    #: time (an impaired uplink) and a span is released (long enough for a loaded machine)
     bringup_stall_s: float = 2.0
 
 
@@ -144,13 +135,16 @@ class GroundStation:
         self.events: list[LinkEvent] = []
         self.observers: list[Observer] = []
         self.host = PlannerWorker(cfg.planner_executor)
-        self.obstacle_model = ObstacleModel(
-            ObstacleConfig(cfg.pilot_obstacles, cfg.lost_obstacles, cfg.lost_forget_s, cfg.lost_horizon_s,
-                           cfg.lost_spacing_s, cfg.lost_fit_tol_m), self.fleet, self.sample_time_s)
-        self.scheduler = DecisionLoop(
+        self.obstacle_model = ObstacleModel(cfg.obstacles, self.fleet, self.sample_time_s)
+        self.decision_loop = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
-            obstacles=self._obstacles, alive=self._alive, on_decision=self._on_decision)
+            obstacles=self._obstacles, alive=self.alive, on_decision=self._on_decision)
+        self.pacer = LockstepPacer(
+            self.links, self.fleet, physics_rate_hz=sc.timing.physics_rate_hz, sample_time_s=self.sample_time_s,
+            ack_timeout_s=cfg.ack_timeout_s, handshake_timeout_s=link_cfg.handshake_timeout_s,
+            bringup_stall_s=cfg.bringup_stall_s, setpoint_hz=link_cfg.setpoint_hz) if cfg.lockstep else None
+        self._held_watch = None if cfg.lockstep else HeldSimulatorWatch(self.links, self.fleet, time.monotonic())
         self._t_start_wall = time.monotonic()
         self._last_t: float | None = None
         self._ever_heard = False
@@ -160,9 +154,8 @@ class GroundStation:
         #: a lockstep mismatch that ended the run (refused handshake, or a held simulator
         #: facing a ground station without --lockstep): the CLI prints it and exits 2
         self.error: str | None = None
-        self._progress_wall = time.monotonic()  # last wall time the vehicles' sim time advanced
-        self._progress_sim = -math.inf
         self.commands: list[dict[str, Any]] = []
+        self.summary: RunSummary | None = None
         if cfg.planner_executor == "thread":
             import gcs_planner.planning.rhc  # noqa: F401 - heavy import (numba) before the loop runs
 
@@ -170,52 +163,44 @@ class GroundStation:
         """Start the planner worker and warm it up (blocking; call before :meth:`run`)."""
         return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
 
-    # ------------------------------------------------------------------ views of the scheduler
+    # ------------------------------------------------------------------ views of the decision loop
 
     @property
     def method(self) -> str:
-        return self.scheduler.method
+        """The planner method of the next decision."""
+        return self.decision_loop.method
 
     @property
     def paused(self) -> bool:
-        return self.scheduler.paused
+        """True while planning is paused (every vehicle holds its roll)."""
+        return self.decision_loop.paused
 
     @property
     def end_t(self) -> float | None:
         """Sim time the run ends (first decision + duration), None before the first decision."""
-        return self.scheduler.end_t
+        return self.decision_loop.end_t
 
     @property
-    def decisions(self) -> list[Any]:
-        return self.scheduler.decisions
+    def decisions(self) -> list[Decision]:
+        """The decisions applied so far."""
+        return self.decision_loop.decisions
+
+    def alive(self) -> set[int]:
+        """System ids of the vehicles whose link is up (identified, not lost)."""
+        return {lk.sysid for lk in self.links
+                if lk.sysid is not None and lk.state is not LinkState.LOST and lk.state is not LinkState.CONNECTING}
 
     # ------------------------------------------------------------------ callbacks
 
     def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]:
-        """A validated remote command (MQTT): pause / resume / method / weights."""
-        name = cmd["cmd"]
+        """A validated remote command (MQTT): pause / resume / method / weights (:meth:`DecisionLoop.command`)."""
         t = self._now_sim()
         self.commands.append({"t_s": t, **cmd})
-        sch = self.scheduler
-        if name == "pause":
-            sch.pause()
-            result: dict[str, Any] = {"paused": True}
-        elif name == "resume":
-            sch.resume()
-            result = {"paused": False}
-        elif name == "method":
-            sch.set_method(cmd["method"])  # rebuilt at the next decision (fresh estimator)
-            result = {"method": sch.method}
-        elif name == "weights":
-            w = {k: float(v) for k, v in cmd.items() if k in ("w1", "w2", "w3")}
-            sch.set_weights(w)
-            result = {"weights": w, "applied_from": "next decision"}
-        else:  # parse_command only lets the known ones through
-            raise ValueError(f"unknown command {name!r}")
+        result = self.decision_loop.command(cmd)
         log.warning("command %s -> %s", cmd, result)
         ev = LinkEvent("command", 0, t, time.monotonic() - self._t_start_wall, str(cmd))
         for ob in self.observers:
-            _safe(ob, "on_event", ev)
+            _safe(ob.on_event, ev)
         return result
 
     def _resolve(self, target: int) -> list[VehicleLink]:
@@ -252,21 +237,15 @@ class GroundStation:
         self.events.append(ev)
         log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
         for ob in self.observers:
-            _safe(ob, "on_event", ev)
+            _safe(ob.on_event, ev)
 
     def _on_fix(self, fix: TargetFix) -> None:
         for ob in self.observers:
-            _safe(ob, "on_fix", fix)
+            _safe(ob.on_fix, fix)
 
-    def _on_decision(self, decision: Any, uavs: list[UavObs], fixes: list[TargetFix]) -> None:
+    def _on_decision(self, decision: Decision, uavs: list[UavObs], fixes: list[TargetFix]) -> None:
         for ob in self.observers:
-            _safe(ob, "on_decision", decision, uavs, fixes)
-
-    # ------------------------------------------------------------------ planning inputs
-
-    def _alive(self) -> set[int]:
-        return {lk.sysid for lk in self.links
-                if lk.sysid is not None and lk.state is not LinkState.LOST and lk.state is not LinkState.CONNECTING}
+            _safe(ob.on_decision, decision, uavs, fixes)
 
     def _obstacles(self, t_plan: float) -> list[UavObs]:
         """Obstacle rows for a decision at ``t_plan`` (:meth:`gcs_planner.fleet.obstacles.ObstacleModel.obstacles`)."""
@@ -285,7 +264,8 @@ class GroundStation:
           or no vehicle answered at all within ``idle_exit_s`` of the start (then
           :attr:`never_heard` is set and the CLI exits non-zero; meanwhile the URLs waited for
           are logged every few seconds);
-        - ``timeout``: ``timeout_s`` wall seconds whatever happens.
+        - ``timeout``: ``timeout_s`` wall seconds whatever happens;
+        - a lockstep mismatch (:attr:`error` set): a refused handshake, or a held simulator.
         """
         next_waiting_log = self._t_start_wall + min(2.0, self.cfg.idle_exit_s / 2)
         while True:
@@ -294,15 +274,15 @@ class GroundStation:
             if self.cfg.timeout_s is not None and wall - self._t_start_wall > self.cfg.timeout_s:
                 self.exit_reason = f"timeout ({self.cfg.timeout_s:.0f} s wall)"
                 return
-            if self.scheduler.lockstep_error is not None:
-                self.error = self.scheduler.lockstep_error
+            if self.pacer is not None and self.pacer.error is not None:
+                self.error = self.pacer.error
                 self.exit_reason = "lockstep handshake refused"
                 return
-            if self._held_without_lockstep(wall):
+            if self._held_watch is not None and self._held_watch.held(wall, min(self.cfg.idle_exit_s, 10.0)):
                 self.error = "the simulator is in lockstep: run gcs-planner with --lockstep"
                 self.exit_reason = "simulator held in lockstep"
                 return
-            t = self.fleet.now(wall, self._alive() or None)
+            t = self.fleet.now(wall, self.alive() or None)
             if t is not None:
                 self._last_t = t if self._last_t is None else max(self._last_t, t)
                 self._ever_heard = True
@@ -327,24 +307,10 @@ class GroundStation:
                                 ", ".join(self.cfg.vehicles), waited, self.cfg.idle_exit_s)
                     next_waiting_log = wall + 5.0
 
-    def _held_without_lockstep(self, wall: float) -> bool:
-        """True when a lockstep simulator holds its clock for a ground station without --lockstep."""
-        if self.cfg.lockstep:
-            return False
-        sim = max((tr.rx_sim_s for tr in self.fleet.tracks.values() if tr.rx_sim_s is not None),
-                  default=-math.inf)
-        if sim > self._progress_sim:
-            self._progress_sim, self._progress_wall = sim, wall
-        held = any(lk.held_notices for lk in self.links)
-        return held and wall - self._progress_wall > min(self.cfg.idle_exit_s, 10.0)
-
-    def _scheduler_task(self) -> Any:
-        if not self.cfg.lockstep:
-            return self.scheduler.run()
-        return self.scheduler.run_lockstep(
-            self.scenario.timing.physics_rate_hz, ack_timeout_s=self.cfg.ack_timeout_s,
-            handshake_timeout_s=self.cfg.link.handshake_timeout_s, bringup_stall_s=self.cfg.bringup_stall_s,
-            setpoint_hz=self.cfg.link.setpoint_hz)
+    def _decision_task(self) -> Coroutine[Any, Any, None]:
+        if self.pacer is None:
+            return self.decision_loop.run()
+        return self.decision_loop.run_lockstep(self.pacer)
 
     async def run(self) -> RunSummary:
         """Run until the duration (sim time) is reached, the fleet is silent, or cancelled."""
@@ -364,7 +330,7 @@ class GroundStation:
                             tg.create_task(r.run(), name=f"router[{r.url}]")
                         for ob in self.observers:
                             tg.create_task(ob.run(), name=ob.task_name)
-                        tg.create_task(self._scheduler_task(), name="planner.tick")
+                        tg.create_task(self._decision_task(), name="planner.tick")
                         await tg.create_task(self._stop_guard(), name="run.stop")
                         raise _Stop
             except* _Stop:
@@ -375,40 +341,24 @@ class GroundStation:
         finally:
             self.host.shutdown()
             self.summary = self.build_summary()
-            self._finish()
+            self._finish(self.summary)
         return self.summary
 
-    def _finish(self) -> None:
+    def _finish(self, summary: RunSummary) -> None:
         for ob in self.observers:
-            _safe(ob, "close")
+            _safe(ob.close)
         if self.tlog is not None:
             self.tlog.close()
         if self.cfg.summary_path:
-            write_summary(self.summary, self.cfg.summary_path)
+            write_summary(summary, self.cfg.summary_path)
             log.info("summary written to %s", self.cfg.summary_path)
 
-    def _final_events(self) -> list[LinkEvent]:
-        """The link events, a fleet that stopped talking at the end not counted as losses.
-
-        A loss declared when nothing was heard from *any* vehicle afterwards (the simulator
-        stopped, or was stopped with the ground station by Ctrl-C) is the end of the run, not
-        a lost vehicle: it is reported as ``silent_at_end``. A vehicle lost while others kept
-        talking stays ``lost``.
-        """
-        last_rx = max((tr.last_rx_wall for tr in self.fleet.tracks.values()), default=-math.inf)
-        last_rx_rel = last_rx - self._t_start_wall
-        out = []
-        for ev in self.events:
-            if ev.kind == "lost" and ev.wall_s >= last_rx_rel:
-                ev = dataclasses.replace(ev, kind="silent_at_end")
-            out.append(ev)
-        return out
-
-    def build_summary(self) -> RunSummary:
-        vehicles = []
+    def _vehicle_rows(self) -> list[dict[str, Any]]:
+        """One summary entry per link: its counters and what its vehicle reported at bring-up."""
+        rows = []
         for lk in self.links:
             tr = self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None
-            vehicles.append({
+            rows.append({
                 "url": lk.url, "sysid": lk.sysid, "state": lk.state.value, "autopilot": lk.autopilot,
                 "type": lk.mav_type, "setpoints_sent": lk.setpoints_sent, "frames_rx": lk.frames_rx,
                 "frames_tx": lk.codec.frames_out, "rejected": lk.codec.counters.as_dict(),
@@ -418,37 +368,43 @@ class GroundStation:
                 "fov_half_deg": math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
                 "wind": tr.wind.as_dict() if tr else None,
                 "link_quality": lk.quality.as_dict(), "duplicates_dropped": lk.duplicates_dropped,
-                "lockstep": lk.lockstep_status if self.cfg.lockstep else None,
-                "ack_timeouts": lk.ack_timeouts, "held_notices": lk.held_notices,
+                "lockstep": lk.lockstep.status.value if self.cfg.lockstep else None,
+                "ack_timeouts": lk.lockstep.ack_timeouts, "held_notices": lk.lockstep.held_notices,
             })
-        t_end = self._last_t
+        return rows
+
+    def build_summary(self) -> RunSummary:
+        """The run summary from the counters collected so far (also after Ctrl-C)."""
+        loop = self.decision_loop
         return build_summary(
-            method=self.scheduler.method, scenario=self.scenario.name, seed=self.cfg.seed,
-            duration_s=self.duration_s, sim_time_s=t_end,
-            wall_time_s=time.monotonic() - self._t_start_wall, decision_s=self.scheduler.decision_s,
+            method=loop.method, scenario=self.scenario.name, seed=self.cfg.seed,
+            duration_s=self.duration_s, sim_time_s=self._last_t,
+            wall_time_s=time.monotonic() - self._t_start_wall, decision_s=loop.decision_s,
             target_detected_s=self.fleet.detected_time_s(self.end_t if self.end_t is not None else self.duration_s),
             detections=self.fleet.detections, min_separation_m=self.fleet.min_separation_m,
-            min_separation_at=self.fleet.min_separation_at, vehicles=vehicles, events=self._final_events(),
+            min_separation_at=self.fleet.min_separation_at, vehicles=self._vehicle_rows(),
+            events=final_events(self.events, last_rx_s=max(
+                (tr.last_rx_wall for tr in self.fleet.tracks.values()), default=-math.inf) - self._t_start_wall),
             setpoints_sent=sum(lk.setpoints_sent for lk in self.links),
             rejected_frames=sum(lk.rejected_frames for lk in self.links)
             + sum(r.rejected_frames for r in self.routers),
             frames_rx=sum(lk.codec.counters.frames_ok for lk in self.links),
             frames_tx=sum(lk.codec.frames_out for lk in self.links),
-            skipped_decisions=self.scheduler.skipped_decisions, sim_seed=self.cfg.sim_seed,
+            skipped_decisions=loop.skipped_decisions, sim_seed=self.cfg.sim_seed,
             exit_reason=self.exit_reason,
             extra={"routers": [{"url": r.url, "to_client": r.to_client, "from_client": r.from_client,
                                 "undeliverable": r.undeliverable} for r in self.routers],
                    "source": self.scenario.source, "planner_executor": self.host.kind,
                    "cpu_s_main_process": time.process_time(),
-                   "decision_log": self.scheduler.decision_rows, "commands": self.commands,
-                   "decision_wall_log": self.scheduler.decision_wall_rows,
-                   "lockstep": self.cfg.lockstep, "lockstep_steps": self.scheduler.lockstep_steps,
-                   "ack_timeouts": self.scheduler.ack_timeouts, "error": self.error,
+                   "decision_log": loop.decision_rows, "commands": self.commands,
+                   "decision_wall_log": loop.decision_wall_rows,
+                   "lockstep": self.cfg.lockstep, "lockstep_steps": self.pacer.steps if self.pacer else 0,
+                   "ack_timeouts": self.pacer.ack_timeouts if self.pacer else 0, "error": self.error,
                    "method_at_start": self.cfg.method,
-                   "first_decision_t_s": self.scheduler.first_decision_t, "end_t_s": self.end_t,
-                   "decisions_discarded_while_paused": self.scheduler.discarded_while_paused,
-                   "solve_ms_in_worker_median": 1000 * float(np.median(self.scheduler.solve_inner_s))
-                   if self.scheduler.solve_inner_s else None},
+                   "first_decision_t_s": loop.first_decision_t, "end_t_s": self.end_t,
+                   "decisions_discarded_while_paused": loop.discarded_while_paused,
+                   "solve_ms_in_worker_median": 1000 * float(np.median(loop.solve_inner_s))
+                   if loop.solve_inner_s else None},
         )
 
 
@@ -456,24 +412,10 @@ class _Stop(Exception):
     """Internal: the run is over (raised inside the TaskGroup to cancel its tasks)."""
 
 
-def _safe(obj: Any, method: str, *args: Any) -> None:
-    fn = getattr(obj, method, None)
-    if fn is None:
-        return
+def _safe(call: Callable[..., None], *args: Any) -> None:
+    """Call an observer's callback; a failure is logged (an observer must never stop the planner)."""
     try:
-        fn(*args)
-    except Exception:  # noqa: BLE001 - an observer (Rerun, MQTT) must never stop the planner
-        log.exception("%s.%s failed", type(obj).__name__, method)
+        call(*args)
+    except Exception:  # noqa: BLE001 - Rerun, MQTT: never worth a lost vehicle
+        log.exception("%s failed", getattr(call, "__qualname__", repr(call)))
 
-
-async def run(cfg: AppConfig) -> RunSummary:
-    """Build the ground station for ``cfg`` and run it; returns the summary."""
-    gs = GroundStation(cfg)
-    return await gs.run()
-
-
-def print_summary(summary: RunSummary) -> str:
-    return format_summary(summary)
-
-
-__all__ += ["print_summary"]

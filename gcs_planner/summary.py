@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["LinkEvent", "RunSummary", "build_summary", "write_summary", "format_summary"]
+__all__ = ["LinkEvent", "RunSummary", "build_summary", "final_events", "format_summary", "write_summary"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,22 @@ class RunSummary:
     sim_seed: int | None = None
     exit_reason: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def final_events(events: list[LinkEvent], last_rx_s: float) -> list[LinkEvent]:
+    """The link events, a fleet that stopped talking at the end not counted as losses.
+
+    A loss declared when nothing was heard from *any* vehicle afterwards (the simulator
+    stopped, or was stopped with the ground station by Ctrl-C) is the end of the run, not
+    a lost vehicle: it is reported as ``silent_at_end``. A vehicle lost while others kept
+    talking stays ``lost``.
+
+    Args:
+        events: the run's events, in order.
+        last_rx_s: wall time (on the events' ``wall_s`` scale) anything was last heard.
+    """
+    return [replace(ev, kind="silent_at_end") if ev.kind == "lost" and ev.wall_s >= last_rx_s else ev
+            for ev in events]
 
 
 def _pct(values: list[float], q: float) -> float | None:

@@ -13,11 +13,21 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from typing import Any, Protocol, runtime_checkable
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
+from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.link.quality import LinkQuality
+from gcs_planner.link.state import LinkState
 from gcs_planner.summary import LinkEvent
+from uavworld.map import CityMap
 
-__all__ = ["MqttObserver", "Observer", "ObserverBase", "RerunObserver", "attach_observers"]
+if TYPE_CHECKING:
+    from gcs_planner.adapters.rerun_log import RerunLogger
+
+__all__ = ["MqttObserver", "ObservedLink", "ObservedStation", "Observer", "ObserverBase", "ObserverSettings",
+           "RerunObserver", "attach_observers"]
 
 log = logging.getLogger(__name__)
 
@@ -28,19 +38,83 @@ class Observer(Protocol):
 
     task_name: str
 
-    async def __aenter__(self) -> Any: ...
+    async def __aenter__(self) -> Self: ...
 
     async def __aexit__(self, *exc: object) -> None: ...
 
     async def run(self) -> None: ...
 
-    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None: ...
+    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None: ...
 
-    def on_fix(self, fix: Any) -> None: ...
+    def on_fix(self, fix: TargetFix) -> None: ...
 
     def on_event(self, ev: LinkEvent) -> None: ...
 
     def close(self) -> None: ...
+
+
+class ObservedLink(Protocol):
+    """What an observer reads of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+
+    @property
+    def sysid(self) -> int | None: ...
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def state(self) -> LinkState: ...
+
+    @property
+    def history(self) -> Sequence[tuple[float, str, LinkState]]: ...
+
+    @property
+    def quality(self) -> LinkQuality: ...
+
+
+class ObserverSettings(Protocol):
+    """The observer settings of the ground station's config (:class:`gcs_planner.app.AppConfig`)."""
+
+    @property
+    def rerun_sinks(self) -> tuple[str, ...]: ...
+
+    @property
+    def recording_id(self) -> str | None: ...
+
+    @property
+    def mqtt_url(self) -> str | None: ...
+
+    @property
+    def fleet_id(self) -> str: ...
+
+
+class ObservedStation(Protocol):
+    """What an observer reads of the ground station (:class:`gcs_planner.app.GroundStation`)."""
+
+    @property
+    def cfg(self) -> ObserverSettings: ...
+
+    @property
+    def scenario(self) -> CityMap: ...
+
+    @property
+    def fleet(self) -> KnownFleet: ...
+
+    @property
+    def links(self) -> Sequence[ObservedLink]: ...
+
+    @property
+    def observers(self) -> list[Observer]: ...
+
+    @property
+    def method(self) -> str: ...
+
+    @property
+    def end_t(self) -> float | None: ...
+
+    def alive(self) -> set[int]: ...
+
+    def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]: ...
 
 
 class ObserverBase:
@@ -48,25 +122,32 @@ class ObserverBase:
 
     task_name = "observer"
 
-    async def __aenter__(self) -> Any:
+    async def __aenter__(self) -> Self:
+        """Nothing to open."""
         return self
 
     async def __aexit__(self, *exc: object) -> None:
+        """Nothing to close."""
         return None
 
     async def run(self) -> None:
+        """No background task."""
         return None
 
-    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
+        """Ignore the decision."""
         return None
 
-    def on_fix(self, fix: Any) -> None:
+    def on_fix(self, fix: TargetFix) -> None:
+        """Ignore the fix."""
         return None
 
     def on_event(self, ev: LinkEvent) -> None:
+        """Ignore the event."""
         return None
 
     def close(self) -> None:
+        """Nothing to flush."""
         return None
 
 
@@ -79,7 +160,7 @@ class RerunObserver(ObserverBase):
 
     task_name = "rerun.log"
 
-    def __init__(self, gs: Any, logger: Any, pose_hz: float = 5.0) -> None:
+    def __init__(self, gs: ObservedStation, logger: RerunLogger, pose_hz: float = 5.0) -> None:
         self.gs = gs
         self.rr = logger
         self.pose_hz = pose_hz
@@ -96,15 +177,16 @@ class RerunObserver(ObserverBase):
             self._history_seen[i] = len(lk.history)
 
     async def run(self) -> None:
+        """Log the fleet's poses at ``pose_hz`` of sim time, and each link's transitions."""
         last_t = -1.0
         while True:
             wall = time.monotonic()
-            clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+            clk = self.gs.fleet.reference_clock(self.gs.alive() or None)
             self._log_transitions(clk.now(wall) if clk is not None else 0.0)
             if clk is not None:
                 t = clk.now(wall)
                 if t - last_t >= 1.0 / self.pose_hz or t < last_t:
-                    alive = sorted(self.gs._alive())
+                    alive = sorted(self.gs.alive())
                     uavs = self.gs.fleet.observations(t, alive)
                     if uavs:
                         self.rr.log_uavs(t, uavs)
@@ -113,10 +195,11 @@ class RerunObserver(ObserverBase):
             else:
                 await asyncio.sleep(0.1)
 
-    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
+        """The plan, estimate and cost; the first decision also as an event."""
         if not self._first_logged:
             self._first_logged = True
-            end = getattr(getattr(self.gs, "scheduler", None), "end_t", None)
+            end = self.gs.end_t
             self.rr.log_event(decision.t_s, f"first decision ({len(decision.sysids)} UAVs)"
                               + (f"; the run ends at t = {end:.1f} s" if end is not None else ""))
         self.rr.log_decision(decision, uavs)
@@ -125,15 +208,18 @@ class RerunObserver(ObserverBase):
         self.rr.log_metrics(decision.t_s, **{f"link/{lk.sysid}/loss": lk.quality.loss
                                              for lk in self.gs.links if lk.sysid is not None})
 
-    def on_fix(self, fix: Any) -> None:
+    def on_fix(self, fix: TargetFix) -> None:
+        """The raw camera fix."""
         self.rr.log_fix(fix)
 
     def on_event(self, ev: LinkEvent) -> None:
+        """A link event on the event log (a loss or a pilot's take-over as a warning)."""
         level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
         t = ev.t_s if ev.t_s is not None else 0.0
         self.rr.log_event(t, f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
 
     def close(self) -> None:
+        """Flush and close the recording."""
         self.rr.close()
 
 
@@ -150,8 +236,11 @@ class MqttObserver(ObserverBase):
 
     task_name = "mqtt.bridge"
 
-    def __init__(self, gs: Any, url: str, fleet_id: str, state_hz: float = 2.0) -> None:
-        from gcs_planner.adapters.mqtt_bridge import BridgeConfig, MqttBridge
+    def __init__(self, gs: ObservedStation, url: str, fleet_id: str, state_hz: float = 2.0) -> None:
+        from gcs_planner.adapters.mqtt_bridge import (  # aiomqtt only when asked for
+            BridgeConfig,
+            MqttBridge,
+        )
 
         self.gs = gs
         self.bridge = MqttBridge(BridgeConfig.from_url(url, fleet=fleet_id), handler=gs.handle_command)
@@ -167,9 +256,10 @@ class MqttObserver(ObserverBase):
         await self.bridge.__aexit__(*exc)
 
     async def run(self) -> None:
+        """Publish each vehicle's state at ``state_hz`` of sim time."""
         last_t = -1.0
         while True:
-            clk = self.gs.fleet.reference_clock(self.gs._alive() or None)
+            clk = self.gs.fleet.reference_clock(self.gs.alive() or None)
             if clk is not None:
                 t = clk.now(time.monotonic())
                 if t - last_t >= 1.0 / self.state_hz or t < last_t:
@@ -186,18 +276,20 @@ class MqttObserver(ObserverBase):
             else:
                 await asyncio.sleep(0.1)
 
-    def on_decision(self, decision: Any, uavs: Any, fixes: Any) -> None:
+    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
+        """Plan, estimate and metrics of the decision."""
         self.bridge.publish_decision(decision, self.gs.method)
         self.bridge.publish_metrics(decision.t_s, cost=decision.cost, decision_time_s=decision.solve_s,
                                     nfev=decision.nfev, fixes=len(fixes), uavs_planned=len(decision.sysids))
 
     def on_event(self, ev: LinkEvent) -> None:
+        """A link event on the events topic."""
         level = "WARN" if ev.kind in ("lost", "pilot") else "INFO"
         self.bridge.publish_event(ev.t_s if ev.t_s is not None else 0.0,
                                   f"UAV {ev.sysid} {ev.kind} {ev.detail}".strip(), level)
 
 
-def attach_observers(gs: Any) -> list[str]:
+def attach_observers(gs: ObservedStation) -> list[str]:
     """Attach the observers the ground station's config asks for (Rerun, MQTT).
 
     Returns:

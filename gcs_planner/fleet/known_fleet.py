@@ -29,10 +29,10 @@ Sim time. Each vehicle has a :class:`~gcs_planner.fleet.vehicle_clock.VehicleClo
 timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). The fleet clock (what decisions are scheduled on) is the clock of the lowest system id
 whose clock is running; vehicles of one simulator process share one sim clock.
 
-Silence in lockstep (``gcs-planner --lockstep``, :meth:`KnownFleet.set_lockstep_now`): the
-ground station knows the sim time exactly (the acknowledged horizon), so a vehicle is silent
-when the latest sim time it reported is more than ``silence_s`` behind it; a held clock
-never looks like silence.
+Silence at a known sim time (:meth:`KnownFleet.pin_time`: in lockstep the ground station paces
+the simulator, :mod:`gcs_planner.link.lockstep`, and knows the sim time exactly, the
+acknowledged horizon): a vehicle is silent when the latest sim time it reported is more than
+``silence_s`` behind it; a held clock never looks like silence.
 
 Silence (free-running clock, ``--speedup`` aware): a vehicle is silent when nothing has arrived from it for
 ``silence_s`` (default 2.5 s, so that it is out of the plan *within* 3 s) of *sim time*,
@@ -90,35 +90,36 @@ class KnownFleet:
         self.detections = 0
         self.min_separation_m = math.inf
         self.min_separation_at: tuple[float, int, int] | None = None
-        #: lockstep: the acknowledged sim time (None: the vehicles' clocks run freely)
-        self.lockstep_now: float | None = None
+        #: the sim time every clock reads when it is known exactly (lockstep's acknowledged
+        #: horizon); None: the vehicles' clocks run freely and are extrapolated
+        self.pinned_time_s: float | None = None
 
     # ------------------------------------------------------------------ tracks and clocks
 
     def track(self, sysid: int) -> VehicleTrack:
         if sysid not in self.tracks:
             self.tracks[sysid] = tr = VehicleTrack(sysid)
-            tr.clock.pinned = self.lockstep_now
+            tr.clock.pinned = self.pinned_time_s
         return self.tracks[sysid]
 
-    def set_lockstep_now(self, t_s: float) -> None:
-        """Lockstep: every clock reads ``t_s`` (the horizon all live links acknowledged)."""
-        self.lockstep_now = t_s
+    def pin_time(self, t_s: float) -> None:
+        """Every clock reads ``t_s`` (lockstep: the horizon all live links acknowledged)."""
+        self.pinned_time_s = t_s
         for tr in self.tracks.values():
             tr.clock.pinned = t_s
 
     def heard(self, sysid: int, wall_s: float) -> None:
         tr = self.track(sysid)
         tr.last_rx_wall = wall_s
-        if self.lockstep_now is not None and tr.rx_sim_s is None:
-            tr.rx_sim_s = self.lockstep_now  # heard before any timestamped report
+        if self.pinned_time_s is not None and tr.rx_sim_s is None:
+            tr.rx_sim_s = self.pinned_time_s  # heard before any timestamped report
 
     def is_silent(self, sysid: int, wall_s: float) -> bool:
         tr = self.tracks.get(sysid)
         if tr is None:
             return True
-        if self.lockstep_now is not None:
-            return tr.rx_sim_s is not None and self.lockstep_now - tr.rx_sim_s > self.silence_s
+        if self.pinned_time_s is not None:
+            return tr.rx_sim_s is not None and self.pinned_time_s - tr.rx_sim_s > self.silence_s
         idle_wall = wall_s - tr.last_rx_wall
         return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 

@@ -1,9 +1,11 @@
 """One vehicle's MAVLink link (the ground-station side): the pieces wired into asyncio tasks.
 
 - :mod:`gcs_planner.link.transport`: the UDP socket and the codec (``udpout``-like: sends first);
-- :mod:`gcs_planner.link.bringup`: the link state machine and the bring-up steps (identify, read
-  parameters by name, request telemetry rates, switch to GUIDED);
-- :mod:`gcs_planner.link.plan_follower`: the roll to stream between decisions.
+- :mod:`gcs_planner.link.state`: the link state machine (:class:`~gcs_planner.link.state.LinkState`);
+- :mod:`gcs_planner.link.bringup`: the bring-up steps (read parameters by name, request telemetry
+  rates, switch to GUIDED), over :mod:`gcs_planner.link.requester`;
+- :mod:`gcs_planner.link.plan_follower`: the roll to stream between decisions;
+- :mod:`gcs_planner.link.lockstep`: the link's lockstep side (:attr:`VehicleLink.lockstep`).
 
 Here: decoded messages go to the :class:`~gcs_planner.fleet.known_fleet.KnownFleet`, and, in ACTIVE, the link
 streams the planner's latest roll as SET_ATTITUDE_TARGET (roll-only type mask 198) at
@@ -18,14 +20,13 @@ Link quality: every received frame's (sysid, compid, seq) goes to a
 before it is acted on (a duplicated camera fix is not fused twice). Its counts
 (:attr:`VehicleLink.quality`) go to the summary, MQTT and Rerun.
 
-Lockstep (``LinkConfig.lockstep``, see :mod:`protocol.lockstep`): nothing on this link is
-timed by the wall clock once the vehicle is identified. The scheduler sends, per span, one
-setpoint, a HEARTBEAT and the release (:meth:`VehicleLink.send_release`), and waits for the
-release's COMMAND_ACK (:meth:`VehicleLink.wait_acked`); the watchdog is the scheduler's
-:meth:`VehicleLink.check_silence` at each acknowledged horizon. The bring-up starts with the
-handshake (:func:`gcs_planner.link.bringup.lockstep_handshake`). Without lockstep, a
+Lockstep (``LinkConfig.lockstep``, :mod:`gcs_planner.link.lockstep`): nothing on this link is
+timed by the wall clock once the vehicle is identified. The pacer sends, per sub-step, the
+setpoint (:meth:`VehicleLink.send_setpoint`), a HEARTBEAT and the release, and waits for the
+release's COMMAND_ACK (fed to :attr:`VehicleLink.lockstep`); the watchdog is the pacer's
+:meth:`VehicleLink.check_silence` at each acknowledged horizon. Without lockstep, a
 :data:`~protocol.lockstep.HELD_TEXT` STATUSTEXT (a simulator held in lockstep) is counted
-(:attr:`VehicleLink.held_notices`) and reported once as an error.
+(:attr:`gcs_planner.link.lockstep.LinkLockstep.held_notices`) and reported once as an error.
 """
 
 from __future__ import annotations
@@ -35,30 +36,26 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
+from gcs_planner.contract import TargetFix
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.link.bringup import (
-    AUTOPILOT_COMPID,
-    GCS_COMPID,
-    GCS_SYSID,
-    IDENTIFIED,
-    MODE_GUIDED,
-    TRANSITIONS,
-    LinkState,
-    Requester,
-    bring_up,
-)
+from gcs_planner.link.bringup import bring_up
+from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.identity import AUTOPILOT_COMPID, GCS_COMPID, GCS_HEARTBEAT, GCS_SYSID
+from gcs_planner.link.lockstep import LinkLockstep
 from gcs_planner.link.plan_follower import PlanFollower
 from gcs_planner.link.quality import LinkQuality, SeqTracker
+from gcs_planner.link.requester import Requester
+from gcs_planner.link.state import IDENTIFIED, TRANSITIONS, LinkState
 from gcs_planner.link.transport import UdpTransport
+from protocol.arduplane import MODE_GUIDED
 from protocol.frames import euler_to_quaternion
-from protocol.lockstep import HELD_TEXT, LOCKSTEP_COMMAND, release_message
+from protocol.lockstep import LOCKSTEP_COMMAND
 from protocol.mavlink_codec import MavlinkCodec, mavlink
 from protocol.udp_url import parse_udp_url
 
-__all__ = ["LinkConfig", "LinkState", "MODE_GUIDED", "TRANSITIONS", "VehicleLink", "parse_udp_url"]
+__all__ = ["ROLL_ONLY_TYPE_MASK", "VehicleLink"]
 
 log = logging.getLogger(__name__)
 
@@ -66,42 +63,6 @@ log = logging.getLogger(__name__)
 ROLL_ONLY_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
                        | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
                        | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE)
-
-
-@dataclass(frozen=True)
-class LinkConfig:
-    """Link tuning (frozen). Rates in Hz of sim time, timeouts in wall seconds.
-
-    ``lockstep``: pace the simulator (``gcs-planner --lockstep``); ``handshake_timeout_s``:
-    wall seconds to wait for the answer to the first release.
-    """
-
-    lockstep: bool = False
-    handshake_timeout_s: float = 10.0
-    setpoint_hz: float = 10.0
-    heartbeat_hz: float = 1.0
-    max_wall_hz: float = 100.0
-    probe_interval_s: float = 0.1
-    request_timeout_s: float = 0.5
-    request_retries: int = 10
-    param_airspeed: str = "AIRSPEED_CRUISE"
-    param_roll_limit: str = "ROLL_LIMIT_DEG"
-    param_fov_half: str = "CAM_FOV_HALF_DEG"
-    param_roll_tau: str = "RLL2SRV_TCONST"
-    param_roll_rate: str = "RLL2SRV_RMAX"
-    param_guided_timeout: str = "GUID_TIMEOUT"
-    param_loiter_radius: str = "WP_LOITER_RAD"
-    #: message id -> rate (Hz, sim time) to request: GLOBAL_POSITION_INT, ATTITUDE, SYSTEM_TIME,
-    #: CAMERA_TRACKING_GEO_STATUS, WIND (the vehicle's own wind estimate: the ground station's
-    #: only source of the wind).
-    rates_hz: tuple[tuple[int, float], ...] = (
-        (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0), (mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0),
-        (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0), (mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS, 2.0),
-        (mavlink.MAVLINK_MSG_ID_WIND, 2.0))
-
-
-_GCS_HEARTBEAT = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                   mavlink.MAV_STATE_ACTIVE, 3)
 
 
 class VehicleLink:
@@ -129,7 +90,7 @@ class VehicleLink:
         on_frame: Callable[[bytes, bool], None] | None = None,
         on_vehicle_frame: Callable[[bytes, int], None] | None = None,
         on_event: Callable[[str, VehicleLink, str], None] | None = None,
-        on_fix: Callable[[Any], None] | None = None,
+        on_fix: Callable[[TargetFix], None] | None = None,
         link_id: int = 0,
     ) -> None:
         self.url = url
@@ -159,15 +120,8 @@ class VehicleLink:
         self.guided_heartbeats = 0  # autopilot heartbeats showing GUIDED, ever
         self.seq = SeqTracker()
         self.duplicates_dropped = 0
-        self.held_notices = 0  # lockstep HELD_TEXT STATUSTEXTs seen (a GS without --lockstep)
-        # lockstep
-        #: handshake outcome: pending, accepted, denied, unsupported, no answer
-        self.lockstep_status = "pending"
-        self.acked_ticks = -1  # largest horizon the simulator acknowledged on this link
-        self.released_ticks = 0  # last horizon released on this link
-        self.ack_timeouts = 0
-        self.missed_last_ack = False  # lockstep: the previous release went unacknowledged
-        self._acked = asyncio.Event()
+        # Late-bound send: a replaced ``send`` (an in-process simulator in the tests) is used too.
+        self.lockstep = LinkLockstep(lambda msg: self.send(msg))
 
     # ------------------------------------------------------------------ state machine
 
@@ -262,26 +216,10 @@ class VehicleLink:
             if fix is not None and self._on_fix is not None:
                 self._on_fix(fix)
         elif mtype == "COMMAND_ACK" and msg.command == LOCKSTEP_COMMAND:
-            self._on_lockstep_ack(msg)
+            self.lockstep.on_ack(msg)
         elif mtype == "STATUSTEXT" and not self.cfg.lockstep:
-            self._on_statustext(msg)
+            self.lockstep.on_statustext(msg, self.name)
         self.requests.feed(msg)
-
-    def _on_lockstep_ack(self, msg: Any) -> None:
-        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
-            ticks = int(getattr(msg, "result_param2", 0))
-            if ticks > self.acked_ticks:
-                self.acked_ticks = ticks
-                self._acked.set()
-                self._acked = asyncio.Event()
-
-    def _on_statustext(self, msg: Any) -> None:
-        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
-        if text.startswith(HELD_TEXT):
-            self.held_notices += 1
-            if self.held_notices == 1:
-                log.error("%s: %r: the simulator is in lockstep: run gcs-planner with --lockstep",
-                          self.name, text.rstrip("\x00"))
 
     def _check_mode(self, custom_mode: int) -> None:
         if self.state is LinkState.ACTIVE and custom_mode != MODE_GUIDED:
@@ -341,27 +279,7 @@ class VehicleLink:
     def plan_steps_followed(self) -> int:
         return self.follower.plan_steps_followed
 
-    # ------------------------------------------------------------------ lockstep
-
-    def send_release(self, ticks: int, decision: int) -> None:
-        """A GCS HEARTBEAT, then the release of the world up to ``ticks`` (after the span's setpoint)."""
-        self.send(_GCS_HEARTBEAT)
-        self.send(release_message(self.sysid if self.sysid is not None else 0, ticks, decision))
-        self.released_ticks = ticks
-
-    async def wait_acked(self, ticks: int, timeout_s: float) -> bool:
-        """Wait (wall ``timeout_s``) until the simulator acknowledged ``ticks`` on this link."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout_s
-        while self.acked_ticks < ticks:
-            left = deadline - loop.time()
-            if left <= 0:
-                return False
-            try:
-                await asyncio.wait_for(self._acked.wait(), left)
-            except TimeoutError:
-                return self.acked_ticks >= ticks
-        return True
+    # ------------------------------------------------------------------ watchdog
 
     def check_silence(self) -> bool:
         """Declare the vehicle lost when it is silent (sim time, see :mod:`gcs_planner.fleet.known_fleet`)."""
@@ -381,10 +299,10 @@ class VehicleLink:
         return max(1.0, self.fleet.track(self.sysid).clock.rate)
 
     async def _heartbeat_loop(self) -> None:
-        hb = _GCS_HEARTBEAT
+        hb = GCS_HEARTBEAT
         while True:
             if self.cfg.lockstep and self.state is not LinkState.CONNECTING:
-                # lockstep: the scheduler sends the heartbeat with each release
+                # lockstep: the pacer sends the heartbeat with each release
                 await self._state_changed.wait()
                 continue
             self.send(hb)
@@ -446,7 +364,7 @@ class VehicleLink:
         async with asyncio.TaskGroup() as tg:
             self._tg = tg
             tg.create_task(self._heartbeat_loop(), name=f"link[{self.url}].heartbeat")
-            if not self.cfg.lockstep:  # lockstep: the scheduler streams and watches, in sim time
+            if not self.cfg.lockstep:  # lockstep: the pacer streams and watches, in sim time
                 tg.create_task(self._setpoint_loop(), name=f"link[{self.url}].setpoints")
                 tg.create_task(self._watchdog_loop(), name=f"link[{self.url}].watchdog")
 

@@ -45,11 +45,11 @@ class _SlowHost:
 
 def _station():
     from gcs_planner.app import AppConfig, GroundStation
-    from gcs_planner.link.bringup import LinkState
+    from gcs_planner.link.state import LinkState
 
     gs = GroundStation(AppConfig(scenario="urban1", vehicles=("udp:127.0.0.1:9",), planner_executor="thread"))
     gs.host.shutdown()
-    gs.host = gs.scheduler.host = _SlowHost()
+    gs.host = gs.decision_loop.host = _SlowHost()
     lk = gs.links[0]
     lk.sysid, lk.state = 1, LinkState.ACTIVE
     tr = gs.fleet.track(1)
@@ -66,7 +66,7 @@ def _station():
 
 async def test_a_pause_that_arrives_during_a_decision_is_held():
     gs, lk = _station()
-    task = asyncio.create_task(gs.scheduler.run())
+    task = asyncio.create_task(gs.decision_loop.run())
     try:
         await asyncio.wait_for(gs.host.started.wait(), 10)
         rep = gs.handle_command({"cmd": "pause"})  # while the decision is being computed
@@ -76,7 +76,7 @@ async def test_a_pause_that_arrives_during_a_decision_is_held():
         for _ in range(20):  # let the loop go on after the decision came back
             await asyncio.sleep(0.01)
         assert lk.follower.plan is None and lk.current_roll() == pytest.approx(0.1)  # held, not the plan's 0.6
-        assert gs.scheduler.discarded_while_paused == 1 and gs.decisions == []
+        assert gs.decision_loop.discarded_while_paused == 1 and gs.decisions == []
         gs.handle_command({"cmd": "resume"})
         gs.host.started.clear()
         await asyncio.wait_for(gs.host.started.wait(), 10)  # planning goes on after resume
@@ -94,11 +94,11 @@ async def test_a_pause_that_arrives_during_a_decision_is_held():
 async def test_the_run_ends_duration_after_the_first_decision():
     gs, lk = _station()
     gs.host.release.set()
-    task = asyncio.create_task(gs.scheduler.run())
+    task = asyncio.create_task(gs.decision_loop.run())
     try:
         await asyncio.wait_for(gs.host.returned.wait(), 10)
-        assert gs.end_t == pytest.approx(gs.scheduler.first_decision_t + gs.duration_s)
-        assert gs.scheduler.first_decision_t >= 11.0  # the sim time of the decision, not 0 (the boot)
+        assert gs.end_t == pytest.approx(gs.decision_loop.first_decision_t + gs.duration_s)
+        assert gs.decision_loop.first_decision_t >= 11.0  # the sim time of the decision, not 0 (the boot)
     finally:
         task.cancel()
         with pytest.raises(asyncio.CancelledError):

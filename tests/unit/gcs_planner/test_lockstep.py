@@ -54,7 +54,7 @@ class _Host:
 def _station(n: int = 2, duration_s: float = 5.0, answer: str = "lockstep", lockstep: bool = True,
              idle_exit_s: float = 10.0, fixes: bool = True, ack_timeout_s: float = 10.0):
     from gcs_planner.app import AppConfig, GroundStation
-    from gcs_planner.link.vehicle_link import LinkConfig
+    from gcs_planner.link.config import LinkConfig
 
     urls = tuple(f"udp:127.0.0.1:{9 + i}" for i in range(n))
     cfg = AppConfig(scenario="urban1", vehicles=urls, planner_executor="thread", duration_s=duration_s,
@@ -62,7 +62,7 @@ def _station(n: int = 2, duration_s: float = 5.0, answer: str = "lockstep", lock
                     link=LinkConfig(handshake_timeout_s=1.0, request_timeout_s=0.2))
     gs = GroundStation(cfg)
     gs.host.shutdown()
-    gs.host = gs.scheduler.host = _Host()
+    gs.host = gs.decision_loop.host = _Host()
     sim = FakeLockstepSim(gs.links, gs.origin, answer=answer, fixes=fixes)
     return gs, sim
 
@@ -129,8 +129,8 @@ async def test_a_link_that_does_not_acknowledge_is_skipped_for_the_step_and_coun
     sim.drop_acks.add(2)
     summary = await _run(gs)
     assert summary.exit_reason == "duration reached"
-    assert summary.extra["ack_timeouts"] >= 3 and gs.links[1].ack_timeouts == summary.extra["ack_timeouts"]
-    assert gs.links[0].ack_timeouts == 0
+    assert summary.extra["ack_timeouts"] >= 3 and gs.links[1].lockstep.ack_timeouts == summary.extra["ack_timeouts"]
+    assert gs.links[0].lockstep.ack_timeouts == 0
     # its telemetry still arrives (only the ACK is missing): it is not lost and stays planned
     assert summary.vehicles_lost == [] and all(r["sysids"] == [1, 2] for r in summary.extra["decision_log"])
 
@@ -152,8 +152,8 @@ async def test_a_held_clock_never_looks_like_silence_and_a_silent_vehicle_is_los
     assert lost[0]["t_s"] == pytest.approx(5.6)
     # waited for (and skipped) at every sub-step until then, not after: the first miss with the
     # full --ack-timeout, the next ones only a short grace after the others answered
-    missed = gs.links[1].ack_timeouts
-    assert 20 <= missed <= 30 and gs.links[0].ack_timeouts == 0
+    missed = gs.links[1].lockstep.ack_timeouts
+    assert 20 <= missed <= 30 and gs.links[0].lockstep.ack_timeouts == 0
     assert gs.host.calls[-1][1] == (1,)  # planned without it (it is an obstacle now)
 
 
@@ -177,7 +177,7 @@ async def test_a_ground_station_without_lockstep_facing_a_held_simulator_stops_w
     gs, _ = _station(answer="held", lockstep=False, idle_exit_s=1.0, n=1)
     summary = await _run(gs)
     assert gs.error == "the simulator is in lockstep: run gcs-planner with --lockstep"
-    assert summary.exit_reason == "simulator held in lockstep" and gs.links[0].held_notices >= 1
+    assert summary.exit_reason == "simulator held in lockstep" and gs.links[0].lockstep.held_notices >= 1
 
 
 def test_cli_lockstep_flag_and_exit_status_on_a_refused_handshake(monkeypatch, capsys):

@@ -116,7 +116,8 @@ def test_obstacle_rows_enter_the_anti_collision_term_only_and_hold_their_roll():
 def test_ground_station_turns_a_lost_vehicle_into_obstacle_rows_then_forgets_it():
     from gcs_planner.app import AppConfig, GroundStation
     from gcs_planner.fleet.obstacles import LOST_POINT_SYSID_BASE
-    from gcs_planner.link.bringup import MODE_GUIDED, LinkState
+    from gcs_planner.link.state import LinkState
+    from protocol.arduplane import MODE_GUIDED
 
     gs = GroundStation(AppConfig(scenario="urban1", vehicles=("udp:127.0.0.1:9",), planner_executor="thread"))
     lk = gs.links[0]

@@ -107,7 +107,8 @@ def test_lost_vehicle_prediction_drifts_with_its_wind_estimate():
 
 
 def test_link_feeds_wind_messages_to_the_fleet():
-    from gcs_planner.link.vehicle_link import LinkState, VehicleLink
+    from gcs_planner.link.state import LinkState
+    from gcs_planner.link.vehicle_link import VehicleLink
 
     f = _fleet_with([1])
     lk = VehicleLink("udp:127.0.0.1:9", f)

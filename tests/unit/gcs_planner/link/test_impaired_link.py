@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.link.bringup import LinkState
+from gcs_planner.link.state import LinkState
 from gcs_planner.link.vehicle_link import VehicleLink
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import MavlinkCodec, mavlink
@@ -124,10 +124,10 @@ def test_lockstep_silence_tolerates_30_percent_loss_with_0_3_s_delay():
             fleet.heard(1, 0.0)
             fleet.on_time(1, int(round(arrivals[i][1] * 1000)), 0.0)
             i += 1
-        fleet.set_lockstep_now(float(k))
+        fleet.pin_time(float(k))
         assert not fleet.is_silent(1, 1e9), k  # the wall clock plays no part
     last = arrivals[-1][1]
-    fleet.set_lockstep_now(last + 2.5)
+    fleet.pin_time(last + 2.5)
     assert not fleet.is_silent(1, 0.0)
-    fleet.set_lockstep_now(last + 2.6)
+    fleet.pin_time(last + 2.6)
     assert fleet.is_silent(1, 0.0)

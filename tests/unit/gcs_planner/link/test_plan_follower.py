@@ -28,8 +28,9 @@ def test_follower_walks_the_plan_keeps_the_previous_one_until_the_new_starts_and
 
 def test_link_constants_come_from_the_dialect_and_observers_share_one_protocol():
     from gcs_planner.adapters.observers import MqttObserver, Observer, ObserverBase, RerunObserver
-    from gcs_planner.link.bringup import MODE_GUIDED
-    from gcs_planner.link.vehicle_link import ROLL_ONLY_TYPE_MASK, LinkConfig
+    from gcs_planner.link.config import LinkConfig
+    from gcs_planner.link.vehicle_link import ROLL_ONLY_TYPE_MASK
+    from protocol.arduplane import MODE_GUIDED
 
     assert MODE_GUIDED == 15 and ROLL_ONLY_TYPE_MASK == 198
     assert (168, 2.0) in LinkConfig().rates_hz  # WIND is requested

@@ -12,11 +12,11 @@ import pytest
 
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.vehicle_clock import VehicleClock
-from gcs_planner.link.bringup import TRANSITIONS, LinkState
+from gcs_planner.link.state import TRANSITIONS, LinkState
 from gcs_planner.link.tlog import TlogWriter
-from gcs_planner.link.vehicle_link import parse_udp_url
 from gcs_planner.summary import LinkEvent, build_summary, format_summary
 from protocol.frames import GeoOrigin
+from protocol.udp_url import parse_udp_url
 
 ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 
