@@ -27,13 +27,12 @@ import sys
 
 from gcs_planner.app import AppConfig, GroundStation
 from gcs_planner.fleet.obstacles import ObstacleConfig
+from gcs_planner.planning.methods import METHODS
 from gcs_planner.summary import format_summary
 from protocol.udp_url import parse_udp_url
 from uavworld.map import BUILTIN_SCENARIOS, MapError, load_map
 
 __all__ = ["build_parser", "main"]
-
-METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
 
 
 def build_parser() -> argparse.ArgumentParser:

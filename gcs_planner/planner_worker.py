@@ -35,7 +35,7 @@ _PLANNERS: dict[int, Any] = {}
 
 def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
            guard_s: float | None) -> str:
-    from gcs_planner.planning.rhc import default_config, make_planner
+    from gcs_planner.planning.methods import default_config, make_planner
 
     cfg = default_config(method, scenario)
     cfg = dataclasses.replace(cfg, max_time_s=guard_s)
@@ -88,7 +88,7 @@ def _decide(key: int, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[Target
 
 def _warm_up(method: str, scenario: CityMap, max_evals: int | None) -> float:
     """One throwaway planner and decision so compiled kernels and caches are loaded."""
-    from gcs_planner.planning.rhc import default_config, make_planner
+    from gcs_planner.planning.methods import default_config, make_planner
 
     t0 = time.perf_counter()
     cfg = dataclasses.replace(default_config(method, scenario), max_evals=min(200, max_evals or 200))

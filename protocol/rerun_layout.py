@@ -14,7 +14,7 @@ Truth entities (written by ``sim_vehicle.rerun_truth`` only):
 - ``/metrics/separation/truth_min``: Scalars, smallest true inter-UAV distance, metres.
 - ``/events/sim``: TextLog.
 
-The ground station's entities are listed in ``gcs_planner.adapters.rerun_log``.
+The ground station's entities are listed in ``gcs_planner.adapters.rerun_entities``.
 """
 
 from __future__ import annotations

@@ -8,53 +8,16 @@ the one-file merge are in :mod:`protocol.rerun_sinks` (re-exported here).
 Timelines: ``sim_time`` (duration, seconds of the vehicles' sim clock) on every row;
 ``decision`` (sequence, 0, 1, ...) on the rows written by :meth:`RerunLogger.log_decision`.
 
-Entity paths (ENU metres, z up; ``<id>`` is the MAVLink system id):
-
-==========================================  ======================  ============================================
-path                                        archetype               content
-==========================================  ======================  ============================================
-``/world``                                  ViewCoordinates         RIGHT_HAND_Z_UP (static)
-``/world/buildings``                        Boxes3D                 buildings (static)
-``/world/area``                             LineStrips3D            area outline (static)
-``/world/uav/<id>/pose``                    Transform3D             position + attitude (ENU, body FLU)
-``/world/uav/<id>/pose/airframe``           Boxes3D                 fuselage + wing, inherits the pose (static)
-``/world/uav/<id>/trail``                   LineStrips3D            recent reported positions
-``/world/uav/<id>/footprint``               LineStrips3D            camera footprint circle r = h tan(fov)
-``/world/uav/<id>/los``                     LineStrips3D            UAV -> target estimate; green visible,
-                                                                    red occluded, grey outside the footprint
-``/world/uav/<id>/plan``                    LineStrips3D            predicted path over the horizon
-``/world/target/estimate``                  Points3D                filtered target position
-``/world/target/covariance``                Ellipsoids3D            2-sigma position covariance (flat in z)
-``/world/target/prediction``                LineStrips3D            predicted target path over the horizon
-``/world/target/fixes/<sysid>``             Points3D                camera geolocation fixes, one entity per UAV
-``/world/target/truth``, ``truth_trail``    Points3D, LineStrips3D  truth (simulator side)
-``/world/truth/uav/<id>``                   Points3D                true UAV positions (simulator side)
-``/metrics/cost``                           Scalars                 cost of the chosen plan
-``/metrics/decision_time_s``                Scalars                 wall time of each decision
-``/metrics/nfev``                           Scalars                 cost evaluations per decision
-``/metrics/visibility/detected``            Scalars                 1 if fixes arrived since the last decision
-``/metrics/visibility/truth``               Scalars                 1 if some UAV sees the truth (sim side)
-``/metrics/separation/<a>-<b>``             Scalars                 reported distance between UAVs a < b, m
-                                                                    (fleets of <= 10 UAVs)
-``/metrics/separation/min``                 Scalars                 smallest reported distance, m
-``/metrics/separation/limit``               Scalars                 the safety distance (min_separation_m)
-``/metrics/separation/truth_min``           Scalars                 smallest true distance (sim side)
-``/metrics/roll_cmd/<id>``                  Scalars                 commanded roll, degrees
-``/metrics/roll/<id>``                      Scalars                 reported roll, degrees
-``/metrics/link/<id>/loss``                 Scalars                 the link's loss fraction from MAVLink
-                                                                    sequence gaps (per decision)
-``/metrics/<name>``                         Scalars                 anything given to ``log_metrics``
-``/events/planner``, ``/events/sim``        TextLog                 events
-==========================================  ======================  ============================================
-
-A default blueprint (3D view on the left; cost, visibility, separation, roll commands,
-decision time and the event log on the right; time panel on ``sim_time``) is sent with
-the recording when ``blueprint=True``.
+Entity paths, their archetypes and the default blueprint (3D view on the left; cost,
+visibility, separation, roll commands, decision time and the event log on the right; time
+panel on ``sim_time``, sent with the recording when ``blueprint=True``) are in
+:mod:`gcs_planner.adapters.rerun_entities`; the pure geometry (attitude, footprint circle,
+covariance ellipse) in :mod:`gcs_planner.adapters.rerun_geometry`.
 
 Frames: ``UavObs.yaw_rad`` is the NED heading (from north, clockwise); the ENU heading
 used for the pose is ``pi/2 - yaw``, and positive roll (right bank) is a positive
 rotation about the body's forward axis in the FLU body frame (see
-:func:`attitude_quaternion_xyzw`).
+:func:`gcs_planner.adapters.rerun_geometry.attitude_quaternion_xyzw`).
 """
 
 from __future__ import annotations
@@ -66,10 +29,15 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from gcs_planner.adapters import rerun_entities as entity
+from gcs_planner.adapters.rerun_geometry import (
+    attitude_quaternion_xyzw,
+    covariance_ellipse,
+    footprint_circle,
+)
 from gcs_planner.contract import Decision, TargetFix, UavObs
-from gcs_planner.planning.cost import is_obstacle
+from gcs_planner.planning.fleet_state import is_obstacle
 from protocol.rerun_layout import EVENTS, SIM_TIME, log_map_static, text_log_level
 from protocol.rerun_sinks import (
     OpenedStream,
@@ -91,10 +59,6 @@ __all__ = [
     "RerunLogger",
     "RerunSinkError",
     "SinkSpec",
-    "attitude_quaternion_xyzw",
-    "covariance_ellipse",
-    "default_blueprint",
-    "footprint_circle",
     "merge_recordings",
     "new_recording_id",
     "parse_sink_spec",
@@ -103,86 +67,10 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-DECISION = "decision"
-UAV = "/world/uav"
-TARGET_EST = "/world/target/estimate"
-TARGET_COV = "/world/target/covariance"
-TARGET_PRED = "/world/target/prediction"
-TARGET_HYP = "/world/target/hypotheses"
-TARGET_FIXES = "/world/target/fixes"
-#: The search (gcs_planner.planning.search.searcher): the belief's richest cells and each UAV's goal; cleared on a fix.
-SEARCH = "/world/search"
-M_COST = "/metrics/cost"
-M_DT = "/metrics/decision_time_s"
-M_NFEV = "/metrics/nfev"
-M_DETECTED = "/metrics/visibility/detected"
-M_SEP = "/metrics/separation"
-M_ROLL_CMD = "/metrics/roll_cmd"
-M_ROLL = "/metrics/roll"
-#: The ground station's filtered wind estimate per UAV (speed, m/s).
-M_WIND = "/metrics/wind_speed"
 
 _GREEN, _RED, _GREY = [40, 200, 60], [230, 50, 40], [150, 150, 150]
 _PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [148, 103, 189], [140, 86, 75],
             [227, 119, 194], [188, 189, 34], [23, 190, 207]]
-
-
-# ----------------------------------------------------------------------------- geometry (pure)
-
-
-def attitude_quaternion_xyzw(roll_rad: float, pitch_rad: float, yaw_ned_rad: float) -> tuple[float, float, float, float]:
-    """Rotation body (FLU: x forward, y left, z up) -> world ENU, as a quaternion [x, y, z, w].
-
-    ``R = Rz(pi/2 - yaw) @ Ry(-pitch) @ Rx(roll)``: the ENU heading is measured from east,
-    counter-clockwise, so it is ``pi/2 - yaw`` for the NED yaw (from north, clockwise); nose
-    up is a negative rotation about the left axis; right bank (positive roll) lifts the
-    left wing, a positive rotation about the forward axis.
-    """
-    x, y, z, w = Rotation.from_euler("ZYX", [math.pi / 2.0 - yaw_ned_rad, -pitch_rad, roll_rad]).as_quat()
-    return (float(x), float(y), float(z), float(w))
-
-
-def footprint_circle(east: float, north: float, radius_m: float, n: int = 48, z: float = 0.3) -> F64:
-    """(n+1, 3) closed circle on the ground around (east, north)."""
-    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    return np.column_stack([east + radius_m * np.cos(a), north + radius_m * np.sin(a), np.full(n + 1, z)])
-
-
-def covariance_ellipse(cov2: F64, k_sigma: float = 2.0) -> tuple[F64, tuple[float, float, float, float]]:
-    """Half sizes (k-sigma, x/y) and z-rotation quaternion [x, y, z, w] of a 2x2 covariance.
-
-    Non-symmetric or slightly negative input (rounding) is symmetrised and clipped at 0.
-    """
-    c = np.asarray(cov2, dtype=np.float64)[:2, :2]
-    c = 0.5 * (c + c.T)
-    w, v = np.linalg.eigh(c)
-    w = np.clip(w, 0.0, None)
-    ang = math.atan2(v[1, 1], v[0, 1])  # direction of the major axis (largest eigenvalue)
-    half = np.array([k_sigma * math.sqrt(w[1]), k_sigma * math.sqrt(w[0])])
-    x, y, z, w = Rotation.from_euler("z", ang).as_quat()
-    return half, (float(x), float(y), float(z), float(w))
-
-
-def default_blueprint() -> Any:
-    """3D view left; plots and the event log right; time panel on ``sim_time``."""
-    import rerun.blueprint as rrb
-
-    plots = rrb.Vertical(
-        rrb.TimeSeriesView(origin=M_COST, name="cost"),
-        rrb.TimeSeriesView(origin="/metrics/visibility", name="visibility"),
-        rrb.TimeSeriesView(origin=M_SEP, name="inter-UAV distance (m)"),
-        rrb.TimeSeriesView(origin=M_ROLL_CMD, name="roll commands (deg)"),
-        rrb.TimeSeriesView(origin=M_DT, name="decision time (s)"),
-        rrb.TextLogView(origin=EVENTS, name="events"),
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="scene"), plots, column_shares=[3, 2]),
-        rrb.TimePanel(timeline=SIM_TIME),
-        collapse_panels=False,
-    )
-
-
-# ----------------------------------------------------------------------------- the logger
 
 
 class RerunLogger:
@@ -241,7 +129,7 @@ class RerunLogger:
         """
         if not specs:
             return cls(None)  # disabled: do not even import rerun
-        opened = open_stream(specs, recording_id, blueprint=default_blueprint() if blueprint else None,
+        opened = open_stream(specs, recording_id, blueprint=entity.default_blueprint() if blueprint else None,
                              strict=strict, env=env)
         if opened is not None:
             opened.notices[:] = [f"[{app}] {n}" for n in opened.notices]
@@ -267,7 +155,7 @@ class RerunLogger:
         self._rec.reset_time()
         self._rec.set_time(SIM_TIME, duration=float(t_s))
         if decision is not None:
-            self._rec.set_time(DECISION, sequence=decision)
+            self._rec.set_time(entity.DECISION, sequence=decision)
 
     def _style(self, path: str, name: str, color: Sequence[int] | None = None) -> None:
         if path in self._styled:
@@ -321,7 +209,7 @@ class RerunLogger:
                 continue
             good.append(u)
         for u in good:
-            root = f"{UAV}/{u.sysid}"
+            root = f"{entity.UAV}/{u.sysid}"
             color = self._color(u.sysid)
             if u.sysid not in self._seen:
                 rec.log(f"{root}/pose/airframe", rr.Boxes3D(
@@ -352,10 +240,10 @@ class RerunLogger:
                 clear = bool(line_of_sight_clear(np.array(pos), tgt, self._buildings)) if len(self._buildings) else True
                 c = _GREEN if (cone and clear) else (_RED if not clear else _GREY)
                 rec.log(f"{root}/los", rr.LineStrips3D([np.array([pos, tgt])], radii=0.4, colors=[c]))
-            self._scalar(f"{M_ROLL}/{u.sysid}", math.degrees(u.roll_rad), f"roll UAV {u.sysid}", color)
+            self._scalar(f"{entity.M_ROLL}/{u.sysid}", math.degrees(u.roll_rad), f"roll UAV {u.sysid}", color)
             wind = math.hypot(getattr(u, "wind_east_mps", 0.0), getattr(u, "wind_north_mps", 0.0))
             if math.isfinite(wind):
-                self._scalar(f"{M_WIND}/{u.sysid}", wind, f"wind estimate UAV {u.sysid}", color)
+                self._scalar(f"{entity.M_WIND}/{u.sysid}", wind, f"wind estimate UAV {u.sysid}", color)
         if len(good) >= 2:
             srt = sorted(good, key=lambda o: o.sysid)
             d_min = math.inf
@@ -364,9 +252,9 @@ class RerunLogger:
                     d = math.dist((a.east, a.north, a.alt_m), (b.east, b.north, b.alt_m))
                     d_min = min(d_min, d)
                     if len(srt) <= self._max_pair_series:
-                        self._scalar(f"{M_SEP}/{a.sysid}-{b.sysid}", d, f"UAV {a.sysid}-{b.sysid}")
-            self._scalar(f"{M_SEP}/min", d_min, "min distance (reported)", [0, 0, 0])
-            self._scalar(f"{M_SEP}/limit", self._min_sep_m, "safety distance", _RED)
+                        self._scalar(f"{entity.M_SEP}/{a.sysid}-{b.sysid}", d, f"UAV {a.sysid}-{b.sysid}")
+            self._scalar(f"{entity.M_SEP}/min", d_min, "min distance (reported)", [0, 0, 0])
+            self._scalar(f"{entity.M_SEP}/limit", self._min_sep_m, "safety distance", _RED)
 
     # -------------------------------------------------------------- per decision
 
@@ -407,36 +295,36 @@ class RerunLogger:
                 pts = np.vstack([np.asarray(start)[None, :], pts])
             pts = pts[np.all(np.isfinite(pts), axis=1)]
             if len(pts) >= 2:
-                rec.log(f"{UAV}/{sid}/plan", rr.LineStrips3D([np.column_stack([pts, np.full(len(pts), z)])],
+                rec.log(f"{entity.UAV}/{sid}/plan", rr.LineStrips3D([np.column_stack([pts, np.full(len(pts), z)])],
                                                              radii=0.8, colors=[self._color(sid)]))
             if i < len(decision.roll_cmd):
-                self._scalar(f"{M_ROLL_CMD}/{sid}", math.degrees(float(decision.roll_cmd[i])),
+                self._scalar(f"{entity.M_ROLL_CMD}/{sid}", math.degrees(float(decision.roll_cmd[i])),
                              f"roll cmd UAV {sid}", self._color(sid))
         if self._est is not None:
             p = [float(self._est[0]), float(self._est[1]), TARGET_HEIGHT_M]
-            rec.log(TARGET_EST, rr.Points3D([p], radii=3.5, colors=[40, 90, 230], labels=["estimate"]))
+            rec.log(entity.TARGET_EST, rr.Points3D([p], radii=3.5, colors=[40, 90, 230], labels=["estimate"]))
             cov = np.asarray(decision.target_est_cov, dtype=np.float64)
             if cov.shape[0] >= 2 and np.all(np.isfinite(cov[:2, :2])):
                 half, q = covariance_ellipse(cov[:2, :2])
-                rec.log(TARGET_COV, rr.Ellipsoids3D(centers=[p], half_sizes=[[half[0], half[1], 0.5]],
+                rec.log(entity.TARGET_COV, rr.Ellipsoids3D(centers=[p], half_sizes=[[half[0], half[1], 0.5]],
                                                     quaternions=[rr.Quaternion(xyzw=q)], colors=[40, 90, 230, 90],
                                                     fill_mode=rr.components.FillMode.MajorWireframe))
         pred = np.asarray(decision.target_pred, dtype=np.float64).reshape(-1, 2)
         pred = pred[np.all(np.isfinite(pred), axis=1)]
         if len(pred) >= 2:
-            rec.log(TARGET_PRED, rr.LineStrips3D([np.column_stack([pred, np.full(len(pred), TARGET_HEIGHT_M)])],
+            rec.log(entity.TARGET_PRED, rr.LineStrips3D([np.column_stack([pred, np.full(len(pred), TARGET_HEIGHT_M)])],
                                                  radii=0.6, colors=[40, 90, 230]))
         info = decision.info if isinstance(decision.info, dict) else {}
         hyp = np.asarray(info.get("target_hypotheses", np.zeros((0, 0, 2))), dtype=np.float64)
         if hyp.ndim == 3 and hyp.shape[0] > 0 and hyp.shape[2] == 2 and np.all(np.isfinite(hyp)):
             zcol = np.full((hyp.shape[1], 1), TARGET_HEIGHT_M)  # the turning tracks the cost also scores
-            rec.log(TARGET_HYP, rr.LineStrips3D([np.hstack([h, zcol]) for h in hyp], radii=0.4,
+            rec.log(entity.TARGET_HYP, rr.LineStrips3D([np.hstack([h, zcol]) for h in hyp], radii=0.4,
                                                 colors=[120, 150, 240, 160]))
         self._log_search(info)
-        self._scalar(M_COST, float(decision.cost), "cost")
-        self._scalar(M_DT, float(decision.solve_s), "decision time (s)")
-        self._scalar(M_NFEV, float(decision.nfev), "cost evaluations")
-        self._scalar(M_DETECTED, 1.0 if seen else 0.0, "detected (ground station)", [40, 90, 230])
+        self._scalar(entity.M_COST, float(decision.cost), "cost")
+        self._scalar(entity.M_DT, float(decision.solve_s), "decision time (s)")
+        self._scalar(entity.M_NFEV, float(decision.nfev), "cost evaluations")
+        self._scalar(entity.M_DETECTED, 1.0 if seen else 0.0, "detected (ground station)", [40, 90, 230])
 
     def _log_search(self, info: Mapping[str, object]) -> None:
         """The belief's richest cells (orange, radius by mass) and the search goals; cleared after."""
@@ -447,16 +335,16 @@ class RerunLogger:
         goals = np.asarray(info.get("search_goals", np.zeros((0, 2))), dtype=np.float64)
         if not info.get("search"):
             if self._searching:
-                self._rec.log(SEARCH, rr.Clear(recursive=True))
+                self._rec.log(entity.SEARCH, rr.Clear(recursive=True))
             self._searching = False
             return
         self._searching = True
         if cells.ndim == 2 and cells.shape[1] == 3 and len(cells) and np.all(np.isfinite(cells)):
             r = 2.0 + 8.0 * np.sqrt(cells[:, 2] / max(float(cells[:, 2].max()), 1e-12))
-            self._rec.log(f"{SEARCH}/belief", rr.Points3D(np.column_stack([cells[:, :2], np.ones(len(cells))]),
+            self._rec.log(f"{entity.SEARCH}/belief", rr.Points3D(np.column_stack([cells[:, :2], np.ones(len(cells))]),
                                                           radii=r, colors=[250, 150, 30, 150]))
         if goals.ndim == 2 and goals.shape[1] == 2 and len(goals) and np.all(np.isfinite(goals)):
-            self._rec.log(f"{SEARCH}/goals", rr.Points3D(np.column_stack([goals, np.ones(len(goals))]), radii=12.0,
+            self._rec.log(f"{entity.SEARCH}/goals", rr.Points3D(np.column_stack([goals, np.ones(len(goals))]), radii=12.0,
                                                          colors=[250, 90, 20], labels=[f"goal {k + 1}" for k in range(len(goals))]))
 
     def log_fix(self, fix: TargetFix) -> None:
@@ -473,7 +361,7 @@ class RerunLogger:
         # UAV's fixes are in sim-time order while the fleet's interleave (Rerun marks an
         # entity whose rows go back in time as unsorted).
         self._time(fix.t_s)
-        self._rec.log(f"{TARGET_FIXES}/{fix.sysid}", rr.Points3D([[p[0], p[1], TARGET_HEIGHT_M]], radii=1.5,
+        self._rec.log(f"{entity.TARGET_FIXES}/{fix.sysid}", rr.Points3D([[p[0], p[1], TARGET_HEIGHT_M]], radii=1.5,
                                                 colors=[self._color(fix.sysid)], labels=[f"fix UAV {fix.sysid}"]))
 
     # -------------------------------------------------------------- events and free metrics

@@ -24,11 +24,8 @@ instant k (docs/method.md §2 errata and §6 defaults):
   two unseen steps, so the optimizer would trade a near-collision for visibility; the barrier
   keeps growing as the distance shrinks (36000 cost units per instant at contact with the
   defaults), which makes the separation a practically hard constraint. ``barrier_weight = 0``
-  and ``sep_midpoints = False`` give the erfc term above exactly. Measured with
-  ``python -m tools.benchmark --families all --methods cro --seeds 0-19`` (CRO, 120 runs; the
-  closest pair at the 50 Hz physics rate): no barrier 27 m (downtown, with ``--oracle-fixes``);
-  weight 1: 49.1 m (evasive seed 5, below the 50 m limit); weight 10 (default): 60.5 m, with the
-  same mean visibility over the six families (93.8 against 93.9 s).
+  and ``sep_midpoints = False`` give the erfc term above exactly (the closest pairs measured
+  with and without it: docs/results/design-notes.md, "Separation barrier").
 * Eq. 11 corrected, smoothness: ``J_reg = sum_i sum_j ((u_i(j) - u_i(j-1)) / phi_max_i)^2``
   with ``u_i(k)`` the roll now applied (a sum of squares; the printed signed sum telescopes).
 
@@ -41,28 +38,25 @@ UAV whose footprint covers the predicted target, so it never competes with the t
 
 [ours] obstacle rows: a UAV row whose camera footprint radius ``h tan(theta)`` is below 1 mm
 (:data:`OBSTACLE_REACH2_M2` on its square) is an obstacle the ground station does not command
-(a piloted or lost vehicle, see :mod:`gcs_planner.app`): it enters ``J_AC`` only; it never
-sees, and has no ``J_pull`` (which would be ~rho / 0 for it) and no ``J_reg``; its roll-out
-ignores its decision variables and holds its current roll (``UavObs.roll_rad``) over all L + E
-steps (a straight line for roll 0, a circle otherwise), so the optimizer cannot steer it.
+(a piloted or lost vehicle, see :mod:`gcs_planner.fleet.obstacles`): it enters ``J_AC`` only;
+it never sees, and has no ``J_pull`` (which would be ~rho / 0 for it) and no ``J_reg``; its
+roll-out ignores its decision variables and holds its current roll (``UavObs.roll_rad``) over
+all L + E steps (a straight line for roll 0, a circle otherwise), so the optimizer cannot steer it.
 
 [ours] terminal extension (``terminal_hold_steps`` E, weight ``terminal_weight``): the
 observation, anti-collision and approach terms are also summed over E further steps in which
 each UAV holds its last planned roll (a circle, or a straight line). The decision variables
 stay N x L. With L = 5 s the paper's cost is myopic: a plan that overflies the target at the
 end of the horizon looks as good as one that turns to keep it, and the fleet can overshoot
-together and lose the target; E = 0 gives the paper's cost. E = 3 was chosen with
-``python -m tools.experiment --set cost.terminal_hold_steps=E`` (CRO, 10 seeds per map): E = 0
-loses the target clearly more often, E = 2..4 are close, longer extensions get worse (figures
-in docs/results/).
+together and lose the target; E = 0 gives the paper's cost (how E = 3 was chosen:
+docs/results/design-notes.md, "Terminal extension").
 
 [ours] target hypotheses (``HorizonProblem(..., target_pred=(H, L + E, 2), target_weights=q)``):
 J_s and J_pull are the q-weighted means of their values against each of H predicted target
 tracks (J_AC and J_reg do not depend on the target); H = 1 is the paper's cost on the predicted
-mean. The planner's default (``PlannerConfig.forecast = "turns"``, see
-:func:`gcs_planner.planning.rhc.target_hypotheses`) scores the mean and two tracks that turn left and
-right, so a plan is also judged by whether the fleet would keep a target that turns at the next
-corner.
+mean. The planner's forecast (:mod:`gcs_planner.tracking.forecast`; its default "streets"
+scores the mean and the next left and right turn along the streets) makes a plan also judged
+by whether the fleet would keep a target that turns at the next corner.
 
 Decision variables: for N UAVs and L steps, a vector of N*L roll commands in radians,
 **row-major N x L** (the CRO molecule layout): ``x[i*L + l]`` is the roll UAV i holds over
@@ -71,33 +65,26 @@ exact zero-order-hold Dubins arcs of :func:`uavworld.dynamics.dubins_step`, each
 with its own airspeed, altitude, roll limit and camera cone.
 
 Two evaluators give the same numbers: :meth:`HorizonProblem.cost` (compiled kernel, what the
-optimizers call; optional visibility raster) and :meth:`HorizonProblem.cost_reference`
+optimizers call; optional visibility raster) and :func:`gcs_planner.planning.cost_reference.cost_reference`
 (numpy, ``dubins_step`` + ``uavworld.visibility.visible``, the exact reference).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import erfc
 
-from gcs_planner.contract import UavObs
-from gcs_planner.planning.cost_kernel import BARRIER_SCALE_M, OBSTACLE_REACH2_M2, terms_kernel
+from gcs_planner.planning.cost_kernel import terms_kernel
+from gcs_planner.planning.fleet_state import FleetState
 from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
-from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
+from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear
 
-__all__ = ["CostConfig", "CostTerms", "FleetState", "HorizonProblem", "is_obstacle", "near_buildings"]
-
-
-def is_obstacle(uav: UavObs) -> bool:
-    """True for an obstacle row (footprint under 1 mm): in J_AC only, never commanded."""
-    return (uav.alt_m * uav.tan_fov) ** 2 < OBSTACLE_REACH2_M2
+__all__ = ["CostConfig", "CostTerms", "HorizonProblem", "near_buildings"]
 
 
 @dataclass(frozen=True)
@@ -106,9 +93,10 @@ class CostConfig:
 
     Scale: with these defaults J ranges over about -200..+700 per decision (one unseen step
     costs P = 100), more when UAVs plan to come within ``barrier_m`` of each other. GA, PSO,
-    CMA-ES and random search only compare costs, so the scale is irrelevant to them; CRO's energies are not, and the planner reads Table 1's energies in
-    units of 100 cost units (``gcs_planner.planning.rhc.CRO_ENERGY_UNIT``, ``CROConfig.energy_unit``;
-    measured in ``gcs_planner.optimizers.cro.optimizer``). The cost itself is not rescaled.
+    CMA-ES and random search only compare costs, so the scale is irrelevant to them; CRO's
+    energies are not, and the planner reads Table 1's energies in units of 100 cost units
+    (``gcs_planner.planning.methods.CRO_ENERGY_UNIT``, ``CROConfig.energy_unit``). The cost
+    itself is not rescaled.
 
     Attributes:
         sigma_m: Gaussian width of the centring reward in s_j, metres.
@@ -182,60 +170,6 @@ class CostTerms:
     j_reg: float
     j_pull: float
     total: float
-
-
-@dataclass(frozen=True)
-class FleetState:
-    """The UAVs at the decision instant as arrays of shape (N,) (ENU m, rad, m/s)."""
-
-    sysids: tuple[int, ...]
-    east: F64
-    north: F64
-    yaw: F64
-    roll: F64
-    airspeed: F64
-    alt: F64
-    roll_limit: F64
-    tan_fov: F64
-
-    @classmethod
-    def from_obs(cls, uavs: Sequence[UavObs]) -> FleetState:
-        """Build from the planner contract's per-UAV observations (in the given order)."""
-        def arr(name: str) -> F64:
-            return np.array([float(getattr(u, name)) for u in uavs], dtype=np.float64)
-
-        fs = cls(
-            sysids=tuple(int(u.sysid) for u in uavs),
-            east=arr("east"), north=arr("north"), yaw=arr("yaw_rad"), roll=arr("roll_rad"),
-            airspeed=arr("airspeed_mps"), alt=arr("alt_m"), roll_limit=arr("roll_limit_rad"),
-            tan_fov=arr("tan_fov"),
-        )
-        fs.validate()
-        return fs
-
-    def validate(self) -> None:
-        """Raise ValueError on non-finite or non-physical values."""
-        for name in ("east", "north", "yaw", "roll", "airspeed", "alt", "roll_limit", "tan_fov"):
-            a = getattr(self, name)
-            if a.shape != (len(self.sysids),) or not np.all(np.isfinite(a)):
-                raise ValueError(f"FleetState.{name}: expected {len(self.sysids)} finite values")
-        if np.any(self.airspeed <= 0) or np.any(self.roll_limit <= 0) or np.any(self.tan_fov <= 0):
-            raise ValueError("FleetState: airspeed, roll_limit and tan_fov must be > 0")
-
-    @property
-    def n(self) -> int:
-        return len(self.sysids)
-
-    @property
-    def reach_m(self) -> F64:
-        """(N,) footprint radius h*tan(theta)."""
-        return self.alt * self.tan_fov
-
-    @property
-    def has_camera(self) -> NDArray[np.bool_]:
-        """(N,) False for an obstacle row (footprint under 1 mm, :data:`OBSTACLE_REACH2_M2`)."""
-        cam: NDArray[np.bool_] = self.reach_m**2 >= OBSTACLE_REACH2_M2
-        return cam
 
 
 def near_buildings(buildings: F64, point: F64, radius_m: float) -> F64:
@@ -386,7 +320,12 @@ class HorizonProblem:
 
     # ------------------------------------------------------------------ evaluation
 
-    def _as_population(self, X: F64) -> F64:
+    def as_population(self, X: F64) -> F64:
+        """X as a C-contiguous (n, N*L) float array (one plan (N*L,) becomes (1, N*L)).
+
+        Raises:
+            ValueError: X does not have the problem's dimension.
+        """
         X = np.asarray(X, dtype=np.float64)
         if X.ndim == 1:
             X = X[None, :]
@@ -397,7 +336,7 @@ class HorizonProblem:
         return X
 
     def _evaluate(self, X: F64) -> F64:
-        X = self._as_population(X)
+        X = self.as_population(X)
         out = np.empty((X.shape[0], 5))
         terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
@@ -411,7 +350,7 @@ class HorizonProblem:
         """(n,) total cost J of each candidate row of X (n, N*L). Same code for every optimizer."""
         if not (type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64
                 and X.shape[1] == self.dim and X.flags.c_contiguous):
-            X = self._as_population(X)
+            X = self.as_population(X)
         # Hot path (CRO calls this with 1-2 rows thousands of times per decision).
         out = np.empty((X.shape[0], 5))
         terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
@@ -425,14 +364,14 @@ class HorizonProblem:
         t = self._evaluate(x)[0]
         return CostTerms(float(t[0]), float(t[1]), float(t[2]), float(t[3]), float(t[4]))
 
-    # ------------------------------------------------------------------ reference (numpy)
+    # ------------------------------------------------------------------ roll-out (numpy)
 
     def rollout(self, X: F64) -> F64:
         """(n, N, L + E, 3) east, north, yaw after each step, with ``uavworld.dynamics.dubins_step``.
 
         Steps beyond the horizon L (the terminal extension) hold the last planned roll.
         """
-        X = self._as_population(X)
+        X = self.as_population(X)
         n, N, L, Lt = X.shape[0], self.n_uavs, self.horizon, self.n_steps
         U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
         obst = ~self.fleet.has_camera
@@ -451,66 +390,3 @@ class HorizonProblem:
     def predicted_paths(self, x: F64) -> F64:
         """(N, L, 2) UAV ground positions over the horizon (without the extension) for one plan."""
         return self.rollout(x)[0, :, : self.horizon, :2]
-
-    def visibility_reference(self, X: F64, hypothesis: int = 0) -> NDArray[np.bool_]:
-        """(n, N, L + E) exact visibility of target hypothesis ``hypothesis`` (``uavworld.visibility.visible``)."""
-        return self._visibility(self.rollout(X), self.target_hyps[hypothesis])
-
-    def _visibility(self, P: F64, tgt: F64) -> NDArray[np.bool_]:
-        """Exact visibility of the target track ``tgt`` (L + E, 2) from the roll-out ``P``."""
-        n, N, L = P.shape[:3]
-        vis = np.zeros((n, N, L), dtype=bool)
-        for i in range(N):
-            xyz = np.concatenate([P[:, i, :, :2], np.full((n, L, 1), self.fleet.alt[i])], axis=-1)
-            vis[:, i, :] = visible(xyz, tgt[None, :, :], self.buildings,
-                                   float(self.fleet.tan_fov[i]), self.config.target_height_m)
-        return vis
-
-    def terms_reference(self, X: F64) -> F64:
-        """(n, 4) [J_s, J_AC, J_reg, J_pull] with the numpy reference path (exact visibility)."""
-        X = self._as_population(X)
-        cfg = self.config
-        P = self.rollout(X)
-        n, N, Lt = P.shape[:3]
-        L = self.horizon
-        wj = np.where(np.arange(Lt) < L, 1.0, cfg.terminal_weight)
-        reach = self.fleet.reach_m[None, :, None]
-        cam = self.fleet.has_camera  # False: an obstacle row
-        j_s = np.zeros(n)
-        j_pull = np.zeros(n)
-        for h, q in enumerate(self.target_weights):
-            vis = self._visibility(P, self.target_hyps[h])
-            d = P[..., :2] - self.target_hyps[h][None, None, :, :]
-            rho2 = np.sum(d * d, axis=-1)
-            j_pull += q * np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)
-                                 * wj, axis=(1, 2))
-            vis = vis & cam[None, :, None]
-            reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
-            s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
-            j_s += q * (s * wj).sum(axis=1)
-        j_ac = np.zeros(n)
-        start = np.stack([self.fleet.east, self.fleet.north], axis=-1)  # (N, 2) now
-        S = np.concatenate([np.broadcast_to(start[None, :, None, :], (n, N, 1, 2)), P[:, :, :-1, :2]], axis=2)
-        M = 0.5 * (S + P[..., :2])  # (n, N, L + E, 2) chord midpoints of each step
-        for a in range(N):
-            for b in range(a + 1, N):
-                dz = self.fleet.alt[a] - self.fleet.alt[b]
-                for Q in (P[..., :2], M) if cfg.sep_midpoints else (P[..., :2],):
-                    dxy = Q[:, a] - Q[:, b]
-                    j_ac += (self._pair_ac(np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz)) * wj).sum(axis=1)
-        U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
-        prev = np.concatenate([np.broadcast_to(self.fleet.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
-        du = (U - prev) / self.fleet.roll_limit[None, :, None] * cam[None, :, None]
-        j_reg = np.sum(du * du, axis=(1, 2))
-        return np.column_stack([j_s, j_ac, j_reg, j_pull])
-
-    def _pair_ac(self, dist: F64) -> F64:
-        """J_AC of a pair at distance ``dist`` (m): the erfc term plus the separation barrier."""
-        cfg = self.config
-        short = np.maximum(cfg.barrier_m - dist, 0.0) / BARRIER_SCALE_M
-        ac: F64 = erfc(cfg.kappa_per_m * (dist - cfg.d_safe_m)) + cfg.barrier_weight * short * short
-        return ac
-
-    def cost_reference(self, X: F64) -> F64:
-        """(n,) total cost with the numpy reference path."""
-        return self.terms_reference(X) @ self.config.weights

@@ -37,7 +37,8 @@ from typing import Literal
 import numpy as np
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
-from gcs_planner.planning.cost import CostConfig, FleetState, HorizonProblem
+from gcs_planner.planning.cost import CostConfig, HorizonProblem
+from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, search_mode
 from gcs_planner.tracking.estimator import TargetEstimator
 from uavworld.angles import wrap_pi

@@ -1,10 +1,10 @@
-"""The receding-horizon planner (RHC) and the planner factory used by every front end.
+"""The receding-horizon planner (RHC): one optimised plan per sample time, its first step applied.
 
 One :meth:`RhcPlanner.decide` per sample time (the paper's §3.1 with the errata of
 docs/method.md §2: only the first step of the optimised plan is applied, then re-plan):
 
 1. fuse the new target fixes and predict the target estimate to the decision time;
-2. forecast the target over the horizon (``L`` steps of ``Ts``);
+2. forecast the target over the horizon (``L`` steps of ``Ts``, :mod:`gcs_planner.tracking.forecast`);
 3. build the :class:`~gcs_planner.planning.cost.HorizonProblem` for the UAVs present now;
 4. solve it with :func:`gcs_planner.optimizers.minimize` under an evaluation budget and a
    wall-clock guard, from a shared initial population plus the warm start;
@@ -18,12 +18,11 @@ same random rows. Rows 0 and 1 are replaced by the warm start (the previous best
 one step, last column repeated, matched by sysid) and by "hold the roll now applied".
 
 The UAV set may change between calls (a vehicle lost or regained): plans are keyed by sysid;
-a newcomer starts from its current roll.
+a newcomer starts from its current roll. Planners are built by :mod:`gcs_planner.planning.methods`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -35,48 +34,20 @@ import numpy as np
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
-from gcs_planner.planning.cost import CostConfig, CostTerms, FleetState, HorizonProblem, is_obstacle
+from gcs_planner.planning.cost import CostConfig, CostTerms, HorizonProblem
 from gcs_planner.planning.cost_cfunc import horizon_kernel
-from gcs_planner.planning.lgvf import LgvfConfig, LgvfPlanner
+from gcs_planner.planning.fleet_state import FleetState, is_obstacle
+from gcs_planner.planning.lgvf import LgvfConfig
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, belief_grid, search_mode
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
+from gcs_planner.tracking.forecast import FORECASTS, target_hypotheses
 from gcs_planner.tracking.streets import StreetMap
 from uavworld.arrays import F64
 from uavworld.map import CityMap
 
-__all__ = [
-    "CRO_ENERGY_UNIT",
-    "FORECASTS",
-    "METHODS",
-    "PlannerConfig",
-    "RhcPlanner",
-    "default_config",
-    "evaluate_plan_terms",
-    "fleet_wind",
-    "make_planner",
-    "shift_plan",
-    "target_hypotheses",
-]
+__all__ = ["PlannerConfig", "RhcPlanner", "evaluate_plan_terms", "fleet_wind", "shift_plan"]
 
 _log = logging.getLogger(__name__)
-#: Target forecasts the cost can average over (``PlannerConfig.forecast``).
-FORECASTS = ("mean", "sigma", "turns", "streets")
-
-#: Methods the factory knows; "lgvf" needs no optimizer.
-METHODS = ("cro", "ga", "pso", "cmaes", "lgvf", "random")
-
-_POP_FIELDS = ("pop_size", "popsize", "population_size", "swarm_size", "batch_size")
-
-#: [ours] CRO's energy unit for the planner's cost (``CROConfig.energy_unit``): Table 1's
-#: energies (InitialKE 200, beta 10, buffer 0) are read in units of 100 cost units, i.e. one
-#: unit of energy = the penalty P = 100 of one step with the target unseen (``CostConfig``).
-#: The paper gives neither the cost's constants nor its scale, and CRO is the only one of the
-#: optimizers whose behaviour depends on that scale (GA, PSO, CMA-ES and random search compare
-#: costs only), so this changes CRO alone. Chosen with ``python -m tools.ablation_cro`` (the same
-#: decisions re-solved with every unit): 100 was the best of 0.1 .. 1e4, clearly better than the
-#: raw unit; CRO stays behind PSO and CMA-ES (see the CRO docstring; figures in docs/results/).
-#: ``--set cro.energy_unit=1`` gives Table 1 in raw cost units.
-CRO_ENERGY_UNIT = 100.0
 
 
 @dataclass(frozen=True)
@@ -92,11 +63,12 @@ class PlannerConfig:
         max_time_s: wall-clock guard per solve (None: evaluations only). [ours] 0.8 Ts.
         warm_start: seed the population with the previous plan shifted one step.
         hold_row: also seed a "hold the current roll" plan.
-        init_rows: rows of the shared initial population (capped at the optimizer's
-            population size when its config declares one).
+        init_rows: rows of the shared initial population (capped at the rows the optimizer
+            takes, :meth:`gcs_planner.optimizers.base.Optimizer.init_rows`).
         optimizer: the optimizer's own config dataclass (None: its defaults).
         lgvf: settings of the LGVF baseline (method "lgvf").
-        forecast: target hypotheses the cost averages over (:func:`target_hypotheses`):
+        forecast: target hypotheses the cost averages over
+            (:func:`gcs_planner.tracking.forecast.target_hypotheses`):
             "mean" (the paper: the predicted mean only), "sigma" (the mean and 4 sigma points
             of the predicted position covariance per step, docs/method.md §5's extension),
             "turns" (the mean and constant-turn forecasts that turn by +-each angle of
@@ -140,30 +112,6 @@ class PlannerConfig:
             raise ValueError("PlannerConfig.max_evals and init_rows must be >= 1")
 
 
-def default_config(method: str, city_map: CityMap) -> PlannerConfig:
-    """The default config for ``method`` on ``city_map`` (what ``--set`` overrides apply to).
-
-    The sample time comes from the map; the target's speed is not known to the ground
-    station (the estimator's ``nominal_speed_mps`` is its own setting, default 15 m/s, that only
-    bounds the predicted speed at 1.5x); the optimizer field
-    holds that optimizer's default config so its fields can be overridden by name. CRO's
-    default is Table 1 with ``energy_unit = CRO_ENERGY_UNIT`` (see that constant).
-    """
-    ts = city_map.timing.sample_time_s
-    opt_cfg = None
-    if method in OPTIMIZERS:
-        cfg_type = OPTIMIZERS[method].config_type
-        opt_cfg = cfg_type() if cfg_type is not object else None
-        if method == "cro":
-            opt_cfg = dataclasses.replace(opt_cfg, energy_unit=CRO_ENERGY_UNIT)
-    return PlannerConfig(
-        sample_time_s=ts,
-        max_time_s=0.8 * ts,
-        estimator=EstimatorConfig(sample_time_s=ts),
-        optimizer=opt_cfg,
-    )
-
-
 def shift_plan(plan: F64) -> F64:
     """Previous plan (..., L) shifted one step left, its last column repeated (warm start)."""
     p = np.asarray(plan, dtype=np.float64)
@@ -199,81 +147,6 @@ def evaluate_plan_terms(problem: HorizonProblem, plan: F64) -> CostTerms:
     return problem.cost_terms(np.asarray(plan, dtype=np.float64).reshape(-1))
 
 
-def target_hypotheses(cfg: PlannerConfig, xs: F64, Ps: F64, x0: F64, dt_s: float,
-                      streets: StreetMap | None = None) -> tuple[F64, F64]:
-    """(H, S, 2) target hypotheses over the S steps of ``xs`` and their (H,) weights.
-
-    [ours] The paper's cost scores the predicted mean only, so a plan that keeps the target
-    at a footprint's edge on the mean forecast looks as good as a robust one, and a turn of
-    the target at a street corner can leave the whole fleet behind it. "sigma" adds, per
-    step j, the points ``mean +- spread sqrt(lambda_k) e_k`` on the eigenvectors of the
-    predicted position covariance P_j (docs/method.md §5: "average visibility over 5 sigma
-    points"); "turns" adds constant-turn-rate forecasts from the current estimate ``x0``
-    (position and velocity) that turn by +-angle over the S steps; "streets" adds the next left
-    and right turn along the map's free ground (:class:`gcs_planner.tracking.streets.StreetMap`, given as
-    ``streets``), each side that has none (no opening ahead, or open already: an intersection)
-    taking the "turns" track of that side. Hypothesis 0 is the mean
-    (weight ``forecast_mean_weight``), the others share the remaining weight equally.
-
-    Why "turns" (90°, mean weight 0.5) came first: nearly every long loss of the target we
-    looked at began with all three UAVs past the target and heading away from it, often right
-    after it turned, which a mean-only 8 s look-ahead does not see coming. Measured with
-    ``python -m tools.late_start --set forecast=...`` (CRO, perturbed starts): "mean" is best
-    only on the unperturbed start its other defaults were tuned on; with any perturbation of
-    the start "turns" keeps the target longer and has the shorter tail, "sigma" does not help
-    (figures in docs/results/). A decision costs about 1.7x more (three tracks to test).
-    Why "streets" is the default now: on the hard-city benchmark (``python -m tools.benchmark
-    --families all --methods cro --seeds 0-19``, separation barrier at weight 1 in both) it gave
-    CRO 98.8 / 83.5 / 92.9 / 93.5 / 96.0 / 98.8 s on sparse / dense / downtown / narrow / windy /
-    evasive against 99.0 / 83.2 / 91.1 / 92.4 / 97.0 / 98.8 with "turns" (figures in
-    docs/results/benchmark/levers.md): better in the street grid (downtown +1.8 s, narrow
-    +1.1 s), the same on the open maps (where it is the same forecast), 1 s worse in the wind;
-    every difference is inside the 95 % intervals (about +-2 s per family).
-
-    Args:
-        cfg: planner config (forecast fields).
-        xs: (S, >=4) predicted states [x, y, vx, vy, ...] at steps 1..S.
-        Ps: (S, >=2, >=2) their covariances.
-        x0: (>=4,) the current estimate.
-        dt_s: step length.
-    """
-    mean = np.asarray(xs, dtype=np.float64)[:, :2]
-    S = mean.shape[0]
-    hyps = [mean]
-    if cfg.forecast == "sigma":
-        cov = np.asarray(Ps, dtype=np.float64)[:, :2, :2]
-        lam, vec = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))  # (S, 2), (S, 2, 2)
-        half = cfg.forecast_spread * np.sqrt(np.maximum(lam, 0.0))  # (S, 2)
-        for k in range(2):
-            off = vec[:, :, k] * half[:, k : k + 1]
-            hyps += [mean + off, mean - off]
-    elif cfg.forecast in ("turns", "streets"):
-        # "streets": the next left (+1) and right (-1) turn along the street network
-        # (gcs_planner.tracking.streets); a side without one gets the constant-rate turns of "turns"
-        street = streets.hypotheses(x0[:2], x0[2:4], S, dt_s) if (cfg.forecast == "streets" and streets is not None) else {}
-        p0 = np.asarray(x0[:2], dtype=np.float64)
-        v0 = np.asarray(x0[2:4], dtype=np.float64)
-        t = dt_s * np.arange(1, S + 1)
-        for ang in cfg.forecast_turns_deg:
-            for sign in (1.0, -1.0):
-                if int(sign) in street:
-                    if ang == cfg.forecast_turns_deg[0]:
-                        hyps.append(street[int(sign)])
-                    continue
-                w = sign * math.radians(ang) / (S * dt_s)  # rad/s, counter-clockwise in ENU
-                if abs(w) < 1e-9:
-                    continue
-                c, s_ = np.cos(w * t), np.sin(w * t)
-                # integral of R(w tau) v0 from 0 to t
-                ix = (s_ * v0[0] - (1.0 - c) * v0[1]) / w
-                iy = ((1.0 - c) * v0[0] + s_ * v0[1]) / w
-                hyps.append(p0 + np.column_stack([ix, iy]))
-    H = len(hyps)
-    q = np.full(H, (1.0 - cfg.forecast_mean_weight) / max(H - 1, 1))
-    q[0] = cfg.forecast_mean_weight if H > 1 else 1.0
-    return np.stack(hyps), q
-
-
 def _nan_prediction(L: int) -> tuple[F64, F64, F64, F64]:
     return (np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan), np.full(6, np.nan),
             np.full((6, 6), np.nan))
@@ -304,22 +177,13 @@ class RhcPlanner:
         self._plans: dict[int, F64] = {}
         self.last_problem: HorizonProblem | None = None
         self.n_decisions = 0
-        self._init_rows = self._population_rows()
+        # the shared initial population: as many rows as the optimizer takes, at most init_rows
+        self._init_rows = min(config.init_rows, OPTIMIZERS[method].init_rows(config.optimizer))
         self.searcher = Searcher(city_map, config.search, config.estimator.nominal_speed_mps, config.sample_time_s)
         self.streets: StreetMap | None = None
         if config.forecast == "streets":  # the free ground of the search's belief grid, if it has one
             self.streets = StreetMap(self.searcher.belief or belief_grid(
                 city_map, config.search, config.estimator.nominal_speed_mps))
-
-    def _population_rows(self) -> int:
-        cfg = self.config.optimizer
-        rows = self.config.init_rows
-        if cfg is not None and dataclasses.is_dataclass(cfg):
-            for name in _POP_FIELDS:
-                value = getattr(cfg, name, None)
-                if isinstance(value, int) and value > 0:
-                    return min(rows, value)
-        return rows
 
     # ------------------------------------------------------------------ helpers
 
@@ -427,23 +291,3 @@ class RhcPlanner:
         return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
                         tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info)
 
-
-def make_planner(method: str, city_map: CityMap, rng: np.random.Generator,
-                 config: PlannerConfig | None = None) -> RhcPlanner | LgvfPlanner:
-    """Build the planner for ``method`` (``cro|ga|pso|cmaes|random`` RHC, or ``lgvf``).
-
-    Args:
-        method: planner method.
-        city_map: the map (buildings, sample time); never the simulator's scenario truth
-            (the wind comes in ``UavObs``, the target only through the camera fixes).
-        rng: the planner's seeded generator.
-        config: settings; None gives :func:`default_config`.
-    """
-    cfg = config if config is not None else default_config(method, city_map)
-    if method == "lgvf":
-        return LgvfPlanner(city_map, cfg.lgvf, estimator=TargetEstimator(cfg.estimator),
-                           horizon_steps=cfg.horizon_steps, sample_time_s=cfg.sample_time_s, search=cfg.search,
-                           cost_config=dataclasses.replace(cfg.cost, terminal_hold_steps=0))
-    if method not in OPTIMIZERS:
-        raise KeyError(f"unknown planner method {method!r}; known: {sorted(set(OPTIMIZERS) | {'lgvf'})}")
-    return RhcPlanner(method, city_map, rng, cfg)

@@ -1,6 +1,6 @@
 """Target hypotheses along the street network: where a ground vehicle can turn next.
 
-[ours] The "turns" forecast (:func:`gcs_planner.planning.rhc.target_hypotheses`) bends the track at a
+[ours] The "turns" forecast (:func:`gcs_planner.tracking.forecast.target_hypotheses`) bends the track at a
 constant rate, through blocks if need be. A ground target drives on free ground, so its next
 turns are at the openings of the street it is on. :class:`StreetMap` holds the map's free
 ground (a :class:`FreeGrid`, such as the search's belief grid,

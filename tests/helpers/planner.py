@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from gcs_planner.contract import TargetFix, UavObs
-from gcs_planner.planning.cost import FleetState
+from gcs_planner.planning.fleet_state import FleetState
 
 ROLL_LIMIT = math.radians(45.0)
 

@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs_planner.contract import TargetFix
-from gcs_planner.planning.rhc import make_planner
+from gcs_planner.planning.methods import make_planner
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
@@ -58,7 +58,7 @@ def record(scenario_name: str, seed: int, duration_s: float, recorder: str = "cr
     """Fix batches per decision, truth positions/velocities at each decision time, Ts."""
     sc = load_scenario(scenario_name)
     world = World(sc, seed=seed)
-    from gcs_planner.planning.rhc import default_config
+    from gcs_planner.planning.methods import default_config
 
     cfg = replace(default_config(recorder, sc.map), max_evals=2000, max_time_s=None)
     planner = make_planner(recorder, sc.map, np.random.default_rng(seed), cfg)

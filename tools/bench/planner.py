@@ -28,7 +28,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from gcs_planner.planning.rhc import default_config, make_planner  # noqa: E402
+from gcs_planner.planning.methods import default_config, make_planner  # noqa: E402
 from sim_vehicle.scenario import load_scenario  # noqa: E402
 from sim_vehicle.world import World  # noqa: E402
 from tools.closed_loop.loop import detection_to_fix, uav_observations  # noqa: E402

@@ -118,7 +118,7 @@ def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed:
     from gcs_planner.optimizers import Budget, Problem, minimize
     from gcs_planner.optimizers.registry import init_rows
     from gcs_planner.planning.cost_cfunc import horizon_kernel
-    from gcs_planner.planning.rhc import default_config
+    from gcs_planner.planning.methods import default_config
 
     lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
     hold, warm = lead_rows(uavs, prev_plans, problem.horizon)

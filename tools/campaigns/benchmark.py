@@ -160,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"unknown famil{'y' if len(unknown) == 1 else 'ies'} {unknown}; known: {', '.join(FAMILIES)}")
         methods = _split_list([args.methods])
         if args.planner_factory == DEFAULT_PLANNER_FACTORY:
-            from gcs_planner.planning.rhc import METHODS as known
+            from gcs_planner.planning.methods import METHODS as known
 
             bad = [m for m in methods if m not in known]
             if bad or not methods:

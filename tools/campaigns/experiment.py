@@ -367,7 +367,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--convergence-reps must be >= 1")
         variants = [parse_variant(v) for v in args.variant]
         if args.planner_factory == DEFAULT_PLANNER_FACTORY:
-            from gcs_planner.planning.rhc import METHODS as known
+            from gcs_planner.planning.methods import METHODS as known
 
             bad = [m for m in methods + [v[1] for v in variants] if m not in known]
             if bad:

@@ -23,7 +23,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from gcs_planner.planning.rhc import make_planner
+from gcs_planner.planning.methods import make_planner
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from tools.cli import parse_seeds, summary_line

@@ -69,7 +69,7 @@ def lead_rows(uavs: Sequence[UavObs], prev_plans: dict[int, np.ndarray],
 
 def _optimizer_config(spec: Any, opt: str, city_map: CityMap) -> Any:
     """The optimizer's config as the run would build it (``--set`` overrides included)."""
-    from gcs_planner.planning.rhc import default_config
+    from gcs_planner.planning.methods import default_config
     from tools.closed_loop.planner_config import apply_overrides
 
     cfg = default_config(opt, city_map)

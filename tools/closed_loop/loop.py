@@ -74,7 +74,7 @@ __all__ = [
 ]
 
 #: ``module:function`` of the planner factory ``f(method, city_map, rng, config) -> Planner``.
-DEFAULT_PLANNER_FACTORY = "gcs_planner.planning.rhc:make_planner"
+DEFAULT_PLANNER_FACTORY = "gcs_planner.planning.methods:make_planner"
 
 #: Leading columns of ``summary.csv`` (the contract); extra columns follow.
 SUMMARY_COLUMNS = (

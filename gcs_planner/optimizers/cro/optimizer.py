@@ -59,7 +59,7 @@ Energy unit [ours] (``CROConfig.energy_unit`` = u): Table 1's energies are read 
 cost units (InitialKE, beta and the initial buffer multiplied by u), exactly CRO on the cost
 divided by u (every reaction is homogeneous of degree one in energy; bit-exact for a power of
 two, ``tests/unit/gcs_planner/optimizers/test_cro.py``). The generic default is u = 1; the planner uses u = 100
-(``gcs_planner.planning.rhc.CRO_ENERGY_UNIT``: one energy unit = the penalty of one unseen step),
+(``gcs_planner.planning.methods.CRO_ENERGY_UNIT``: one energy unit = the penalty of one unseen step),
 chosen with ``python -m tools.ablation_cro`` on the planner's own decisions (results in
 docs/results/). With u = 1 most syntheses fail on the planner's cost and the population never
 collapses; with u = 100 they succeed and the survivors search locally. CRO still ends behind

@@ -50,7 +50,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.planning.cost import FleetState
+from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.search.belief import TargetBelief, ViewTable
 from gcs_planner.tracking.estimator import TargetEstimator
 from uavworld.arrays import F64

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_planner.adapters.rerun_log import (
-    RerunLogger,
+from gcs_planner.adapters.rerun_geometry import (
     attitude_quaternion_xyzw,
     covariance_ellipse,
     footprint_circle,
 )
+from gcs_planner.adapters.rerun_log import RerunLogger
 from protocol.rerun_sinks import (
     DEFAULT_CONNECT_URL,
     RerunSinkError,

@@ -87,7 +87,7 @@ def test_a_broken_map_names_file_and_key():
 
 def test_the_ground_station_cannot_be_handed_the_truth():
     """The planner's factory takes a CityMap; the sim's Scenario is a different type."""
-    from gcs_planner.planning.rhc import default_config
+    from gcs_planner.planning.methods import default_config
 
     sc = load_scenario("urban1")
     cfg = default_config("cro", sc.map)

@@ -6,7 +6,7 @@ import numpy as np
 
 from gcs_planner.adapters.rerun_log import RerunLogger
 from gcs_planner.contract import Decision, UavObs
-from gcs_planner.planning.cost import is_obstacle
+from gcs_planner.planning.fleet_state import is_obstacle
 
 
 def _uav(sysid: int, east: float, tan_fov: float) -> UavObs:
@@ -38,7 +38,7 @@ def test_a_search_decision_shows_the_belief_and_the_goals(tmp_path) -> None:
     """The search's richest cells and goals are logged under /world/search while it searches."""
     from rerun.chunk import RrdReader
 
-    from gcs_planner.planning.rhc import default_config, make_planner
+    from gcs_planner.planning.methods import default_config, make_planner
     from uavworld.map import load_map
 
     city = load_map("urban1")

@@ -9,7 +9,9 @@ import numpy as np
 from gcs_planner.contract import UavObs
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.obstacles import OBSTACLE_ROLL_LIMIT_RAD, OBSTACLE_TAN_FOV
-from gcs_planner.planning.cost import CostConfig, FleetState, HorizonProblem
+from gcs_planner.planning.cost import CostConfig, HorizonProblem
+from gcs_planner.planning.cost_reference import terms_reference
+from gcs_planner.planning.fleet_state import FleetState
 from protocol.frames import GeoOrigin
 from uavworld.dynamics import dubins_step
 from uavworld.guidance import FleetNav, roll_commands
@@ -96,7 +98,7 @@ def test_obstacle_rows_enter_the_anti_collision_term_only_and_hold_their_roll():
         X = np.hstack([X1, Xob])
         t_base, t_ob = base.terms(X1), prob.terms(X)
         np.testing.assert_allclose(t_ob[:, [0, 2, 3]], t_base[:, [0, 2, 3]], rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(prob.terms_reference(X), t_ob, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(terms_reference(prob, X), t_ob, rtol=1e-6, atol=1e-6)
         # the obstacle flies its own roll whatever its decision variables say
         P = prob.rollout(X)
         e, n, y = 0.0, 150.0, math.pi / 2

@@ -11,6 +11,7 @@ from scipy.special import erfc
 
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_kernel import los_clear_kernel, rollout_kernel
+from gcs_planner.planning.cost_reference import cost_reference
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.planner import fleet
 from uavworld.dynamics import dubins_step
@@ -103,7 +104,7 @@ def test_vectorised_cost_equals_loop_and_numpy_reference(cfg):
     X = rng.uniform(p.lower, p.upper, (300, p.dim))
     batch = p.cost(X)
     loop = np.array([p.cost(x)[0] for x in X])
-    ref = p.cost_reference(X)
+    ref = cost_reference(p, X)
     np.testing.assert_allclose(batch, loop, rtol=1e-13, atol=1e-12)
     np.testing.assert_allclose(batch, ref, rtol=1e-9, atol=1e-9)
     assert np.ptp(batch) > 10.0  # the cost actually discriminates between plans
@@ -215,7 +216,7 @@ def test_compiled_cost_equals_reference_with_three_hypotheses_among_buildings(vi
     fast = p.cost(X)
     assert np.ptp(fast) > 10.0
     if visibility == "exact":
-        np.testing.assert_allclose(fast, p.cost_reference(X), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(fast, cost_reference(p, X), rtol=1e-9, atol=1e-9)
     else:  # the raster of each virtual step agrees with the exact test for nearly every plan
         exact = HorizonProblem(p1.fleet, hyps, sc.buildings, 1.0, CostConfig(), target_weights=[0.5, 0.25, 0.25])
         assert np.mean(np.isclose(fast, exact.cost(X))) > 0.97

@@ -9,6 +9,7 @@ import pytest
 from scipy.special import erfc
 
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
+from gcs_planner.planning.cost_reference import cost_reference, terms_reference
 from tests.helpers.planner import fleet
 
 NO_BUILDINGS = np.zeros((0, 5))
@@ -42,7 +43,7 @@ def test_barrier_off_and_step_ends_only_reproduce_the_old_cost():
                  1959.6291827534442, 2022.7034807466869]
     np.testing.assert_allclose(p.terms(X)[:, 1], old_jac, rtol=1e-12)
     np.testing.assert_allclose(p.cost(X), old_total, rtol=1e-12)
-    np.testing.assert_allclose(p.cost_reference(X), old_total, rtol=1e-9)
+    np.testing.assert_allclose(cost_reference(p, X), old_total, rtol=1e-9)
     # The consts layout of before (it stopped after the hypothesis weights) scores the same.
     pn = _close_problem(CostConfig())
     pn._consts = pn._consts[:-3].copy()
@@ -58,9 +59,9 @@ def test_kernel_equals_reference_with_the_barrier_active(cfg):
     p = _close_problem(cfg)
     X = rng.uniform(p.lower, p.upper, (200, p.dim))
     kern = p.terms(X)
-    ref = p.terms_reference(X)
+    ref = terms_reference(p, X)
     np.testing.assert_allclose(kern, ref, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(p.cost(X), p.cost_reference(X), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(p.cost(X), cost_reference(p, X), rtol=1e-9, atol=1e-9)
     old = _close_problem(dataclasses.replace(cfg, **OLD)).terms(X)[:, 1]
     assert np.all(kern[:, 1] > old + 5.0)  # the barrier contributes on every plan
     assert np.ptp(kern[:, 1]) > 10.0  # and discriminates between plans
@@ -74,7 +75,7 @@ def test_obstacle_rows_enter_the_barrier():
     w = CostConfig().barrier_weight
     assert t.j_ac == pytest.approx(2 * (erfc(0.1 * (20.0 - 60.0)) + w * ((60.0 - 20.0) / 10.0) ** 2))
     p = _problem(pair, 1, CostConfig(terminal_hold_steps=0))
-    assert p.terms_reference(np.zeros((1, 2)))[0, 1] == pytest.approx(t.j_ac)
+    assert terms_reference(p, np.zeros((1, 2)))[0, 1] == pytest.approx(t.j_ac)
 
 
 def test_a_crossing_between_step_ends_costs_more_than_before():
@@ -93,7 +94,7 @@ def test_a_crossing_between_step_ends_costs_more_than_before():
     end_part = erfc(0.1 * (np.hypot(10.0, 90.0) - 60.0))
     w = cfg.barrier_weight
     assert new == pytest.approx(end_part + erfc(0.1 * (10.0 - 60.0)) + w * 25.0, rel=1e-9)
-    assert p_new.terms_reference(x)[0, 1] == pytest.approx(new, rel=1e-9)
+    assert terms_reference(p_new, x)[0, 1] == pytest.approx(new, rel=1e-9)
     # The midpoint without the barrier already sees the near-collision, the barrier adds 25 w.
     mid_only = _problem(pair, 1, dataclasses.replace(cfg, barrier_weight=0.0), dt=3.0).cost_terms(x).j_ac
     assert mid_only == pytest.approx(end_part + erfc(-5.0), rel=1e-9)

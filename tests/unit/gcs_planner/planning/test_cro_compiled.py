@@ -14,7 +14,7 @@ import pytest
 from gcs_planner.optimizers import CRO, Budget, CROConfig, Problem, StopReason, minimize
 from gcs_planner.planning.cost import HorizonProblem
 from gcs_planner.planning.cost_cfunc import horizon_kernel
-from gcs_planner.planning.rhc import default_config, make_planner
+from gcs_planner.planning.methods import default_config, make_planner
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.optim import CountingFun
 from tests.helpers.planner import fix, fleet, uav_obs

@@ -8,14 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from gcs_planner.planning.rhc import (
-    PlannerConfig,
-    default_config,
-    evaluate_plan_terms,
-    make_planner,
-    shift_plan,
-    target_hypotheses,
-)
+from gcs_planner.planning.methods import default_config, make_planner
+from gcs_planner.planning.rhc import PlannerConfig, evaluate_plan_terms, shift_plan
+from gcs_planner.tracking.forecast import target_hypotheses
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.planner import fix, run_loop, uav_obs
 
@@ -112,8 +107,23 @@ def test_shared_initial_population_across_methods(scenario):
     np.testing.assert_array_equal(pops[0][2:], pops[1][2:])
 
 
+def test_the_shared_population_has_the_rows_each_optimizer_takes(scenario):
+    from gcs_planner.optimizers import OPTIMIZERS, CMAESConfig, CROConfig, PSOConfig
+    from gcs_planner.planning.methods import METHODS
+
+    assert set(METHODS) == set(OPTIMIZERS) | {"lgvf"}
+    for method in ("cro", "ga", "pso", "cmaes", "random"):  # 100 rows by default, for every method
+        assert make_planner(method, scenario, np.random.default_rng(0), _cfg(scenario, method))._init_rows == 100
+    for method, opt, rows in (("cro", CROConfig(pop_size=20), 20), ("pso", PSOConfig(swarm_size=30), 30),
+                              ("cmaes", CMAESConfig(init_size=40, popsize=8), 40)):
+        cfg = _cfg(scenario, method, optimizer=opt)
+        assert make_planner(method, scenario, np.random.default_rng(0), cfg)._init_rows == rows
+    assert make_planner("cro", scenario, np.random.default_rng(0),
+                        _cfg(scenario, init_rows=10))._init_rows == 10  # capped by the planner's own
+
+
 def test_no_estimate_searches_and_unknown_method_raises(scenario):
-    from gcs_planner.planning.cost import FleetState
+    from gcs_planner.planning.fleet_state import FleetState
     from gcs_planner.planning.search.searcher import Searcher
 
     cfg = _cfg(scenario)
@@ -145,7 +155,7 @@ def test_lgvf_via_factory(scenario):
 
 def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_changes(scenario):
     from gcs_planner.optimizers import OPTIMIZERS, CROConfig
-    from gcs_planner.planning.rhc import CRO_ENERGY_UNIT
+    from gcs_planner.planning.methods import CRO_ENERGY_UNIT
 
     cro = default_config("cro", scenario).optimizer
     assert cro == dataclasses.replace(CROConfig(), energy_unit=CRO_ENERGY_UNIT) and CRO_ENERGY_UNIT == 100.0
@@ -173,6 +183,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     """The cost's roll-out drifts by wind x t in the ground station's wind estimate; no estimate
     (the fields' default 0) is the calm roll-out."""
     from gcs_planner.planning.cost import HorizonProblem
+    from gcs_planner.planning.cost_reference import cost_reference
 
     calm = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
     windy = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
@@ -192,7 +203,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     np.testing.assert_allclose(rw[..., 1] - rc[..., 1], np.broadcast_to(-6.0 * t, rc.shape[:-1]), atol=1e-9)
     np.testing.assert_allclose(rw[..., 2], rc[..., 2])  # the wind moves the vehicle, not its heading
     # The compiled cost the optimizers call uses the same wind as the reference roll-out.
-    np.testing.assert_allclose(pw.cost(X), pw.cost_reference(X), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(pw.cost(X), cost_reference(pw, X), rtol=1e-9, atol=1e-6)
     assert not np.allclose(pw.cost(X), pc.cost(X))
     # The decision's predicted paths are the windy roll-out of the chosen plan.
     np.testing.assert_allclose(d_wind.predicted_paths, pw.predicted_paths(d_wind.plan.reshape(-1)))

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from gcs_planner.contract import UavObs
-from gcs_planner.planning.cost import FleetState
-from gcs_planner.planning.rhc import default_config, make_planner
+from gcs_planner.planning.fleet_state import FleetState
+from gcs_planner.planning.methods import default_config, make_planner
 from gcs_planner.planning.search.searcher import (
     MIN_RADIUS_FACTOR,
     Searcher,

@@ -1,0 +1,81 @@
+"""The UAVs at a decision instant as arrays: what the cost, the search and LGVF plan from (pure).
+
+:class:`FleetState` turns the planner contract's per-UAV :class:`~gcs_planner.contract.UavObs`
+into (N,) arrays in the given order (ENU m, rad, m/s), checked once. A row whose camera
+footprint is under 1 mm (:func:`is_obstacle`) is an obstacle the ground station does not
+command (a piloted or lost vehicle, :mod:`gcs_planner.fleet.obstacles`): the cost counts it in
+the anti-collision term only, and no plan of it is ever sent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.contract import UavObs
+from gcs_planner.planning.cost_kernel import OBSTACLE_REACH2_M2
+from uavworld.arrays import F64
+
+__all__ = ["FleetState", "is_obstacle"]
+
+
+def is_obstacle(uav: UavObs) -> bool:
+    """True for an obstacle row (footprint under 1 mm): in J_AC only, never commanded."""
+    return (uav.alt_m * uav.tan_fov) ** 2 < OBSTACLE_REACH2_M2
+
+
+@dataclass(frozen=True)
+class FleetState:
+    """The UAVs at the decision instant as arrays of shape (N,) (ENU m, rad, m/s)."""
+
+    sysids: tuple[int, ...]
+    east: F64
+    north: F64
+    yaw: F64
+    roll: F64
+    airspeed: F64
+    alt: F64
+    roll_limit: F64
+    tan_fov: F64
+
+    @classmethod
+    def from_obs(cls, uavs: Sequence[UavObs]) -> FleetState:
+        """Build from the planner contract's per-UAV observations (in the given order)."""
+        def arr(name: str) -> F64:
+            return np.array([float(getattr(u, name)) for u in uavs], dtype=np.float64)
+
+        fs = cls(
+            sysids=tuple(int(u.sysid) for u in uavs),
+            east=arr("east"), north=arr("north"), yaw=arr("yaw_rad"), roll=arr("roll_rad"),
+            airspeed=arr("airspeed_mps"), alt=arr("alt_m"), roll_limit=arr("roll_limit_rad"),
+            tan_fov=arr("tan_fov"),
+        )
+        fs.validate()
+        return fs
+
+    def validate(self) -> None:
+        """Raise ValueError on non-finite or non-physical values."""
+        for name in ("east", "north", "yaw", "roll", "airspeed", "alt", "roll_limit", "tan_fov"):
+            a = getattr(self, name)
+            if a.shape != (len(self.sysids),) or not np.all(np.isfinite(a)):
+                raise ValueError(f"FleetState.{name}: expected {len(self.sysids)} finite values")
+        if np.any(self.airspeed <= 0) or np.any(self.roll_limit <= 0) or np.any(self.tan_fov <= 0):
+            raise ValueError("FleetState: airspeed, roll_limit and tan_fov must be > 0")
+
+    @property
+    def n(self) -> int:
+        return len(self.sysids)
+
+    @property
+    def reach_m(self) -> F64:
+        """(N,) footprint radius h*tan(theta)."""
+        return self.alt * self.tan_fov
+
+    @property
+    def has_camera(self) -> NDArray[np.bool_]:
+        """(N,) False for an obstacle row (footprint under 1 mm, :data:`OBSTACLE_REACH2_M2`)."""
+        cam: NDArray[np.bool_] = self.reach_m**2 >= OBSTACLE_REACH2_M2
+        return cam
