@@ -1,11 +1,11 @@
 """The horizon cost for compiled optimizers: ``Problem.kernel = horizon_kernel(problem)``.
 
-Private to the planner core. :func:`horizon_kernel` returns ``(cfunc, args)`` for a
+:func:`horizon_kernel` returns ``(cfunc, args)`` for a
 :class:`~gcs_planner.planning.cost.HorizonProblem`: the cfunc (:data:`gcs_planner.planning.cost_kernel.
 horizon_cost_cfunc`) writes the weighted total of ``terms_kernel`` (column 4) into ``f``,
 exactly what ``HorizonProblem.cost`` returns, and ``args`` are that problem's kernel inputs.
 A cfunc is typed by its signature, so the CRO engine that calls it compiles once and caches on
-disk (see :mod:`gcs_planner.optimizers.cro.engine`). The cfunc is defined in ``_cost_kernel``
+disk (see :mod:`gcs_planner.optimizers.cro.engine`). The cfunc is defined in ``cost_kernel``
 itself so that numba's source-hash cache can never pair it with an older kernel (see there).
 """
 

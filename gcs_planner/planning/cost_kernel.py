@@ -1,22 +1,24 @@
 """Compiled (numba) kernel of the horizon cost: roll-out + visibility + the three cost terms.
 
-Private to :mod:`gcs_planner.planning.cost`. One call scores a whole population of roll plans, and
-its per-call overhead is a few microseconds, which matters because CRO scores one or two
-candidates per reaction.
+Used by :mod:`gcs_planner.planning.cost` (and, through :mod:`gcs_planner.planning.cost_cfunc`, by
+compiled optimizers). One call scores a whole population of roll plans, and its per-call
+overhead is a few microseconds, which matters because CRO scores one or two candidates per
+reaction.
 
 The weighted total is also compiled as a ``numba.cfunc`` (:data:`horizon_cost_cfunc`), which
 compiled optimizers call through a function pointer (CRO's engine). It lives in this file on
 purpose: numba (0.68) keys a cache entry on the SHA-256 of the *source file* of the decorated
 function, and a cfunc compiles ``terms_kernel`` into itself, so a cfunc in another file would be
-served from its cache after an edit of this one (it was, until this was fixed: an mtime bump did
-not help, numba hashes the content). Module-level constants imported from elsewhere
+served from its cache after an edit of this one
+(``tests/unit/gcs_planner/planning/test_cost_cache.py``; the story in
+docs/results/design-notes.md, "numba's cache"). Module-level constants imported from elsewhere
 (``GRAVITY_MPS2``, ``STRAIGHT_ROLL_RAD``) are frozen into the cache likewise; a change to them
 needs a change here (or a cleared ``__pycache__``).
 
-Two pieces mirror code in ``sim_vehicle`` because numba cannot compile those numpy
-broadcasting functions: the exact Dubins arc step (``uavworld.dynamics.dubins_step``)
-and the slab line-of-sight test (``uavworld.visibility.line_of_sight_clear``, closed boxes,
-same epsilon). ``tests/unit/gcs_planner/planning/test_cost.py`` checks both against the originals.
+Two pieces mirror code in ``uavworld`` because numba cannot compile those numpy broadcasting
+functions: the exact Dubins arc step (``uavworld.dynamics.dubins_step``) and the slab
+line-of-sight test (``uavworld.visibility.line_of_sight_clear``, closed boxes, same epsilon).
+``tests/unit/gcs_planner/planning/test_cost.py`` checks both against the originals.
 """
 
 from __future__ import annotations

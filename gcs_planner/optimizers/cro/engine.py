@@ -6,7 +6,7 @@ one or two candidates of each reaction, and applies the same energy bookkeeping 
 :mod:`gcs_planner.optimizers.cro.reactions` (same formulas, same order of floating-point
 operations). It is *the same process as the Python engine with* ``max_batch=1`` *and
 consumes the generator identically*: the same uniform and normal pools (blocks of
-``POOL`` draws, refilled with the leftover kept in front: ``cro_state.CroState.need``), the same direct draws for
+``POOL`` draws, refilled with the leftover kept in front: ``state.CroState.need``), the same direct draws for
 decomposition, synthesis and the all-coordinates step, in the same order. So for one seed
 the compiled engine and ``CRO(config=CROConfig(max_batch=1, engine="python"))`` return
 bit-identical results (``tests/unit/gcs_planner/planning/test_cro_compiled.py``).
@@ -28,12 +28,19 @@ reactions, when the caller checks the wall clock, or after growing the container
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
+
+from uavworld.arrays import F64
+
+I64 = NDArray[np.int64]  # the engine's int arrays (molecule hit counts, int scalars)
 
 __all__ = ["POOL", "POOL_CAP", "run_reactions"]
 
-POOL = 2048  # draws per pool refill (must equal cro_state.POOL)
+POOL = 2048  # draws per pool refill (must equal state.POOL)
 POOL_CAP = POOL + 16  # leftover kept on refill is < 4 draws
 
 # float scalars
@@ -68,19 +75,19 @@ def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
 
 
 @njit(cache=True)
-def _uniform(rng) -> float:
+def _uniform(rng: np.random.Generator) -> float:
     """One ``rng.random()`` (every uniform of the engine goes through here: one compiled copy)."""
     return rng.random()
 
 
 @njit(cache=True)
-def _normal(rng) -> float:
+def _normal(rng: np.random.Generator) -> float:
     """One ``rng.standard_normal()``."""
     return rng.standard_normal()
 
 
 @njit(cache=True)
-def _argsort_into(key, order) -> None:
+def _argsort_into(key: F64, order: I64) -> None:
     """``order[:] = np.argsort(key)`` (insertion sort; keys are distinct uniforms, so the order
     is unique and equal to numpy's)."""
     n = key.shape[0]
@@ -97,30 +104,21 @@ def _argsort_into(key, order) -> None:
 
 
 @njit(cache=True)
-def _refill_uniform(rng, pool, pos: int, plen: int) -> int:
-    """``CroState.need``: keep ``pool[pos:plen]`` in front, append ``POOL`` uniforms; new length."""
+def _refill(rng: np.random.Generator, pool: F64, pos: int, plen: int, normal: bool) -> int:
+    """``CroState.need`` / ``need_normal``: keep ``pool[pos:plen]`` in front, append ``POOL``
+    uniforms (or standard normals); the new length."""
     m = plen - pos
     for k in range(m):
         pool[k] = pool[pos + k]
     for k in range(POOL):  # scalar draws: the same stream as rng.random(POOL), less to compile
-        pool[m + k] = _uniform(rng)
+        pool[m + k] = _normal(rng) if normal else _uniform(rng)
     return m + POOL
 
 
 @njit(cache=True)
-def _refill_normal(rng, pool, pos: int, plen: int) -> int:
-    """``CroState.need_normal``: as :func:`_refill_uniform` with standard normals."""
-    m = plen - pos
-    for k in range(m):
-        pool[k] = pool[pos + k]
-    for k in range(POOL):
-        pool[m + k] = _normal(rng)
-    return m + POOL
-
-
-@njit(cache=True)
-def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool, lo, hi,
-                  best_x, hist, fs, ist) -> int:
+def run_reactions(kernel: Any, kargs: tuple[Any, ...], rng: np.random.Generator, X: F64, minX: F64, pe: F64,
+                  ke: F64, mpe: F64, nh: I64, mh: I64, pool: F64, npool: F64, lo: F64, hi: F64,
+                  best_x: F64, hist: F64, fs: F64, ist: I64) -> int:
     """Run reactions until the budget, the target, ``ist[I_MAX_REACT]`` reactions this call,
     a full container, or a reaction that does not fit the budget; return the status code.
 
@@ -129,38 +127,16 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
     """
     dim = X.shape[1]
     cap = X.shape[0]
-    mole_coll = fs[F_MOLE_COLL]
-    alpha = fs[F_ALPHA]
-    beta = fs[F_BETA]
-    kel = fs[F_KEL]
-    c1 = fs[F_C1]
-    sigma_all = fs[F_SIGMA_ALL]
-    sigma_dec = fs[F_SIGMA_DEC]
-    target = fs[F_TARGET]
-    buf = fs[F_BUFFER]
-    best_f = fs[F_BEST]
-    e0 = fs[F_ENERGY0]
-    max_drift = fs[F_MAX_DRIFT]
-    min_ke = fs[F_MIN_KE]
-    min_buf = fs[F_MIN_BUFFER]
-    P = ist[I_P]
-    pos = ist[I_POS]
-    plen = ist[I_PLEN]
-    npos = ist[I_NPOS]
-    nplen = ist[I_NPLEN]
-    nfev = ist[I_NFEV]
-    max_evals = ist[I_MAX_EVALS]
-    max_react = ist[I_MAX_REACT]
-    perturb_one = ist[I_PERTURB_ONE] != 0
-    reflect = ist[I_REFLECT] != 0
-    dec_gauss = ist[I_DEC_GAUSS] != 0
-    ndec = ist[I_NDEC]
-    check = ist[I_CHECK] != 0
-    dec_buf_used = ist[I_DEC_BUF_USED]
-    n_react = ist[I_N_REACT]
-    pop_min = ist[I_POP_MIN]
-    pop_max = ist[I_POP_MAX]
-    nhist = ist[I_NHIST]
+    mole_coll, alpha, beta, kel = fs[F_MOLE_COLL], fs[F_ALPHA], fs[F_BETA], fs[F_KEL]
+    c1, sigma_all, sigma_dec, target = fs[F_C1], fs[F_SIGMA_ALL], fs[F_SIGMA_DEC], fs[F_TARGET]
+    buf, best_f, e0 = fs[F_BUFFER], fs[F_BEST], fs[F_ENERGY0]
+    max_drift, min_ke, min_buf = fs[F_MAX_DRIFT], fs[F_MIN_KE], fs[F_MIN_BUFFER]
+    P, pos, plen, npos, nplen = ist[I_P], ist[I_POS], ist[I_PLEN], ist[I_NPOS], ist[I_NPLEN]
+    nfev, max_evals, max_react, ndec = ist[I_NFEV], ist[I_MAX_EVALS], ist[I_MAX_REACT], ist[I_NDEC]
+    perturb_one, reflect = ist[I_PERTURB_ONE] != 0, ist[I_REFLECT] != 0
+    dec_gauss, check = ist[I_DEC_GAUSS] != 0, ist[I_CHECK] != 0
+    dec_buf_used, n_react, nhist = ist[I_DEC_BUF_USED], ist[I_N_REACT], ist[I_NHIST]
+    pop_min, pop_max = ist[I_POP_MIN], ist[I_POP_MAX]
     Y1 = np.empty((1, dim))
     Y2 = np.empty((2, dim))
     f1 = np.empty(1)
@@ -196,21 +172,20 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
             else:
                 kind = _WALL
                 if pos + 1 > plen:
-                    plen = _refill_uniform(rng, pool, pos, plen)
+                    plen = _refill(rng, pool, pos, plen, False)
                     pos = 0
                 if npos + 1 > nplen:
-                    nplen = _refill_normal(rng, npool, npos, nplen)
+                    nplen = _refill(rng, npool, npos, nplen, True)
                     npos = 0
                 c = int(pool[pos] * dim)
                 pos += 1
                 v = X[0, c] + c1 * npool[npos]
                 npos += 1
-                for d in range(dim):
-                    Y1[0, d] = X[0, d]
+                Y1[0, :] = X[0, :]
                 Y1[0, c] = _bound(v, lo[c], hi[c], reflect)
         else:
             if pos + 3 > plen:
-                plen = _refill_uniform(rng, pool, pos, plen)
+                plen = _refill(rng, pool, pos, plen, False)
                 pos = 0
             b = pool[pos]
             u1 = pool[pos + 1]
@@ -241,17 +216,15 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
             if kind == _WALL or kind == _INTER:
                 n_src = 1 if kind == _WALL else 2
                 Y = Y1 if n_src == 1 else Y2
-                for d in range(dim):
-                    Y[0, d] = X[i, d]
+                Y[0, :] = X[i, :]
                 if n_src == 2:
-                    for d in range(dim):
-                        Y[1, d] = X[j, d]
+                    Y[1, :] = X[j, :]
                 if perturb_one:
                     if pos + n_src > plen:
-                        plen = _refill_uniform(rng, pool, pos, plen)
+                        plen = _refill(rng, pool, pos, plen, False)
                         pos = 0
                     if npos + n_src > nplen:
-                        nplen = _refill_normal(rng, npool, npos, nplen)
+                        nplen = _refill(rng, npool, npos, nplen, True)
                         npos = 0
                     for k in range(n_src):
                         src = i if k == 0 else j
@@ -266,7 +239,7 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                             v = Y[k, d] + sigma_all * _normal(rng)
                             Y[k, d] = _bound(v, lo[d], hi[d], reflect)
         if kind == _DEC:
-            # half-total-change (cro_operators.half_total_change) with CRO._decompose's draws:
+            # half-total-change (operators.half_total_change) with CRO._decompose's draws:
             # rng.random((2, dim)) -> argsort per row -> first ndec coordinates, then
             # rng.standard_normal((2, ndec)) (or rng.random for "uniform"), all row-major.
             for k in range(2):
@@ -277,8 +250,7 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                     zdec[k, m] = _normal(rng) if dec_gauss else _uniform(rng)
             for k in range(2):
                 _argsort_into(rkey[k], order)
-                for d in range(dim):
-                    Y2[k, d] = X[i, d]
+                Y2[k, :] = X[i, :]
                 for m in range(ndec):
                     c = order[m]
                     if dec_gauss:
@@ -288,7 +260,7 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 for d in range(dim):
                     Y2[k, d] = _bound(Y2[k, d], lo[d], hi[d], reflect)
         elif kind == _SYN:
-            # uniform crossover (cro_operators.uniform_crossover) with CRO._synthesise's draws
+            # uniform crossover (operators.uniform_crossover) with CRO._synthesise's draws
             for d in range(dim):  # rng.random(dim) < 0.5
                 v = X[i, d] if _uniform(rng) < 0.5 else X[j, d]
                 Y1[0, d] = _bound(v, lo[d], hi[d], reflect)
@@ -305,12 +277,10 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
             if p2 < p1:
                 if p2 < best_f:
                     best_f = p2
-                    for d in range(dim):
-                        best_x[d] = Y2[1, d]
+                    best_x[:] = Y2[1, :]
             elif p1 < best_f:
                 best_f = p1
-                for d in range(dim):
-                    best_x[d] = Y2[0, d]
+                best_x[:] = Y2[0, :]
         else:
             kernel(Y1, f1, *kargs)
             p1 = f1[0]
@@ -321,14 +291,13 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
             nfev += 1
             if p1 < best_f:
                 best_f = p1
-                for d in range(dim):
-                    best_x[d] = Y1[0, d]
+                best_x[:] = Y1[0, :]
         hist[nhist, 0] = nfev
         hist[nhist, 1] = best_f
         nhist += 1
-        # ---- the reaction's energy bookkeeping (CRO._react; cro_reactions formulas)
+        # ---- the reaction's energy bookkeeping (CRO._react; the formulas of reactions.py)
         if pos + 4 > plen:
-            plen = _refill_uniform(rng, pool, pos, plen)
+            plen = _refill(rng, pool, pos, plen, False)
             pos = 0
         ok = False
         if kind == _WALL:
@@ -342,13 +311,11 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 buf = buf + (surplus - ke_new)
                 pe[i] = p1
                 ke[i] = ke_new
-                for d in range(dim):
-                    X[i, d] = Y1[0, d]
+                X[i, :] = Y1[0, :]
                 if p1 < mpe[i]:
                     mpe[i] = p1
                     mh[i] = nh[i]
-                    for d in range(dim):
-                        minX[i, d] = Y1[0, d]
+                    minX[i, :] = Y1[0, :]
         elif kind == _INTER:
             d4 = pool[pos]
             pos += 1
@@ -362,19 +329,16 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 ke[i] = k1
                 pe[j] = p2
                 ke[j] = e_inter - k1
-                for d in range(dim):
-                    X[i, d] = Y2[0, d]
-                    X[j, d] = Y2[1, d]
+                X[i, :] = Y2[0, :]
+                X[j, :] = Y2[1, :]
                 if p1 < mpe[i]:
                     mpe[i] = p1
                     mh[i] = nh[i]
-                    for d in range(dim):
-                        minX[i, d] = Y2[0, d]
+                    minX[i, :] = Y2[0, :]
                 if p2 < mpe[j]:
                     mpe[j] = p2
                     mh[j] = nh[j]
-                    for d in range(dim):
-                        minX[j, d] = Y2[1, d]
+                    minX[j, :] = Y2[1, :]
         elif kind == _DEC:
             d1 = pool[pos]
             d2 = pool[pos + 1]
@@ -399,11 +363,10 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                     dec_buf_used += 1
                 ke1 = e_dec * d3
                 n = P
-                for d in range(dim):
-                    X[i, d] = Y2[0, d]
-                    minX[i, d] = Y2[0, d]
-                    X[n, d] = Y2[1, d]
-                    minX[n, d] = Y2[1, d]
+                X[i, :] = Y2[0, :]
+                minX[i, :] = Y2[0, :]
+                X[n, :] = Y2[1, :]
+                minX[n, :] = Y2[1, :]
                 pe[i] = p1
                 ke[i] = ke1
                 nh[i] = 0
@@ -420,9 +383,8 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
             e_syn = pe[i] + ke[i] + pe[j] + ke[j] - p1
             if e_syn >= 0.0:
                 ok = True
-                for d in range(dim):
-                    X[i, d] = Y1[0, d]
-                    minX[i, d] = Y1[0, d]
+                X[i, :] = Y1[0, :]
+                minX[i, :] = Y1[0, :]
                 pe[i] = p1
                 ke[i] = e_syn
                 nh[i] = 0
@@ -430,9 +392,8 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 mpe[i] = p1
                 last = P - 1
                 if j != last:  # remove j by moving the last molecule into its slot
-                    for d in range(dim):
-                        X[j, d] = X[last, d]
-                        minX[j, d] = minX[last, d]
+                    X[j, :] = X[last, :]
+                    minX[j, :] = minX[last, :]
                     pe[j] = pe[last]
                     ke[j] = ke[last]
                     nh[j] = nh[last]
@@ -463,21 +424,9 @@ def run_reactions(kernel, kargs, rng, X, minX, pe, ke, mpe, nh, mh, pool, npool,
                 max_drift = drift
             if buf < min_buf:
                 min_buf = buf
-    fs[F_BUFFER] = buf
-    fs[F_BEST] = best_f
-    fs[F_MAX_DRIFT] = max_drift
-    fs[F_MIN_KE] = min_ke
-    fs[F_MIN_BUFFER] = min_buf
-    ist[I_P] = P
-    ist[I_POS] = pos
-    ist[I_PLEN] = plen
-    ist[I_NPOS] = npos
-    ist[I_NPLEN] = nplen
-    ist[I_NFEV] = nfev
-    ist[I_DEC_BUF_USED] = dec_buf_used
-    ist[I_N_REACT] = n_react
-    ist[I_POP_MIN] = pop_min
-    ist[I_POP_MAX] = pop_max
-    ist[I_NHIST] = nhist
+    fs[F_BUFFER], fs[F_BEST], fs[F_MAX_DRIFT], fs[F_MIN_KE], fs[F_MIN_BUFFER] = buf, best_f, max_drift, min_ke, min_buf
+    ist[I_P], ist[I_POS], ist[I_PLEN], ist[I_NPOS], ist[I_NPLEN], ist[I_NFEV] = P, pos, plen, npos, nplen, nfev
+    ist[I_DEC_BUF_USED], ist[I_N_REACT], ist[I_NHIST] = dec_buf_used, n_react, nhist
+    ist[I_POP_MIN], ist[I_POP_MAX] = pop_min, pop_max
     ist[I_NCALL] += 1
     return status

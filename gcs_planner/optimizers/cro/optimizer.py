@@ -30,7 +30,7 @@ time, the cost kernel called directly, the draws consumed exactly as this class 
 ``max_batch=1``, so the two engines give bit-identical results for one seed
 (``tests/unit/gcs_planner/planning/test_cro_compiled.py``). It removes the Python bookkeeping and cost-call
 overhead per reaction (speed: ``python -m tools.bench_planner``). The wall-clock guard is
-checked every ``cro_native.CHUNK_REACTIONS`` reactions; a reaction hook or
+checked every ``native.CHUNK_REACTIONS`` reactions; a reaction hook or
 ``CROConfig(engine="python")`` selects this Python engine (the reference).
 
 Operators (RCCRO, Lam, Li & Yu 2012; docs/method.md §1.6) and the documented reading of
