@@ -5,7 +5,7 @@ process: its state (target estimator, warm start) lives there, each decision shi
 :class:`UavObs`/:class:`TargetFix` in and one :class:`Decision` out (about a millisecond), and
 the ground station's event loop never competes with the solver for the GIL. ``kind="thread"``
 runs it in one worker thread of the same process (no start-up cost; the loop then shares the
-GIL with the solver's Python parts). Measured with both, see the project report.
+GIL with the solver's Python parts). The two compared: docs/results/design-notes.md.
 """
 
 from __future__ import annotations
@@ -65,8 +65,9 @@ def _set_weights(key: int, weights: dict[str, float]) -> dict[str, float]:
 def _plain(value: Any) -> Any:
     """Builtins/numpy only, so unpickling a Decision in the ground station imports nothing.
 
-    (Otherwise the first ``info`` holding, say, an optimizer enum makes the event loop's
-    process import the whole optimizer stack, numba included: a >1 s stall measured.)
+    Otherwise the first ``info`` holding, say, an optimizer enum makes the event loop's process
+    import the whole optimizer stack, numba included, in the middle of a run (a stall of the
+    links; docs/results/design-notes.md).
     """
     if isinstance(value, (str, int, float, bool, type(None), np.ndarray, np.generic)):
         return value

@@ -17,7 +17,8 @@ BoundTransform included: ``tests/unit/gcs_planner/optimizers/test_optimizers_con
 state is untouched and the result independent of it). ``isolate_global_rng=True`` adds a
 second guard: every call into cma then runs with a private legacy ``np.random`` state
 (seeded from the Generator) swapped in and the caller's state restored afterwards; it is
-off by default because ``get_state``/``set_state`` cost about 0.3 ms per call.
+off by default because ``get_state``/``set_state`` cost time on every call
+(docs/results/design-notes.md).
 Output is silenced (``verbose=-9``) and no data files are written (``verb_log=0``).
 """
 

@@ -29,11 +29,10 @@ a near-constant-velocity model (CV embedded in the 6-state form: acceleration ro
 tiny acceleration noise) and a manoeuvre model (constant acceleration, high noise).
 ``tools/bench/estimator.py`` measures both against the simulator's true route.
 
-Default: the IMM with the fixes' velocity fused, chosen because it had the lowest position and
-forecast errors against the true route (``python -m tools.bench_estimator --seeds 0-9``, in gaps
-and before turns too) and the best closed-loop visibility of the variants, ahead of the CA
-filter with velocity and of docs/method.md §5's CA proposal (sigma_a = 1.5, no velocity);
-figures in docs/results/. ``model="ca"`` remains the paper's single-model filter.
+Default: the IMM with the fixes' velocity fused, the variant with the lowest position and
+forecast errors against the true route and the best closed-loop visibility (the comparison:
+docs/results/design-notes.md, "Target estimator"). ``model="ca"`` remains the paper's
+single-model filter.
 """
 
 from __future__ import annotations
@@ -110,10 +109,10 @@ class EstimatorConfig:
     """Target estimator settings ([ours] values from docs/method.md §5 unless noted).
 
     Attributes:
-        model: "imm" (CV + manoeuvre, default, measured better) or "ca" (the paper's
+        model: "imm" (CV + manoeuvre, default, see the module docstring) or "ca" (the paper's
             single constant-acceleration KF).
         sigma_a_mps2: process noise std of the CA model, m/s^2 (docs/method.md §5 proposes 1.5;
-            0.5 measured better, see the module docstring).
+            the default is 0.5, see docs/results/design-notes.md).
         imm_cv_sigma_a_mps2: CV-mode acceleration noise std, m/s^2 (IMM only).
         imm_man_sigma_a_mps2: manoeuvre-mode (CA) noise std, m/s^2 (IMM only).
         imm_p_stay: IMM Markov probability of staying in a mode per update.

@@ -30,9 +30,9 @@ __all__ = ["CHUNK_REACTIONS", "CompiledRun", "run_compiled"]
 
 logger = logging.getLogger(__name__)
 
-#: Reactions per engine call when a wall-clock guard is set: about 1.5 ms at N=3, L=5 and
-#: 6 ms at N=10, L=10 (the guard's worst overrun); an engine call costs ~50 us (numba
-#: unboxes the Generator), so a 5000-evaluation decision makes about 8 calls.
+#: Reactions per engine call when a wall-clock guard is set: a chunk is the guard's worst
+#: overrun, and each engine call has a fixed cost (numba unboxes the Generator), so a chunk is
+#: a few milliseconds of reactions (timings: docs/results/design-notes.md).
 CHUNK_REACTIONS = 512
 
 assert POOL == eng.POOL, "the two engines must refill their draw pools in the same blocks"

@@ -59,14 +59,10 @@ Energy unit [ours] (``CROConfig.energy_unit`` = u): Table 1's energies are read 
 cost units (InitialKE, beta and the initial buffer multiplied by u), exactly CRO on the cost
 divided by u (every reaction is homogeneous of degree one in energy; bit-exact for a power of
 two, ``tests/unit/gcs_planner/optimizers/test_cro.py``). The generic default is u = 1; the planner uses u = 100
-(``gcs_planner.planning.methods.CRO_ENERGY_UNIT``: one energy unit = the penalty of one unseen step),
-chosen with ``python -m tools.ablation_cro`` on the planner's own decisions (results in
-docs/results/). With u = 1 most syntheses fail on the planner's cost and the population never
-collapses; with u = 100 they succeed and the survivors search locally. CRO still ends behind
-PSO and CMA-ES there: with InitialKE above the cost differences that matter, every molecule
-(the warm-start one included) random-walks away from its start before syntheses merge the
-population, whereas GA (elitism), PSO (global best) and CMA-ES (started at the best row)
-exploit the initial best at once.
+(``gcs_planner.planning.methods.CRO_ENERGY_UNIT``: one energy unit = the penalty of one unseen
+step; see "Energy scale" above for why the unit matters). How it was chosen, what the
+syntheses do in either unit and how CRO then compares with the other optimizers on the
+planner's decisions: docs/results/design-notes.md, "CRO's energy unit".
 
 Departures from the text: the seed says KE is "initialized randomly" but Table 1 gives
 ``InitialKE = 200``; every molecule starts with ``InitialKE`` as in Lam & Li. The global best

@@ -3,8 +3,8 @@
 [ours] The paper's planner needs a target estimate; before the first camera fix (a target that
 starts hidden by buildings or outside every footprint) it has nothing to optimise, and after a
 long loss its estimate is a straight-line extrapolation through blocks. Holding the current
-roll, as the planner did at first, flies a UAV that starts wings-level straight out of the map
-(the dense benchmark city: 0 s of 100 on most seeds). Two searches (``SearchConfig.mode``):
+roll flies a UAV that starts wings-level straight out of the map (docs/results/design-notes.md,
+"The search"). Two searches (``SearchConfig.mode``):
 
 **"belief"** (default, :class:`Searcher`): a probability grid over the free ground
 (:mod:`gcs_planner.planning.search.belief`) cleared by what the cameras see. Every decision, each UAV in
