@@ -36,6 +36,7 @@ __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``gcs-planner`` argument parser (flags, defaults and help, as the README documents them)."""
     p = argparse.ArgumentParser(
         prog="gcs-planner",
         description="cotrack ground station: plans the fleet's roll commands (RHC) and flies "
@@ -122,6 +123,7 @@ async def _amain(gs: GroundStation) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``gcs-planner`` with ``argv`` (default ``sys.argv[1:]``); the exit status (see the module doc)."""
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "demo":
         # The demo launcher starts the simulator too, so it is not part of the ground station

@@ -57,7 +57,14 @@ from gcs_planner.link.state import LinkState
 from gcs_planner.link.tlog import TlogWriter
 from gcs_planner.link.vehicle_link import VehicleLink
 from gcs_planner.planner_worker import PlannerWorker
-from gcs_planner.summary import LinkEvent, RunSummary, build_summary, final_events, write_summary
+from gcs_planner.summary import (
+    LinkEvent,
+    RunSummary,
+    VehicleSummary,
+    build_summary,
+    final_events,
+    write_summary,
+)
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import signing_key
 from uavworld.map import CityMap, load_map
@@ -353,24 +360,24 @@ class GroundStation:
             write_summary(summary, self.cfg.summary_path)
             log.info("summary written to %s", self.cfg.summary_path)
 
-    def _vehicle_rows(self) -> list[dict[str, Any]]:
+    def _vehicle_rows(self) -> list[VehicleSummary]:
         """One summary entry per link: its counters and what its vehicle reported at bring-up."""
         rows = []
         for lk in self.links:
             tr = self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None
-            rows.append({
-                "url": lk.url, "sysid": lk.sysid, "state": lk.state.value, "autopilot": lk.autopilot,
-                "type": lk.mav_type, "setpoints_sent": lk.setpoints_sent, "frames_rx": lk.frames_rx,
-                "frames_tx": lk.codec.frames_out, "rejected": lk.codec.counters.as_dict(),
-                "max_setpoint_gap_ms": 1000.0 * lk.max_setpoint_gap_s,
-                "airspeed_mps": tr.airspeed_mps if tr else None,
-                "roll_limit_deg": math.degrees(tr.roll_limit_rad) if tr and tr.roll_limit_rad else None,
-                "fov_half_deg": math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
-                "wind": tr.wind.as_dict() if tr else None,
-                "link_quality": lk.quality.as_dict(), "duplicates_dropped": lk.duplicates_dropped,
-                "lockstep": lk.lockstep.status.value if self.cfg.lockstep else None,
-                "ack_timeouts": lk.lockstep.ack_timeouts, "held_notices": lk.lockstep.held_notices,
-            })
+            rows.append(VehicleSummary(
+                url=lk.url, sysid=lk.sysid, state=lk.state.value, autopilot=lk.autopilot,
+                type=lk.mav_type, setpoints_sent=lk.setpoints_sent, frames_rx=lk.frames_rx,
+                frames_tx=lk.codec.frames_out, rejected=lk.codec.counters.as_dict(),
+                max_setpoint_gap_ms=1000.0 * lk.max_setpoint_gap_s,
+                airspeed_mps=tr.airspeed_mps if tr else None,
+                roll_limit_deg=math.degrees(tr.roll_limit_rad) if tr and tr.roll_limit_rad else None,
+                fov_half_deg=math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
+                wind=tr.wind.as_dict() if tr else None,
+                link_quality=lk.quality.as_dict(), duplicates_dropped=lk.duplicates_dropped,
+                lockstep=lk.lockstep.status.value if self.cfg.lockstep else None,
+                ack_timeouts=lk.lockstep.ack_timeouts, held_notices=lk.lockstep.held_notices,
+            ))
         return rows
 
     def build_summary(self) -> RunSummary:

@@ -48,42 +48,58 @@ log = logging.getLogger(__name__)
 
 
 class PlannedLink(Protocol):
-    """What the decision loop needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+    """What the decision loop needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`).
+
+    Attributes:
+        sysid: the vehicle's system id (None until identified).
+    """
+
+    sysid: int | None
 
     @property
-    def sysid(self) -> int | None: ...
+    def plannable(self) -> bool:
+        """True when the planner may command this vehicle (ACTIVE)."""
 
-    @property
-    def plannable(self) -> bool: ...
+    def set_plan(self, t0_s: float, step_s: float, rolls: F64) -> None:
+        """Follow a decision's planned rolls (rad, one per step of ``step_s``) from sim time ``t0_s``."""
 
-    def set_plan(self, t0_s: float, step_s: float, rolls: F64) -> None: ...
+    def roll_at(self, t_s: float) -> float | None:
+        """The roll the link commands at sim time ``t_s`` (None: none)."""
 
-    def roll_at(self, t_s: float) -> float | None: ...
+    def current_roll(self) -> float | None:
+        """The roll to stream now (None: none)."""
 
-    def current_roll(self) -> float | None: ...
+    def send_setpoint(self, roll_rad: float) -> None:
+        """Send one roll setpoint now."""
 
-    def send_setpoint(self, roll_rad: float) -> None: ...
-
-    def hold(self) -> None: ...
+    def hold(self) -> None:
+        """Keep streaming the roll commanded now (planning paused)."""
 
 
 class PlannerHost(Protocol):
-    """What the decision loop needs of the planner worker (:class:`gcs_planner.planner_worker.PlannerWorker`)."""
+    """What the decision loop needs of the planner worker (:class:`gcs_planner.planner_worker.PlannerWorker`).
+
+    Attributes:
+        built: a planner is built (False: build one at the next decision).
+        kind: where decisions run (``"process"`` or ``"thread"``).
+    """
 
     built: bool
+    kind: str
 
-    @property
-    def kind(self) -> str: ...
-
-    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float: ...
+    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
+        """Load the planner's compiled code; the seconds it took."""
 
     async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
-                    guard_s: float | None) -> str: ...
+                    guard_s: float | None) -> str:
+        """Build the planner (wall-clock guard ``guard_s``, None: evaluations only); a line for the log."""
 
     async def decide(self, t_s: float, uavs: Sequence[UavObs],
-                     fixes: Sequence[TargetFix]) -> tuple[Decision, float]: ...
+                     fixes: Sequence[TargetFix]) -> tuple[Decision, float]:
+        """Decide for ``t_s``: the decision and the solve seconds inside the worker."""
 
-    async def set_weights(self, weights: Mapping[str, float]) -> dict[str, float]: ...
+    async def set_weights(self, weights: Mapping[str, float]) -> dict[str, float]:
+        """Change the cost weights (w1/w2/w3); the weights now in use."""
 
 
 class DecisionRow(TypedDict):

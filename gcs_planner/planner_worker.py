@@ -17,9 +17,9 @@ import math
 import multiprocessing
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -27,10 +27,16 @@ from gcs_planner.contract import Decision, TargetFix, UavObs
 from uavworld.map import CityMap
 from uavworld.seeding import planner_rng
 
+if TYPE_CHECKING:  # the planners are imported in the worker only (numba stays out of the event loop's process)
+    from gcs_planner.planning.lgvf import LgvfPlanner
+    from gcs_planner.planning.rhc import RhcPlanner
+
 __all__ = ["PlannerWorker"]
 
 #: The planner of this (worker) process or thread host, keyed by host id.
-_PLANNERS: dict[int, Any] = {}
+_PLANNERS: dict[int, RhcPlanner | LgvfPlanner] = {}
+
+_T = TypeVar("_T")
 
 
 def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
@@ -46,16 +52,22 @@ def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int |
     return f"max_evals {cfg.max_evals}, solve guard {guard_s if guard_s is not None else float('nan'):.3f} s"
 
 
-def _set_weights(key: int, weights: dict[str, float]) -> dict[str, float]:
+def _set_weights(key: int, weights: Mapping[str, float]) -> dict[str, float]:
     """Change the cost weights of the hosted planner (w1 obs, w2 anti-collision, w3 smoothness)."""
-    names = {"w1": "w_obs", "w2": "w_ac", "w3": "w_reg"}
+    from gcs_planner.planning.cost import CostConfig
+    from gcs_planner.planning.lgvf import LgvfPlanner
+    from gcs_planner.planning.rhc import RhcPlanner
+
+    def weighted(c: CostConfig) -> CostConfig:
+        return dataclasses.replace(c, w_obs=float(weights.get("w1", c.w_obs)), w_ac=float(weights.get("w2", c.w_ac)),
+                                   w_reg=float(weights.get("w3", c.w_reg)))
+
     planner = _PLANNERS[key]
-    repl = {names[k]: float(v) for k, v in weights.items() if k in names}
-    if hasattr(planner, "config") and hasattr(planner.config, "cost"):
-        planner.config = dataclasses.replace(planner.config, cost=dataclasses.replace(planner.config.cost, **repl))
+    if isinstance(planner, RhcPlanner):
+        planner.config = dataclasses.replace(planner.config, cost=weighted(planner.config.cost))
         cost = planner.config.cost
-    elif hasattr(planner, "cost_config"):
-        planner.cost_config = dataclasses.replace(planner.cost_config, **repl)
+    elif isinstance(planner, LgvfPlanner):  # its cost only reports the J terms of its plan
+        planner.cost_config = weighted(planner.cost_config)
         cost = planner.cost_config
     else:
         raise ValueError("this planner has no cost weights")
@@ -104,8 +116,11 @@ def _warm_up(method: str, scenario: CityMap, max_evals: int | None) -> float:
 
 
 def _worker_init() -> None:
-    """Worker process: ignore SIGINT (Ctrl-C reaches the whole process group; the ground
-    station shuts the worker down itself, so no KeyboardInterrupt traceback from it)."""
+    """Worker process: ignore SIGINT.
+
+    Ctrl-C reaches the whole process group; the ground station shuts the worker down itself,
+    so no KeyboardInterrupt traceback comes from it.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -126,10 +141,11 @@ class PlannerWorker:
         self.built = False
         self.warmed: float | None = None
 
-    async def _call(self, fn: Any, *args: Any) -> Any:
+    async def _call(self, fn: Callable[..., _T], *args: object) -> _T:
         return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
 
     async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
+        """Start the worker and load the planner's compiled code (once; its time in seconds)."""
         if self.warmed is not None:
             return self.warmed
         self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
@@ -143,6 +159,7 @@ class PlannerWorker:
 
     async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
                     guard_s: float | None) -> str:
+        """Build the planner in the worker (seeded from ``seed``, wall-clock guard ``guard_s``)."""
         info = await self._call(_build, self._key, method, scenario, seed, max_evals, guard_s)
         self.built = True
         return str(info)
@@ -152,10 +169,13 @@ class PlannerWorker:
         d, solve = await self._call(_decide, self._key, t_s, list(uavs), list(fixes))
         return d, float(solve)
 
-    async def set_weights(self, weights: dict[str, float]) -> dict[str, float]:
+    async def set_weights(self, weights: Mapping[str, float]) -> dict[str, float]:
+        """Change the planner's cost weights (``w1``/``w2``/``w3``); the weights now in use."""
         return dict(await self._call(_set_weights, self._key, dict(weights)))
 
     def shutdown(self) -> None:
-        """Stop the worker and wait for it (a decision under way finishes first: at most the
-        solve guard), so the process exits cleanly (no leaked semaphores, no orphan)."""
+        """Stop the worker and wait for it, so the process exits cleanly (no leaked semaphores, no orphan).
+
+        A decision under way finishes first (at most the solve guard).
+        """
         self._executor.shutdown(wait=True, cancel_futures=True)

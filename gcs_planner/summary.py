@@ -22,17 +22,21 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
-__all__ = ["LinkEvent", "RunSummary", "build_summary", "final_events", "format_summary", "write_summary"]
+__all__ = ["LinkEvent", "RunSummary", "SeparationAt", "VehicleSummary", "build_summary", "final_events",
+           "format_summary", "write_summary"]
 
 
 @dataclass(frozen=True)
 class LinkEvent:
-    """A vehicle lost / regained / taken over by a pilot / handed back, or ``silent_at_end``
-    (declared lost when no vehicle was heard afterwards: the fleet stopped, not a loss)."""
+    """A vehicle lost / regained / taken over by a pilot / handed back, or ``silent_at_end``.
+
+    ``silent_at_end``: declared lost when no vehicle was heard afterwards (the fleet stopped,
+    not a loss). ``t_s`` is sim time (None if no clock ran yet), ``wall_s`` seconds from the start.
+    """
 
     kind: str
     sysid: int
@@ -41,8 +45,45 @@ class LinkEvent:
     detail: str = ""
 
 
+class VehicleSummary(TypedDict):
+    """One ``vehicles`` entry: a link's counters and what its vehicle reported at bring-up.
+
+    Angles in degrees, speeds in m/s; ``None`` where the vehicle never said (or, for
+    ``lockstep``, a run without lockstep).
+    """
+
+    url: str
+    sysid: int | None
+    state: str
+    autopilot: int | None
+    type: int | None
+    setpoints_sent: int
+    frames_rx: int
+    frames_tx: int
+    rejected: dict[str, int]
+    max_setpoint_gap_ms: float
+    airspeed_mps: float | None
+    roll_limit_deg: float | None
+    fov_half_deg: float | None
+    wind: dict[str, Any] | None
+    link_quality: dict[str, float | int]
+    duplicates_dropped: int
+    lockstep: str | None
+    ack_timeouts: int
+    held_notices: int
+
+
+class SeparationAt(TypedDict):
+    """When and between whom the minimum separation was reported (sim s, the pair's system ids)."""
+
+    t_s: float
+    sysids: list[int]
+
+
 @dataclass(frozen=True)
 class RunSummary:
+    """The run summary (the JSON document's keys, see the module doc; times in sim seconds)."""
+
     method: str
     scenario: str
     seed: int
@@ -56,8 +97,8 @@ class RunSummary:
     target_detected_s: float
     detections: int
     min_separation_m: float | None
-    min_separation_at: dict[str, Any] | None
-    vehicles: list[dict[str, Any]]
+    min_separation_at: SeparationAt | None
+    vehicles: list[VehicleSummary]
     vehicles_lost: list[int]
     vehicles_regained: list[int]
     events: list[dict[str, Any]]
@@ -104,7 +145,7 @@ def build_summary(
     detections: int,
     min_separation_m: float,
     min_separation_at: tuple[float, int, int] | None,
-    vehicles: list[dict[str, Any]],
+    vehicles: list[VehicleSummary],
     events: list[LinkEvent],
     setpoints_sent: int,
     rejected_frames: int,
@@ -121,7 +162,7 @@ def build_summary(
     regained = sorted({e.sysid for e in events if e.kind == "regained"})
     at = None
     if min_separation_at is not None:
-        at = {"t_s": min_separation_at[0], "sysids": [min_separation_at[1], min_separation_at[2]]}
+        at = SeparationAt(t_s=min_separation_at[0], sysids=[min_separation_at[1], min_separation_at[2]])
     return RunSummary(
         method=method, scenario=scenario, seed=seed, duration_s=duration_s, sim_time_s=sim_time_s,
         wall_time_s=wall_time_s, decisions=len(ms), decision_ms_median=_pct(ms, 50),

@@ -39,6 +39,7 @@ from typing import Any
 from urllib.parse import unquote, urlsplit
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = [
     "COMMANDS",
@@ -230,7 +231,7 @@ def state_payload(t_s: float, uav: Any, **extra: Any) -> dict[str, Any]:
     return out
 
 
-def estimate_payload(t_s: float, state: Sequence[float], cov: Any) -> dict[str, Any]:
+def estimate_payload(t_s: float, state: Sequence[float] | NDArray[np.float64], cov: Any) -> dict[str, Any]:
     """Target estimate: state [x, y, vx, vy, (ax, ay)], covariance (>= 2x2) of the position."""
     s = np.asarray(state, dtype=np.float64).ravel()
     c = np.asarray(cov, dtype=np.float64)

@@ -44,6 +44,7 @@ from typing import Any
 
 import aiomqtt
 
+from gcs_planner.contract import Decision, UavObs
 from protocol.mqtt_topics import (
     CommandError,
     MqttUrl,
@@ -59,6 +60,7 @@ from protocol.mqtt_topics import (
     state_payload,
     status_payload,
 )
+from uavworld.arrays import F64
 
 __all__ = ["BridgeConfig", "BridgeStats", "CommandHandler", "MqttBridge", "parse_mqtt_url"]
 
@@ -128,6 +130,7 @@ class BridgeStats:
     commands_malformed: int = 0
 
     def as_dict(self) -> dict[str, Any]:
+        """The counters as a plain dict (for the run summary)."""
         return asdict(self)
 
 
@@ -235,7 +238,7 @@ class MqttBridge:
             self._wake.set()
         return True
 
-    def publish_state(self, t_s: float, uav: Any, **extra: Any) -> None:
+    def publish_state(self, t_s: float, uav: UavObs, **extra: object) -> None:
         """``cotrack/<fleet>/vehicle/<sysid>/state`` from a ``UavObs`` (+ fields like ``mode``)."""
         try:
             payload = state_payload(t_s, uav, **extra)
@@ -245,12 +248,12 @@ class MqttBridge:
             return
         self.publish_json(self.topics.state(uav.sysid), payload)
 
-    def publish_states(self, t_s: float, uavs: Iterable[Any]) -> None:
+    def publish_states(self, t_s: float, uavs: Iterable[UavObs]) -> None:
         """:meth:`publish_state` for each UAV."""
         for u in uavs:
             self.publish_state(t_s, u)
 
-    def publish_estimate(self, t_s: float, state: Sequence[float], cov: Any) -> None:
+    def publish_estimate(self, t_s: float, state: Sequence[float] | F64, cov: F64) -> None:
         """``cotrack/<fleet>/target/estimate``: state [x, y, vx, vy, ...] and its covariance."""
         try:
             payload = estimate_payload(t_s, state, cov)
@@ -260,7 +263,7 @@ class MqttBridge:
             return
         self.publish_json(self.topics.estimate, payload)
 
-    def publish_plan(self, decision: Any, method: str | None = None) -> None:
+    def publish_plan(self, decision: Decision, method: str | None = None) -> None:
         """``cotrack/<fleet>/plan`` from a ``Decision``."""
         try:
             payload = decision_payload(decision, method)
@@ -270,12 +273,12 @@ class MqttBridge:
             return
         self.publish_json(self.topics.plan, payload)
 
-    def publish_decision(self, decision: Any, method: str | None = None) -> None:
+    def publish_decision(self, decision: Decision, method: str | None = None) -> None:
         """Plan and target estimate of one ``Decision`` (the usual per-decision call)."""
         self.publish_plan(decision, method)
         self.publish_estimate(decision.t_s, decision.target_est, decision.target_est_cov)
 
-    def publish_metrics(self, t_s: float, **scalars: Any) -> None:
+    def publish_metrics(self, t_s: float, **scalars: float) -> None:
         """``cotrack/<fleet>/metrics``: ``{"t": t_s, name: value, ...}``."""
         try:
             payload = metrics_payload(t_s, scalars)

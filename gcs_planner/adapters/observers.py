@@ -42,79 +42,98 @@ class Observer(Protocol):
 
     async def __aexit__(self, *exc: object) -> None: ...
 
-    async def run(self) -> None: ...
+    async def run(self) -> None:
+        """The observer's background task (the ground station cancels it at the end)."""
 
-    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None: ...
+    def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
+        """An applied decision, the UAV rows it planned from and the fixes it fused."""
 
-    def on_fix(self, fix: TargetFix) -> None: ...
+    def on_fix(self, fix: TargetFix) -> None:
+        """A target fix, as it arrives."""
 
-    def on_event(self, ev: LinkEvent) -> None: ...
+    def on_event(self, ev: LinkEvent) -> None:
+        """A link event (lost, regained, pilot, handed back) or a command."""
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """The run is over: flush what is left."""
 
 
 class ObservedLink(Protocol):
-    """What an observer reads of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+    """What an observer reads of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`).
+
+    Attributes:
+        sysid: the vehicle's system id (None until identified).
+        state: where the link is in its state machine.
+        history: its transitions so far, ``(wall time, event, new state)``.
+    """
+
+    sysid: int | None
+    state: LinkState
+    history: list[tuple[float, str, LinkState]]
 
     @property
-    def sysid(self) -> int | None: ...
+    def name(self) -> str:
+        """``uav<sysid>``, or the URL before the vehicle is identified."""
 
     @property
-    def name(self) -> str: ...
-
-    @property
-    def state(self) -> LinkState: ...
-
-    @property
-    def history(self) -> Sequence[tuple[float, str, LinkState]]: ...
-
-    @property
-    def quality(self) -> LinkQuality: ...
+    def quality(self) -> LinkQuality:
+        """Loss / duplicate / late counts of the frames received from the vehicle."""
 
 
 class ObserverSettings(Protocol):
     """The observer settings of the ground station's config (:class:`gcs_planner.app.AppConfig`)."""
 
     @property
-    def rerun_sinks(self) -> tuple[str, ...]: ...
+    def rerun_sinks(self) -> tuple[str, ...]:
+        """``--rerun`` sink specs (empty: no Rerun)."""
 
     @property
-    def recording_id(self) -> str | None: ...
+    def recording_id(self) -> str | None:
+        """The Rerun recording id shared with the simulator (None: a new one)."""
 
     @property
-    def mqtt_url(self) -> str | None: ...
+    def mqtt_url(self) -> str | None:
+        """``--mqtt`` broker URL (None: no MQTT)."""
 
     @property
-    def fleet_id(self) -> str: ...
+    def fleet_id(self) -> str:
+        """The fleet's namespace in the MQTT topic tree."""
 
 
 class ObservedStation(Protocol):
-    """What an observer reads of the ground station (:class:`gcs_planner.app.GroundStation`)."""
+    """What an observer reads of the ground station (:class:`gcs_planner.app.GroundStation`).
+
+    Attributes:
+        scenario: the map.
+        fleet: what the ground station knows of each vehicle.
+        observers: the observers attached so far (:func:`attach_observers` appends).
+    """
+
+    scenario: CityMap
+    fleet: KnownFleet
+    observers: list[Observer]
 
     @property
-    def cfg(self) -> ObserverSettings: ...
+    def cfg(self) -> ObserverSettings:
+        """The configuration (its observer settings)."""
 
     @property
-    def scenario(self) -> CityMap: ...
+    def links(self) -> Sequence[ObservedLink]:
+        """The vehicle links."""
 
     @property
-    def fleet(self) -> KnownFleet: ...
+    def method(self) -> str:
+        """The planner method of the next decision."""
 
     @property
-    def links(self) -> Sequence[ObservedLink]: ...
+    def end_t(self) -> float | None:
+        """Sim time the run ends, None before the first decision."""
 
-    @property
-    def observers(self) -> list[Observer]: ...
+    def alive(self) -> set[int]:
+        """System ids of the vehicles whose link is up."""
 
-    @property
-    def method(self) -> str: ...
-
-    @property
-    def end_t(self) -> float | None: ...
-
-    def alive(self) -> set[int]: ...
-
-    def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]: ...
+    def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]:
+        """Apply a validated remote command; its result (the MQTT reply)."""
 
 
 class ObserverBase:

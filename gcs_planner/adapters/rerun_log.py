@@ -139,6 +139,7 @@ class RerunLogger:
 
     @property
     def enabled(self) -> bool:
+        """True when a recording is open (every method is a no-op otherwise)."""
         return self._rec is not None
 
     @property
@@ -148,6 +149,7 @@ class RerunLogger:
 
     @property
     def web_url(self) -> str | None:
+        """The web viewer's URL with the ``serve`` sink, else None."""
         return self._opened.web_url if self._opened is not None else None
 
     def _time(self, t_s: float, decision: int | None = None) -> None:

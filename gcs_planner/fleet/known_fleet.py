@@ -97,6 +97,7 @@ class KnownFleet:
     # ------------------------------------------------------------------ tracks and clocks
 
     def track(self, sysid: int) -> VehicleTrack:
+        """The record of vehicle ``sysid``, created (its clock pinned if the time is known) when first heard."""
         if sysid not in self.tracks:
             self.tracks[sysid] = tr = VehicleTrack(sysid)
             tr.clock.pinned = self.pinned_time_s
@@ -109,12 +110,14 @@ class KnownFleet:
             tr.clock.pinned = t_s
 
     def heard(self, sysid: int, wall_s: float) -> None:
+        """Something arrived from ``sysid`` at monotonic ``wall_s`` (the silence watch's input)."""
         tr = self.track(sysid)
         tr.last_rx_wall = wall_s
         if self.pinned_time_s is not None and tr.rx_sim_s is None:
             tr.rx_sim_s = self.pinned_time_s  # heard before any timestamped report
 
     def is_silent(self, sysid: int, wall_s: float) -> bool:
+        """True when ``sysid`` has been silent for more than ``silence_s`` of sim time (see the module doc)."""
         tr = self.tracks.get(sysid)
         if tr is None:
             return True
@@ -133,6 +136,7 @@ class KnownFleet:
         return None
 
     def now(self, wall_s: float, alive: set[int] | None = None) -> float | None:
+        """The fleet clock's sim time at monotonic ``wall_s`` (None: no clock running yet)."""
         clk = self.reference_clock(alive)
         return None if clk is None else clk.now(wall_s)
 
@@ -156,6 +160,7 @@ class KnownFleet:
         return tr.clock.now(wall_s) if tr.clock.running else 0.0
 
     def on_global_position(self, sysid: int, msg: object, wall_s: float) -> None:
+        """GLOBAL_POSITION_INT: position in the scenario's ENU frame, velocity, and a sim timestamp."""
         tr = self.track(sysid)
         t = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
@@ -172,6 +177,7 @@ class KnownFleet:
         self._update_separation(sysid, t)
 
     def on_attitude(self, sysid: int, msg: object, wall_s: float) -> None:
+        """ATTITUDE: roll, yaw and yaw rate (rad, rad/s) and a sim timestamp."""
         tr = self.track(sysid)
         roll, yaw = float(msg.roll), float(msg.yaw)  # type: ignore[attr-defined]
         if not (math.isfinite(roll) and math.isfinite(yaw)):
@@ -182,6 +188,7 @@ class KnownFleet:
         tr.att_t_s = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
 
     def on_heartbeat(self, sysid: int, msg: object) -> None:
+        """An autopilot HEARTBEAT: the vehicle's flight mode and base mode."""
         tr = self.track(sysid)
         tr.custom_mode = int(msg.custom_mode)  # type: ignore[attr-defined]
         tr.base_mode = int(msg.base_mode)  # type: ignore[attr-defined]
@@ -249,8 +256,11 @@ class KnownFleet:
     def predict(self, t_s: float, sysids: list[int],
                 roll_at: Callable[[int, float], float | None] | None = None,
                 step_s: float = 0.02) -> list[UavObs]:
-        """UavObs of ``sysids`` predicted to sim time ``t_s`` (:func:`gcs_planner.fleet.vehicle_prediction.predict`);
-        ``roll_at(sysid, t)`` is the roll the ground station commands that vehicle at ``t``."""
+        """UavObs of ``sysids`` predicted to sim time ``t_s`` (:func:`gcs_planner.fleet.vehicle_prediction.predict`).
+
+        ``roll_at(sysid, t)`` is the roll the ground station commands that vehicle at ``t``;
+        ``step_s`` the integration step, s.
+        """
         out = []
         for sysid in sysids:
             tr = self.tracks.get(sysid)

@@ -40,10 +40,17 @@ LOST_POINT_SYSID_BASE = 1000
 
 @dataclass(frozen=True)
 class ObstacleConfig:
-    """``lost_horizon_s``: how far ahead of a decision a lost vehicle's predicted path is
-    covered (the planner's horizon plus terminal extension, (5 + 3) x Ts = 8 s by default);
-    ``lost_fit_tol_m``: how close one constant-roll row must follow that path to stand for it;
-    ``lost_spacing_s``: the spacing in time of the obstacle points used otherwise."""
+    """Which vehicles the ground station does not command become obstacles, and how.
+
+    Attributes:
+        pilot_obstacles: a piloted vehicle (left GUIDED) is an obstacle row.
+        lost_obstacles: a lost vehicle (silent link) is predicted and avoided.
+        lost_forget_s: sim seconds after it was last heard that a lost vehicle is forgotten.
+        lost_horizon_s: how far ahead of a decision a lost vehicle's predicted path is covered
+            (the planner's horizon plus terminal extension, (5 + 3) x Ts = 8 s by default).
+        lost_spacing_s: the spacing in time of the obstacle points used when no single row fits.
+        lost_fit_tol_m: how close one constant-roll row must follow that path to stand for it.
+    """
 
     pilot_obstacles: bool = True
     lost_obstacles: bool = True

@@ -40,6 +40,7 @@ class VehicleClock:
 
     @property
     def running(self) -> bool:
+        """True once the clock can tell the sim time (a report arrived, or the time is pinned)."""
         return self.pinned is not None or bool(self._samples)
 
     def update(self, boot_s: float, wall_s: float) -> None:

@@ -69,10 +69,12 @@ class VehicleTrack:
 
     @property
     def params_known(self) -> bool:
+        """True once the bring-up read the airspeed, roll limit and camera cone."""
         return None not in (self.airspeed_mps, self.roll_limit_rad, self.tan_fov)
 
     @property
     def state_known(self) -> bool:
+        """True once a position and an attitude were reported."""
         return self.pos_t_s is not None and self.att_t_s is not None
 
     def silent_for_sim_s(self, wall_s: float) -> float:

@@ -83,6 +83,7 @@ class WindFilter:
 
     @property
     def speed_mps(self) -> float:
+        """The filtered wind speed, m/s."""
         return math.hypot(self.east_mps, self.north_mps)
 
     @property

@@ -41,35 +41,35 @@ log = logging.getLogger(__name__)
 
 
 class BringUpLink(Protocol):
-    """What :func:`bring_up` needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+    """What :func:`bring_up` needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`).
+
+    Attributes:
+        cfg: the link tuning (parameter names, rates, timeouts, lockstep).
+        fleet: the fleet state (the vehicle's track gets its parameters).
+        sysid: the vehicle's system id (set once identified).
+        url: the vehicle's URL.
+        requests: the link's request / response helper.
+        guided_heartbeats: autopilot HEARTBEATs showing GUIDED so far.
+        lockstep: the link's lockstep side (the handshake).
+    """
+
+    cfg: LinkConfig
+    fleet: KnownFleet
+    sysid: int | None
+    url: str
+    requests: Requester
+    guided_heartbeats: int
+    lockstep: LinkLockstep
 
     @property
-    def name(self) -> str: ...
+    def name(self) -> str:
+        """``uav<sysid>`` (for the log)."""
 
-    @property
-    def cfg(self) -> LinkConfig: ...
+    def transition(self, event: str, detail: str = "") -> LinkState:
+        """Apply a named transition of :data:`gcs_planner.link.state.TRANSITIONS`."""
 
-    @property
-    def fleet(self) -> KnownFleet: ...
-
-    @property
-    def sysid(self) -> int | None: ...
-
-    @property
-    def url(self) -> str: ...
-
-    @property
-    def requests(self) -> Requester: ...
-
-    @property
-    def guided_heartbeats(self) -> int: ...
-
-    @property
-    def lockstep(self) -> LinkLockstep: ...
-
-    def transition(self, event: str, detail: str = "") -> LinkState: ...
-
-    def emit(self, kind: str, detail: str = "") -> None: ...
+    def emit(self, kind: str, detail: str = "") -> None:
+        """Tell the ground station about an event of this link (``engaged``)."""
 
 
 async def bring_up(link: BringUpLink) -> None:
@@ -91,15 +91,16 @@ async def bring_up(link: BringUpLink) -> None:
         names = (c.param_airspeed, c.param_roll_limit, c.param_fov_half)
         got = await asyncio.gather(*(rq.read_param(n) for n in names))
         values = dict(zip(names, got))
-        if all(v is not None and math.isfinite(v) for v in values.values()):
+        known = {k: v for k, v in values.items() if v is not None and math.isfinite(v)}
+        if len(known) == len(values):
             break
         log.warning("%s: parameters not readable yet: %s", link.name,
                     [k for k, v in values.items() if v is None])
-    tr.airspeed_mps = float(values[c.param_airspeed])
-    tr.roll_limit_rad = math.radians(float(values[c.param_roll_limit]))
-    tr.tan_fov = math.tan(math.radians(float(values[c.param_fov_half])))
+    tr.airspeed_mps = float(known[c.param_airspeed])
+    tr.roll_limit_rad = math.radians(float(known[c.param_roll_limit]))
+    tr.tan_fov = math.tan(math.radians(float(known[c.param_fov_half])))
     log.info("%s: airspeed %.1f m/s, roll limit %.1f deg, FOV half angle %.1f deg", link.name,
-             tr.airspeed_mps, values[c.param_roll_limit], values[c.param_fov_half])
+             tr.airspeed_mps, known[c.param_roll_limit], known[c.param_fov_half])
     # Optional (latency compensation only): the roll response; absent -> hold the roll.
     tau, rmax = await asyncio.gather(rq.read_param(c.param_roll_tau, retries=3),
                                      rq.read_param(c.param_roll_rate, retries=3))

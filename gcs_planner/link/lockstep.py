@@ -184,46 +184,53 @@ class LinkLockstep:
 
 
 class PacedLink(Protocol):
-    """What the pacer needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+    """What the pacer needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`).
+
+    Attributes:
+        sysid: the vehicle's system id (None until identified).
+        url: the vehicle's URL.
+        state: where the link is in its state machine.
+        lockstep: the link's side of the lockstep.
+        requests: the link's requester (its answers count the bring-up's progress).
+    """
+
+    sysid: int | None
+    url: str
+    state: LinkState
+    lockstep: LinkLockstep
+    requests: Requester
 
     @property
-    def sysid(self) -> int | None: ...
+    def name(self) -> str:
+        """``uav<sysid>`` (for the log)."""
 
     @property
-    def url(self) -> str: ...
+    def plannable(self) -> bool:
+        """True when the vehicle is ACTIVE (it gets setpoints)."""
 
-    @property
-    def name(self) -> str: ...
+    def current_roll(self) -> float | None:
+        """The plan's roll for the current (acknowledged) instant, None: none."""
 
-    @property
-    def state(self) -> LinkState: ...
+    def send_setpoint(self, roll_rad: float) -> None:
+        """Send one roll setpoint now."""
 
-    @property
-    def plannable(self) -> bool: ...
-
-    @property
-    def lockstep(self) -> LinkLockstep: ...
-
-    @property
-    def requests(self) -> Requester: ...
-
-    def current_roll(self) -> float | None: ...
-
-    def send_setpoint(self, roll_rad: float) -> None: ...
-
-    def check_silence(self) -> bool: ...
+    def check_silence(self) -> bool:
+        """Declare the vehicle lost if it is silent at the fleet's (pinned) sim time."""
 
 
 class PacedDecisions(Protocol):
-    """What the pacer needs of the decision loop (:class:`gcs_planner.decision_loop.DecisionLoop`)."""
+    """What the pacer needs of the decision loop (:class:`gcs_planner.decision_loop.DecisionLoop`).
 
-    @property
-    def first_decision_t(self) -> float | None: ...
+    Attributes:
+        first_decision_t: sim time of the first decision (None before it).
+        end_t: sim time the run ends (None before the first decision).
+    """
 
-    @property
-    def end_t(self) -> float | None: ...
+    first_decision_t: float | None
+    end_t: float | None
 
-    async def decide_at(self, t_s: float) -> bool: ...
+    async def decide_at(self, t_s: float) -> bool:
+        """Decide for the acknowledged instant ``t_s``; False when no decision was applied."""
 
 
 class LockstepPacer:

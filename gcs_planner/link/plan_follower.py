@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any
+from collections.abc import Iterable
 
 __all__ = ["Plan", "PlanFollower"]
 
@@ -38,7 +38,7 @@ class PlanFollower:
         self.roll_cmd = None
         self.plan = self.prev_plan = None
 
-    def set_plan(self, t0_s: float, step_s: float, rolls: Any) -> bool:
+    def set_plan(self, t0_s: float, step_s: float, rolls: Iterable[float]) -> bool:
         """Follow ``rolls`` from sim time ``t0_s``, ``step_s`` per step; False (refused) if not finite."""
         seq = [float(r) for r in rolls]
         if not seq or not all(math.isfinite(r) for r in seq):
@@ -50,6 +50,7 @@ class PlanFollower:
 
     @staticmethod
     def roll_in(plan: Plan, t_s: float) -> float | None:
+        """The roll ``plan`` holds at sim time ``t_s`` (None: before or after it)."""
         t0, step, seq = plan
         k = int(math.floor((t_s - t0) / step + 1e-9))
         return seq[k] if 0 <= k < len(seq) else None

@@ -57,6 +57,7 @@ class LinkQuality:
     loss_recent: float
 
     def as_dict(self) -> dict[str, float | int]:
+        """The counts and loss fractions as a plain dict (summary, MQTT)."""
         return {"received": self.received, "lost": self.lost, "duplicates": self.duplicates,
                 "late": self.late, "resets": self.resets, "loss": round(self.loss, 4),
                 "loss_recent": round(self.loss_recent, 4)}
@@ -119,6 +120,7 @@ class SeqTracker:
         self._window.append([0])
 
     def quality(self) -> LinkQuality:
+        """The counts so far, and the loss fractions overall and over the recent window."""
         total = self.received + self.lost
         win = len(self._window)
         return LinkQuality(

@@ -17,7 +17,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import Protocol
 
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.udp_url import parse_udp_url
@@ -25,6 +25,12 @@ from protocol.udp_url import parse_udp_url
 __all__ = ["Router"]
 
 log = logging.getLogger(__name__)
+
+
+class RawSink(Protocol):
+    """Where a routed frame goes: a vehicle link (:meth:`gcs_planner.link.vehicle_link.VehicleLink.send_raw`)."""
+
+    def send_raw(self, raw: bytes) -> None: ...
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -46,7 +52,7 @@ class Router:
         resolve: ``resolve(target_system)`` -> the links to deliver to (0 = all).
     """
 
-    def __init__(self, url: str, resolve: Callable[[int], Iterable[Any]]) -> None:
+    def __init__(self, url: str, resolve: Callable[[int], Iterable[RawSink]]) -> None:
         self.url = url
         self.host, self.port = parse_udp_url(url)
         self._resolve = resolve
@@ -78,9 +84,11 @@ class Router:
 
     @property
     def rejected_frames(self) -> int:
+        """Frames from the tool the codec rejected (bad CRC, garbage, ...)."""
         return self._codec.counters.rejected
 
     async def run(self) -> None:
+        """Open the route's socket and forward in both directions until cancelled."""
         loop = asyncio.get_running_loop()
         self._transport, _ = await loop.create_datagram_endpoint(
             lambda: _Proto(self), remote_addr=(self.host, self.port))

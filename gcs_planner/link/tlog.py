@@ -44,6 +44,7 @@ class TlogWriter:
             self._last_flush = now
 
     def close(self) -> None:
+        """Flush and close the file (idempotent)."""
         if not self._fh.closed:
             self._fh.close()
             log.info("tlog: %d frames written to %s", self.frames, self.path)

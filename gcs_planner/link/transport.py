@@ -68,6 +68,7 @@ class UdpTransport:
         self.close()
 
     def close(self) -> None:
+        """Close the socket (idempotent)."""
         if self._transport is not None:
             self._transport.close()
 

@@ -54,6 +54,7 @@ from protocol.frames import euler_to_quaternion
 from protocol.lockstep import LOCKSTEP_COMMAND
 from protocol.mavlink_codec import MavlinkCodec, mavlink
 from protocol.udp_url import parse_udp_url
+from uavworld.arrays import F64
 
 __all__ = ["ROLL_ONLY_TYPE_MASK", "VehicleLink"]
 
@@ -127,6 +128,7 @@ class VehicleLink:
 
     @property
     def name(self) -> str:
+        """``uav<sysid>``, or the URL before the vehicle is identified."""
         return f"uav{self.sysid}" if self.sysid is not None else self.url
 
     def transition(self, event: str, detail: str = "") -> LinkState:
@@ -148,6 +150,7 @@ class VehicleLink:
         return self.state is LinkState.ACTIVE
 
     def emit(self, kind: str, detail: str = "") -> None:
+        """Tell the ground station about an event of this link (lost, engaged, pilot, handed_back, ...)."""
         if self._on_event is not None:
             self._on_event(kind, self, detail)
 
@@ -158,6 +161,7 @@ class VehicleLink:
         self.transport.send(msg)
 
     def send_raw(self, raw: bytes) -> None:
+        """Send an already encoded frame (routed from a tool) to the vehicle."""
         self.transport.send_raw(raw)
 
     def _on_datagram(self, data: bytes) -> None:
@@ -165,6 +169,7 @@ class VehicleLink:
 
     @property
     def socket_errors(self) -> int:
+        """Errors the socket reported (nobody listening, ...)."""
         return self.transport.socket_errors
 
     @property
@@ -245,7 +250,7 @@ class VehicleLink:
     def _sim_now(self) -> float:
         return self.fleet.track(self.sysid).clock.now(time.monotonic())  # type: ignore[arg-type]
 
-    def set_plan(self, t0_s: float, step_s: float, rolls: Any) -> None:
+    def set_plan(self, t0_s: float, step_s: float, rolls: F64) -> None:
         """Follow a decision's planned rolls from sim time ``t0_s`` (see :mod:`gcs_planner.link.plan_follower`)."""
         self.follower.set_plan(t0_s, step_s, rolls)
 
@@ -269,6 +274,7 @@ class VehicleLink:
 
     @property
     def roll_cmd(self) -> float | None:
+        """The roll streamed last (or held while paused), rad."""
         return self.follower.roll_cmd
 
     @roll_cmd.setter
@@ -277,6 +283,7 @@ class VehicleLink:
 
     @property
     def plan_steps_followed(self) -> int:
+        """The most whole steps of one plan followed before a newer one replaced it (decisions late or missing)."""
         return self.follower.plan_steps_followed
 
     # ------------------------------------------------------------------ watchdog
@@ -370,4 +377,5 @@ class VehicleLink:
 
     @property
     def rejected_frames(self) -> int:
+        """Frames from the vehicle the codec rejected (bad CRC, signature, ...)."""
         return self.codec.counters.rejected

@@ -174,7 +174,8 @@ def reflect_clip(X: F64, lower: F64, upper: F64, *, reflect: bool = True) -> F64
 
     Args:
         X: (n, dim) candidates; modified in place and returned.
-        lower, upper: (dim,) bounds.
+        lower: (dim,) lower bounds.
+        upper: (dim,) upper bounds.
         reflect: reflect before clipping.
 
     Returns:
@@ -252,7 +253,7 @@ class Optimizer(ABC):
         *,
         budget: Budget,
         init: F64 | None = None,
-        config: Any | None = None,
+        config: object | None = None,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
@@ -390,7 +391,7 @@ class Optimizer(ABC):
         )
 
     @classmethod
-    def init_rows(cls, config: Any | None = None) -> int:
+    def init_rows(cls, config: object | None = None) -> int:
         """How many ``init`` rows this optimizer accepts with ``config`` (its initial population size)."""
         cfg = cls.config_type() if config is None else config
         return int(getattr(cfg, cls._init_rows_field))

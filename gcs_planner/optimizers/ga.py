@@ -68,7 +68,9 @@ def binary_tournament(f: F64, a: NDArrayInt, b: NDArrayInt) -> NDArrayInt:
     """Winners of tournaments between individuals ``a[k]`` and ``b[k]`` (lower cost wins, ties to ``a``).
 
     Args:
-        f: (n,) costs. a, b: (m,) indices drawn by the caller.
+        f: (n,) costs.
+        a: (m,) indices drawn by the caller (the first of each pair).
+        b: (m,) indices drawn by the caller (the second of each pair).
 
     Returns:
         (m,) winning indices.
@@ -84,7 +86,8 @@ def sbx_crossover(p1: F64, p2: F64, u: F64, cross: NDArrayBool, eta: float) -> t
     ``c2 = ((1-beta) p1 + (1+beta) p2) / 2``. Elsewhere the children copy the parents.
 
     Args:
-        p1, p2: (m, dim) parents.
+        p1: (m, dim) first parents.
+        p2: (m, dim) second parents.
         u: (m, dim) draws U[0, 1).
         cross: (m, dim) which variables are crossed (pair crossed with p_c, and each
             variable with probability 1/2, as in Deb's reference code).
@@ -109,7 +112,8 @@ def polynomial_mutation(
 
     Args:
         x: (m, dim) individuals inside the bounds.
-        lower, upper: (dim,) bounds.
+        lower: (dim,) lower bounds.
+        upper: (dim,) upper bounds.
         u: (m, dim) draws U[0, 1).
         mutate: (m, dim) which variables mutate (probability p_m each).
         eta: distribution index eta_m.

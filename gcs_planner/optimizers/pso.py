@@ -51,10 +51,15 @@ def pso_velocity(
     """``v' = w v + c1 r1 (p_best - x) + c2 r2 (g_best - x)`` (element-wise, no clamping).
 
     Args:
-        v, x, p_best: (n, dim) velocities, positions, personal bests.
+        v: (n, dim) velocities.
+        x: (n, dim) positions.
+        p_best: (n, dim) personal bests.
         g_best: (dim,) global best.
-        w, c1, c2: coefficients.
-        r1, r2: (n, dim) draws U[0, 1).
+        w: inertia weight.
+        c1: cognitive coefficient.
+        c2: social coefficient.
+        r1: (n, dim) draws U[0, 1) of the cognitive term.
+        r2: (n, dim) draws U[0, 1) of the social term.
     """
     return w * v + c1 * r1 * (p_best - x) + c2 * r2 * (g_best - x)
 

@@ -14,8 +14,10 @@ __all__ = ["RandomSearch", "RandomSearchConfig"]
 
 @dataclass(frozen=True)
 class RandomSearchConfig:
-    """Attributes:
-    batch_size: rows per ask (the first batch is the initial population, ``init`` first).
+    """Random search settings.
+
+    Attributes:
+        batch_size: rows per ask (the first batch is the initial population, ``init`` first).
     """
 
     batch_size: int = 100

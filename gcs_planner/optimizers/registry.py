@@ -32,7 +32,7 @@ def register(name: str, cls: type[Optimizer]) -> None:
     OPTIMIZERS[name] = cls
 
 
-def init_rows(name: str, config: Any | None = None) -> int:
+def init_rows(name: str, config: object | None = None) -> int:
     """Initial population size of optimizer ``name`` with ``config``: the most ``init`` rows it takes.
 
     A caller building one shared initial population for several methods samples

@@ -182,7 +182,8 @@ def near_buildings(buildings: F64, point: F64, radius_m: float) -> F64:
         return buildings.reshape(0, 5)
     dx = np.maximum(0.0, np.maximum(buildings[:, 0] - point[0], point[0] - buildings[:, 2]))
     dy = np.maximum(0.0, np.maximum(buildings[:, 1] - point[1], point[1] - buildings[:, 3]))
-    return buildings[dx * dx + dy * dy <= radius_m * radius_m]
+    near: F64 = buildings[dx * dx + dy * dy <= radius_m * radius_m]
+    return near
 
 
 class HorizonProblem:
@@ -316,7 +317,18 @@ class HorizonProblem:
         idx = ((xy - self._rorigin[step]) / cell).astype(np.int64)
         idx = np.clip(idx, 0, G - 1)
         k = int(self._uav[uav_index, 9])
-        return self._rasters[k, step, idx[:, 0], idx[:, 1]] != 0
+        clear: NDArray[np.bool_] = self._rasters[k, step, idx[:, 0], idx[:, 1]] != 0
+        return clear
+
+    def kernel_inputs(self) -> tuple[F64, F64, F64, NDArray[np.int64], NDArray[np.uint8], F64, F64]:
+        """The compiled kernel's arguments after the plans and the output.
+
+        ``(uav, tgt, boxes, nbox, rasters, rorigin, consts)``: the per-UAV parameters
+        (:data:`gcs_planner.planning.cost_kernel.UAV_FIELDS`), the target hypotheses' steps, the
+        buildings near each step, their counts, the visibility rasters and their origins, and the
+        cost constants.
+        """
+        return self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters, self._rorigin, self._consts
 
     # ------------------------------------------------------------------ evaluation
 

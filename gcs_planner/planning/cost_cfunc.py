@@ -30,7 +30,7 @@ def horizon_kernel(problem: HorizonProblem) -> tuple[Any, tuple[Any, ...]]:
         a = np.ascontiguousarray(a, dtype=dtype)
         return a if a.flags.writeable else a.copy()
 
-    args = (c(problem._uav, np.float64), c(problem._tgt_flat, np.float64),
-            c(problem._boxes, np.float64), c(problem._nbox, np.int64), c(problem._rasters, np.uint8),
-            c(problem._rorigin, np.float64), c(problem._consts, np.float64))
+    uav, tgt, boxes, nbox, rasters, rorigin, consts = problem.kernel_inputs()
+    args = (c(uav, np.float64), c(tgt, np.float64), c(boxes, np.float64), c(nbox, np.int64), c(rasters, np.uint8),
+            c(rorigin, np.float64), c(consts, np.float64))
     return horizon_cost_cfunc, args

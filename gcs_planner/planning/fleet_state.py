@@ -67,6 +67,7 @@ class FleetState:
 
     @property
     def n(self) -> int:
+        """Number of UAV rows N."""
         return len(self.sysids)
 
     @property

@@ -150,7 +150,8 @@ def lgvf_desired_velocity(rel: F64, target_vel: F64, standoff_m: float, v0: F64 
     gv = np.sum(g * vt, axis=-1)
     disc = gv * gv - np.sum(vt * vt, axis=-1) + v0a * v0a
     s = np.maximum(-gv + np.sqrt(np.maximum(disc, 0.0)), 0.0)
-    return s[..., None] * g + vt
+    course: F64 = s[..., None] * g + vt
+    return course
 
 
 def _course(v_enu: F64) -> F64:
@@ -207,7 +208,8 @@ def phase_speeds(rel: F64, v0: float, standoff_m: float, k_theta: float,
     e = gap - 2.0 * np.pi / n
     r = np.hypot(rel[:, 0], rel[:, 1])
     v = r * (v0 / standoff_m + k_theta * e)
-    return np.clip(v, bounds[0] * v0, bounds[1] * v0)
+    speeds: F64 = np.clip(v, bounds[0] * v0, bounds[1] * v0)
+    return speeds
 
 
 class LgvfPlanner:

@@ -53,9 +53,10 @@ def default_config(method: str, city_map: CityMap) -> PlannerConfig:
     from gcs_planner.tracking.estimator import EstimatorConfig
 
     ts = city_map.timing.sample_time_s
-    opt_cfg = None
-    if method in OPTIMIZERS:
-        opt_cfg = OPTIMIZERS[method].config_type()
+    opt_cfg: object | None = None
+    cfg_type = OPTIMIZERS[method].config_type if method in OPTIMIZERS else object
+    if cfg_type is not object:
+        opt_cfg = cfg_type()
         if isinstance(opt_cfg, CROConfig):
             opt_cfg = dataclasses.replace(opt_cfg, energy_unit=CRO_ENERGY_UNIT)
     return PlannerConfig(

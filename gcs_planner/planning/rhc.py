@@ -91,7 +91,7 @@ class PlannerConfig:
     warm_start: bool = True
     hold_row: bool = True
     init_rows: int = 100
-    optimizer: Any = None
+    optimizer: object | None = None
     lgvf: LgvfConfig = field(default_factory=LgvfConfig)
     forecast: str = "streets"
     forecast_spread: float = 1.0
@@ -119,8 +119,10 @@ def shift_plan(plan: F64) -> F64:
 
 
 def fleet_wind(uavs: Sequence[UavObs]) -> tuple[float, float]:
-    """The steady wind (east, north), m/s, the cost rolls the fleet out in: the mean of the
-    ground station's per-vehicle estimates (``UavObs.wind_east_mps / wind_north_mps``).
+    """The steady wind (east, north), m/s, the cost rolls the fleet out in.
+
+    The mean of the ground station's per-vehicle estimates (``UavObs.wind_east_mps /
+    wind_north_mps``).
 
     [ours] The paper's kinematics (eqs. 2-3) have no wind. The compiled kernel takes one wind
     for the whole fleet (in its constants), and the wind over a few square kilometres is one

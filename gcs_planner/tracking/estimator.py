@@ -90,9 +90,10 @@ def cv_transition(dt: float) -> F64:
 
 def ca_process_noise(dt: float, sigma_a: float) -> F64:
     """Discrete Wiener-process acceleration noise for the interleaved 6-state (both axes)."""
-    return Q_discrete_white_noise(
+    q: F64 = Q_discrete_white_noise(
         dim=3, dt=dt, var=sigma_a * sigma_a, block_size=2, order_by_dim=False
     )
+    return q
 
 
 def cv_process_noise(dt: float, sigma_a: float, sigma_acc_floor: float = 1e-3) -> F64:

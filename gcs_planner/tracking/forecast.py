@@ -40,26 +40,23 @@ FORECASTS = ("mean", "sigma", "turns", "streets")
 
 
 class ForecastSettings(Protocol):
-    """The forecast fields of the planner's config (:class:`gcs_planner.planning.rhc.PlannerConfig`).
-
-    Attributes:
-        forecast: one of :data:`FORECASTS`.
-        forecast_spread: sigma points at +-spread x the standard deviation along each axis.
-        forecast_turns_deg: total turn over the window of each pair of turn hypotheses, deg.
-        forecast_mean_weight: weight of the mean forecast; the other hypotheses share the rest.
-    """
+    """The forecast fields of the planner's config (:class:`gcs_planner.planning.rhc.PlannerConfig`)."""
 
     @property
-    def forecast(self) -> str: ...
+    def forecast(self) -> str:
+        """One of :data:`FORECASTS`."""
 
     @property
-    def forecast_spread(self) -> float: ...
+    def forecast_spread(self) -> float:
+        """Sigma points at +-spread x the standard deviation along each axis ("sigma")."""
 
     @property
-    def forecast_turns_deg(self) -> tuple[float, ...]: ...
+    def forecast_turns_deg(self) -> tuple[float, ...]:
+        """Total turn over the window of each pair of turn hypotheses, deg ("turns", "streets")."""
 
     @property
-    def forecast_mean_weight(self) -> float: ...
+    def forecast_mean_weight(self) -> float:
+        """Weight of the mean forecast; the other hypotheses share the rest."""
 
 
 def target_hypotheses(cfg: ForecastSettings, xs: F64, Ps: F64, x0: F64, dt_s: float,

@@ -37,8 +37,11 @@ _SIDE_CELLS = (1.0, 2.0, 3.0)
 
 
 class FreeGrid(Protocol):
-    """A grid of the map's free ground: ``support`` (nx, ny) True on free cells, centred at
-    ``xs`` (nx,) and ``ys`` (ny,), metres, cells of ``cell_m``."""
+    """A grid of the map's free ground.
+
+    ``support`` (nx, ny) is True on free cells, centred at ``xs`` (nx,) and ``ys`` (ny,),
+    metres, cells of ``cell_m``.
+    """
 
     support: NDArray[np.bool_]
     xs: F64
@@ -92,7 +95,7 @@ class StreetMap:
         free = self.is_free(line)
         blocked = np.flatnonzero(~free[1:])  # the estimate itself may sit in the margin
         d_end = float(d[blocked[0]]) if blocked.size else math.inf
-        t = dt_s * np.arange(1, steps + 1)
+        t = np.asarray(dt_s * np.arange(1, steps + 1), dtype=np.float64)
         out: dict[int, F64] = {}
         for sign, n in ((1, left), (-1, -left)):
             side = np.all([self.is_free(line + k * self.cell_m * n) for k in _SIDE_CELLS], axis=0)
@@ -102,8 +105,10 @@ class StreetMap:
         return out
 
     def _turn_track(self, p: F64, u: F64, n: F64, d_turn: float, s: float, t: F64) -> F64:
-        """Positions at times ``t``: along u for ``d_turn`` metres, then along n at speed s, held
-        where the side street ends (the first non-free cell on it)."""
+        """Positions at times ``t``: along u for ``d_turn`` metres, then along n at speed s.
+
+        Held where the side street ends (the first non-free cell on it).
+        """
         run = s * t
         b = np.maximum(run - d_turn, 0.0)
         ds = 0.5 * self.cell_m

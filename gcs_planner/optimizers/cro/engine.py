@@ -88,8 +88,10 @@ def _normal(rng: np.random.Generator) -> float:
 
 @njit(cache=True)
 def _argsort_into(key: F64, order: I64) -> None:
-    """``order[:] = np.argsort(key)`` (insertion sort; keys are distinct uniforms, so the order
-    is unique and equal to numpy's)."""
+    """``order[:] = np.argsort(key)``, by insertion sort.
+
+    The keys are distinct uniforms, so the order is unique and equal to numpy's.
+    """
     n = key.shape[0]
     for a in range(n):
         order[a] = a
@@ -105,8 +107,10 @@ def _argsort_into(key: F64, order: I64) -> None:
 
 @njit(cache=True)
 def _refill(rng: np.random.Generator, pool: F64, pos: int, plen: int, normal: bool) -> int:
-    """``CroState.need`` / ``need_normal``: keep ``pool[pos:plen]`` in front, append ``POOL``
-    uniforms (or standard normals); the new length."""
+    """``CroState.need`` / ``need_normal``: refill a draw pool; its new length.
+
+    Keeps ``pool[pos:plen]`` in front and appends ``POOL`` uniforms (or standard normals).
+    """
     m = plen - pos
     for k in range(m):
         pool[k] = pool[pos + k]
@@ -119,10 +123,10 @@ def _refill(rng: np.random.Generator, pool: F64, pos: int, plen: int, normal: bo
 def run_reactions(kernel: Any, kargs: tuple[Any, ...], rng: np.random.Generator, X: F64, minX: F64, pe: F64,
                   ke: F64, mpe: F64, nh: I64, mh: I64, pool: F64, npool: F64, lo: F64, hi: F64,
                   best_x: F64, hist: F64, fs: F64, ist: I64) -> int:
-    """Run reactions until the budget, the target, ``ist[I_MAX_REACT]`` reactions this call,
-    a full container, or a reaction that does not fit the budget; return the status code.
+    """Run reactions until a stop; return the status code.
 
-    See the module docstring for the arguments. On return every scalar is stored back in
+    Stops: the budget, the target, ``ist[I_MAX_REACT]`` reactions this call, a full container,
+    or a reaction that does not fit the budget. See the module docstring for the arguments. On return every scalar is stored back in
     ``fs`` / ``ist`` and the caller may resume (after growing the arrays on ``CAPACITY``).
     """
     dim = X.shape[1]

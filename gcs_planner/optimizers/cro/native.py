@@ -74,10 +74,13 @@ def run_compiled(state: CroState, kernel: tuple[Any, tuple[Any, ...]], lower: F6
     Args:
         state: the solve's state after the initial population; updated in place.
         kernel: ``Problem.kernel``, the compiled cost ``(cfunc, args)``.
-        lower, upper: the bounds.
-        nfev, max_evals: evaluations done so far and the budget.
+        lower: (dim,) lower bounds.
+        upper: (dim,) upper bounds.
+        nfev: evaluations done so far.
+        max_evals: the evaluation budget.
         target: stop once the best cost is at or below it (None: no target).
-        best_f, best_x: the best evaluated so far.
+        best_f: the best cost evaluated so far.
+        best_x: (dim,) its point.
         deadline: ``time.perf_counter()`` value after which no further chunk is started.
         check_energy: also track, after every reaction, the relative drift of
             ``sum(PE + KE) + buffer``, the smallest KE and the smallest buffer (reported in

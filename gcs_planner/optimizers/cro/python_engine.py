@@ -253,10 +253,9 @@ class BatchEngine:
         return uniform_crossover(w1, w2, self.state.rng.random(w1.size) < 0.5).reshape(1, -1)
 
     def react(self, fl: list[float], hook: Callable[[str, bool], None] | None = None) -> None:
-        """Apply the batch's reactions to their costs ``fl``, in draw order (exact sequential
-        bookkeeping); ``hook(reaction_name, accepted)`` runs after each, on a synced state.
+        """Apply the batch's reactions to their costs ``fl``, in draw order (exact sequential bookkeeping).
 
-        The molecules of a batch are distinct, so each accepted move is written to its
+        ``hook(reaction_name, accepted)`` runs after each, on a synced state. The molecules of a batch are distinct, so each accepted move is written to its
         molecule at once (one scalar write in the one-coordinate mode, else a row copy).
         """
         Xb = self.batch_X

@@ -82,7 +82,8 @@ def on_wall_ineffective(pe: float, ke: float, pe_new: float, buffer: float, q: f
     buffer, not KE).
 
     Args:
-        pe, ke: the molecule's PE and KE before the collision.
+        pe: the molecule's PE before the collision.
+        ke: its KE before the collision.
         pe_new: PE' = f(w').
         buffer: the central buffer.
         q: the draw ``U[KELossRate, 1]``.
@@ -115,10 +116,14 @@ def decomposition(
     buffer (which would create energy); eq. 17 writes the children's KE as PE.
 
     Args:
-        pe, ke: the parent's PE and KE.
-        pe1, pe2: the children's PE.
+        pe: the parent's PE.
+        ke: the parent's KE.
+        pe1: the first child's PE.
+        pe2: the second child's PE.
         buffer: the central buffer.
-        d1, d2, d3: draws ``U[0, 1]`` (d1, d2 used only when the buffer is needed).
+        d1: draw ``U[0, 1]`` (used only when the buffer is needed).
+        d2: draw ``U[0, 1]`` (used only when the buffer is needed).
+        d3: draw ``U[0, 1]``, the first child's share of ``E_dec``.
     """
     e_dec = pe + ke - pe1 - pe2
     used = False
@@ -145,8 +150,12 @@ def inter_ineffective(
     Seed eqs. 18-19, corrected: eq. 19 prints ``- PE1' + PE2'``.
 
     Args:
-        pe1, ke1, pe2, ke2: the two molecules before the collision.
-        pe1_new, pe2_new: PE of their neighbours.
+        pe1: the first molecule's PE before the collision.
+        ke1: its KE.
+        pe2: the second molecule's PE before the collision.
+        ke2: its KE.
+        pe1_new: PE of the first molecule's neighbour.
+        pe2_new: PE of the second molecule's neighbour.
         d4: draw ``U[0, 1]``.
     """
     e_inter = pe1 + ke1 + pe2 + ke2 - pe1_new - pe2_new
@@ -162,7 +171,10 @@ def synthesis(pe1: float, ke1: float, pe2: float, ke2: float, pe_new: float) -> 
     Then ``KE' = PE1 + KE1 + PE2 + KE2 - PE'`` (seed eqs. 20-21, as printed).
 
     Args:
-        pe1, ke1, pe2, ke2: the two parents.
+        pe1: the first parent's PE.
+        ke1: its KE.
+        pe2: the second parent's PE.
+        ke2: its KE.
         pe_new: PE of the merged structure.
     """
     e = pe1 + ke1 + pe2 + ke2 - pe_new

@@ -58,6 +58,7 @@ class CroParams:
 
     @classmethod
     def from_config(cls, cfg: CROConfig, dim: int) -> CroParams:
+        """The engine's parameters for ``cfg`` on a problem of ``dim`` variables (energies in cost units)."""
         u = float(cfg.energy_unit)
         return cls(
             mole_coll=float(cfg.mole_coll), alpha=float(cfg.alpha), beta=float(cfg.beta) * u,
@@ -219,13 +220,15 @@ class CroState:
     def remove_molecule(self, j: int) -> None:
         """Remove molecule ``j`` by moving the last molecule into its slot (a synthesis)."""
         last = self.size - 1
-        lists = (self.pe, self.ke, self.nh, self.mh, self.mpe)
+        floats, ints = (self.pe, self.ke, self.mpe), (self.nh, self.mh)
         if j != last:
             self.X[j] = self.X[last]
             self.minX[j] = self.minX[last]
-            for lst in lists:
-                lst[j] = lst[last]  # type: ignore[index]
-        for lst in lists:
+            for fl in floats:
+                fl[j] = fl[last]
+            for il in ints:
+                il[j] = il[last]
+        for lst in (*floats, *ints):
             lst.pop()
 
     def note_size(self) -> None:

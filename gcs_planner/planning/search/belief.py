@@ -51,15 +51,15 @@ __all__ = ["TargetBelief", "ViewTable", "cell_centres", "disc_kernel"]
 
 def cell_centres(lo: float, length: float, n: int) -> F64:
     """(n,) centres of ``n`` equal cells covering ``[lo, lo + length]``."""
-    out: F64 = lo + (np.arange(n) + 0.5) * (length / n)
-    return out
+    return np.asarray(lo + (np.arange(n) + 0.5) * (length / n), dtype=np.float64)
 
 
 def disc_kernel(radius_cells: float) -> F64:
     """(2k+1, 2k+1) 0/1 disc of ``radius_cells`` (at least the 3 x 3 cross plus centre)."""
     k = max(1, int(math.ceil(radius_cells)))
     i, j = np.mgrid[-k : k + 1, -k : k + 1]
-    return ((i * i + j * j) <= max(radius_cells, 1.0) ** 2 + 1e-9).astype(np.float64)
+    disc: F64 = ((i * i + j * j) <= max(radius_cells, 1.0) ** 2 + 1e-9).astype(np.float64)
+    return disc
 
 
 @njit(cache=True)
@@ -242,4 +242,5 @@ class TargetBelief:
         """(nx, ny): the mass within ``radius_m`` of each cell (a camera overhead would cover it)."""
         k = disc_kernel(radius_m / self.cell_m)
         src = self.p if p is None else p
-        return np.maximum(fftconvolve(src, k, mode="same"), 0.0)
+        mass: F64 = np.maximum(fftconvolve(src, k, mode="same"), 0.0)
+        return mass

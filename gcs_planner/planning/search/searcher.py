@@ -179,8 +179,10 @@ class Searcher:
         self._goals = {}
 
     def search(self, t_s: float, fleet: FleetState, mode: str, estimator: TargetEstimator) -> tuple[F64, dict[str, Any]]:
-        """:meth:`rolls` for a planner's ``mode`` (:func:`search_mode`) and its estimator: the
-        lost search starts from the estimate; a prior search's info says there is none."""
+        """:meth:`rolls` for a planner's ``mode`` (:func:`search_mode`) and its estimator.
+
+        The lost search starts from the estimate; a prior search's info says there is none.
+        """
         if mode == "lost":
             return self.rolls(t_s, fleet, mode, estimator.x[:2], estimator.P[:2, :2])
         roll, info = self.rolls(t_s, fleet, mode)
@@ -258,7 +260,7 @@ class Searcher:
                 mass = b.footprint_mass(reach, grid).ravel()
             d = np.hypot(gxy[:, 0] - fleet.east[i], gxy[:, 1] - fleet.north[i])
             score = mass / (1.0 + d / (float(fleet.airspeed[i]) * cfg.travel_time_s))
-            excl = 2.0 * self._loiter_radius(fleet, i) + self.city.vehicle.min_separation_m
+            excl = 2.0 * self._loiter_radius(fleet, int(i)) + self.city.vehicle.min_separation_m
             for gx, gy, r in taken:
                 score[np.hypot(gxy[:, 0] - gx, gxy[:, 1] - gy) < max(r, excl)] = 0.0
             best = int(np.argmax(score))
@@ -317,8 +319,11 @@ def belief_grid(city: CityMap, config: SearchConfig, speed_mps: float) -> Target
 
 
 def search_mode(estimator: TargetEstimator, config: SearchConfig, t_s: float) -> str | None:
-    """"prior" before the first fix, "lost" once no fix came for ``lost_after_s`` (belief search
-    only), else None (track)."""
+    """The search to fly, or None (track the estimate).
+
+    "prior" before the first fix, "lost" once no fix came for ``lost_after_s`` (belief search
+    only), else None.
+    """
     if not estimator.initialised or estimator.t_last_fix_s is None:
         return "prior"
     if config.mode == "belief" and t_s - estimator.t_last_fix_s >= config.lost_after_s:
