@@ -39,14 +39,14 @@ import dataclasses
 import logging
 import math
 import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from gcs_planner.adapters.observers import Observer
-from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.adapters.observers import Observers
+from gcs_planner.contract import Decision, UavObs
 from gcs_planner.decision_loop import DecisionLoop
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.obstacles import ObstacleConfig, ObstacleModel
@@ -132,21 +132,21 @@ class GroundStation:
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
         self.routers = [Router(u, self._resolve) for u in cfg.out]
         link_cfg = dataclasses.replace(cfg.link, lockstep=cfg.lockstep)
+        self.observers = Observers()
         self.links = [
             VehicleLink(url, self.fleet, key=key, config=link_cfg, link_id=i,
                         on_frame=self._on_frame if self.tlog else None,
                         on_vehicle_frame=self._on_vehicle_frame if self.routers else None,
-                        on_event=self._on_event, on_fix=self._on_fix)
+                        on_event=self._on_event, on_fix=self.observers.fix)
             for i, url in enumerate(cfg.vehicles)
         ]
         self.events: list[LinkEvent] = []
-        self.observers: list[Observer] = []
         self.host = PlannerWorker(cfg.planner_executor)
         self.obstacle_model = ObstacleModel(cfg.obstacles, self.fleet, self.sample_time_s)
         self.decision_loop = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
-            obstacles=self._obstacles, alive=self.alive, on_decision=self._on_decision)
+            obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision)
         self.pacer = LockstepPacer(
             self.links, self.fleet, physics_rate_hz=sc.timing.physics_rate_hz, sample_time_s=self.sample_time_s,
             ack_timeout_s=cfg.ack_timeout_s, handshake_timeout_s=link_cfg.handshake_timeout_s,
@@ -205,9 +205,7 @@ class GroundStation:
         self.commands.append({"t_s": t, **cmd})
         result = self.decision_loop.command(cmd)
         log.warning("command %s -> %s", cmd, result)
-        ev = LinkEvent("command", 0, t, time.monotonic() - self._t_start_wall, str(cmd))
-        for ob in self.observers:
-            _safe(ob.on_event, ev)
+        self.observers.event(LinkEvent("command", 0, t, time.monotonic() - self._t_start_wall, str(cmd)))
         return result
 
     def _resolve(self, target: int) -> list[VehicleLink]:
@@ -243,16 +241,7 @@ class GroundStation:
             return
         self.events.append(ev)
         log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
-        for ob in self.observers:
-            _safe(ob.on_event, ev)
-
-    def _on_fix(self, fix: TargetFix) -> None:
-        for ob in self.observers:
-            _safe(ob.on_fix, fix)
-
-    def _on_decision(self, decision: Decision, uavs: list[UavObs], fixes: list[TargetFix]) -> None:
-        for ob in self.observers:
-            _safe(ob.on_decision, decision, uavs, fixes)
+        self.observers.event(ev)
 
     def _obstacles(self, t_plan: float) -> list[UavObs]:
         """Obstacle rows for a decision at ``t_plan`` (:meth:`gcs_planner.fleet.obstacles.ObstacleModel.obstacles`)."""
@@ -352,8 +341,7 @@ class GroundStation:
         return self.summary
 
     def _finish(self, summary: RunSummary) -> None:
-        for ob in self.observers:
-            _safe(ob.close)
+        self.observers.close()
         if self.tlog is not None:
             self.tlog.close()
         if self.cfg.summary_path:
@@ -417,12 +405,3 @@ class GroundStation:
 
 class _Stop(Exception):
     """Internal: the run is over (raised inside the TaskGroup to cancel its tasks)."""
-
-
-def _safe(call: Callable[..., None], *args: Any) -> None:
-    """Call an observer's callback; a failure is logged (an observer must never stop the planner)."""
-    try:
-        call(*args)
-    except Exception:  # noqa: BLE001 - Rerun, MQTT: never worth a lost vehicle
-        log.exception("%s failed", getattr(call, "__qualname__", repr(call)))
-

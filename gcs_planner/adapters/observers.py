@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from gcs_planner.adapters.rerun_log import RerunLogger
 
 __all__ = ["MqttObserver", "ObservedLink", "ObservedStation", "Observer", "ObserverBase", "ObserverSettings",
-           "RerunObserver", "attach_observers"]
+           "Observers", "RerunObserver", "attach_observers"]
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +56,40 @@ class Observer(Protocol):
 
     def close(self) -> None:
         """The run is over: flush what is left."""
+
+
+class Observers(list[Observer]):
+    """The ground station's observers: each notification reaches every one of them.
+
+    A failing observer is logged and skipped: Rerun or MQTT must never stop the planner.
+    """
+
+    def decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
+        """:meth:`Observer.on_decision` of every observer."""
+        for ob in self:
+            _safe(ob.on_decision, decision, uavs, fixes)
+
+    def fix(self, fix: TargetFix) -> None:
+        """:meth:`Observer.on_fix` of every observer."""
+        for ob in self:
+            _safe(ob.on_fix, fix)
+
+    def event(self, ev: LinkEvent) -> None:
+        """:meth:`Observer.on_event` of every observer."""
+        for ob in self:
+            _safe(ob.on_event, ev)
+
+    def close(self) -> None:
+        """:meth:`Observer.close` of every observer."""
+        for ob in self:
+            _safe(ob.close)
+
+
+def _safe(call: Callable[..., None], *args: object) -> None:
+    try:
+        call(*args)
+    except Exception:  # noqa: BLE001 - an observer must never stop the planner
+        log.exception("%s failed", getattr(call, "__qualname__", repr(call)))
 
 
 class ObservedLink(Protocol):
@@ -111,7 +145,7 @@ class ObservedStation(Protocol):
 
     scenario: CityMap
     fleet: KnownFleet
-    observers: list[Observer]
+    observers: Observers
 
     @property
     def cfg(self) -> ObserverSettings:

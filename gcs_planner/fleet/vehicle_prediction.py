@@ -120,8 +120,8 @@ def lost_path(tr: VehicleTrack, span_s: float, step_s: float = 0.1) -> tuple[np.
         return None
     we, wn = tr.wind.en
     key = (float(tr.pos_t_s), float(tr.att_t_s), float(span_s), float(step_s), we, wn)  # type: ignore[arg-type]
-    if tr._lost_cache is not None and tr._lost_cache[0] == key:
-        return tr._lost_cache[1], tr._lost_cache[2]
+    if tr.lost_cache is not None and tr.lost_cache[0] == key:
+        return tr.lost_cache[1], tr.lost_cache[2]
     before = [sp for sp in tr.setpoints if sp[0] <= t0 + 1e-6]
     hold_roll = before[-1][1] if before else None
     t_hold_end = (before[-1][0] if before else -math.inf) + tr.guided_timeout_s
@@ -155,7 +155,7 @@ def lost_path(tr: VehicleTrack, span_s: float, step_s: float = 0.1) -> tuple[np.
         ee, nn, yy = dubins_step(e, n, yaw, roll, v, step_s, we, wn)
         e, n, yaw = float(ee), float(nn), float(yy)
         states[i + 1] = (e, n, yaw, roll)
-    tr._lost_cache = (key, times, states)
+    tr.lost_cache = (key, times, states)
     return times, states
 
 

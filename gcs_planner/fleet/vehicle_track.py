@@ -44,8 +44,8 @@ class VehicleTrack:
     loiter_radius_m: float = LOITER_RADIUS_M
     # the roll setpoints sent lately: (sim time stamped on it, roll rad)
     setpoints: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=256))
-    # cache of lost_path(): (key, times (K,), states (K, 3))
-    _lost_cache: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
+    # cache of vehicle_prediction.lost_path(): (key, times (K,), states (K, 3)); only it reads or writes it
+    lost_cache: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
     # position (GLOBAL_POSITION_INT)
     pos_t_s: float | None = None
     east: float = 0.0

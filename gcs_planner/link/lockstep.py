@@ -184,21 +184,13 @@ class LinkLockstep:
 
 
 class PacedLink(Protocol):
-    """What the pacer needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`).
+    """What the pacer needs of a vehicle link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
 
-    Attributes:
-        sysid: the vehicle's system id (None until identified).
-        url: the vehicle's URL.
-        state: where the link is in its state machine.
-        lockstep: the link's side of the lockstep.
-        requests: the link's requester (its answers count the bring-up's progress).
-    """
-
-    sysid: int | None
+    sysid: int | None  # the vehicle's system id, None until identified
     url: str
     state: LinkState
     lockstep: LinkLockstep
-    requests: Requester
+    requests: Requester  # its answers count the bring-up's progress
 
     @property
     def name(self) -> str:
@@ -219,15 +211,10 @@ class PacedLink(Protocol):
 
 
 class PacedDecisions(Protocol):
-    """What the pacer needs of the decision loop (:class:`gcs_planner.decision_loop.DecisionLoop`).
+    """What the pacer needs of the decision loop (:class:`gcs_planner.decision_loop.DecisionLoop`)."""
 
-    Attributes:
-        first_decision_t: sim time of the first decision (None before it).
-        end_t: sim time the run ends (None before the first decision).
-    """
-
-    first_decision_t: float | None
-    end_t: float | None
+    first_decision_t: float | None  # sim time of the first decision, None before it
+    end_t: float | None  # sim time the run ends, None before the first decision
 
     async def decide_at(self, t_s: float) -> bool:
         """Decide for the acknowledged instant ``t_s``; False when no decision was applied."""

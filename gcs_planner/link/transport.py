@@ -67,6 +67,11 @@ class UdpTransport:
     async def __aexit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def opened(self) -> bool:
+        """True once the socket was opened (the transport entered)."""
+        return self._transport is not None
+
     def close(self) -> None:
         """Close the socket (idempotent)."""
         if self._transport is not None:

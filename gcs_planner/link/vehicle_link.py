@@ -361,7 +361,7 @@ class VehicleLink:
 
     async def run(self) -> None:
         """Run the link's tasks until cancelled (opens the socket itself if not entered)."""
-        if self.transport._transport is None:
+        if not self.transport.opened:
             async with self:
                 await self._run_tasks()
         else:
