@@ -1,1 +1,1 @@
-"""Planning: the receding-horizon cost, its compiled kernel, the RHC and LGVF planners."""
+"""Planning: the receding-horizon cost, its compiled kernel, RHC and LGVF, the method factory."""
