@@ -29,10 +29,10 @@ Sim time. Each vehicle has a :class:`~gcs_planner.fleet.vehicle_clock.VehicleClo
 timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). The fleet clock (what decisions are scheduled on) is the clock of the lowest system id
 whose clock is running; vehicles of one simulator process share one sim clock.
 
-Silence in lockstep (``gcs-planner --lockstep``, :meth:`KnownFleet.set_lockstep_now`): the
-ground station knows the sim time exactly (the acknowledged horizon), so a vehicle is silent
-when the latest sim time it reported is more than ``silence_s`` behind it; a held clock
-never looks like silence.
+Silence at a known sim time (:meth:`KnownFleet.pin_time`: in lockstep the ground station paces
+the simulator, :mod:`gcs_planner.link.lockstep`, and knows the sim time exactly, the
+acknowledged horizon): a vehicle is silent when the latest sim time it reported is more than
+``silence_s`` behind it; a held clock never looks like silence.
 
 Silence (free-running clock, ``--speedup`` aware): a vehicle is silent when nothing has arrived from it for
 ``silence_s`` (default 2.5 s, so that it is out of the plan *within* 3 s) of *sim time*,
@@ -90,35 +90,39 @@ class KnownFleet:
         self.detections = 0
         self.min_separation_m = math.inf
         self.min_separation_at: tuple[float, int, int] | None = None
-        #: lockstep: the acknowledged sim time (None: the vehicles' clocks run freely)
-        self.lockstep_now: float | None = None
+        #: the sim time every clock reads when it is known exactly (lockstep's acknowledged
+        #: horizon); None: the vehicles' clocks run freely and are extrapolated
+        self.pinned_time_s: float | None = None
 
     # ------------------------------------------------------------------ tracks and clocks
 
     def track(self, sysid: int) -> VehicleTrack:
+        """The record of vehicle ``sysid``, created (its clock pinned if the time is known) when first heard."""
         if sysid not in self.tracks:
             self.tracks[sysid] = tr = VehicleTrack(sysid)
-            tr.clock.pinned = self.lockstep_now
+            tr.clock.pinned = self.pinned_time_s
         return self.tracks[sysid]
 
-    def set_lockstep_now(self, t_s: float) -> None:
-        """Lockstep: every clock reads ``t_s`` (the horizon all live links acknowledged)."""
-        self.lockstep_now = t_s
+    def pin_time(self, t_s: float) -> None:
+        """Every clock reads ``t_s`` (lockstep: the horizon all live links acknowledged)."""
+        self.pinned_time_s = t_s
         for tr in self.tracks.values():
             tr.clock.pinned = t_s
 
     def heard(self, sysid: int, wall_s: float) -> None:
+        """Something arrived from ``sysid`` at monotonic ``wall_s`` (the silence watch's input)."""
         tr = self.track(sysid)
         tr.last_rx_wall = wall_s
-        if self.lockstep_now is not None and tr.rx_sim_s is None:
-            tr.rx_sim_s = self.lockstep_now  # heard before any timestamped report
+        if self.pinned_time_s is not None and tr.rx_sim_s is None:
+            tr.rx_sim_s = self.pinned_time_s  # heard before any timestamped report
 
     def is_silent(self, sysid: int, wall_s: float) -> bool:
+        """True when ``sysid`` has been silent for more than ``silence_s`` of sim time (see the module doc)."""
         tr = self.tracks.get(sysid)
         if tr is None:
             return True
-        if self.lockstep_now is not None:
-            return tr.rx_sim_s is not None and self.lockstep_now - tr.rx_sim_s > self.silence_s
+        if self.pinned_time_s is not None:
+            return tr.rx_sim_s is not None and self.pinned_time_s - tr.rx_sim_s > self.silence_s
         idle_wall = wall_s - tr.last_rx_wall
         return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 
@@ -132,6 +136,7 @@ class KnownFleet:
         return None
 
     def now(self, wall_s: float, alive: set[int] | None = None) -> float | None:
+        """The fleet clock's sim time at monotonic ``wall_s`` (None: no clock running yet)."""
         clk = self.reference_clock(alive)
         return None if clk is None else clk.now(wall_s)
 
@@ -155,6 +160,7 @@ class KnownFleet:
         return tr.clock.now(wall_s) if tr.clock.running else 0.0
 
     def on_global_position(self, sysid: int, msg: object, wall_s: float) -> None:
+        """GLOBAL_POSITION_INT: position in the scenario's ENU frame, velocity, and a sim timestamp."""
         tr = self.track(sysid)
         t = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
@@ -171,6 +177,7 @@ class KnownFleet:
         self._update_separation(sysid, t)
 
     def on_attitude(self, sysid: int, msg: object, wall_s: float) -> None:
+        """ATTITUDE: roll, yaw and yaw rate (rad, rad/s) and a sim timestamp."""
         tr = self.track(sysid)
         roll, yaw = float(msg.roll), float(msg.yaw)  # type: ignore[attr-defined]
         if not (math.isfinite(roll) and math.isfinite(yaw)):
@@ -181,6 +188,7 @@ class KnownFleet:
         tr.att_t_s = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
 
     def on_heartbeat(self, sysid: int, msg: object) -> None:
+        """An autopilot HEARTBEAT: the vehicle's flight mode and base mode."""
         tr = self.track(sysid)
         tr.custom_mode = int(msg.custom_mode)  # type: ignore[attr-defined]
         tr.base_mode = int(msg.base_mode)  # type: ignore[attr-defined]
@@ -248,8 +256,11 @@ class KnownFleet:
     def predict(self, t_s: float, sysids: list[int],
                 roll_at: Callable[[int, float], float | None] | None = None,
                 step_s: float = 0.02) -> list[UavObs]:
-        """UavObs of ``sysids`` predicted to sim time ``t_s`` (:func:`gcs_planner.fleet.vehicle_prediction.predict`);
-        ``roll_at(sysid, t)`` is the roll the ground station commands that vehicle at ``t``."""
+        """UavObs of ``sysids`` predicted to sim time ``t_s`` (:func:`gcs_planner.fleet.vehicle_prediction.predict`).
+
+        ``roll_at(sysid, t)`` is the roll the ground station commands that vehicle at ``t``;
+        ``step_s`` the integration step, s.
+        """
         out = []
         for sysid in sysids:
             tr = self.tracks.get(sysid)

@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs_planner.contract import TargetFix
-from gcs_planner.planning.rhc import default_config, make_planner
+from gcs_planner.planning.methods import default_config, make_planner
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World

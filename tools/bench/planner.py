@@ -29,7 +29,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from gcs_planner.planning.rhc import default_config, make_planner  # noqa: E402
+from gcs_planner.planning.methods import default_config, make_planner  # noqa: E402
 from sim_vehicle.scenario import load_scenario  # noqa: E402
 from sim_vehicle.world import World  # noqa: E402
 from tools import cli  # noqa: E402

@@ -329,7 +329,7 @@ def check_methods(methods: Sequence[str], planner_factory: str) -> None:
     """
     if planner_factory != DEFAULT_PLANNER_FACTORY:
         return
-    from gcs_planner.planning.rhc import METHODS as known
+    from gcs_planner.planning.methods import METHODS as known
 
     bad = [m for m in methods if m not in known]
     if bad or not methods:

@@ -22,7 +22,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from gcs_planner.planning.rhc import make_planner
+from gcs_planner.planning.methods import make_planner
 from protocol.arduplane import LOITER_RADIUS_M
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World

@@ -75,7 +75,7 @@ def plans_by_sysid(decision: Decision, previous: dict[int, np.ndarray]) -> dict[
 
 def _optimizer_config(spec: RunSpec, opt: str, city_map: CityMap) -> Any:
     """The optimizer's config as the run would build it (``--set`` overrides included)."""
-    from gcs_planner.planning.rhc import default_config
+    from gcs_planner.planning.methods import default_config
 
     cfg = default_config(opt, city_map)
     if spec.config:

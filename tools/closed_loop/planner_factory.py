@@ -22,7 +22,7 @@ from uavworld.map import CityMap
 __all__ = ["DEFAULT_PLANNER_FACTORY", "PlannerFactory", "load_factory"]
 
 #: ``module:function`` of the planner factory ``f(method, city_map, rng, config) -> Planner``.
-DEFAULT_PLANNER_FACTORY = "gcs_planner.planning.rhc:make_planner"
+DEFAULT_PLANNER_FACTORY = "gcs_planner.planning.methods:make_planner"
 
 #: ``factory(method, city_map, rng, config) -> Planner``.
 PlannerFactory = Callable[[str, CityMap, np.random.Generator, Any], Planner]

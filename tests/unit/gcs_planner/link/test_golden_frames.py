@@ -18,8 +18,11 @@ import pytest
 
 import gcs_planner.link.transport as transport_module
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.link.bringup import MODE_GUIDED, LinkState, lockstep_handshake, lockstep_refusal
-from gcs_planner.link.vehicle_link import LinkConfig, VehicleLink
+from gcs_planner.link.lockstep import LockstepStatus
+from gcs_planner.link.state import LinkState
+from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.vehicle_link import VehicleLink
+from protocol.arduplane import MODE_GUIDED
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink
 from sim_vehicle.scenario import load_scenario
@@ -74,11 +77,11 @@ async def _sent_once(side: GroundSide, request: Any) -> asyncio.Task[Any]:
 
 def test_a_release_is_the_golden_heartbeat_then_the_golden_release(monkeypatch: pytest.MonkeyPatch) -> None:
     side = GroundSide()
-    side.link.send_release(50, 1)
+    side.link.lockstep.release(1, 50, 1)
     side.assert_sent("gcs_heartbeat", "lockstep_release")
-    assert side.link.released_ticks == 50
+    assert side.link.lockstep.released_ticks == 50
     signed = GroundSide(monkeypatch, sysid=2, signed=True, link_id=1)  # vehicle 2, the second link
-    signed.link.send_release(50, 1)
+    signed.link.lockstep.release(2, 50, 1)
     assert signed.sent[1].hex() == frame("lockstep_release_signed").data.hex()
 
 
@@ -86,7 +89,7 @@ def test_a_release_is_the_golden_heartbeat_then_the_golden_release(monkeypatch: 
                                                        (True, 2, "set_attitude_target_signed")])
 def test_a_roll_setpoint_is_golden(monkeypatch: pytest.MonkeyPatch, signed: bool, sysid: int, name: str) -> None:
     side = GroundSide(monkeypatch, sysid=sysid, signed=signed, link_id=sysid - 1)
-    side.fleet.set_lockstep_now(12.5)  # the clock the setpoint is stamped with
+    side.fleet.pin_time(12.5)  # the clock the setpoint is stamped with
     track = side.fleet.track(sysid)
     track.yaw_rad = 1.0
     side.link.send_setpoint(0.35)
@@ -172,16 +175,17 @@ def test_golden_telemetry_reaches_the_fleet(monkeypatch: pytest.MonkeyPatch, sig
 def test_the_golden_lockstep_ack_and_held_notice() -> None:
     side = GroundSide(lockstep=True)
     side.receive("lockstep_ack")
-    assert side.link.acked_ticks == 50
+    assert side.link.lockstep.acked_ticks == 50
     free = GroundSide()
     free.receive("held_statustext")
-    assert free.link.held_notices == 1
+    assert free.link.lockstep.held_notices == 1
 
 
 async def test_a_golden_denial_ends_the_lockstep_handshake() -> None:
     side = GroundSide(lockstep=True)
-    task = await _sent_once(side, lockstep_handshake(side.link))
+    link = side.link
+    task = await _sent_once(side, link.lockstep.handshake(link.requests, 30.0, 1, link.url))
     assert side.sent[0].hex() == frame("gcs_heartbeat").data.hex()  # then the release of horizon 0
     side.receive("lockstep_denied")
-    assert await task == "denied"
-    assert "is not in lockstep" in (lockstep_refusal(side.link) or "")
+    assert await task is LockstepStatus.DENIED
+    assert "is not in lockstep" in (link.lockstep.refusal(1, link.url) or "")
