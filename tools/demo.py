@@ -181,8 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _methods() -> tuple[str, ...]:
-    """The planners the ground station's CLI accepts (its own list, so the two never disagree)."""
-    from gcs_planner.__main__ import METHODS
+    """The planners the ground station's CLI accepts (the list its ``--method`` choices are, so the two never disagree)."""
+    from gcs_planner.planning.methods import METHODS
 
     return tuple(METHODS)
 

@@ -77,7 +77,8 @@ def _run_demo(extra: list[str], duration: float, seed: int, scenario: str) -> di
         summ = Path(d) / "summary.json"
         if proc.returncode != 0 or not summ.exists():
             raise RuntimeError(f"demo failed (exit {proc.returncode}): {proc.stdout[-1500:]}{proc.stderr[-1500:]}")
-        return json.loads(summ.read_text(encoding="utf-8"))
+        summary: dict[str, Any] = json.loads(summ.read_text(encoding="utf-8"))
+        return summary
 
 
 def main(argv: Sequence[str] | None = None) -> int:

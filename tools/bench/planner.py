@@ -95,8 +95,9 @@ def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int
             times.append(dt)
             cpu.append(dc)
             nfev.append(d.nfev)
-            if not cost_bench and getattr(planner, "last_problem", None) is not None:
-                cost_bench = bench_cost(planner.last_problem, max_evals, seed)
+            problem = getattr(planner, "last_problem", None)  # RHC planners only
+            if not cost_bench and problem is not None:
+                cost_bench = bench_cost(problem, max_evals, seed)
         apply_roll_commands(world, d, method)
         pending, count = step_sample(world, ticks, per_report, count)
     ms = np.array(times) * 1e3

@@ -41,6 +41,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypedDict
 
 from sim_vehicle.vehicle.telemetry import DEFAULT_RATES_HZ
 from tools import cli
@@ -286,7 +287,17 @@ def _gcs_heartbeats(sock: socket.socket, base: int, n: int, stop: threading.Even
         stop.wait(1.0)
 
 
-def machine_info() -> dict[str, object]:
+class MachineInfo(TypedDict):
+    """The machine a benchmark ran on (the report's header and the JSON's ``machine``)."""
+
+    cpu: str
+    logical_cores: int | None
+    python: str
+    kernel: str
+    loadavg: tuple[float, float, float]
+
+
+def machine_info() -> MachineInfo:
     """CPU model, logical cores, Python, kernel and load average of this machine."""
     model = platform.processor() or "unknown"
     try:
@@ -302,7 +313,7 @@ def machine_info() -> dict[str, object]:
     }
 
 
-def render(results: list[BenchResult], info: dict[str, object], cmdline: str) -> str:
+def render(results: list[BenchResult], info: MachineInfo, cmdline: str) -> str:
     """The Markdown report: the command, the machine, one row per fleet size, the rate table."""
     lines = [f"Command: `{cmdline}`", "",
              f"Machine: {info['cpu']}, {info['logical_cores']} logical cores, Python {info['python']}, "

@@ -43,7 +43,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -120,11 +120,20 @@ def _parse_extra(text: str) -> tuple[str, dict[str, Any]]:
     return label, {"cfg": cfg, "warm": warm, **extra}
 
 
+def _affine(cost: Callable[[np.ndarray], np.ndarray], scale: float,
+            shift: float) -> Callable[[np.ndarray], np.ndarray]:
+    """``(cost(X) + shift) / scale``: the same problem on another energy scale for CRO."""
+    def scaled(X: np.ndarray) -> np.ndarray:
+        return (cost(X) + shift) / scale
+
+    return scaled
+
+
 def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed: int, k: int,
                reps: int, max_evals: int, init_rows_cap: int, city_map: Any,
                variants: Sequence[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:
     """Every variant on one decision's problem, ``reps`` times; one row per (variant, rep)."""
-    from gcs_planner.optimizers import Budget, Problem, minimize
+    from gcs_planner.optimizers import Budget, CROConfig, Problem, minimize
     from gcs_planner.optimizers.registry import init_rows
     from gcs_planner.planning.cost_cfunc import horizon_kernel
     from gcs_planner.planning.methods import default_config
@@ -133,7 +142,10 @@ def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed:
     hold, warm = lead_rows(uavs, prev_plans, problem.horizon)
     prob = Problem(problem.cost, lower, upper, name=f"ablation@{k}", kernel=horizon_kernel(problem))
     # Table 1 in raw cost units, whatever the planner's default energy unit is
-    cro_base = dataclasses.replace(default_config("cro", city_map).optimizer, energy_unit=1.0)
+    cro_default = default_config("cro", city_map).optimizer
+    if not isinstance(cro_default, CROConfig):
+        raise TypeError(f"the planner's CRO config is a {type(cro_default).__name__}, not a CROConfig")
+    cro_base = dataclasses.replace(cro_default, energy_unit=1.0)
     rows: list[dict[str, Any]] = []
     for rep in range(reps):
         def pop(with_warm: bool, rep: int = rep) -> np.ndarray:
@@ -149,7 +161,7 @@ def _solve_all(problem: Any, uavs: Any, prev_plans: dict[int, np.ndarray], seed:
             scale, shift = float(spec.get("scale", 1.0)), float(spec.get("shift", 0.0))
             p = prob
             if scale != 1.0 or shift != 0.0:  # CRO on (J + shift) / scale, Python engine (no kernel)
-                p = Problem(lambda X, s=scale, c=shift: (problem.cost(X) + c) / s, lower, upper, name=prob.name)
+                p = Problem(_affine(problem.cost, scale, shift), lower, upper, name=prob.name)
                 cfg = dataclasses.replace(cfg, max_batch=1, engine="python")
             init = pop(spec.get("warm", True))[: min(init_rows_cap, cfg.pop_size)]
             jobs.append((label, "cro", cfg, p, init, 0, scale, shift))
@@ -242,7 +254,7 @@ def summarise(rows: list[dict[str, Any]], max_evals: int) -> tuple[list[dict[str
             h = r["hist"]
             g = _grid_best(h, grid)
             r["curve_gap"] = (g - best) / D if ok else np.full(grid.size, np.nan)
-            within = np.nonzero(h[:, 1] <= r["final"] + 0.01 * D)[0] if ok else []
+            within = np.nonzero(h[:, 1] <= r["final"] + 0.01 * D)[0] if ok else np.empty(0, np.intp)
             r["n_1pct"] = int(h[within[0], 0]) if len(within) else math.nan
             r["gap@1000"] = float(r["curve_gap"][min(grid.size - 1, 1000 // GRID_STEP - 1)])
             r["gap@2500"] = float(r["curve_gap"][min(grid.size - 1, 2500 // GRID_STEP - 1)])

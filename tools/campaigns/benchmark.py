@@ -205,7 +205,7 @@ def _budget_line(factory: str, a_map: Path, overrides: Sequence[tuple[str, Any]]
     from sim_vehicle.scenario import load_scenario
 
     try:
-        cfg = build_config(factory, "cro", load_scenario(a_map), overrides, time_guard=False)
+        cfg = build_config(factory, "cro", load_scenario(a_map).map, overrides, time_guard=False)
     except (ValueError, ImportError):
         return "Budget: as configured by the planner factory."
     evals = getattr(cfg, "max_evals", None)

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 def shared_initial_rows(lower: np.ndarray, upper: np.ndarray, hold: np.ndarray, warm: np.ndarray | None,
                         rows: int, rng: np.random.Generator) -> np.ndarray:
     """(rows, dim) population: warm start (if any), hold row, then uniform rows in the bounds."""
-    pop = lower + (upper - lower) * rng.random((rows, lower.size))
+    pop: np.ndarray = lower + (upper - lower) * rng.random((rows, lower.size))
     lead = [r for r in (warm, hold) if r is not None][:rows]
     for i, r in enumerate(lead):
         pop[i] = np.clip(r, lower, upper)
@@ -111,7 +111,7 @@ def make_convergence_hook(
             log.warning("convergence at t=%g skipped: planner %s has no problem for this decision",
                         t_s, planner.method)
             done.update(due)
-        elif due:
+        elif due and problem is not None:  # (the branch above took every due decision without one)
             done.update(due)
             cfg = getattr(planner, "config", None)
             max_evals = int(getattr(cfg, "max_evals", 5000))

@@ -99,7 +99,8 @@ def _pair_distances(world: World) -> np.ndarray:
     """Pairwise horizontal distances (a<b) of the fleet now, shape (N(N-1)/2,)."""
     xy = np.column_stack([world.east, world.north])
     ia, ib = np.triu_indices(world.n, k=1)
-    return np.hypot(xy[ia, 0] - xy[ib, 0], xy[ia, 1] - xy[ib, 1])
+    dist: np.ndarray = np.hypot(xy[ia, 0] - xy[ib, 0], xy[ia, 1] - xy[ib, 1])
+    return dist
 
 
 def _scalar_info(info: Mapping[str, Any]) -> dict[str, float]:

@@ -75,7 +75,8 @@ def _field_paths(cfg: Any, prefix: str = "") -> list[str]:
 def _replace_path(cfg: Any, parts: list[str], value: Any, key: str) -> Any:
     """``cfg`` with the field at ``parts`` set to ``value`` (converted); ValueError if unknown."""
     name = parts[0]
-    if not dataclasses.is_dataclass(cfg) or name not in {f.name for f in dataclasses.fields(cfg)}:
+    if (not dataclasses.is_dataclass(cfg) or isinstance(cfg, type)
+            or name not in {f.name for f in dataclasses.fields(cfg)}):
         raise ValueError(f"unknown config key {key!r}")
     current = getattr(cfg, name)
     if len(parts) == 1:
@@ -155,7 +156,8 @@ def build_config(
             raise ValueError(f"{factory_ref}: module has no default_config(method, scenario); cannot apply --set")
         return None
     cfg = default(method, city_map)
-    if not time_guard and dataclasses.is_dataclass(cfg) and "max_time_s" in {f.name for f in dataclasses.fields(cfg)}:
+    if (not time_guard and dataclasses.is_dataclass(cfg) and not isinstance(cfg, type)
+            and "max_time_s" in {f.name for f in dataclasses.fields(cfg)}):
         cfg = dataclasses.replace(cfg, max_time_s=None)
     elif not overrides:
         return None

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import logging
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -331,19 +332,20 @@ def make_figures(camp: Campaign, out: Path) -> dict[str, list[Path]]:
         same_seed = [r for r in (next((x for x in camp.runs(sc, m) if x.seed == main.seed), None)
                                  for m in methods) if r is not None]
         paths: list[Path | None] = []
-        for fn, args in (
-            (visibility, (methods,)),
-            (separation, (reps,)),
-            (undetected, (methods,)),
-            (cost, (same_seed,)),
-            (roll, (main,)),
-            (convergence, ()),
-            (decision_time, (methods,)),
-        ):
+        drawings: tuple[partial[Path] | partial[Path | None], ...] = (
+            partial(visibility, camp, sc, methods, out),
+            partial(separation, camp, sc, reps, out),
+            partial(undetected, camp, sc, methods, out),
+            partial(cost, camp, sc, same_seed, out),
+            partial(roll, camp, sc, main, out),
+            partial(convergence, camp, sc, out),
+            partial(decision_time, camp, sc, methods, out),
+        )
+        for draw in drawings:
             try:
-                paths.append(fn(camp, sc, *args, out))  # type: ignore[operator]
+                paths.append(draw())
             except (OSError, ValueError, KeyError) as exc:
-                log.warning("figure %s for %s failed: %s", fn.__name__, sc, exc)
+                log.warning("figure %s for %s failed: %s", draw.func.__name__, sc, exc)
         for r in reps:
             try:
                 paths.append(topview(camp, sc, r, out))
