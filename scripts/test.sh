@@ -21,9 +21,10 @@ if ! have_mosquitto; then
 fi
 export PATH="$PWD/.venv/bin:$PATH"
 export MAVLINK20=1
-# Static checks first (fast): lint, types of the pure packages, the import layering and cycles.
+# Static checks first (fast): lint (with docstrings and absolute imports), strict types of every
+# package, the import layering and cycles.
 echo "ruff:"; .venv/bin/ruff check --no-cache .
-echo "mypy (uavworld, protocol):"; .venv/bin/mypy --no-incremental
+echo "mypy --strict (every package, pyproject [tool.mypy] files):"; .venv/bin/mypy --no-incremental
 echo "import-linter:"
 if ! li_out="$(.venv/bin/lint-imports --no-cache 2>&1)"; then
   echo "$li_out" >&2; echo "import-linter: contracts broken" >&2; exit 1

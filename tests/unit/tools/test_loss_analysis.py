@@ -39,7 +39,7 @@ def test_worst_runs_picks_the_lowest_then_the_first_seed(tmp_path):
     assert worst_runs(s, {"lgvf"}) == [("a", "lgvf", 0, 50.0)]
 
 
-# --- loss episodes (tools.loss_episodes) and the --episodes report ---------------------------------
+# --- loss episodes (tools.reports.loss_episodes) and the --episodes report ---------------------------------
 
 _TRUTH = ["t", "target_x", "target_y", "target_vx", "target_vy", "visible", "uav1_x", "uav1_y"]
 _DEC = ["t", "est_err_m", "no_target_estimate", "search", "search_mode"]

@@ -1,4 +1,4 @@
-"""tools.planner_config: --set overrides on nested frozen config dataclasses."""
+"""tools.closed_loop.planner_config: --set overrides on nested frozen config dataclasses."""
 
 from __future__ import annotations
 
