@@ -1,6 +1,13 @@
-"""``udp:HOST:PORT`` addresses as the command lines write them (sans-IO parsing only)."""
+"""``udp:HOST:PORT`` addresses as the command lines write them (sans-IO parsing only).
+
+The UDP-only form of :mod:`protocol.endpoints` (which holds the one ``HOST:PORT`` grammar), for
+the options that can only send UDP first (``sim-vehicle --out``, ``gcs-planner --vehicles``
+and ``--out``).
+"""
 
 from __future__ import annotations
+
+from protocol.endpoints import parse_endpoint
 
 __all__ = ["parse_udp_url"]
 
@@ -9,17 +16,10 @@ def parse_udp_url(url: str, *, bare_ok: bool = False) -> tuple[str, int]:
     """``udp:HOST:PORT`` (also ``udpout:``; plain ``HOST:PORT`` with ``bare_ok``) -> (host, port).
 
     Raises:
-        ValueError: for anything else, naming the text.
+        ValueError: for anything else, naming the text (a bare address as ``udp:HOST:PORT``).
     """
-    scheme, sep, rest = url.partition(":")
-    if scheme not in ("udp", "udpout"):
-        if not bare_ok:
-            raise ValueError(f"expected an address like udp:127.0.0.1:14560, got {url!r}")
-        rest = url
-    host, sep, port = rest.rpartition(":")
-    if not sep or not host or ":" in host or not port.isdigit():
+    udp = url.partition(":")[0] in ("udp", "udpout")
+    if not udp and not bare_ok:
         raise ValueError(f"expected an address like udp:127.0.0.1:14560, got {url!r}")
-    p = int(port)
-    if not 0 < p < 65536:
-        raise ValueError(f"port out of range in {url!r}")
-    return host, p
+    endpoint = parse_endpoint(url if udp else f"udp:{url}")
+    return endpoint.host, endpoint.port

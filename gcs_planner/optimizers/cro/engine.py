@@ -38,7 +38,7 @@ from uavworld.arrays import F64
 
 I64 = NDArray[np.int64]  # the engine's int arrays (molecule hit counts, int scalars)
 
-__all__ = ["POOL", "POOL_CAP", "run_reactions"]
+__all__ = ["POOL", "POOL_CAP", "bound_coordinate", "run_reactions"]
 
 POOL = 2048  # draws per pool refill (must equal state.POOL)
 POOL_CAP = POOL + 16  # leftover kept on refill is < 4 draws
@@ -62,9 +62,15 @@ DONE, CHUNK, CAPACITY, EXHAUSTED, TARGET, NONFINITE = 0, 1, 2, 3, 4, 5
 _WALL, _DEC, _INTER, _SYN = 0, 1, 2, 3
 
 
-@njit(cache=True)
-def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
-    """``base.reflect_clip`` on one value (and CRO's one-coordinate step rule: the same)."""
+def bound_coordinate(v: float, lo: float, hi: float, reflect: bool) -> float:
+    """One coordinate back into ``[lo, hi]``: ``base.reflect_clip`` on a single float.
+
+    Reflected at the violated bound (or clipped to it when ``reflect`` is False), then clipped
+    once more in case the reflection overshot the other bound. Plain Python, so both engines
+    repair with this one function: compiled below as ``_bound``, and called as it is by
+    :mod:`gcs_planner.optimizers.cro.python_engine`. It lives in this file because numba's
+    cache of the compiled engine is keyed on this file's source.
+    """
     if v > hi:
         v = 2.0 * hi - v if reflect else hi
     if v < lo:
@@ -72,6 +78,9 @@ def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
     if v > hi:
         v = hi
     return v
+
+
+_bound = njit(cache=True)(bound_coordinate)
 
 
 @njit(cache=True)

@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 
 from gcs_planner.optimizers.base import reflect_clip
+from gcs_planner.optimizers.cro.engine import bound_coordinate
 from gcs_planner.optimizers.cro.operators import half_total_change, uniform_crossover
 from gcs_planner.optimizers.cro.reactions import (
     decomposition,
@@ -34,17 +35,6 @@ __all__ = ["REACTIONS", "BatchEngine"]
 # Reaction kinds (small ints in the hot loop; names in info and the hook).
 _WALL, _DEC, _INTER, _SYN = 0, 1, 2, 3
 REACTIONS = ("on_wall", "decomposition", "inter_molecular", "synthesis")
-
-
-def _bound(v: float, lo: float, hi: float, reflect: bool) -> float:
-    """``base.reflect_clip`` on one Python float (the compiled engine's ``_bound`` twin)."""
-    if v > hi:
-        v = 2.0 * hi - v if reflect else hi
-    if v < lo:
-        v = 2.0 * lo - v if reflect else lo
-    if v > hi:
-        v = hi
-    return v
 
 
 
@@ -200,7 +190,7 @@ class BatchEngine:
         st.pos += 1
         v = X.item(0, c) + prm.c1 * st.npool[st.npos]
         st.npos += 1
-        v = _bound(v, self._lo[c], self._hi[c], prm.reflect)
+        v = bound_coordinate(v, self._lo[c], self._hi[c], prm.reflect)
         Xb = X[0:1].copy()
         Xb[0, c] = v
         self._step_c, self._step_v = [c], [v]
@@ -229,7 +219,7 @@ class BatchEngine:
         vs: list[float] = []
         for k in range(n):
             c = int(pool[pos + k] * dim)
-            v = _bound(X.item(src[k], c) + c1 * npool[npos + k], lo_l[c], hi_l[c], reflect)
+            v = bound_coordinate(X.item(src[k], c) + c1 * npool[npos + k], lo_l[c], hi_l[c], reflect)
             Y[k, c] = v
             cs.append(c)
             vs.append(v)
