@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 
 from sim_vehicle.free_ground import CELL_M, SEGMENT_Z_M, FreeGround
 from sim_vehicle.scenario import Scenario, ScenarioError
+from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
 from uavworld.visibility import line_of_sight_clear
 
@@ -66,7 +67,7 @@ def _heading(v: F64) -> float:
 
 
 def _turn(a: float, b: float) -> float:
-    return abs((b - a + math.pi) % (2.0 * math.pi) - math.pi)
+    return abs(float(wrap_pi(b - a)))
 
 
 class TargetRoute:
