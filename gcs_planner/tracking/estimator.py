@@ -308,7 +308,9 @@ class TargetEstimator:
     def update(self, fixes: Sequence[TargetFix], t_s: float) -> int:
         """Fuse ``fixes`` in time order, then predict the estimate to ``t_s``.
 
-        Fixes at the same instant (several UAVs) are fused together. A fix older than the
+        Fixes at the same instant (several UAVs) are fused together, in system-id order: the
+        order in which they arrived over the links (which differs from run to run) never
+        changes a bit of the estimate. A fix older than the
         filter's time is fused at the filter's time (counted in ``n_late``); a malformed fix
         (non-finite values) is rejected and counted in ``n_rejected``.
 
@@ -323,7 +325,7 @@ class TargetEstimator:
                 _log.warning("rejected malformed target fix from sysid %s", f.sysid)
                 continue
             good.append((float(f.t_s), v[0], v[1], v[2], f))
-        good.sort(key=lambda g: g[0])
+        good.sort(key=lambda g: (g[0], g[4].sysid))
         used = 0
         i = 0
         while i < len(good):

@@ -131,3 +131,18 @@ def test_imm_mode_probabilities_are_reported():
     assert mu is not None and mu.sum() == pytest.approx(1.0) and mu[0] > 0.5  # straight -> CV mode
     xs, Ps = est.horizon(5, 1.0)
     assert xs.shape == (5, 6) and np.all(np.linalg.eigvalsh(Ps[:, :2, :2]) > 0)
+
+
+@pytest.mark.parametrize("model", ["ca", "imm"])
+def test_same_instant_fixes_give_the_same_bits_in_any_arrival_order(model):
+    # Live, the fixes of one instant arrive over several links in whatever order the sockets
+    # are served; the estimate must not depend on it (lockstep runs repeat bit for bit).
+    rng = np.random.default_rng(5)
+    a, b = TargetEstimator(EstimatorConfig(model=model)), TargetEstimator(EstimatorConfig(model=model))
+    for k in range(8):
+        group = [fix(k, np.array([100.0 + 15.0 * k, 200.0]) + rng.normal(0, 5, 2),
+                     vel=np.array([15.0, 0.0]) + rng.normal(0, 1, 2), h_acc=4.0 + s, sysid=s)
+                 for s in (1, 2, 3)]
+        a.update(group, k)
+        b.update([group[2], group[0], group[1]], k)
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P), f"differ after step {k}"
