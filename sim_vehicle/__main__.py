@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--link", action="append", default=[], metavar="SYSIDS:key=value,...",
                    help="impair these vehicles' links: loss, burst, delay, jitter, dup, reorder "
                         "(repeatable; e.g. all:loss=0.1,delay=0.05)")
+    p.add_argument("--legacy-camera-report", choices=("on", "off"), default="on",
+                   help="transitional: the autopilot (component 1) also sends the camera's "
+                        "CAMERA_TRACKING_GEO_STATUS besides the camera component (100) (default on)")
     p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
     return p
 
@@ -149,7 +152,7 @@ def parse_args(argv: list[str] | None = None) -> SimConfig:
             link_outages=tuple(a.link_outage), rerun_sinks=tuple(a.rerun),
             rerun_recording_id=a.rerun_recording_id, params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
             peer_timeout_s=a.peer_timeout, roll_lag_s=a.roll_lag, truth_duration_s=a.truth_duration,
-            lockstep=a.lockstep, links=tuple(links),
+            lockstep=a.lockstep, links=tuple(links), legacy_camera_report=a.legacy_camera_report == "on",
         )
     except LinkSpecError as exc:  # e.g. a vehicle the fleet does not have
         parser.exit(2, f"sim-vehicle: error: {exc}\n")

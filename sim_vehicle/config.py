@@ -47,6 +47,10 @@ class SimConfig:
             (``--lockstep``, ``protocol.lockstep``).
         links: ``--link`` specs in command-line order (later ones override earlier for
             their vehicles).
+        legacy_camera_report: transitional (``--legacy-camera-report on|off``): each simulated
+            autopilot (component 1) also sends its camera's CAMERA_TRACKING_GEO_STATUS, as it
+            did before the camera became component 100, until the ground station reads its
+            fixes from the camera component. Off: only the camera component reports.
     """
 
     scenario: Scenario
@@ -69,6 +73,7 @@ class SimConfig:
     truth_duration_s: float | None = None
     lockstep: bool = False
     links: tuple[LinkSpec, ...] = ()
+    legacy_camera_report: bool = True
 
     def __post_init__(self) -> None:
         if self.count < 1:

@@ -34,6 +34,7 @@ import logging
 import socket
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -43,8 +44,9 @@ from protocol.lockstep import HELD_TEXT, parse_release
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle.config import SimConfig
-from sim_vehicle.impairments import FleetLinks
+from sim_vehicle.impairments import FleetLinks, ImpairedChannel
 from sim_vehicle.lockstep_gate import LockstepGate, release_ack
+from sim_vehicle.payload.camera import CAMERA_COMPID, CameraComponent
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.vehicle.plane import Vehicle
 from sim_vehicle.vehicle.state import statustext
@@ -82,9 +84,15 @@ class SimFleet:
         self.vehicles = [
             Vehicle(i, self.world, self.nav, self.origin, self.snapshot, boot_unix_s=boot_unix_s,
                     speedup=cfg.speedup or 1.0, param_overrides=cfg.params,
-                    rx_counters=self.codecs[i].counters)
+                    rx_counters=self.codecs[i].counters, legacy_camera_report=cfg.legacy_camera_report)
             for i in range(cfg.count)
         ]
+        # Each vehicle's camera: component 100 of its system, with a codec (sequence numbers,
+        # signing stream) of its own, as a separate MAVLink component has.
+        self.cameras = [CameraComponent(i + 1, self._tan_fov_of(i), sc.sensor.report_rate_hz,
+                                        phase=(i * 0.6180339887) % 1.0) for i in range(cfg.count)]
+        self.camera_codecs = [MavlinkCodec(i + 1, CAMERA_COMPID, key=cfg.signing_key) for i in range(cfg.count)]
+        self.camera_tx_frames = [0] * cfg.count
         self.transports: list[Any] = [None] * cfg.count
         # peer address -> wall time (monotonic s) of its last valid frame, least recent first
         self.peers: list[OrderedDict[tuple[str, int], float]] = [OrderedDict() for _ in range(cfg.count)]
@@ -110,6 +118,9 @@ class SimFleet:
 
     # ---------------------------------------------------------------- state
 
+    def _tan_fov_of(self, index: int) -> Callable[[], float]:
+        return lambda: float(self.world.tan_fov[index])
+
     def snapshot(self) -> FleetSnapshot:
         """The fleet snapshot of the current tick (computed at most once per tick)."""
         if self._snap is None or self._snap_tick != self._ticks:
@@ -124,7 +135,8 @@ class SimFleet:
 
     def counters(self, index: int) -> dict[str, int]:
         """SimFleet-level counters of vehicle ``index`` for the ``stats`` line."""
-        out = {"tx_frames": self.tx_frames[index], **self.links.counters(index)}
+        out = {"tx_frames": self.tx_frames[index], "camera_tx_frames": self.camera_tx_frames[index],
+               **self.cameras[index].counters.as_dict(), **self.links.counters(index)}
         if self.cfg.lockstep:
             out.update(releases=self.gate.releases[index], release_acks=self.gate.acks[index])
         else:
@@ -186,10 +198,16 @@ class SimFleet:
     def _handle(self, index: int, msgs: list[Any], t: float, new_peer: bool) -> None:
         """The vehicle handles ``msgs`` (arrived, or due from its up channel) at sim time ``t``."""
         v = self.vehicles[index]
+        cam = self.cameras[index]
         mode_before = v.mode
         out: list[Any] = []
+        cam_out: list[Any] = []
         for m in msgs:
-            out += v.handle(m, t)
+            tc = getattr(m, "target_component", 0)
+            if tc != CAMERA_COMPID:
+                out += v.handle(m, t)
+            if tc in (0, CAMERA_COMPID):
+                cam_out += cam.handle(m, t)
         # Besides the 1 Hz stream, a HEARTBEAT goes out at once to a newly heard peer and after
         # a mode change, so a ground station identifies the vehicle and sees its new mode
         # without waiting up to a second of sim time (extra heartbeats are harmless to GCSs).
@@ -197,8 +215,12 @@ class SimFleet:
             hb = v.build_message(MSG_HEARTBEAT, t)
             if hb is not None:
                 out.append(hb)
+        if new_peer:  # the camera introduces itself at once too
+            cam_out.append(cam.heartbeat())
         if out:
             self.send(index, out)
+        if cam_out:
+            self.send_camera(index, cam_out)
 
     def prune_peers(self, now_wall_s: float) -> None:
         """Forget peers silent for more than ``--peer-timeout`` wall seconds (0: never)."""
@@ -226,16 +248,25 @@ class SimFleet:
         They go through the vehicle's impaired down channel, if it has one, unless
         ``impaired`` is False; nothing is sent while the vehicle is silent.
         """
+        self.tx_frames[index] += self._send_from(index, msgs, self.codecs[index], self.links.down[index], impaired)
+
+    def send_camera(self, index: int, msgs: list[Any]) -> None:
+        """Send ``msgs`` from vehicle ``index``'s camera component (its codec, its down channel)."""
+        self.camera_tx_frames[index] += self._send_from(index, msgs, self.camera_codecs[index],
+                                                        self.links.camera_down[index], True)
+
+    def _send_from(self, index: int, msgs: list[Any], codec: MavlinkCodec,
+                   channel: ImpairedChannel[bytes] | None, impaired: bool) -> int:
+        """Encode and send (or submit to ``channel``) one component's ``msgs``; returns how many."""
         tr = self.transports[index]
         t = self.world.t_s
         if tr is None or not msgs or self.links.silent(index, t):
-            return
+            return 0
         dests = self._destinations(index)
         if not dests:
-            return
-        codec = self.codecs[index]
+            return 0
         now = time.time() if codec.signing else None
-        down = self.links.down[index] if impaired and not self._bringup_hold() else None
+        down = channel if impaired and not self._bringup_hold() else None
         for m in msgs:
             buf = codec.encode(m, now)
             if down is not None:
@@ -243,16 +274,19 @@ class SimFleet:
             else:
                 for d in dests:
                     tr.sendto(buf, d)
-        self.tx_frames[index] += len(msgs)
         if down is not None:
-            self._flush_down(index, t)
+            self._flush_channel(index, down, t)
+        return len(msgs)
 
     def _flush_down(self, index: int, t: float) -> None:
-        """Send the frames of ``index``'s down channel due at ``t`` (lost while it is silent)."""
-        down = self.links.down[index]
-        if down is None or not down.pending:
-            return
-        frames = down.due(t)
+        """Send the frames of ``index``'s down channels (autopilot, camera) due at ``t``."""
+        for channel in (self.links.down[index], self.links.camera_down[index]):
+            if channel is not None and channel.pending:
+                self._flush_channel(index, channel, t)
+
+    def _flush_channel(self, index: int, channel: ImpairedChannel[bytes], t: float) -> None:
+        """Send the frames of one down channel due at ``t`` (lost while the vehicle is silent)."""
+        frames = channel.due(t)
         tr = self.transports[index]
         if not frames or tr is None or self.links.silent(index, t):
             return
@@ -292,7 +326,7 @@ class SimFleet:
                                           p.target_component)], impaired=False)
 
     def send_held(self, notice: bool) -> None:
-        """Send the held notices: every vehicle's HEARTBEAT, and with ``notice`` a STATUSTEXT.
+        """Send the held notices: every vehicle's and camera's HEARTBEAT, with ``notice`` a STATUSTEXT.
 
         Called while the lockstep clock is held, timed by the loop's wall clock. The
         STATUSTEXT (NOTICE) starts with ``HELD_TEXT``. Both bypass the impairments (module
@@ -304,6 +338,8 @@ class SimFleet:
             hb = v.build_message(MSG_HEARTBEAT, t)
             msgs = [m for m in (hb, text if notice else None) if m is not None]
             self.send(i, msgs, impaired=False)
+            self.camera_tx_frames[i] += self._send_from(i, [self.cameras[i].heartbeat()], self.camera_codecs[i],
+                                                        None, False)
 
     # ---------------------------------------------------------------- time
 
@@ -357,6 +393,8 @@ class SimFleet:
         self._ticks += 1
         t = w.t_s
         due_cam = []
+        legacy_due = np.zeros(w.n, dtype=bool)
+        component_due = np.zeros(w.n, dtype=bool)
         for i, v in enumerate(self.vehicles):
             if self.has_destinations(i):
                 out = v.telemetry(t)
@@ -364,16 +402,24 @@ class SimFleet:
                     self.send(i, out)
             else:
                 v.schedule.due(t)
-            if v.camera_due(t):
+            cam = self.cameras[i]
+            if cam.heartbeat_due(t):
+                self.send_camera(i, [cam.heartbeat()])
+            legacy_due[i] = v.camera_due(t)
+            component_due[i] = cam.report_due(t)
+            if legacy_due[i] or component_due[i]:
                 due_cam.append(i)
-        if due_cam:
+        if due_cam:  # one detection (one noise draw) per camera that sees, whoever reports it
             mask = np.zeros(w.n, dtype=bool)
             mask[due_cam] = True
             mask &= w.visibility()
             if mask.any():
                 for det in w.detections(mask):
                     i = det.uav_index
-                    self.send(i, [self.vehicles[i].camera_report(det)])
+                    if legacy_due[i]:
+                        self.send(i, [self.vehicles[i].camera_report(det)])
+                    if component_due[i]:
+                        self.send_camera(i, [self.cameras[i].report(det, self.origin)])
         if self.links.outages:
             self._log_outages(w.t_s)
         self._sample()

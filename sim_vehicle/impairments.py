@@ -27,7 +27,9 @@ probability does not shift the random stream of the others. Two generators per v
 spawned from the world's ``link`` stream in system-id order (vehicle i: child 2i for
 vehicle -> ground, 2i+1 for ground -> vehicle), for every vehicle whether impaired or not,
 so one vehicle's fates do not depend on the others' settings and ``--seed`` fixes the fate
-of every frame at any speed-up.
+of every frame at any speed-up. Each vehicle's camera component (``sim_vehicle.payload``)
+sends through a third channel with the vehicle's settings, seeded by child 2N + i of a second
+spawn, so the camera's frames never shift the autopilot's fates.
 
 Fates are drawn per frame in submission order, so a lockstep run is repeatable under
 impairments only when the ground station sends the same frames at the same hold points: a
@@ -319,7 +321,10 @@ class FleetLinks:
     """The radio links of a fleet: impaired channels ``down[i]`` / ``up[i]`` and the outages.
 
     ``down[i]`` (vehicle -> peers) and ``up[i]`` (peers -> vehicle) are None for a perfect
-    link. Vehicle ``i`` (0-based) is system id ``i + 1``.
+    link; ``camera_down[i]`` carries the frames of vehicle ``i``'s camera component with the
+    same settings and a generator of its own (spawned after every vehicle's two), so the
+    autopilot's frames meet the same fates whether the camera speaks or not. Vehicle ``i``
+    (0-based) is system id ``i + 1``.
 
     Args:
         specs: the ``--link`` specs in command-line order.
@@ -331,14 +336,17 @@ class FleetLinks:
     def __init__(self, specs: tuple[LinkSpec, ...], outages: tuple[LinkOutage, ...], count: int,
                  link_rng: np.random.Generator) -> None:
         gens = link_rng.spawn(2 * count)
+        camera_gens = link_rng.spawn(count)  # after the vehicles' children: their fates stay as they were
         self.outages = outages
         self.down: list[ImpairedChannel[bytes] | None] = [None] * count
         self.up: list[ImpairedChannel[Any] | None] = [None] * count
+        self.camera_down: list[ImpairedChannel[bytes] | None] = [None] * count
         for i in range(count):
             imp = impairment_for(specs, i + 1)
             if imp is not None:
                 self.down[i] = ImpairedChannel(imp, gens[2 * i])
                 self.up[i] = ImpairedChannel(imp, gens[2 * i + 1])
+                self.camera_down[i] = ImpairedChannel(imp, camera_gens[i])
 
     @property
     def any(self) -> bool:
@@ -353,8 +361,13 @@ class FleetLinks:
         return any(o.sysid == sysid and o.start_s <= t_s < o.end_s for o in self.outages)
 
     def counters(self, index: int) -> dict[str, int]:
-        """``link_dropped``, ``link_duplicated``, ``link_delayed`` of both directions."""
+        """``link_dropped``, ``link_duplicated``, ``link_delayed`` of the autopilot's two directions,
+        and ``camera_link_dropped``, ... of the camera's frames (a perfect link counts 0)."""
         chans = [ch for ch in (self.down[index], self.up[index]) if ch is not None]
+        cam = self.camera_down[index]
         return {"link_dropped": sum(c.dropped for c in chans),
                 "link_duplicated": sum(c.duplicated for c in chans),
-                "link_delayed": sum(c.delayed for c in chans)}
+                "link_delayed": sum(c.delayed for c in chans),
+                "camera_link_dropped": 0 if cam is None else cam.dropped,
+                "camera_link_duplicated": 0 if cam is None else cam.duplicated,
+                "camera_link_delayed": 0 if cam is None else cam.delayed}

@@ -75,6 +75,8 @@ def cmd_set_message_interval(v: VehicleState, msg: Any, t_s: float) -> tuple[int
     if mid == tm.MSG_HEARTBEAT:
         return DENIED, []  # the 1 Hz heartbeat is not negotiable (link health)
     if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
+        if not v.legacy_camera_report:  # the camera component's message, not the autopilot's (ArduPlane: DENIED)
+            return DENIED, []
         if interval_us == 0:
             v.camera_interval_s = 1.0 / v.world.scenario.sensor.report_rate_hz
         elif interval_us < 0:
@@ -98,7 +100,7 @@ def cmd_get_message_interval(v: VehicleState, msg: Any, t_s: float) -> tuple[int
 
 def message_interval(v: VehicleState, mid: int) -> Any:
     """The MESSAGE_INTERVAL reply for message id ``mid``: its interval in us, -1 off, 0 not available."""
-    if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS:
+    if mid == tm.MSG_CAMERA_TRACKING_GEO_STATUS and v.legacy_camera_report:
         us = int(round(v.camera_interval_s * 1e6)) if v.camera_interval_s > 0 else -1
     elif mid in BUILDABLE:
         us = v.schedule.interval_us(mid)

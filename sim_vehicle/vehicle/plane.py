@@ -39,6 +39,7 @@ from typing import Any
 
 from protocol.frames import quaternion_to_euler
 from protocol.mavlink_codec import mavlink as ml
+from sim_vehicle.payload.camera import tracking_geo_status
 from sim_vehicle.vehicle import telemetry as tm
 from sim_vehicle.vehicle.commands import COMMANDS
 from sim_vehicle.vehicle.ftp import FtpServer
@@ -156,8 +157,11 @@ class Vehicle(VehicleState):
         return [m for mid in due if (m := self.build_message(mid, t_s)) is not None]
 
     def camera_due(self, t_s: float) -> bool:
-        """True when a CAMERA_TRACKING_GEO_STATUS report is due (advances the schedule)."""
-        if self.camera_interval_s <= 0 or t_s + 1e-9 < self.camera_next_s:
+        """True when the autopilot's (legacy) CAMERA_TRACKING_GEO_STATUS is due (advances the schedule).
+
+        Never with ``legacy_camera_report`` off: the camera component (100) reports alone then.
+        """
+        if not self.legacy_camera_report or self.camera_interval_s <= 0 or t_s + 1e-9 < self.camera_next_s:
             return False
         self.camera_next_s += self.camera_interval_s
         if self.camera_next_s <= t_s:
@@ -165,16 +169,12 @@ class Vehicle(VehicleState):
         return True
 
     def camera_report(self, det: Detection) -> Any:
-        """CAMERA_TRACKING_GEO_STATUS (276) for one detection of this vehicle's camera."""
-        lat, lon, _ = self.origin.enu_to_geodetic(det.position[0], det.position[1], 0.0)
-        alt = self.origin.alt_m  # the target is on the flat world's ground (AMSL)
-        ve, vn = float(det.velocity[0]), float(det.velocity[1])
-        return ml.MAVLink_camera_tracking_geo_status_message(
-            tracking_status=ml.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE, lat=int(round(float(lat) * 1e7)),
-            lon=int(round(float(lon) * 1e7)), alt=float(alt), h_acc=det.h_acc_m, v_acc=det.h_acc_m,
-            vel_n=vn, vel_e=ve, vel_d=0.0, vel_acc=det.vel_acc_mps, dist=det.distance_m,
-            hdg=math.atan2(ve, vn) % (2 * math.pi), hdg_acc=math.nan, camera_device_id=1,
-        )
+        """CAMERA_TRACKING_GEO_STATUS (276) for one detection, from the autopilot (component 1).
+
+        The transitional copy of the camera component's report (``SimConfig.legacy_camera_report``):
+        ``camera_device_id`` 1, a camera attached to the autopilot in MAVLink's terms.
+        """
+        return tracking_geo_status(det, self.origin, camera_device_id=1)
 
     @property
     def buildable(self) -> frozenset[int]:

@@ -76,8 +76,13 @@ class VehicleState:
         speedup: float = 1.0,
         param_overrides: dict[str, float] | None = None,
         rx_counters: Any = None,
+        legacy_camera_report: bool = True,
     ) -> None:
         self.index = index
+        #: Transitional: the autopilot (component 1) also sends the camera's
+        #: CAMERA_TRACKING_GEO_STATUS, as before the camera became component 100
+        #: (``SimConfig.legacy_camera_report``). Off, component 1 knows no message 276, as ArduPlane.
+        self.legacy_camera_report = legacy_camera_report
         self.sysid = index + 1
         self.world = world
         self.nav = nav

@@ -81,12 +81,15 @@ def test_fleet_streams_at_sim_rates_to_every_peer() -> None:
     run(fleet, 10.0)
     for i, tr in enumerate(trs):
         msgs = decode(tr, i + 1)
-        kinds = [m.get_type() for m in msgs]
+        kinds = [m.get_type() for m in msgs if m.get_srcComponent() == 1]
         assert kinds.count("HEARTBEAT") == pytest.approx(10, abs=1)
+        camera = [m for m in msgs if m.get_srcComponent() == 100]
+        assert [m.get_type() for m in camera].count("HEARTBEAT") == pytest.approx(10, abs=1)
+        assert all(m.type == 30 for m in camera if m.get_type() == "HEARTBEAT")  # MAV_TYPE_CAMERA
         assert kinds.count("ATTITUDE") == pytest.approx(100, abs=1)
         assert kinds.count("GLOBAL_POSITION_INT") == pytest.approx(50, abs=1)
         assert all(addr == PEER for _, addr in tr.sent)
-    cams = [m for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS"]
+    cams = [m for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS" and m.get_srcComponent() == 1]
     assert 1 <= len(cams) <= 21  # UAV 3 starts next to the target; at most 2 Hz
 
 

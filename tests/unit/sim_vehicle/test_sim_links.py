@@ -26,9 +26,10 @@ def run(fleet: SimFleet, seconds: float) -> None:
         fleet.tick()
 
 
-def decode(tr: FakeTransport) -> list:
+def decode(tr: FakeTransport, component: int = 1) -> list:
+    """The frames ``component`` (1 the autopilot, 100 the camera) sent through ``tr``."""
     rx = MavlinkCodec(255, 190)
-    return [m for data in tr.sent for m in rx.parse(data)]
+    return [m for data in tr.sent for m in rx.parse(data) if m.get_srcComponent() == component]
 
 
 def seq_gaps(msgs: list) -> int:
@@ -45,8 +46,15 @@ def test_loss_drops_frames_the_receiver_sees_as_seq_gaps_and_the_counters_count_
     assert c["link_dropped"] / fleet.tx_frames[0] == pytest.approx(0.3, abs=0.05)
     assert seq_gaps(lossy) == c["link_dropped"] - (fleet.tx_frames[0] - 1 - lossy[-1].get_seq()) % 256
     assert seq_gaps(clean) == 0 and len(clean) == fleet.tx_frames[1]
-    assert fleet.counters(1) == {"tx_frames": fleet.tx_frames[1], "link_dropped": 0,
-                                 "link_duplicated": 0, "link_delayed": 0, "releases_denied": 0}
+    counters = fleet.counters(1)
+    assert {k: counters[k] for k in ("tx_frames", "link_dropped", "link_duplicated", "link_delayed",
+                                     "releases_denied")} == {"tx_frames": fleet.tx_frames[1], "link_dropped": 0,
+                                                             "link_duplicated": 0, "link_delayed": 0,
+                                                             "releases_denied": 0}
+    # the camera's frames cross the same impaired radio link, through a channel of their own
+    camera = decode(trs[0], 100)
+    assert c["camera_link_dropped"] == fleet.camera_tx_frames[0] - len(camera) > 0
+    assert len(decode(trs[1], 100)) == fleet.camera_tx_frames[1] > 0 and counters["camera_link_dropped"] == 0
 
 
 def test_same_seed_same_fates_other_seed_other_fates() -> None:

@@ -181,9 +181,10 @@ def test_held_notice_is_a_heartbeat_and_a_notice_statustext() -> None:
     for i in range(2):
         gs.new(i)
     fleet.send_held(notice=False)
-    assert [m.get_type() for m in gs.new(0)] == [m.get_type() for m in gs.new(1)] == ["HEARTBEAT"]
+    kinds = [[(m.get_srcComponent(), m.get_type()) for m in gs.new(i)] for i in range(2)]
+    assert kinds[0] == kinds[1] == [(1, "HEARTBEAT"), (100, "HEARTBEAT")]  # the autopilot's and the camera's
     fleet.send_held(notice=True)
-    msgs = gs.new(1)
+    msgs = [m for m in gs.new(1) if m.get_srcComponent() == 1]
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "STATUSTEXT"]
     assert msgs[1].text.startswith(HELD_TEXT) and msgs[1].severity == mavlink.MAV_SEVERITY_NOTICE
     assert "t=0.0 s" in msgs[1].text
