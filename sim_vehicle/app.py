@@ -33,7 +33,7 @@ Standard output (flushed line by line; parse it, e.g. with ``tests.helpers.sim``
     vehicle 1 sysid=1 udp:127.0.0.1:14560        # one per vehicle, once bound
     ready count=3 speedup=4 scenario=urban1 lockstep=0   # all endpoints up, sim clock starts
     stats sysid=1 frames_ok=.. garbage=.. ...     # at exit: one per vehicle, all counters
-    done sim_time=20.000 wall_time=5.004 rtf=1.000 cpu_s=1.234 reason=duration|signal lockstep=0
+    done sim_time=20.000 wall_time=5.004 rtf=1.000 cpu_s=1.234 reason=duration|signal lockstep=0 min_separation_m=71.250
 
 ``rtf`` is the achieved real-time factor relative to the requested speed-up
 (sim_time / (wall_time * speedup); 1.0 = kept up), ``cpu_s`` the process CPU time (user +
@@ -43,7 +43,9 @@ with ``--link``, before the impairments), ``link_dropped`` / ``link_duplicated``
 With ``--lockstep`` the ``ready`` and ``done`` lines say ``lockstep=1``, ``rtf`` is the
 achieved sim_time / wall_time (the pace is the ground station's), ``done`` adds ``held_s``
 (wall seconds the clock was held) and ``stats`` adds ``releases`` and ``release_acks``;
-without it ``stats`` counts ``releases_denied``.
+without it ``stats`` counts ``releases_denied``. ``min_separation_m`` is the true closest
+approach of any two UAVs over the truth window (``sim_vehicle.separation``; nan for one UAV);
+with ``--truth-log PATH`` the same figure, its time and every pair's go to ``PATH.summary.json``.
 
 Errors go to standard error, one line each. Exit status 0 on a clean stop (--duration
 reached, SIGINT, SIGTERM), 2 on bad arguments, a broken scenario file or a bad --rerun sink,
@@ -65,9 +67,10 @@ from typing import Any
 from protocol.lockstep import HELD_NOTICE_S
 from sim_vehicle.config import SimConfig
 from sim_vehicle.fleet import SimFleet
+from sim_vehicle.separation import summary_path, write_summary
 from sim_vehicle.truth_log import TruthLogWriter
 
-__all__ = ["run"]
+__all__ = ["free_loop", "run"]
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +165,7 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
         if cfg.lockstep:
             held_s = await _lockstep_loop(fleet, cfg, stop, wake)
         else:
-            await _free_loop(fleet, cfg, stop, wall0)
+            await free_loop(fleet, cfg, stop, wall0)
     finally:
         wall = time.monotonic() - wall0
         if fleet.truth is not None:
@@ -182,8 +185,13 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
     pace = 1.0 if cfg.lockstep else cfg.speedup
     rtf = fleet.world.t_s / (wall * pace) if wall > 0 else math.nan
     tail = f" lockstep=1 held_s={held_s:.3f}" if cfg.lockstep else " lockstep=0"
+    if cfg.truth_log is not None:
+        write_summary(summary_path(cfg.truth_log), fleet.separation,
+                      {"source": "simulator", "scenario": cfg.scenario.name, "seed": cfg.seed,
+                       "sim_time_s": round(fleet.world.t_s, 3), "truth_duration_s": cfg.truth_duration_s})
     emit(f"done sim_time={fleet.world.t_s:.3f} wall_time={wall:.3f} rtf={rtf:.3f} "
-         f"cpu_s={time.process_time():.3f} reason={reason}{tail}")
+         f"cpu_s={time.process_time():.3f} reason={reason}{tail} "
+         f"min_separation_m={fleet.separation.minimum_m:.3f}")
     return 0
 
 
@@ -191,8 +199,12 @@ def _duration_reached(fleet: SimFleet, cfg: SimConfig) -> bool:
     return cfg.duration_s is not None and fleet.world.t_s >= cfg.duration_s - 1e-9
 
 
-async def _free_loop(fleet: SimFleet, cfg: SimConfig, stop: asyncio.Event, wall0: float) -> None:
-    """The free-running clock: sim time = speedup x wall time since ``wall0``, whole ticks."""
+async def free_loop(fleet: Any, cfg: SimConfig, stop: asyncio.Event, wall0: float) -> None:
+    """The free-running clock: sim time = speedup x wall time since ``wall0``, whole ticks.
+
+    ``fleet`` is a :class:`SimFleet` or a ``sim_vehicle.bridge`` fleet: ``world``, ``tick()``,
+    ``prune_peers(now)``.
+    """
     next_prune = wall0 + 1.0
     dt = fleet.world.dt_phys
     while not stop.is_set():

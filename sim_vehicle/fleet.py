@@ -47,6 +47,7 @@ from sim_vehicle.config import SimConfig
 from sim_vehicle.impairments import FleetLinks, ImpairedChannel
 from sim_vehicle.lockstep_gate import LockstepGate, release_ack
 from sim_vehicle.payload.camera import CAMERA_COMPID, CameraComponent
+from sim_vehicle.separation import SeparationMonitor
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.vehicle.plane import Vehicle
 from sim_vehicle.vehicle.state import statustext
@@ -115,6 +116,8 @@ class SimFleet:
         self.releases_denied = [0] * cfg.count
         self.links = FleetLinks(cfg.links, cfg.link_outages, cfg.count, world_streams(cfg.seed)["link"])
         self._impaired = self.links.any
+        #: True closest approach of every pair over the truth window (``sim_vehicle.separation``).
+        self.separation = SeparationMonitor(list(range(1, cfg.count + 1)))
 
     # ---------------------------------------------------------------- state
 
@@ -347,6 +350,7 @@ class SimFleet:
         """Sim time 0: boot messages; the Rerun truth recording starts here too."""
         for i, v in enumerate(self.vehicles):
             self.send(i, v.boot_messages())
+        self.separation.update(0.0, self.world.positions)
         if self.rerun is not None:
             self.rerun.log_truth(self.world)
             self.rerun.log_event(0.0, f"simulator started: {self.cfg.count} vehicles, world seed "
@@ -392,6 +396,8 @@ class SimFleet:
         w.tick()
         self._ticks += 1
         t = w.t_s
+        if self.cfg.truth_duration_s is None or t <= self.cfg.truth_duration_s + 1e-9:
+            self.separation.update(t, w.positions)
         due_cam = []
         legacy_due = np.zeros(w.n, dtype=bool)
         component_due = np.zeros(w.n, dtype=bool)
