@@ -22,6 +22,7 @@ import logging
 import sys
 from pathlib import Path
 
+from protocol.endpoints import Endpoint, parse_endpoint
 from protocol.mavlink_codec import signing_key
 from protocol.udp_url import parse_udp_url
 from sim_vehicle.app import run
@@ -36,6 +37,13 @@ __all__ = ["build_parser", "main", "parse_args"]
 def _udp_address(text: str) -> tuple[str, int]:
     try:
         return parse_udp_url(text, bare_ok=True)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _endpoint(text: str) -> Endpoint:
+    try:
+        return parse_endpoint(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -122,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--legacy-camera-report", choices=("on", "off"), default="on",
                    help="transitional: the autopilot (component 1) also sends the camera's "
                         "CAMERA_TRACKING_GEO_STATUS besides the camera component (100) (default on)")
+    p.add_argument("--autopilot", type=_endpoint, action="append", default=[], metavar="URL",
+                   help="run the world and the camera around this external autopilot instead of simulating "
+                        "a vehicle (repeatable, one per UAV): tcp:HOST:PORT (e.g. ArduPilot SITL's SERIAL1 "
+                        "tcp:127.0.0.1:5762), udpin:HOST:PORT or udp:HOST:PORT")
+    p.add_argument("--autopilot-timeout", type=float, default=60.0, metavar="S",
+                   help="wall seconds to wait for every autopilot's first HEARTBEAT (default 60)")
     p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
     return p
 
@@ -146,13 +160,14 @@ def parse_args(argv: list[str] | None = None) -> SimConfig:
     try:
         key = signing_key(a.signing_key) if a.signing_key is not None else None
         cfg = SimConfig(
-            scenario=scenario, count=a.count if a.count is not None else scenario.n_uavs,
+            scenario=scenario, count=a.count if a.count is not None else len(a.autopilot) or scenario.n_uavs,
             base_port=a.base_port, bind=a.bind, speedup=a.speedup, seed=a.seed, outs=tuple(a.out),
             signing_key=key, truth_log=a.truth_log, duration_s=a.duration,
             link_outages=tuple(a.link_outage), rerun_sinks=tuple(a.rerun),
             rerun_recording_id=a.rerun_recording_id, params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
             peer_timeout_s=a.peer_timeout, roll_lag_s=a.roll_lag, truth_duration_s=a.truth_duration,
             lockstep=a.lockstep, links=tuple(links), legacy_camera_report=a.legacy_camera_report == "on",
+            autopilots=tuple(a.autopilot), autopilot_timeout_s=a.autopilot_timeout,
         )
     except LinkSpecError as exc:  # e.g. a vehicle the fleet does not have
         parser.exit(2, f"sim-vehicle: error: {exc}\n")
@@ -169,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
         print(line, flush=True)
 
     try:
+        if cfg.autopilots:
+            from sim_vehicle.bridge.app import run_bridge
+
+            return asyncio.run(run_bridge(cfg, emit=emit))
         return asyncio.run(run(cfg, emit=emit))
     except ValueError as exc:  # e.g. a bad --param value, found while building the fleet
         print(f"sim-vehicle: {exc}", file=sys.stderr, flush=True)

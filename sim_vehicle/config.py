@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from protocol.endpoints import Endpoint
 from sim_vehicle.impairments import LinkOutage, LinkSpec, check_link_specs
 from sim_vehicle.scenario import Scenario
 
@@ -51,6 +52,11 @@ class SimConfig:
             autopilot (component 1) also sends its camera's CAMERA_TRACKING_GEO_STATUS, as it
             did before the camera became component 100, until the ground station reads its
             fixes from the camera component. Off: only the camera component reports.
+        autopilots: ``--autopilot`` addresses, one per UAV: the world runs around these external
+            autopilots (``sim_vehicle.bridge``) instead of simulating vehicles; ``count`` is
+            their number.
+        autopilot_timeout_s: wall seconds to wait for every autopilot's first HEARTBEAT
+            (``--autopilot-timeout``).
     """
 
     scenario: Scenario
@@ -74,6 +80,8 @@ class SimConfig:
     lockstep: bool = False
     links: tuple[LinkSpec, ...] = ()
     legacy_camera_report: bool = True
+    autopilots: tuple[Endpoint, ...] = ()
+    autopilot_timeout_s: float = 60.0
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -99,3 +107,19 @@ class SimConfig:
         if self.count > 254:
             raise ValueError("--count must be <= 254 (system ids 1..254)")
         check_link_specs(self.links, self.count)
+        if self.autopilots:
+            self._check_bridge()
+
+    def _check_bridge(self) -> None:
+        """Options that only a simulated vehicle has make no sense around external autopilots."""
+        if self.count != len(self.autopilots):
+            raise ValueError(f"--count {self.count} but {len(self.autopilots)} --autopilot addresses: "
+                             "one UAV per autopilot")
+        unsupported = [flag for flag, used in (
+            ("--lockstep", self.lockstep), ("--roll-lag", self.roll_lag_s != 0), ("--param", bool(self.params)),
+            ("--link", bool(self.links)), ("--link-outage", bool(self.link_outages))) if used]
+        if unsupported:
+            raise ValueError(f"{', '.join(unsupported)} cannot be used with --autopilot: the autopilots "
+                             "fly themselves (their own parameters, their own clock)")
+        if not (math.isfinite(self.autopilot_timeout_s) and self.autopilot_timeout_s > 0):
+            raise ValueError(f"--autopilot-timeout must be > 0, got {self.autopilot_timeout_s!r}")

@@ -173,6 +173,25 @@ class World:
         self.t_s = self._ticks * dt
         self.wind_estimate.advance(self.t_s)
 
+    def advance_external(self, east: F64, north: F64, altitude: F64, yaw: F64, roll: F64,
+                         roll_cmd: F64) -> None:
+        """One physics tick whose UAV states are given: external autopilots fly them.
+
+        ``sim-vehicle --autopilot`` (``sim_vehicle.bridge``) sets each UAV's state from its
+        autopilot's truth (NaN where not known yet: such a UAV sees nothing); the clock and
+        the wind estimate advance as in :meth:`tick`. :meth:`tick` is untouched by this.
+        """
+        self._prev_yaw = self.yaw
+        self.east, self.north = np.array(east, dtype=np.float64), np.array(north, dtype=np.float64)
+        self.altitude, self.roll = np.array(altitude, dtype=np.float64), np.array(roll, dtype=np.float64)
+        self.yaw = np.array(yaw, dtype=np.float64)
+        self.roll_cmd = np.array(roll_cmd, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            self.yaw_rate = wrap_pi(self.yaw - self._prev_yaw) / self.dt_phys
+        self._ticks += 1
+        self.t_s = self._ticks * self.dt_phys
+        self.wind_estimate.advance(self.t_s)
+
     def step(self, duration_s: float) -> None:
         """Advance by ``duration_s`` of sim time (a whole number of physics ticks)."""
         n_ticks = int(round(duration_s / self.dt_phys))
