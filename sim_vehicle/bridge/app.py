@@ -17,9 +17,10 @@ routed from the first byte. Then one ``vehicle`` line per autopilot and ``ready`
 clock starts there and runs free at ``--speedup`` (give the autopilots' own speed-up), in whole
 physics ticks, as ``sim_vehicle.app`` runs it. Standard output::
 
-    vehicle 1 sysid=1 udp:127.0.0.1:14560 autopilot=tcp:127.0.0.1:5762 autopilot_type=3 mav_type=1
+    vehicle 1 sysid=1 autopilot=tcp:127.0.0.1:5762 autopilot_type=3 mav_type=1 udp:127.0.0.1:14560
     ready count=1 speedup=4 scenario=urban1 lockstep=0 autopilots=1
-    stats sysid=1 url=tcp:127.0.0.1:5762 from_autopilot=.. to_gcs=.. route_forwarded=.. truth_source=SIM_STATE ...
+    autopilot sysid=1 url=tcp:127.0.0.1:5762 truth_source=SIM_STATE       # at exit, per autopilot
+    stats sysid=1 from_autopilot=.. to_gcs=.. route_forwarded=.. truth_samples=.. ...   # integers only
     done sim_time=.. wall_time=.. rtf=.. cpu_s=.. reason=duration|signal lockstep=0 min_separation_m=..
 
 Exit status: 0 clean stop, 1 a port cannot be bound or an autopilot was not heard in time,
@@ -287,8 +288,8 @@ async def _run_world(cfg: SimConfig, fleet: BridgeFleet, clock: _WorldClock, sto
         fleet.truth = TruthLogWriter(cfg.truth_log, len(fleet.bridges))
     for i, b in enumerate(fleet.bridges):
         ap, mav = b.autopilot_type or (0, 0)
-        emit(f"vehicle {i + 1} sysid={b.sysid} udp:{cfg.bind}:{cfg.base_port + 10 * i} autopilot={b.endpoint} "
-             f"autopilot_type={ap} mav_type={mav}")
+        emit(f"vehicle {i + 1} sysid={b.sysid} autopilot={b.endpoint} autopilot_type={ap} mav_type={mav} "
+             f"udp:{cfg.bind}:{cfg.base_port + 10 * i}")
     emit(f"ready count={len(fleet.bridges)} speedup={cfg.speedup:g} scenario={cfg.scenario.name} lockstep=0 "
          f"autopilots={len(fleet.bridges)}")
     clock.wall0 = time.monotonic()
@@ -299,7 +300,8 @@ async def _run_world(cfg: SimConfig, fleet: BridgeFleet, clock: _WorldClock, sto
 
 def _report(cfg: SimConfig, fleet: BridgeFleet, wall: float, reason: str, emit: Callable[[str], None]) -> None:
     for b in fleet.bridges:
-        emit(f"stats sysid={b.sysid} url={b.endpoint} " + " ".join(f"{k}={v}" for k, v in b.counters().items()))
+        emit(f"autopilot sysid={b.sysid} url={b.endpoint} truth_source={b.track.source or 'none'}")
+        emit(f"stats sysid={b.sysid} " + " ".join(f"{k}={v}" for k, v in b.counters().items()))
     t = fleet.world.t_s
     if cfg.truth_log is not None:
         write_summary(summary_path(cfg.truth_log), fleet.separation,

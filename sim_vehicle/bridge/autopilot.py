@@ -261,13 +261,12 @@ class AutopilotBridge:
         self.how[how] += 1
         return sample
 
-    def counters(self) -> dict[str, int | str]:
-        """Everything counted, for the ``stats`` line."""
+    def counters(self) -> dict[str, int]:
+        """Everything counted, for the ``stats`` line (integers only; the truth source is :attr:`track`'s)."""
         cam = self.camera.counters if self.camera is not None else CameraCounters()
         return {**self.stats,
                 **{f"ap_{k}": v for k, v in self.rx_ap.counters.as_dict().items() if k != "frames_ok"},
                 **{f"gcs_{k}": v for k, v in self.rx_gcs.counters.as_dict().items()},
                 **self.router.counters.as_dict(), **cam.as_dict(),
                 "truth_samples": self.track.samples, "truth_rejected": self.mapper.rejected,
-                "truth_source": self.track.source or "none",
                 **{f"truth_{k}_ticks": v for k, v in self.how.items()}}
