@@ -208,11 +208,15 @@ class MavClient:
         source_system / source_component: our ids (255/190 like MAVProxy/QGC).
         signing_key: 32-byte key to sign with (and to require on incoming frames).
         hello: send one heartbeat at once.
+        components: the vehicle's component ids whose messages ``recv`` / ``collect`` return
+            (default: the autopilot, 1, as before the camera became component 100); None: all.
     """
 
     def __init__(self, vehicle: VehicleAddress, source_system: int = 255, source_component: int = 190,
-                 signing_key: bytes | None = None, hello: bool = True) -> None:
+                 signing_key: bytes | None = None, hello: bool = True,
+                 components: tuple[int, ...] | None = (1,)) -> None:
         self.vehicle = vehicle
+        self.components = components
         self.conn = mavutil.mavlink_connection(vehicle.udpout, source_system=source_system,
                                                source_component=source_component, dialect="ardupilotmega",
                                                autoreconnect=True)
@@ -224,6 +228,10 @@ class MavClient:
             self.heartbeat()
 
     # ------------------------------------------------------------- receiving
+
+    def _ours(self, m: Any) -> bool:
+        return m.get_srcSystem() == self.vehicle.sysid and (
+            self.components is None or m.get_srcComponent() in self.components)
 
     def recv(self, msg_type: str | list[str] | None = None, timeout_s: float = 10.0,
              cond: Callable[[Any], bool] | None = None) -> Any:
@@ -240,7 +248,7 @@ class MavClient:
                 continue
             if m is None or m.get_type() == "BAD_DATA":
                 continue
-            if m.get_srcSystem() != self.vehicle.sysid:
+            if not self._ours(m):
                 continue
             if cond is None or cond(m):
                 return m
@@ -255,7 +263,7 @@ class MavClient:
                 m = self.conn.recv_match(type=types, blocking=True, timeout=min(left, 0.2))
             except Exception:  # noqa: BLE001
                 continue
-            if m is not None and m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.vehicle.sysid:
+            if m is not None and m.get_type() != "BAD_DATA" and self._ours(m):
                 out.append(m)
         return out
 

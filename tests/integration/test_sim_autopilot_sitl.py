@@ -52,7 +52,7 @@ def test_a_ground_station_gets_the_autopilot_routed_through_and_the_camera_compo
     _plan, fleet, sim, _run, _out = bridged
     (v,) = sim.vehicles
     assert v.sysid == fleet.instances[0].sysid
-    with MavClient(v) as c:
+    with MavClient(v, components=None) as c:
         hb = c.recv("HEARTBEAT", 20, cond=lambda m: m.get_srcComponent() == 1)
         assert (hb.autopilot, hb.type) == (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_TYPE_FIXED_WING)
         cam = c.recv("HEARTBEAT", 20, cond=lambda m: m.get_srcComponent() == 100)

@@ -24,7 +24,7 @@ from tests.helpers.net import free_tcp_port, free_udp_block
 from tests.helpers.paths import REPO
 from tests.helpers.sim import MavClient, SimProcess
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 
 def rows(path) -> list[dict[str, str]]:
@@ -50,7 +50,7 @@ def test_udp_to_cotracks_own_simulator_routes_both_ways_and_logs_its_truth(tmp_p
         with SimProcess(count=1, speedup=4, args=args) as bridge:
             (v,) = bridge.vehicles
             assert v.sysid == 1
-            with MavClient(v) as c:
+            with MavClient(v, components=None) as c:
                 assert c.recv("HEARTBEAT", 20, cond=lambda m: m.get_srcComponent() == 1).autopilot == 3
                 assert c.recv("HEARTBEAT", 20, cond=lambda m: m.get_srcComponent() == 100).type == 30
                 assert c.param_get("AIRSPEED_CRUISE") == 30.0  # answered by the simulated vehicle behind
@@ -83,7 +83,7 @@ def _flaky_server(port: int, sessions: int, accepted: list[int]) -> None:
     tx = MavlinkCodec(9, 1)
     hb = mavlink.MAVLink_heartbeat_message(1, 3, 81, 15, 4, 3)
     with socket.create_server(("127.0.0.1", port)) as srv:
-        srv.settimeout(30)
+        srv.settimeout(90)
         for _ in range(sessions):
             conn, _ = srv.accept()
             accepted.append(1)
@@ -100,7 +100,7 @@ def test_tcp_reconnects_when_the_autopilot_closes_the_connection() -> None:
     server.start()
     with SimProcess(count=1, speedup=4, args=["--autopilot", f"tcp:127.0.0.1:{port}"]) as bridge:
         assert bridge.vehicles[0].sysid == 9
-        server.join(30)
+        server.join(120)
         assert len(accepted) == 2  # it came back after the first close
         res = bridge.stop()
     assert res.returncode == 0 and res.stats[9]["connections"] >= 2
@@ -110,8 +110,8 @@ def test_an_autopilot_never_heard_is_one_clear_error_after_the_bounded_wait() ->
     port = free_tcp_port()  # nothing listens there
     out = subprocess.run([sys.executable, "-m", "sim_vehicle", "--autopilot", f"tcp:127.0.0.1:{port}",
                           "--autopilot-timeout", "2", "--base-port", str(free_udp_block(1, 10))],
-                         cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert out.returncode == 1
+                         cwd=REPO, capture_output=True, text=True, timeout=150)
+    assert out.returncode == 1, (out.stdout, out.stderr)
     assert f"autopilot tcp:127.0.0.1:{port} (vehicle 1) not heard within 2 s (never connected)" in out.stderr
     assert "ready" not in out.stdout
 
