@@ -250,6 +250,14 @@ class AutopilotBridge:
 
     # ---------------------------------------------------------------- truth
 
+    def start_clock(self) -> None:
+        """The world clock starts: map the autopilot's clock afresh from the frames arriving now on.
+
+        Frames that waited in the socket while the start-up blocked (opening a Rerun sink can
+        take seconds) would otherwise set the offset from a stale arrival time.
+        """
+        self.clock = BootClock(TRUTH_DELAY_S)
+
     def state_at(self, world_s: float) -> TruthSample | None:
         """The UAV's state the world shows at ``world_s`` (None: no truth yet); counted by how it was had."""
         boot = self.clock.boot_at(world_s)

@@ -74,6 +74,8 @@ class BridgeFleet:
     def start(self) -> None:
         """Sim time 0: the separation counts pairs by system id now; the Rerun truth starts."""
         self.separation = SeparationMonitor([b.sysid or b.index + 1 for b in self.bridges])
+        for b in self.bridges:
+            b.start_clock()
         self._set_states(0.0)
         self.separation.update(0.0, self.world.positions)
         if self.rerun is not None:
