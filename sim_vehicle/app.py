@@ -75,6 +75,7 @@ __all__ = ["free_loop", "run"]
 log = logging.getLogger(__name__)
 
 _MAX_TICKS_PER_SLICE = 25  # physics ticks between yields to the socket handlers
+_HORIZON_POLL_S = 0.005  # wall seconds between looks while a horizon holds the world back
 
 
 class _Endpoint(asyncio.DatagramProtocol):
@@ -199,18 +200,23 @@ def _duration_reached(fleet: SimFleet, cfg: SimConfig) -> bool:
     return cfg.duration_s is not None and fleet.world.t_s >= cfg.duration_s - 1e-9
 
 
-async def free_loop(fleet: Any, cfg: SimConfig, stop: asyncio.Event, wall0: float) -> None:
+async def free_loop(fleet: Any, cfg: SimConfig, stop: asyncio.Event, wall0: float,
+                    horizon: Callable[[float], float] | None = None) -> None:
     """The free-running clock: sim time = speedup x wall time since ``wall0``, whole ticks.
 
     ``fleet`` is a :class:`SimFleet` or a ``sim_vehicle.bridge`` fleet: ``world``, ``tick()``,
-    ``prune_peers(now)``.
+    ``prune_peers(now)``. ``horizon(now_wall)``, if given, is how far the world may run now
+    (the bridge: as far as its autopilots' truth has come); while it holds the world back the
+    loop looks again every :data:`_HORIZON_POLL_S` wall seconds.
     """
     next_prune = wall0 + 1.0
     dt = fleet.world.dt_phys
     while not stop.is_set():
-        target = (time.monotonic() - wall0) * cfg.speedup
+        now = time.monotonic()
+        target = (now - wall0) * cfg.speedup
+        limit = target if horizon is None else min(target, horizon(now))
         n = 0
-        while fleet.world.t_s + dt <= target + 1e-9 and n < _MAX_TICKS_PER_SLICE:
+        while fleet.world.t_s + dt <= limit + 1e-9 and n < _MAX_TICKS_PER_SLICE:
             fleet.tick()
             n += 1
             if _duration_reached(fleet, cfg):
@@ -222,7 +228,9 @@ async def free_loop(fleet: Any, cfg: SimConfig, stop: asyncio.Event, wall0: floa
         if now >= next_prune:
             fleet.prune_peers(now)
             next_prune = now + 1.0
-        delay = wall0 + (fleet.world.t_s + dt) / cfg.speedup - time.monotonic()
+        delay = wall0 + (fleet.world.t_s + dt) / cfg.speedup - now
+        if n == 0 and limit < target:  # held back by the horizon, not by the wall clock
+            delay = max(delay, _HORIZON_POLL_S)
         try:
             await asyncio.wait_for(stop.wait(), timeout=max(0.0, delay)) if delay > 0.002 \
                 else await asyncio.sleep(0)

@@ -15,13 +15,14 @@ Start-up: the endpoints are bound and the links opened; every autopilot must sen
 HEARTBEAT within ``--autopilot-timeout`` wall seconds (else exit 1 naming it). Frames are
 routed from the first byte. Then one ``vehicle`` line per autopilot and ``ready``; the world
 clock starts there and runs free at ``--speedup`` (give the autopilots' own speed-up), in whole
-physics ticks, as ``sim_vehicle.app`` runs it. Standard output::
+physics ticks, as ``sim_vehicle.app`` runs it, but never further than the autopilots' truth has
+come (``BridgeFleet.horizon``: a slower autopilot slows the world; ``truth_waits`` counts it). Standard output::
 
     vehicle 1 sysid=1 autopilot=tcp:127.0.0.1:5762 autopilot_type=3 mav_type=1 udp:127.0.0.1:14560
     ready count=1 speedup=4 scenario=urban1 lockstep=0 autopilots=1
     autopilot sysid=1 url=tcp:127.0.0.1:5762 truth_source=SIM_STATE       # at exit, per autopilot
     stats sysid=1 from_autopilot=.. to_gcs=.. route_forwarded=.. truth_samples=.. ...   # integers only
-    done sim_time=.. wall_time=.. rtf=.. cpu_s=.. reason=duration|signal lockstep=0 min_separation_m=..
+    done sim_time=.. wall_time=.. rtf=.. cpu_s=.. reason=duration|signal lockstep=0 min_separation_m=.. truth_waits=..
 
 Exit status: 0 clean stop, 1 a port cannot be bound or an autopilot was not heard in time,
 2 a bad ``--rerun`` sink.
@@ -101,7 +102,7 @@ class _AutopilotDatagrams(asyncio.DatagramProtocol):
         if first:
             self.peer = addr
         try:
-            self.bridge.on_autopilot_bytes(data, self.clock())
+            self.bridge.on_autopilot_bytes(data, self.clock(), time.monotonic())
             if first:
                 self.bridge.connected(time.monotonic())
         except Exception:  # noqa: BLE001
@@ -135,7 +136,7 @@ async def _tcp_client(bridge: AutopilotBridge, clock: _WorldClock, stop: asyncio
                 data = await reader.read(65536)
                 if not data:
                     break
-                bridge.on_autopilot_bytes(data, clock())
+                bridge.on_autopilot_bytes(data, clock(), time.monotonic())
         except OSError as exc:
             log.info("autopilot %s: connection lost (%s)", ep, exc)
         finally:
@@ -294,7 +295,7 @@ async def _run_world(cfg: SimConfig, fleet: BridgeFleet, clock: _WorldClock, sto
          f"autopilots={len(fleet.bridges)}")
     clock.wall0 = time.monotonic()
     fleet.start()
-    await free_loop(fleet, cfg, stop, clock.wall0)
+    await free_loop(fleet, cfg, stop, clock.wall0, horizon=fleet.horizon)
     return 0
 
 
@@ -311,4 +312,4 @@ def _report(cfg: SimConfig, fleet: BridgeFleet, wall: float, reason: str, emit: 
                                       for b in fleet.bridges]})
     rtf = t / (wall * cfg.speedup) if wall > 0 else math.nan
     emit(f"done sim_time={t:.3f} wall_time={wall:.3f} rtf={rtf:.3f} cpu_s={time.process_time():.3f} "
-         f"reason={reason} lockstep=0 min_separation_m={fleet.separation.minimum_m:.3f}")
+         f"reason={reason} lockstep=0 min_separation_m={fleet.separation.minimum_m:.3f} truth_waits={fleet.waits}")

@@ -53,7 +53,7 @@ REQUEST_RETRY_S = 5.0
 REQUEST_ATTEMPTS = 3
 #: Ground-station addresses answered at once (least recently heard dropped first).
 MAX_PEERS = 16
-#: How far behind its newest truth the world shows an autopilot, s (one 20 Hz interval and margin).
+#: How far behind its newest truth the world shows an autopilot at least, s (two 20 Hz intervals).
 TRUTH_DELAY_S = 0.1
 _HELLO = MavlinkCodec(1, ml.MAV_COMP_ID_UDP_BRIDGE)
 
@@ -105,6 +105,7 @@ class AutopilotBridge:
         self.udp: Any = None
         self.unix_clock: Callable[[], float] | None = None  # wall clock for signing timestamps
         self.world_s = 0.0
+        self.truth_wall_s = -math.inf  # wall time of the newest truth sample's arrival
         self._requests_left = REQUEST_ATTEMPTS
         self._next_request_wall = -math.inf
         self.stats = {"from_autopilot": 0, "to_autopilot": 0, "to_autopilot_lost": 0, "to_gcs": 0,
@@ -150,8 +151,9 @@ class AutopilotBridge:
 
     # ---------------------------------------------------------------- input
 
-    def on_autopilot_bytes(self, data: bytes, world_s: float) -> None:
+    def on_autopilot_bytes(self, data: bytes, world_s: float, now_wall_s: float | None = None) -> None:
         """Bytes from the autopilot's link (a TCP chunk or a UDP datagram) arriving at ``world_s``."""
+        samples = self.track.samples
         for msg in self.rx_ap.parse(data, datagram=not self.stream):
             self.stats["from_autopilot"] += 1
             src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -160,6 +162,8 @@ class AutopilotBridge:
             if self.sysid is not None and src == (self.sysid, ml.MAV_COMP_ID_AUTOPILOT1):
                 self._truth(msg, world_s)
             self._forward(msg, AUTOPILOT)
+        if self.track.samples > samples and now_wall_s is not None:
+            self.truth_wall_s = now_wall_s
 
     def on_gcs_datagram(self, data: bytes, addr: tuple[str, int], now_wall_s: float) -> None:
         """One datagram from a ground station at ``addr`` (UDP endpoint)."""
@@ -258,9 +262,21 @@ class AutopilotBridge:
         """
         self.clock = BootClock(TRUTH_DELAY_S)
 
+    def horizon(self, world_s: float) -> float | None:
+        """The latest world time whose state :meth:`state_at` can interpolate (None: no truth yet)."""
+        off, newest = self.clock.offset(world_s), self.track.newest_s
+        return None if off is None or newest is None else newest - off + self.delay_s
+
+    @property
+    def delay_s(self) -> float:
+        """How far behind its truth the world shows the autopilot: :data:`TRUTH_DELAY_S`, or 1.5
+        sample intervals of a slower source (ArduPilot's default 1-4 Hz streams, before the
+        stream requests take effect)."""
+        return max(TRUTH_DELAY_S, 1.5 * self.track.interval_s)
+
     def state_at(self, world_s: float) -> TruthSample | None:
         """The UAV's state the world shows at ``world_s`` (None: no truth yet); counted by how it was had."""
-        boot = self.clock.boot_at(world_s)
+        boot = self.clock.boot_at(world_s, self.delay_s)
         got = None if boot is None else self.track.state_at(boot)
         if got is None:
             self.how["unknown"] += 1

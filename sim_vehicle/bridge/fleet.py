@@ -29,7 +29,10 @@ from sim_vehicle.separation import SeparationMonitor
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.world import World
 
-__all__ = ["BridgeFleet"]
+__all__ = ["PACE_SILENCE_S", "BridgeFleet"]
+
+#: Wall seconds without truth after which an autopilot no longer paces the world.
+PACE_SILENCE_S = 1.0
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +60,8 @@ class BridgeFleet:
         self.truth: TruthLogWriter | None = None
         self.rerun: Any = None
         self.separation = SeparationMonitor(list(range(1, n + 1)))
+        #: Times the world waited for an autopilot's truth (:meth:`horizon`).
+        self.waits = 0
 
     def _tan_fov_of(self, index: int) -> Any:
         return lambda: float(self.world.tan_fov[index])
@@ -97,6 +102,22 @@ class BridgeFleet:
     def _set_states(self, t_s: float) -> None:
         w = self.world
         w.east, w.north, w.altitude, w.yaw, w.roll, w.roll_cmd = self._states(t_s)
+
+    def horizon(self, now_wall_s: float) -> float:
+        """How far the world may run: no further than any autopilot's truth has come.
+
+        So an autopilot whose clock runs slower than ``--speedup`` (a loaded machine) slows the
+        world instead of being shown extrapolated and then frozen. One silent for more than
+        :data:`PACE_SILENCE_S` wall seconds (or not heard yet) holds nothing back: it is shown
+        held while the world and the others go on.
+        """
+        t = self.world.t_s
+        limits = [h for b in self.bridges if b.truth_wall_s >= now_wall_s - PACE_SILENCE_S
+                  and (h := b.horizon(t)) is not None]
+        limit = min(limits, default=math.inf)
+        if limit < t + self.world.dt_phys:
+            self.waits += 1
+        return limit
 
     def prune_peers(self, now_wall_s: float) -> None:
         """Forget ground stations silent for more than ``--peer-timeout`` wall seconds."""

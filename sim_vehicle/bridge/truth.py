@@ -155,6 +155,7 @@ class TruthTrack:
 
     def __init__(self, keep: int = 400) -> None:
         self._tracks: dict[str, deque[TruthSample]] = {s: deque(maxlen=keep) for s in SOURCES}
+        self._interval: dict[str, float] = {}
         self.samples = 0
 
     def add(self, sample: TruthSample) -> None:
@@ -162,8 +163,18 @@ class TruthTrack:
         track = self._tracks[sample.source]
         if track and sample.boot_s <= track[-1].boot_s:
             return
+        if track:  # the source's sample interval, smoothed (how far behind the world must look)
+            dt = sample.boot_s - track[-1].boot_s
+            old = self._interval.get(sample.source)
+            self._interval[sample.source] = dt if old is None else 0.8 * old + 0.2 * min(dt, 5.0)
         track.append(sample)
         self.samples += 1
+
+    @property
+    def interval_s(self) -> float:
+        """The current source's smoothed sample interval, s of the autopilot's clock (0: unknown)."""
+        src = self.source
+        return self._interval.get(src, 0.0) if src is not None else 0.0
 
     def clear(self) -> None:
         """Forget every sample (the autopilot rebooted)."""
@@ -227,8 +238,8 @@ class BootClock:
     """World time -> the autopilot's time since boot (module docstring).
 
     Args:
-        delay_s: the world looks this far into the autopilot's past, so the samples around the
-            time it asks for have arrived (interpolation instead of extrapolation).
+        delay_s: the world looks (at least) this far into the autopilot's past, so the samples
+            around the time it asks for have arrived (interpolation instead of extrapolation).
     """
 
     def __init__(self, delay_s: float) -> None:
@@ -255,7 +266,7 @@ class BootClock:
             self._offset, self._at_world_s = cand, world_s
         return jumped
 
-    def boot_at(self, world_s: float) -> float | None:
-        """The autopilot time whose state the world shows at ``world_s``."""
+    def boot_at(self, world_s: float, delay_s: float | None = None) -> float | None:
+        """The autopilot time whose state the world shows at ``world_s`` (``delay_s`` behind; default the clock's)."""
         off = self.offset(world_s)
-        return None if off is None else world_s + off - self.delay_s
+        return None if off is None else world_s + off - (self.delay_s if delay_s is None else delay_s)

@@ -101,6 +101,8 @@ def test_the_truth_log_follows_the_autopilot_through_its_take_off(bridged) -> No
     res = sim.stop()
     assert res.returncode == 0, res.stderr
     stats = res.stats[fleet.instances[0].sysid]
+    print("\n" + " ".join(f"{k}={v}" for k, v in stats.items() if k.startswith("truth_")), res.done)
+    assert stats["truth_interpolated_ticks"] > 0.9 * sum(v for k, v in stats.items() if k.endswith("_ticks"))
     assert stats["route_loops_dropped"] == 0 and stats["ap_bad_crc"] == 0 and stats["truth_samples"] > 100
     assert any(line.endswith("truth_source=SIM_STATE") for line in res.stdout if line.startswith("autopilot "))
     with open(run / "truth.csv", newline="") as fh:

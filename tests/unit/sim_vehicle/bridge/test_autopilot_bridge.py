@@ -165,3 +165,26 @@ def test_the_world_follows_the_autopilots_truth_and_the_camera_reports_what_it_s
         (SYSID, 100, 0)}
     assert len(reports) <= 12.5 * SC.sensor.report_rate_hz + 1
     assert b.how["interpolated"] > 0.9 * fleet.ticks
+
+
+def test_a_slower_autopilot_slows_the_world_instead_of_freezing_in_it() -> None:
+    fleet, (ap,), _ = make()
+    b = fleet.bridges[0]
+    b.on_autopilot_bytes(ap.frame(heartbeat()), 0.0)
+    fleet.start()
+    tgt, _ = fleet.world.target_state()
+    dt = fleet.world.dt_phys
+    rate = 0.8  # the autopilot's clock runs at 0.8 of the world's nominal pace (a loaded machine)
+    for k in range(400):  # 20 wall-equivalent seconds: a 20 Hz truth sample every 0.05 s of wall
+        wall = k * 0.05
+        tb = 100.0 + rate * wall
+        lat, lon, alt = (float(v) for v in fleet.origin.enu_to_geodetic(float(tgt[0]) + 30.0 * tb, 0.0, 200.0))
+        msgs = [mavlink.MAVLink_attitude_message(round(tb * 1000), 0.0, 0, 1.5, 0, 0, 0), _sim_state(lat, lon, alt, 1.5)]
+        b.on_autopilot_bytes(b"".join(ap.frame(m) for m in msgs), fleet.world.t_s, wall)
+        target = min(wall, fleet.horizon(wall))  # what free_loop allows at speed-up 1
+        while fleet.world.t_s + dt <= target + 1e-9:
+            fleet.tick()
+    assert fleet.world.t_s < 0.9 * 20.0  # slowed down with the autopilot (at most 5 % ahead of it)
+    assert b.how["held"] <= 5 and b.how["extrapolated"] <= 0.05 * fleet.ticks  # never frozen
+    # silent autopilots hold nothing back
+    assert fleet.horizon(20.0 + 5.0) == math.inf
