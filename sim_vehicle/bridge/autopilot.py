@@ -17,7 +17,7 @@ wall time).
 - **Truth streams**: once the system id is known, the camera component asks the autopilot
   (``MAV_CMD_SET_MESSAGE_INTERVAL`` to component 1) for :data:`TRUTH_STREAMS`, again after a
   reconnection, and every :data:`REQUEST_RETRY_S` wall seconds while no ``SIM_STATE`` arrives,
-  at most :data:`REQUEST_ATTEMPTS` times per connection. The
+  then with :data:`FALLBACK_STREAMS` too, at most :data:`REQUEST_ATTEMPTS` times per connection. The
   autopilot's answers are addressed to the camera, which ignores them. Rates set this way are
   the link's: a ground station on the same link that asks for other rates of ``ATTITUDE`` or
   ``GLOBAL_POSITION_INT`` changes them for both (the truth comes from ``SIM_STATE`` then).
@@ -41,12 +41,15 @@ from sim_vehicle.bridge.truth import BootClock, TruthMapper, TruthSample, TruthT
 from sim_vehicle.payload.camera import CAMERA_COMPID, CameraComponent, CameraCounters
 from sim_vehicle.world import Detection
 
-__all__ = ["MAX_PEERS", "REQUEST_ATTEMPTS", "REQUEST_RETRY_S", "TRUTH_STREAMS", "AutopilotBridge", "hello"]
+__all__ = ["FALLBACK_STREAMS", "MAX_PEERS", "REQUEST_ATTEMPTS", "REQUEST_RETRY_S", "TRUTH_STREAMS", "AutopilotBridge",
+           "hello"]
 
-#: Messages and rates (Hz of the autopilot's clock) the bridge asks the autopilot for.
-TRUTH_STREAMS = ((ml.MAVLINK_MSG_ID_SIM_STATE, 20.0), (ml.MAVLINK_MSG_ID_SIMSTATE, 20.0),
-                 (ml.MAVLINK_MSG_ID_ATTITUDE, 20.0), (ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20.0),
+#: Messages and rates (Hz of the autopilot's clock) the bridge asks the autopilot for first:
+#: SITL's truth, ATTITUDE for its stamps, the demanded roll.
+TRUTH_STREAMS = ((ml.MAVLINK_MSG_ID_SIM_STATE, 20.0), (ml.MAVLINK_MSG_ID_ATTITUDE, 20.0),
                  (ml.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT, 10.0))
+#: Asked for too when no SIM_STATE came after the first request (the other truth sources).
+FALLBACK_STREAMS = ((ml.MAVLINK_MSG_ID_SIMSTATE, 20.0), (ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20.0))
 #: Wall seconds between stream requests while no SITL truth arrives.
 REQUEST_RETRY_S = 5.0
 #: Stream requests per connection before giving up (the position fallback stays).
@@ -248,9 +251,10 @@ class AutopilotBridge:
         self._requests_left -= 1
         self._next_request_wall = now_wall_s + REQUEST_RETRY_S
         self.stats["stream_requests"] += 1
+        streams = TRUTH_STREAMS + (FALLBACK_STREAMS if self._requests_left < REQUEST_ATTEMPTS - 1 else ())
         self.send_from_camera([ml.MAVLink_command_long_message(self.sysid, ml.MAV_COMP_ID_AUTOPILOT1,
                                                                ml.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz,
-                                                               0, 0, 0, 0, 0) for mid, hz in TRUTH_STREAMS])
+                                                               0, 0, 0, 0, 0) for mid, hz in streams])
 
     # ---------------------------------------------------------------- truth
 

@@ -8,7 +8,7 @@ import pytest
 
 from protocol.endpoints import parse_endpoint
 from protocol.mavlink_codec import MavlinkCodec, mavlink, signing_key
-from sim_vehicle.bridge.autopilot import TRUTH_STREAMS
+from sim_vehicle.bridge.autopilot import FALLBACK_STREAMS, REQUEST_RETRY_S, TRUTH_STREAMS
 from sim_vehicle.bridge.fleet import BridgeFleet
 from sim_vehicle.config import SimConfig
 from sim_vehicle.scenario import load_scenario
@@ -76,6 +76,9 @@ def test_identity_from_the_heartbeat_then_the_camera_asks_for_the_truth_streams(
     assert sorted((int(m.param1), m.param2) for m in reqs) == sorted((mid, 1e6 / hz) for mid, hz in TRUTH_STREAMS)
     b.request_streams(1.0)
     assert len(ap.received()) == 1 + len(reqs)  # retried only after REQUEST_RETRY_S
+    b.request_streams(REQUEST_RETRY_S)  # no SIM_STATE came: ask for the other sources too
+    again = ap.received()[1 + len(reqs):]
+    assert sorted(int(m.param1) for m in again) == sorted(mid for mid, _ in TRUTH_STREAMS + FALLBACK_STREAMS)
 
 
 def test_autopilot_frames_reach_the_ground_station_byte_for_byte_signed_too_and_acks_to_the_camera_stay() -> None:
