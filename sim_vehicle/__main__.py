@@ -6,7 +6,12 @@ Usage::
                 [--speedup S] [--seed K] [--out udp:HOST:PORT ...] [--signing-key KEY]
                 [--truth-log PATH] [--truth-duration S] [--duration S] [--param NAME=VALUE ...]
                 [--link-outage SYSID:T_START:T_END ...] [--nav-rate-hz HZ] [--peer-timeout S]
-                [--roll-lag S] [--lockstep] [--link SYSIDS:key=value,... ...] [--log-level LEVEL]
+                [--roll-lag S] [--lockstep] [--link SYSIDS:key=value,... ...]
+                [--legacy-camera-report on|off] [--log-level LEVEL]
+    sim-vehicle --autopilot URL [--autopilot URL ...] [--autopilot-timeout S] [...]
+
+With ``--autopilot`` (``sim_vehicle.bridge``) no vehicle is simulated: the world and each UAV's
+camera run around the external autopilots, whose frames are routed to the same UDP ports.
 
 Vehicle i (0-based) is system id i+1 on UDP port base-port + 10*i. Connect with pymavlink
 ``udpout:127.0.0.1:14560``, MAVProxy ``--master=udpout:127.0.0.1:14560``, or receive the
@@ -84,7 +89,13 @@ While held it sends HEARTBEAT at 1 Hz of wall time and a "lockstep: sim clock he
 list of system ids) in sim time, seeded by --seed: loss (probability), burst (mean loss-burst
 length, frames), delay and jitter (seconds), dup and reorder (probabilities). E.g.
 --link all:loss=0.1,delay=0.05 --link 2:loss=0.3,burst=4 (later specs override earlier ones
-for the vehicles they name)."""
+for the vehicles they name).
+
+--autopilot URL (repeatable, one per UAV; tcp:HOST:PORT, udpin:HOST:PORT or udp:HOST:PORT, e.g.
+ArduPilot SITL's SERIAL1 tcp:127.0.0.1:5762): simulate no vehicle; run the world, the truth log
+and each UAV's camera (component 100 of the autopilot's system) around these autopilots, and
+route frames between each one and the ground stations on UDP base-port + 10*i. Give the
+autopilots' own --speedup. See docs/simulator.md, "External autopilots"."""
 
 
 def build_parser() -> argparse.ArgumentParser:
