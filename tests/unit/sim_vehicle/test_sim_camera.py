@@ -101,3 +101,22 @@ def test_camera_information_follows_cam_fov_half_deg_and_requests_reach_only_the
     assert acks == [(100, mavlink.MAV_CMD_REQUEST_MESSAGE)]  # the autopilot does not answer it too
     assert fleet.vehicles[0].counters.other_component == 0
     assert fleet.counters(0)["camera_commands"] == 1 and fleet.counters(0)["camera_tx_frames"] >= 2
+
+
+def test_with_signing_the_camera_signs_its_own_stream_and_answers_only_signed_commands() -> None:
+    from protocol.mavlink_codec import signing_key
+
+    key = signing_key("cotrack")
+    fleet, trs = make(signing_key=key)
+    gcs = MavlinkCodec(255, 190)
+    cmd = mavlink.MAVLink_command_long_message(1, 100, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                               mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION, 0, 0, 0, 0, 0, 0)
+    fleet.on_datagram(0, gcs.encode(cmd), PEER)  # unsigned: rejected by the vehicle's codec
+    assert fleet.counters(0)["camera_commands"] == 0
+    fleet.on_datagram(0, MavlinkCodec(255, 190, key=key).encode(cmd, 1.8e9), PEER)
+    run(fleet, 2.0)
+    signed = MavlinkCodec(255, 190, key=key)
+    msgs = [m for d in trs[0].sent for m in signed.parse(d)]
+    assert signed.counters.unsigned == signed.counters.bad_signature == 0
+    camera = [m.get_type() for m in msgs if m.get_srcComponent() == 100]
+    assert "CAMERA_INFORMATION" in camera and camera.count("HEARTBEAT") >= 1
