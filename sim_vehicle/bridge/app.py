@@ -24,8 +24,8 @@ come (``BridgeFleet.horizon``: a slower autopilot slows the world; ``truth_waits
     stats sysid=1 from_autopilot=.. to_gcs=.. route_forwarded=.. truth_samples=.. ...   # integers only
     done sim_time=.. wall_time=.. rtf=.. cpu_s=.. reason=duration|signal lockstep=0 min_separation_m=.. truth_waits=..
 
-Exit status: 0 clean stop, 1 a port cannot be bound or an autopilot was not heard in time,
-2 a bad ``--rerun`` sink.
+Exit status: 0 clean stop, 1 a port cannot be bound, an autopilot was not heard in time or two
+autopilots share a system id, 2 a bad ``--rerun`` sink.
 """
 
 from __future__ import annotations
@@ -247,6 +247,13 @@ async def run_bridge(cfg: SimConfig, *, emit: Callable[[str], None] = print,
                               f"within {cfg.autopilot_timeout_s:g} s ({how})")
                 status = 1
             return status
+        sysids = fleet.sysids
+        twins = sorted({s for s in sysids if sysids.count(s) > 1}, key=lambda s: s or 0)
+        if twins:
+            for s in twins:
+                urls = ", ".join(str(b.endpoint) for b in fleet.bridges if b.sysid == s)
+                error(f"sim-vehicle: error: autopilots {urls} share system id {s}: give each its own (MAV_SYSID)")
+            return 1
         status = await _run_world(cfg, fleet, clock, stop, emit, error)
         if status:
             return status

@@ -32,7 +32,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
-from protocol.endpoints import Endpoint
+from protocol.endpoints import Endpoint, EndpointKind
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
@@ -86,7 +86,7 @@ class AutopilotBridge:
                  phase: float = 0.0) -> None:
         self.index = index
         self.endpoint = endpoint
-        self.stream = endpoint.kind.value == "tcp"
+        self.stream = endpoint.kind is EndpointKind.TCP  # a byte stream: frames may be cut anywhere
         self._tan = tan_half_angle
         self._rate = report_rate_hz
         self._key = key

@@ -78,25 +78,33 @@ def test_udpin_takes_the_autopilot_that_sends_first(tmp_path) -> None:
     assert res.returncode == 0 and res.stats[1]["to_autopilot"] > 0
 
 
-def _flaky_server(port: int, sessions: int, accepted: list[int]) -> None:
-    """A TCP 'autopilot' that sends heartbeats, then closes on its client, ``sessions`` times."""
+def _listener() -> tuple[socket.socket, int]:
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(90)
+    return srv, srv.getsockname()[1]
+
+
+def _flaky_server(srv: socket.socket, sessions: int, accepted: list[int]) -> None:
+    """A TCP 'autopilot' (sysid 9) that sends heartbeats, then closes on its client, ``sessions`` times."""
     tx = MavlinkCodec(9, 1)
     hb = mavlink.MAVLink_heartbeat_message(1, 3, 81, 15, 4, 3)
-    with socket.create_server(("127.0.0.1", port)) as srv:
-        srv.settimeout(90)
+    with srv:
         for _ in range(sessions):
             conn, _ = srv.accept()
             accepted.append(1)
             with conn:
-                for _ in range(5):
-                    conn.sendall(tx.encode(hb))
-                    time.sleep(0.1)
+                try:
+                    for _ in range(5):
+                        conn.sendall(tx.encode(hb))
+                        time.sleep(0.1)
+                except OSError:  # the bridge went away first
+                    pass
 
 
 def test_tcp_reconnects_when_the_autopilot_closes_the_connection() -> None:
-    port = free_tcp_port()
+    srv, port = _listener()
     accepted: list[int] = []
-    server = threading.Thread(target=_flaky_server, args=(port, 2, accepted), daemon=True)
+    server = threading.Thread(target=_flaky_server, args=(srv, 2, accepted), daemon=True)
     server.start()
     with SimProcess(count=1, speedup=4, args=["--autopilot", f"tcp:127.0.0.1:{port}"]) as bridge:
         assert bridge.vehicles[0].sysid == 9
@@ -128,3 +136,16 @@ def test_options_of_simulated_vehicles_are_refused_with_autopilot(extra, capsys)
 def test_a_bad_autopilot_address_names_the_forms() -> None:
     with pytest.raises(SystemExit):
         parse_args(["--autopilot", "serial:/dev/ttyUSB0"])
+
+
+def test_two_autopilots_with_one_system_id_are_refused() -> None:
+    listeners = [_listener(), _listener()]
+    ports = [p for _, p in listeners]
+    servers = [threading.Thread(target=_flaky_server, args=(srv, 1, []), daemon=True) for srv, _ in listeners]
+    for s in servers:
+        s.start()
+    out = subprocess.run([sys.executable, "-m", "sim_vehicle", *[a for p in ports for a in ("--autopilot", f"tcp:127.0.0.1:{p}")],
+                          "--autopilot-timeout", "30", "--base-port", str(free_udp_block(2, 10))],
+                         cwd=REPO, capture_output=True, text=True, timeout=150)
+    assert out.returncode == 1, (out.stdout, out.stderr)
+    assert "share system id 9" in out.stderr and "ready" not in out.stdout
