@@ -173,7 +173,8 @@ class AutopilotBridge:
         msgs = self.rx_gcs.parse(data)
         if not msgs:
             return
-        if addr in self.peers:
+        new_peer = addr not in self.peers
+        if not new_peer:
             self.peers.move_to_end(addr)
         elif len(self.peers) >= MAX_PEERS:
             old, _ = self.peers.popitem(last=False)
@@ -181,6 +182,8 @@ class AutopilotBridge:
         self.peers[addr] = now_wall_s
         for msg in msgs:
             self._forward(msg, addr)
+        if new_peer and self.camera is not None:  # the camera introduces itself to a new ground station
+            self.send_from_camera([self.camera.heartbeat()])
 
     def prune_peers(self, now_wall_s: float, timeout_s: float) -> None:
         """Forget peers silent for more than ``timeout_s`` wall seconds (0: never)."""

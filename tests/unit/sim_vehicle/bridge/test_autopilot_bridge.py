@@ -104,14 +104,16 @@ def test_ground_station_frames_reach_the_autopilot_unchanged_and_the_camera_answ
     gcs = MavlinkCodec(255, 190, key=signing_key("the GCS's key"))
     param = gcs.encode(mavlink.MAVLink_param_request_read_message(SYSID, 1, b"AIRSPEED_CRUISE", -1), 1.8e9)
     b.on_gcs_datagram(param, GCS, 0.0)
-    assert ap.written[-1] == param
+    assert param in ap.written  # byte for byte
     n_ap = len(ap.written)
     ask = gcs.encode(mavlink.MAVLink_command_long_message(SYSID, 100, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                                                          mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION, 0, 0, 0, 0, 0, 0),
                      1.8e9)
     b.on_gcs_datagram(ask, GCS, 0.0)
     assert ask not in ap.written[n_ap:]  # addressed to component 100: not the autopilot's
-    ack, info = gcs_msgs(tr)[-2:]
+    msgs = gcs_msgs(tr)
+    assert msgs[0].get_type() == "HEARTBEAT" and msgs[0].get_srcComponent() == 100  # to the new peer at once
+    ack, info = msgs[-2:]
     assert (ack.get_srcSystem(), ack.get_srcComponent(), ack.result) == (SYSID, 100, mavlink.MAV_RESULT_ACCEPTED)
     assert (ack.target_system, ack.target_component) == (255, 190)
     assert info.get_type() == "CAMERA_INFORMATION"
@@ -131,7 +133,7 @@ def test_with_a_signing_key_the_camera_signs_and_ignores_unsigned_commands() -> 
     b.on_gcs_datagram(MavlinkCodec(255, 190, key=key).encode(cmd, 1.8e9), GCS, 0.0)
     assert b.camera.counters.commands == 1
     signed = [m for m in MavlinkCodec(255, 190, key=key).parse(b"".join(tr.sent)) if m.get_srcComponent() == 100]
-    assert [m.get_type() for m in signed] == ["COMMAND_ACK", "CAMERA_INFORMATION"]  # signed with the key
+    assert [m.get_type() for m in signed] == ["HEARTBEAT", "COMMAND_ACK", "CAMERA_INFORMATION"]  # all signed
 
 
 def _sim_state(lat_deg: float, lon_deg: float, alt_m: float, yaw: float) -> object:
