@@ -18,9 +18,9 @@ import pytest
 
 import gcs_planner.link.transport as transport_module
 from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.lockstep import LockstepStatus
 from gcs_planner.link.state import LinkState
-from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.vehicle_link import VehicleLink
 from protocol.arduplane import MODE_GUIDED
 from protocol.frames import GeoOrigin
