@@ -361,8 +361,11 @@ class FleetLinks:
         return any(o.sysid == sysid and o.start_s <= t_s < o.end_s for o in self.outages)
 
     def counters(self, index: int) -> dict[str, int]:
-        """``link_dropped``, ``link_duplicated``, ``link_delayed`` of the autopilot's two directions,
-        and ``camera_link_dropped``, ... of the camera's frames (a perfect link counts 0)."""
+        """The impairment counters of vehicle ``index`` (a perfect link counts 0).
+
+        ``link_dropped``, ``link_duplicated``, ``link_delayed`` of the autopilot's two
+        directions, and ``camera_link_dropped``, ... of the camera's frames.
+        """
         chans = [ch for ch in (self.down[index], self.up[index]) if ch is not None]
         cam = self.camera_down[index]
         return {"link_dropped": sum(c.dropped for c in chans),

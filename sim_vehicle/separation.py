@@ -59,7 +59,7 @@ class SeparationMonitor:
             rel0, t0 = rel1, t_s
         else:
             rel0, t0 = self._prev[self._j] - self._prev[self._i], self._prev_t
-            unknown0 = ~np.isfinite(rel0).all(axis=1)
+            unknown0 = np.asarray(~np.isfinite(rel0).all(axis=1), dtype=np.bool_)
             rel0 = np.where(unknown0[:, None], rel1, rel0)  # a pair known only now starts here
         d = rel1 - rel0
         dd = np.einsum("ij,ij->i", d, d)
@@ -81,7 +81,7 @@ class SeparationMonitor:
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready summary: fleet minimum, its time and pair, and every pair's minimum."""
-        pairs = []
+        pairs: list[dict[str, Any]] = []
         for k in range(len(self._i)):
             a, b = self.sysids[int(self._i[k])], self.sysids[int(self._j[k])]
             m = float(self.min_m[k])

@@ -276,9 +276,11 @@ class AutopilotBridge:
 
     @property
     def delay_s(self) -> float:
-        """How far behind its truth the world shows the autopilot: :data:`TRUTH_DELAY_S`, or 1.5
-        sample intervals of a slower source (ArduPilot's default 1-4 Hz streams, before the
-        stream requests take effect)."""
+        """How far behind its truth the world shows the autopilot, s.
+
+        :data:`TRUTH_DELAY_S`, or 1.5 sample intervals of a slower source (ArduPilot's default
+        1-4 Hz streams, before the stream requests take effect).
+        """
         return max(TRUTH_DELAY_S, 1.5 * self.track.interval_s)
 
     def state_at(self, world_s: float) -> TruthSample | None:

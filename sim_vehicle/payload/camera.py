@@ -2,7 +2,7 @@
 
 One implementation for every vehicle the simulator gives a camera: its own simulated planes
 (:class:`sim_vehicle.fleet.SimFleet`) and the external autopilots it bridges
-(:mod:`sim_vehicle.autopilot`). The world (:class:`sim_vehicle.world.World`) decides what the
+(:mod:`sim_vehicle.bridge.autopilot`). The world (:class:`sim_vehicle.world.World`) decides what the
 camera sees and draws the measurement noise; this component only speaks for it
 (``docs/interop.md`` §5):
 
