@@ -27,9 +27,10 @@ import sys
 
 from gcs_planner.app import AppConfig, GroundStation
 from gcs_planner.fleet.obstacles import ObstacleConfig
+from gcs_planner.link.router import Router
 from gcs_planner.planning.methods import METHODS
 from gcs_planner.summary import format_summary
-from protocol.udp_url import parse_udp_url
+from protocol.endpoints import parse_endpoint
 from uavworld.map import BUILTIN_SCENARIOS, MapError, load_map
 
 __all__ = ["build_parser", "main"]
@@ -45,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--fleet", type=int, default=3,
                    help="N vehicles at udp:HOST:BASE+10*i (default 3)")
-    g.add_argument("--vehicles", default=None, help="comma-separated vehicle URLs, e.g. udp:127.0.0.1:14560,...")
+    g.add_argument("--vehicles", default=None, help="comma-separated vehicle addresses: tcp:HOST:PORT (ArduPilot SITL serial port), "
+                        "udpin:HOST:PORT (the vehicle sends first), udp:HOST:PORT (we send first)")
     p.add_argument("--base-port", type=int, default=14560, help="port of vehicle 0 with --fleet (default 14560)")
     p.add_argument("--host", default="127.0.0.1", help="vehicle host with --fleet (default 127.0.0.1)")
     p.add_argument("--method", default="cro", choices=METHODS, help="planner (default cro)")
@@ -97,8 +99,9 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         if n < 1:
             raise ValueError(f"--fleet must be >= 1, got {n}")
         urls = tuple(f"udp:{args.host}:{args.base_port + 10 * i}" for i in range(n))
-    for u in urls + tuple(args.out):
-        parse_udp_url(u)  # fail early with a clear message
+    urls = tuple(parse_endpoint(u).url for u in urls)  # fail early with a clear message
+    for u in args.out:
+        Router(u, lambda target: [])  # validates: --out is udp:HOST:PORT
     return AppConfig(
         scenario=args.scenario, vehicles=urls, method=args.method, duration_s=args.duration,
         seed=args.seed, sim_seed=args.sim_seed, out=tuple(args.out), signing_key=args.signing_key,

@@ -54,6 +54,7 @@ from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.lockstep import HeldSimulatorWatch, LockstepPacer
 from gcs_planner.link.router import Router
 from gcs_planner.link.state import LinkState
+from gcs_planner.link.summary_rows import vehicle_row
 from gcs_planner.link.tlog import TlogWriter
 from gcs_planner.link.vehicle_link import VehicleLink
 from gcs_planner.planner_worker import PlannerWorker
@@ -63,6 +64,7 @@ from gcs_planner.summary import (
     VehicleSummary,
     build_summary,
     final_events,
+    run_span_s,
     write_summary,
 )
 from protocol.frames import GeoOrigin
@@ -131,7 +133,8 @@ class GroundStation:
         key = signing_key(cfg.signing_key) if cfg.signing_key else None
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
         self.routers = [Router(u, self._resolve) for u in cfg.out]
-        link_cfg = dataclasses.replace(cfg.link, lockstep=cfg.lockstep)
+        # A vehicle without a camera component is planned with the map's nominal camera.
+        link_cfg = dataclasses.replace(cfg.link, lockstep=cfg.lockstep, no_camera_tan_fov=sc.sensor.tan_fov)
         self.observers = Observers()
         self.links = [
             VehicleLink(url, self.fleet, key=key, config=link_cfg, link_id=i,
@@ -235,12 +238,13 @@ class GroundStation:
                 return
             self._was_lost.discard(sysid)
             ev = LinkEvent("regained", sysid, t, time.monotonic() - self._t_start_wall, detail)
-        elif kind in ("pilot", "handed_back"):
+        elif kind in ("pilot", "handed_back", "bringup_failed", "waiting_airborne"):
             ev = LinkEvent(kind, sysid, t, time.monotonic() - self._t_start_wall, detail)
         else:
             return
         self.events.append(ev)
-        log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
+        if kind not in ("bringup_failed", "waiting_airborne"):  # the link said those already
+            log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
         self.observers.event(ev)
 
     def _obstacles(self, t_plan: float) -> list[UavObs]:
@@ -273,6 +277,11 @@ class GroundStation:
             if self.pacer is not None and self.pacer.error is not None:
                 self.error = self.pacer.error
                 self.exit_reason = "lockstep handshake refused"
+                return
+            failed = [lk.bringup_error for lk in self.links if lk.bringup_error]
+            if failed and len(failed) == len(self.links):
+                self.error = "; ".join(failed)
+                self.exit_reason = "no vehicle could be brought up"
                 return
             if self._held_watch is not None and self._held_watch.held(wall, min(self.cfg.idle_exit_s, 10.0)):
                 self.error = "the simulator is in lockstep: run gcs-planner with --lockstep"
@@ -349,24 +358,9 @@ class GroundStation:
             log.info("summary written to %s", self.cfg.summary_path)
 
     def _vehicle_rows(self) -> list[VehicleSummary]:
-        """One summary entry per link: its counters and what its vehicle reported at bring-up."""
-        rows = []
-        for lk in self.links:
-            tr = self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None
-            rows.append(VehicleSummary(
-                url=lk.url, sysid=lk.sysid, state=lk.state.value, autopilot=lk.autopilot,
-                type=lk.mav_type, setpoints_sent=lk.setpoints_sent, frames_rx=lk.frames_rx,
-                frames_tx=lk.codec.frames_out, rejected=lk.codec.counters.as_dict(),
-                max_setpoint_gap_ms=1000.0 * lk.max_setpoint_gap_s,
-                airspeed_mps=tr.airspeed_mps if tr else None,
-                roll_limit_deg=math.degrees(tr.roll_limit_rad) if tr and tr.roll_limit_rad else None,
-                fov_half_deg=math.degrees(math.atan(tr.tan_fov)) if tr and tr.tan_fov else None,
-                wind=tr.wind.as_dict() if tr else None,
-                link_quality=lk.quality.as_dict(), duplicates_dropped=lk.duplicates_dropped,
-                lockstep=lk.lockstep.status.value if self.cfg.lockstep else None,
-                ack_timeouts=lk.lockstep.ack_timeouts, held_notices=lk.lockstep.held_notices,
-            ))
-        return rows
+        """One summary entry per link (:func:`gcs_planner.link.summary_rows.vehicle_row`)."""
+        return [vehicle_row(lk, self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None,
+                            self.cfg.lockstep) for lk in self.links]
 
     def build_summary(self) -> RunSummary:
         """The run summary from the counters collected so far (also after Ctrl-C)."""
@@ -375,7 +369,9 @@ class GroundStation:
             method=loop.method, scenario=self.scenario.name, seed=self.cfg.seed,
             duration_s=self.duration_s, sim_time_s=self._last_t,
             wall_time_s=time.monotonic() - self._t_start_wall, decision_s=loop.decision_s,
-            target_detected_s=self.fleet.detected_time_s(self.end_t if self.end_t is not None else self.duration_s),
+            target_detected_s=self.fleet.detected_time_s(self.end_t, loop.first_decision_t)
+            if loop.first_decision_t is not None else 0.0,
+            run_span_s=run_span_s(loop.first_decision_t, self.end_t, self._last_t),
             detections=self.fleet.detections, min_separation_m=self.fleet.min_separation_m,
             min_separation_at=self.fleet.min_separation_at, vehicles=self._vehicle_rows(),
             events=final_events(self.events, last_rx_s=max(

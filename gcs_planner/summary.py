@@ -4,14 +4,17 @@ Pure: the app collects counters as the run goes and calls :func:`build_summary` 
 (also on Ctrl-C / SIGTERM). Keys of the JSON document (all times in sim seconds unless
 named ``_ms``/``wall``):
 
-``method, scenario, seed, sim_seed, duration_s, sim_time_s, wall_time_s, decisions,
+``method, scenario, seed, sim_seed, duration_s, sim_time_s, run_span_s, wall_time_s, decisions,
 decision_ms_median, decision_ms_p95, decision_ms_max, target_detected_s, detections,
 min_separation_m, min_separation_at, vehicles, vehicles_lost, vehicles_regained, events,
 setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions``.
 
-``target_detected_s`` counts sample intervals of sim time in which at least one
-CAMERA_TRACKING_GEO_STATUS fix was received; ``min_separation_m`` is the smallest 3D
-distance between two vehicles' *reported* positions (extrapolated to a common instant).
+``target_detected_s`` counts the sample intervals of the run (from the first decision,
+``extra.first_decision_t_s``, to the end) in which at least one CAMERA_TRACKING_GEO_STATUS fix
+was received, out of ``run_span_s`` (sim seconds from the first decision to the end; None when
+no decision was made); ``min_separation_m`` is the true closest approach of two vehicles'
+*reported* tracks, straight between consecutive reports (:mod:`gcs_planner.fleet.separation`),
+at ``min_separation_at``.
 Each ``vehicles`` entry has ``wind``: the ground station's filtered estimate of that vehicle's
 WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle.
 """
@@ -27,7 +30,7 @@ from typing import Any, TypedDict
 import numpy as np
 
 __all__ = ["LinkEvent", "RunSummary", "SeparationAt", "VehicleSummary", "build_summary", "final_events",
-           "format_summary", "write_summary"]
+           "format_summary", "run_span_s", "write_summary"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,7 @@ class VehicleSummary(TypedDict):
     frames_tx: int
     rejected: dict[str, int]
     max_setpoint_gap_ms: float
+    max_setpoint_gap_sim_ms: float
     airspeed_mps: float | None
     roll_limit_deg: float | None
     fov_half_deg: float | None
@@ -71,6 +75,10 @@ class VehicleSummary(TypedDict):
     lockstep: str | None
     ack_timeouts: int
     held_notices: int
+    camera: dict[str, Any] | None
+    bringup_error: str | None
+    fallback: dict[str, Any]
+    transport: dict[str, Any]
 
 
 class SeparationAt(TypedDict):
@@ -109,7 +117,17 @@ class RunSummary:
     skipped_decisions: int
     sim_seed: int | None = None
     exit_reason: str = ""
+    run_span_s: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def run_span_s(first_decision_t_s: float | None, end_t_s: float | None, last_t_s: float | None) -> float | None:
+    """Sim seconds the run flew: from the first decision to the end (the duration's end, or the
+    last sim time heard when the run stopped earlier); None before a decision."""
+    if first_decision_t_s is None or last_t_s is None:
+        return None
+    end = last_t_s if end_t_s is None else min(end_t_s, last_t_s)
+    return max(0.0, end - first_decision_t_s)
 
 
 def final_events(events: list[LinkEvent], last_rx_s: float) -> list[LinkEvent]:
@@ -154,6 +172,7 @@ def build_summary(
     skipped_decisions: int,
     sim_seed: int | None = None,
     exit_reason: str = "",
+    run_span_s: float | None = None,
     extra: dict[str, Any] | None = None,
 ) -> RunSummary:
     """Assemble the summary from the run's counters (decision_s: wall seconds per decision)."""
@@ -173,7 +192,7 @@ def build_summary(
         events=[asdict(e) for e in events], setpoints_sent=setpoints_sent,
         rejected_frames=rejected_frames, frames_rx=frames_rx, frames_tx=frames_tx,
         skipped_decisions=skipped_decisions, sim_seed=sim_seed, exit_reason=exit_reason,
-        extra=dict(extra or {}),
+        run_span_s=run_span_s, extra=dict(extra or {}),
     )
 
 
@@ -190,20 +209,41 @@ def _fmt(v: float | None, unit: str, nd: int = 1) -> str:
     return "n/a" if v is None else f"{v:.{nd}f} {unit}"
 
 
+def _vehicle_name(v: VehicleSummary) -> str:
+    sysid = v.get("sysid")
+    return f"uav{sysid}" if sysid is not None else str(v.get("url", "?"))
+
+
 def format_summary(s: RunSummary) -> str:
     """The human summary printed at exit."""
-    span = s.sim_time_s if s.sim_time_s is not None else float("nan")
+    sim = _fmt(s.sim_time_s, "s sim")
+    span = f" of {s.run_span_s:.0f} s (from the first decision)" if s.run_span_s is not None \
+        else " (no decision made)"
     lines = [
         f"cotrack gcs-planner: {s.method} on {s.scenario}, {len(s.vehicles)} vehicle(s), "
-        f"{span:.1f} s sim in {s.wall_time_s:.1f} s wall ({s.exit_reason or 'done'})",
-        f"  time with the target in view (detections received): {s.target_detected_s:.0f} s"
-        + (f" of {span:.0f} s" if s.sim_time_s is not None else ""),
-        f"  minimum separation (reported positions): {_fmt(s.min_separation_m, 'm')}",
+        f"{sim} in {s.wall_time_s:.1f} s wall ({s.exit_reason or 'done'})",
+        f"  time with the target in view (detections received): {s.target_detected_s:.0f} s{span}",
+        f"  minimum separation (closest approach of the reported tracks): {_fmt(s.min_separation_m, 'm')}"
+        + (f" at t={s.min_separation_at['t_s']:.1f} s, uav{s.min_separation_at['sysids'][0]}-"
+           f"uav{s.min_separation_at['sysids'][1]}" if s.min_separation_at is not None else ""),
         f"  decisions: {s.decisions}, time median {_fmt(s.decision_ms_median, 'ms')}, "
         f"p95 {_fmt(s.decision_ms_p95, 'ms')}, max {_fmt(s.decision_ms_max, 'ms')}",
         f"  setpoints sent: {s.setpoints_sent}, frames rx/tx: {s.frames_rx}/{s.frames_tx}, "
         f"rejected frames: {s.rejected_frames}",
     ]
+    for v in s.vehicles:
+        name = _vehicle_name(v)
+        err = v.get("bringup_error")
+        if err:
+            lines.append(f"  {name}: NOT ENGAGED: {err}")
+        cam = v.get("camera")
+        if isinstance(cam, dict) and cam.get("component") is None:
+            lines.append(f"  {name}: no camera component ({cam.get('detail', '')}): flown in the search with "
+                         f"the map's nominal camera ({cam.get('half_angle_deg', math.nan):.1f} deg half angle)")
+        gap = v.get("max_setpoint_gap_sim_ms")
+        if isinstance(gap, (int, float)) and gap > 0:
+            lines.append(f"  {name}: largest setpoint gap {gap / 1000:.2f} s sim "
+                         f"(ArduPlane keeps a roll for 3 s)")
     for v in s.vehicles:
         w = v.get("wind") if isinstance(v, dict) else None
         if isinstance(w, dict):
@@ -211,12 +251,12 @@ def format_summary(s: RunSummary) -> str:
             est = (f"{w['speed_mps']:.1f} m/s from {w['from_deg']:.0f} deg "
                    f"(east {w['east_mps']:+.1f}, north {w['north_mps']:+.1f})") if w.get("from_deg") is not None \
                 else "none (no WIND received: still air assumed)"
-            lines.append(f"  wind estimate of uav{v.get('sysid')}: {est}, {w.get('reports', 0)} WIND report(s)"
+            lines.append(f"  wind estimate of {_vehicle_name(v)}: {est}, {w.get('reports', 0)} WIND report(s)"
                          + (f", {rej} rejected" if rej else ""))
     for v in s.vehicles:
         q = v.get("link_quality") if isinstance(v, dict) else None
         if isinstance(q, dict):
-            lines.append(f"  link of uav{v.get('sysid')}: loss {100 * q['loss']:.1f} % "
+            lines.append(f"  link of {_vehicle_name(v)}: loss {100 * q['loss']:.1f} % "
                          f"(recent {100 * q['loss_recent']:.1f} %), {q['lost']} lost, "
                          f"{q['duplicates']} duplicate(s) dropped, {q['late']} late")
     if s.vehicles_lost or s.vehicles_regained:

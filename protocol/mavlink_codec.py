@@ -221,6 +221,10 @@ class MavlinkCodec:
 
     # ------------------------------------------------------------------ parsing
 
+    def reset_stream(self) -> None:
+        """Forget a partial frame kept from a byte stream (a TCP connection that was closed)."""
+        self._pending.clear()
+
     def parse(self, data: bytes | bytearray | memoryview, *, datagram: bool = True) -> list[Any]:
         """Parse received bytes; return the accepted messages in order.
 

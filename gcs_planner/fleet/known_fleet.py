@@ -60,6 +60,7 @@ import numpy as np
 
 from gcs_planner.contract import TargetFix, UavObs
 from gcs_planner.fleet import vehicle_prediction as prediction
+from gcs_planner.fleet.separation import Separation
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.fleet.vehicle_track import MAX_EXTRAPOLATION_S, VehicleTrack
 from protocol.frames import GeoOrigin
@@ -87,9 +88,10 @@ class KnownFleet:
         self.tracks: dict[int, VehicleTrack] = {}
         self._fixes: list[TargetFix] = []
         self.detected_bins: set[int] = set()
+        self.fix_times: list[float] = []  # sim time of every fix (time in view, from the first decision)
         self.detections = 0
-        self.min_separation_m = math.inf
-        self.min_separation_at: tuple[float, int, int] | None = None
+        #: the true closest approach between the reported tracks (:mod:`gcs_planner.fleet.separation`)
+        self.separation = Separation(max_gap_s=MAX_EXTRAPOLATION_S)
         #: the sim time every clock reads when it is known exactly (lockstep's acknowledged
         #: horizon); None: the vehicles' clocks run freely and are extrapolated
         self.pinned_time_s: float | None = None
@@ -174,7 +176,7 @@ class KnownFleet:
         tr.vel_n = msg.vx / 100.0  # type: ignore[attr-defined]
         tr.vel_e = msg.vy / 100.0  # type: ignore[attr-defined]
         tr.pos_t_s = t
-        self._update_separation(sysid, t)
+        self.separation.add(sysid, t, tr.east, tr.north, tr.alt_m)
 
     def on_attitude(self, sysid: int, msg: object, wall_s: float) -> None:
         """ATTITUDE: roll, yaw and yaw rate (rad, rad/s) and a sim timestamp."""
@@ -233,6 +235,7 @@ class KnownFleet:
         self._fixes.append(fix)
         self.detections += 1
         self.detected_bins.add(int(math.floor(t / self.sample_time_s)))
+        self.fix_times.append(t)
         return fix
 
     # ------------------------------------------------------------------ planner inputs
@@ -287,24 +290,28 @@ class KnownFleet:
         tr = self.tracks.get(sysid)
         return None if tr is None else prediction.lost_positions(tr, times_s, span_s)
 
-    def detected_time_s(self, t_max: float | None = None) -> float:
-        """Sim time (s) with the target detected: sample bins with at least one fix."""
-        bins = self.detected_bins
-        if t_max is not None:
-            bins = {b for b in bins if b * self.sample_time_s < t_max}
-        return len(bins) * self.sample_time_s
+    def detected_time_s(self, t_max: float | None = None, t_min: float | None = None) -> float:
+        """Sim time (s) with the target detected: sample intervals with at least one fix.
 
-    # ------------------------------------------------------------------ separation
+        With ``t_min`` (the first decision) the intervals are [t_min + k Ts, t_min + (k+1) Ts)
+        and only fixes in [t_min, t_max) count: the run, not the time since the vehicles booted.
+        Without it, the intervals of the sim clock [k Ts, (k+1) Ts) below ``t_max``.
+        """
+        ts = self.sample_time_s
+        if t_min is None:
+            bins = self.detected_bins
+            if t_max is not None:
+                bins = {b for b in bins if b * ts < t_max}
+            return len(bins) * ts
+        hi = math.inf if t_max is None else t_max
+        return len({int(math.floor((t - t_min) / ts)) for t in self.fix_times if t_min <= t < hi}) * ts
 
-    def _update_separation(self, sysid: int, t_s: float) -> None:
-        me = self.tracks[sysid]
-        for other in self.tracks.values():
-            if other.sysid == sysid or other.pos_t_s is None:
-                continue
-            if abs(other.pos_t_s - t_s) > MAX_EXTRAPOLATION_S:
-                continue  # stale or a different clock: not comparable
-            oe, on = other.position_at(t_s)
-            d = math.dist((me.east, me.north, me.alt_m), (oe, on, other.alt_m))
-            if d < self.min_separation_m:
-                self.min_separation_m = d
-                self.min_separation_at = (t_s, min(sysid, other.sysid), max(sysid, other.sysid))
+    @property
+    def min_separation_m(self) -> float:
+        """The smallest true closest approach of two vehicles so far (m; inf before a pair)."""
+        return self.separation.min_m
+
+    @property
+    def min_separation_at(self) -> tuple[float, int, int] | None:
+        """(sim time, lower sysid, higher sysid) of :attr:`min_separation_m`."""
+        return self.separation.min_at

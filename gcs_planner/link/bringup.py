@@ -1,19 +1,33 @@
 """Bringing a vehicle up: the steps from an identified vehicle to one the planner commands (asyncio).
 
-Each step is checked and retried (timeouts in wall seconds: they are about the network, not the
+Nothing here waits on something the vehicle does not have: ArduPlane answers *nothing* to a
+PARAM_REQUEST_READ of a parameter it lacks, and a vehicle may have no camera component. Each
+step is a bounded request (timeouts in wall seconds: they are about the network, not the
 simulation); the link state machine (:mod:`gcs_planner.link.state`) records the progress:
 
 1. **identify** the vehicle by its HEARTBEAT from component 1 (done by the link:
    ``identified``); in lockstep the **handshake** follows
    (:meth:`gcs_planner.link.lockstep.LinkLockstep.handshake`), and a refused one ends the
    bring-up of that link;
-2. **read parameters by name** (never assumed): ``AIRSPEED_CRUISE`` (m/s),
-   ``ROLL_LIMIT_DEG`` (deg), ``CAM_FOV_HALF_DEG`` (camera cone half angle, deg); optional:
-   ``RLL2SRV_TCONST`` / ``RLL2SRV_RMAX`` (roll response), ``GUID_TIMEOUT`` / ``WP_LOITER_RAD``
-   (ArduPlane's GUIDED fallback, to predict the vehicle once its link is lost; ArduPlane's
-   defaults 3 s / 150 m when absent, with a warning);
-3. **request telemetry rates** with MAV_CMD_SET_MESSAGE_INTERVAL (each acked): ``configured``;
-4. **switch to GUIDED** with MAV_CMD_DO_SET_MODE: the COMMAND_ACK must be ACCEPTED *and* a
+2. **required parameters** by name, ArduPlane's: ``AIRSPEED_CRUISE`` (m/s), ``ROLL_LIMIT_DEG``
+   (deg). Unanswered after ``required_retries`` attempts (10 s by default): one error
+   (:attr:`BringUpLink.bringup_error`, logged, in the summary), the vehicle is never engaged;
+3. **optional parameters**, each with a documented default and one warning when unanswered:
+   ``RLL2SRV_TCONST`` / ``RLL2SRV_RMAX`` (roll response; none: the roll is held in latency
+   compensation), ``GUID_TIMEOUT`` (cotrack's simulator only; ArduPlane's hard-coded 3 s) and
+   ``WP_LOITER_RAD`` (150 m), ArduPlane's GUIDED fallback to predict a lost vehicle;
+4. **the camera** (:mod:`gcs_planner.link.camera`), in parallel with 3: CAMERA_INFORMATION from
+   component 100 of the same system gives the field of view. No answer: the vehicle is engaged
+   and planned with the map's nominal camera (``LinkConfig.no_camera_tan_fov``: it flies the
+   search), said once in the log and in the summary's ``camera``;
+5. **telemetry rates** with MAV_CMD_SET_MESSAGE_INTERVAL (each acked) per component: the
+   autopilot's ``rates_hz``, the camera's ``camera_streams`` at its own rate (interval 0; with
+   no camera component they are asked of the autopilot, as cotrack's simulator before the
+   camera component had them): ``configured``;
+6. **wait until it flies**: a vehicle is engaged only when its HEARTBEAT says armed, in flight
+   (MAV_STATE_ACTIVE, or CRITICAL: a failsafe in flight) and not in TAKEOFF. ArduPlane restarted
+   comes back on the ground and disarmed: it is never commanded there; the wait is said once;
+7. **switch to GUIDED** with MAV_CMD_DO_SET_MODE: the COMMAND_ACK must be ACCEPTED *and* a
    later HEARTBEAT must show custom_mode GUIDED (``PLANE_MODE_GUIDED``): ``engaged``.
 
 MAVLink constants come from pymavlink's ardupilotmega dialect.
@@ -24,9 +38,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from typing import Protocol
+from typing import Any, Protocol
 
 from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.fleet.vehicle_track import VehicleTrack
+from gcs_planner.link.camera import CameraInfo, half_angle_rad, request_information
 from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.identity import AUTOPILOT_COMPID
 from gcs_planner.link.lockstep import LinkLockstep, LockstepStatus
@@ -35,9 +51,12 @@ from gcs_planner.link.state import LinkState
 from protocol.arduplane import LOITER_RADIUS_M, MODE_GUIDED
 from protocol.mavlink_codec import mavlink
 
-__all__ = ["BringUpLink", "bring_up"]
+__all__ = ["BringUpLink", "airborne", "bring_up"]
 
 log = logging.getLogger(__name__)
+
+#: System states of a vehicle in flight (CRITICAL: a failsafe, still flying).
+FLYING_STATES = (mavlink.MAV_STATE_ACTIVE, mavlink.MAV_STATE_CRITICAL)
 
 
 class BringUpLink(Protocol):
@@ -50,7 +69,11 @@ class BringUpLink(Protocol):
         url: the vehicle's URL.
         requests: the link's request / response helper.
         guided_heartbeats: autopilot HEARTBEATs showing GUIDED so far.
+        system_status: the autopilot HEARTBEAT's MAV_STATE (None before one).
         lockstep: the link's lockstep side (the handshake).
+        camera: what the bring-up learnt of the camera (None before step 4).
+        bringup_error: why the vehicle cannot be engaged (None: no error).
+        engaged_up_m: the vehicle's height when it was engaged (its DO_REPOSITION altitude).
     """
 
     cfg: LinkConfig
@@ -59,7 +82,11 @@ class BringUpLink(Protocol):
     url: str
     requests: Requester
     guided_heartbeats: int
+    system_status: int | None
     lockstep: LinkLockstep
+    camera: CameraInfo | None
+    bringup_error: str | None
+    engaged_up_m: float | None
 
     @property
     def name(self) -> str:
@@ -69,11 +96,113 @@ class BringUpLink(Protocol):
         """Apply a named transition of :data:`gcs_planner.link.state.TRANSITIONS`."""
 
     def emit(self, kind: str, detail: str = "") -> None:
-        """Tell the ground station about an event of this link (``engaged``)."""
+        """Tell the ground station about an event of this link (``engaged``, ``bringup_failed``)."""
+
+
+def airborne(tr: VehicleTrack, system_status: int | None) -> tuple[bool, str]:
+    """Whether a vehicle may be engaged (armed, in flight, not taking off), and what it is doing."""
+    armed = bool(tr.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    status = mavlink.enums["MAV_STATE"][system_status].name if system_status in mavlink.enums["MAV_STATE"] \
+        else str(system_status)
+    what = f"{'armed' if armed else 'disarmed'}, {status}, mode {tr.custom_mode}"
+    ok = armed and system_status in FLYING_STATES and tr.custom_mode != mavlink.PLANE_MODE_TAKEOFF
+    return ok, what
+
+
+async def _required(link: BringUpLink) -> dict[str, float] | None:
+    c, rq = link.cfg, link.requests
+    names = (c.param_airspeed, c.param_roll_limit)
+    got = await asyncio.gather(*(rq.read_param(n, retries=c.required_retries) for n in names))
+    values = {n: v for n, v in zip(names, got, strict=True) if v is not None and math.isfinite(v) and v > 0}
+    missing = [n for n in names if n not in values]
+    if missing:
+        wait = c.required_retries * c.request_timeout_s
+        link.bringup_error = (f"{link.name}: required parameter(s) {', '.join(missing)} not answered "
+                              f"(or not > 0) within {wait:.0f} s: not engaged (an ArduPlane has them; "
+                              f"is this a fixed-wing ArduPilot?)")
+        log.error("%s", link.bringup_error)
+        link.emit("bringup_failed", link.bringup_error)
+        return None
+    return values
+
+
+async def _optional(link: BringUpLink, tr: VehicleTrack) -> None:
+    c, rq = link.cfg, link.requests
+    n = c.optional_retries
+    tau, rmax, gto, rad = await asyncio.gather(
+        rq.read_param(c.param_roll_tau, retries=n), rq.read_param(c.param_roll_rate, retries=n),
+        rq.read_param(c.param_guided_timeout, retries=n), rq.read_param(c.param_loiter_radius, retries=n))
+    if tau is not None and rmax is not None and tau > 0 and rmax > 0:
+        tr.roll_tau_s, tr.roll_rate_rps = float(tau), math.radians(float(rmax))
+    else:
+        log.warning("%s: %s / %s not readable: latency compensation holds the reported roll",
+                    link.name, c.param_roll_tau, c.param_roll_rate)
+    if gto is not None and math.isfinite(gto) and gto > 0:
+        tr.guided_timeout_s = float(gto)
+    else:
+        log.warning("%s: %s not readable: ArduPlane's hard-coded %.0f s GUIDED roll timeout assumed",
+                    link.name, c.param_guided_timeout, tr.guided_timeout_s)
+    if rad is not None and math.isfinite(rad):
+        tr.loiter_radius_m = float(rad) if rad != 0 else LOITER_RADIUS_M
+    else:
+        log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f m",
+                    link.name, c.param_loiter_radius, tr.loiter_radius_m)
+
+
+async def _camera(link: BringUpLink, sysid: int) -> CameraInfo:
+    c, rq = link.cfg, link.requests
+    msg = request_information(sysid, c.camera_compid)
+
+    def pred(m: Any) -> bool:
+        return bool(m.get_type() == "CAMERA_INFORMATION" and m.get_srcComponent() == c.camera_compid)
+
+    ans = await rq.request(lambda: link.requests.send(msg), pred, c.camera_retries)
+    default_deg = math.degrees(math.atan(c.no_camera_tan_fov))
+    if ans is None:
+        wait = c.camera_retries * c.request_timeout_s
+        return CameraInfo(None, default_deg, "none",
+                          detail=f"no CAMERA_INFORMATION from component {c.camera_compid} within {wait:.1f} s")
+    theta = half_angle_rad(ans)
+    f, w = float(ans.focal_length), float(ans.sensor_size_h)
+    if theta is None:
+        return CameraInfo(None, default_deg, "none", f, w,
+                          detail=f"CAMERA_INFORMATION without a field of view (focal length {f} mm, "
+                                 f"sensor {w} mm)")
+    return CameraInfo(c.camera_compid, math.degrees(theta), "CAMERA_INFORMATION", f, w)
+
+
+async def _rates(link: BringUpLink, camera: CameraInfo) -> None:
+    c, rq = link.cfg, link.requests
+    for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
+        res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            log.warning("%s: SET_MESSAGE_INTERVAL(%d, %.1f Hz) -> %s", link.name, msg_id, hz, res)
+    comp = camera.component if camera.component is not None else AUTOPILOT_COMPID
+    for msg_id in c.camera_streams:  # interval 0: the component's own rate
+        res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 0.0, component=comp,
+                                   retries=c.optional_retries if camera.component is None else None)
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            level = logging.INFO if camera.component is None else logging.WARNING
+            log.log(level, "%s: SET_MESSAGE_INTERVAL(%d) to component %d -> %s", link.name, msg_id, comp, res)
+
+
+async def _until_airborne(link: BringUpLink, tr: VehicleTrack) -> None:
+    said = False
+    while True:
+        ok, what = airborne(tr, link.system_status)
+        if ok:
+            if said:
+                log.warning("%s: flying now (%s): engaging", link.name, what)
+            return
+        if not said:
+            log.warning("%s: not flying (%s): it is not engaged until it is armed and in flight", link.name, what)
+            link.emit("waiting_airborne", what)
+            said = True
+        await asyncio.sleep(0.1)
 
 
 async def bring_up(link: BringUpLink) -> None:
-    """Steps 2-4 of the bring-up (see the module doc), then ``engaged``; cancelled on a loss.
+    """Steps 2-7 of the bring-up (see the module doc), then ``engaged``; cancelled on a loss.
 
     In lockstep the handshake comes first; a refused one ends the bring-up of this link.
     """
@@ -83,48 +212,28 @@ async def bring_up(link: BringUpLink) -> None:
     c = link.cfg
     rq = link.requests
     rq.sysid = sysid
+    link.bringup_error = None
     if c.lockstep:
         status = await link.lockstep.handshake(rq, c.handshake_timeout_s, sysid, link.url)
         if status is not LockstepStatus.ACCEPTED:
             return
-    while True:  # parameters: keep asking until every one is known (reads in parallel)
-        names = (c.param_airspeed, c.param_roll_limit, c.param_fov_half)
-        got = await asyncio.gather(*(rq.read_param(n) for n in names))
-        values = dict(zip(names, got))
-        known = {k: v for k, v in values.items() if v is not None and math.isfinite(v)}
-        if len(known) == len(values):
-            break
-        log.warning("%s: parameters not readable yet: %s", link.name,
-                    [k for k, v in values.items() if v is None])
-    tr.airspeed_mps = float(known[c.param_airspeed])
-    tr.roll_limit_rad = math.radians(float(known[c.param_roll_limit]))
-    tr.tan_fov = math.tan(math.radians(float(known[c.param_fov_half])))
-    log.info("%s: airspeed %.1f m/s, roll limit %.1f deg, FOV half angle %.1f deg", link.name,
-             tr.airspeed_mps, known[c.param_roll_limit], known[c.param_fov_half])
-    # Optional (latency compensation only): the roll response; absent -> hold the roll.
-    tau, rmax = await asyncio.gather(rq.read_param(c.param_roll_tau, retries=3),
-                                     rq.read_param(c.param_roll_rate, retries=3))
-    if tau is not None and rmax is not None and tau > 0 and rmax > 0:
-        tr.roll_tau_s, tr.roll_rate_rps = float(tau), math.radians(float(rmax))
-    # Optional (predicting a lost vehicle, see gcs_planner.fleet.vehicle_prediction): ArduPlane's GUIDED
-    # fallback. Absent or unusable -> ArduPlane's defaults, said once in the log.
-    gto, rad = await asyncio.gather(rq.read_param(c.param_guided_timeout, retries=3),
-                                    rq.read_param(c.param_loiter_radius, retries=3))
-    if gto is not None and math.isfinite(gto) and gto > 0:
-        tr.guided_timeout_s = float(gto)
-    else:
-        log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f s",
-                    link.name, c.param_guided_timeout, tr.guided_timeout_s)
-    if rad is not None and math.isfinite(rad):
-        tr.loiter_radius_m = float(rad) if rad != 0 else LOITER_RADIUS_M
-    else:
-        log.warning("%s: %s not readable: a lost vehicle is predicted with ArduPlane's default %.0f m",
-                    link.name, c.param_loiter_radius, tr.loiter_radius_m)
-    for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
-        res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
-        if res != mavlink.MAV_RESULT_ACCEPTED:
-            log.warning("%s: SET_MESSAGE_INTERVAL(%d, %.1f Hz) -> %s", link.name, msg_id, hz, res)
+    values = await _required(link)
+    if values is None:
+        return
+    _, camera = await asyncio.gather(_optional(link, tr), _camera(link, sysid))
+    tr.airspeed_mps = float(values[c.param_airspeed])
+    tr.roll_limit_rad = math.radians(float(values[c.param_roll_limit]))
+    tr.tan_fov = math.tan(math.radians(camera.half_angle_deg))
+    link.camera = camera
+    if camera.component is None:
+        log.warning("%s: no camera component (%s): engaged and flown in the search with the map's nominal "
+                    "camera (half angle %.1f deg); fixes only if its autopilot reports them", link.name,
+                    camera.detail, camera.half_angle_deg)
+    log.info("%s: airspeed %.1f m/s, roll limit %.1f deg, camera half angle %.1f deg (%s)", link.name,
+             tr.airspeed_mps, values[c.param_roll_limit], camera.half_angle_deg, camera.source)
+    await _rates(link, camera)
     link.transition("configured")
+    await _until_airborne(link, tr)
     while True:
         armed = tr.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         seen = link.guided_heartbeats
@@ -134,6 +243,7 @@ async def bring_up(link: BringUpLink) -> None:
         if res != mavlink.MAV_RESULT_ACCEPTED:
             log.warning("%s: DO_SET_MODE GUIDED -> %s", link.name, res)
             await asyncio.sleep(c.request_timeout_s)
+            await _until_airborne(link, tr)
             continue
         # The ack alone is not enough: a later heartbeat must show the mode. One that
         # arrived with the ack (ArduPilot and our simulator send one at once after a mode
@@ -147,5 +257,6 @@ async def bring_up(link: BringUpLink) -> None:
             and m.custom_mode == MODE_GUIDED, retries=6)
         if hb is not None:
             break
+    link.engaged_up_m = tr.alt_m
     link.transition("engaged", "heartbeat shows GUIDED")
     link.emit("engaged")

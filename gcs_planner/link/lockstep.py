@@ -391,7 +391,8 @@ class LockstepPacer:
         answers = -1
         last_progress = loop.time()
         while pending():
-            now_answers = sum(lk.requests.answers for lk in pending())
+            # an answer, or a request given up (an optional one the vehicle lacks), is progress
+            now_answers = sum(lk.requests.answers + lk.requests.gave_up for lk in pending())
             if now_answers != answers:
                 answers, last_progress = now_answers, loop.time()
             elif loop.time() - last_progress > self.bringup_stall_s:

@@ -35,6 +35,11 @@ class Requester:
         self.sysid: int | None = None  # the vehicle's, once identified
         self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future[Any]]] = []
         self.answers = 0  # requests answered, ever (bring-up progress)
+        self.gave_up = 0  # requests given up after all their attempts, ever (progress too)
+
+    def send(self, msg: Any) -> None:
+        """Send one message to the vehicle (the link's send)."""
+        self._send(msg)
 
     def feed(self, msg: Any) -> None:
         """Every message from the vehicle: completes the requests it answers."""
@@ -64,13 +69,17 @@ class Requester:
                 continue
             finally:
                 self._waiters.remove(entry)
+        self.gave_up += 1
         return None
 
-    async def command_ack(self, command: int, *params: float) -> int | None:
-        """Send COMMAND_LONG until its COMMAND_ACK arrives; the result, or None."""
+    async def command_ack(self, command: int, *params: float, component: int = AUTOPILOT_COMPID,
+                          retries: int | None = None) -> int | None:
+        """Send COMMAND_LONG to ``component`` until its COMMAND_ACK arrives (from it); the result, or None."""
         p = list(params) + [0.0] * (7 - len(params))
-        msg = mavlink.MAVLink_command_long_message(self.sysid, AUTOPILOT_COMPID, command, 0, *p)
-        ack = await self.request(lambda: self._send(msg), lambda m: acknowledges(m, command))
+        msg = mavlink.MAVLink_command_long_message(self.sysid, component, command, 0, *p)
+        ack = await self.request(lambda: self._send(msg),
+                                 lambda m: acknowledges(m, command) and m.get_srcComponent() == component,
+                                 retries)
         return None if ack is None else int(ack.result)
 
     async def read_param(self, name: str, retries: int | None = None) -> float | None:

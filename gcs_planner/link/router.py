@@ -19,8 +19,8 @@ import logging
 from collections.abc import Callable, Iterable
 from typing import Protocol
 
+from protocol.endpoints import EndpointKind, parse_endpoint
 from protocol.mavlink_codec import MavlinkCodec
-from protocol.udp_url import parse_udp_url
 
 __all__ = ["Router"]
 
@@ -53,8 +53,11 @@ class Router:
     """
 
     def __init__(self, url: str, resolve: Callable[[int], Iterable[RawSink]]) -> None:
-        self.url = url
-        self.host, self.port = parse_udp_url(url)
+        ep = parse_endpoint(url)
+        if ep.kind is not EndpointKind.UDPOUT:
+            raise ValueError(f"--out routes to a tool listening on UDP: expected udp:HOST:PORT, got {url!r}")
+        self.url = ep.url
+        self.host, self.port = ep.host, ep.port
         self._resolve = resolve
         self._codec = MavlinkCodec(255, 190)  # parse only; never encodes
         self._transport: asyncio.DatagramTransport | None = None

@@ -1,6 +1,7 @@
 """One vehicle's MAVLink link (the ground-station side): the pieces wired into asyncio tasks.
 
-- :mod:`gcs_planner.link.transport`: the UDP socket and the codec (``udpout``-like: sends first);
+- :mod:`gcs_planner.link.transport`: the socket (UDP sending first, UDP bound, or TCP client:
+  :mod:`gcs_planner.link.tcp_transport`) and the codec;
 - :mod:`gcs_planner.link.state`: the link state machine (:class:`~gcs_planner.link.state.LinkState`);
 - :mod:`gcs_planner.link.bringup`: the bring-up steps (read parameters by name, request telemetry
   rates, switch to GUIDED), over :mod:`gcs_planner.link.requester`;
@@ -41,19 +42,21 @@ from typing import Any
 from gcs_planner.contract import TargetFix
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.link.bringup import bring_up
+from gcs_planner.link.camera import FIX_COMPONENTS, CameraInfo
 from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
 from gcs_planner.link.identity import AUTOPILOT_COMPID, GCS_COMPID, GCS_HEARTBEAT, GCS_SYSID
 from gcs_planner.link.lockstep import LinkLockstep
 from gcs_planner.link.plan_follower import PlanFollower
 from gcs_planner.link.quality import LinkQuality, SeqTracker
 from gcs_planner.link.requester import Requester
 from gcs_planner.link.state import IDENTIFIED, TRANSITIONS, LinkState
-from gcs_planner.link.transport import UdpTransport
+from gcs_planner.link.tcp_transport import open_transport
 from protocol.arduplane import MODE_GUIDED
+from protocol.endpoints import parse_endpoint
 from protocol.frames import euler_to_quaternion
 from protocol.lockstep import LOCKSTEP_COMMAND
 from protocol.mavlink_codec import MavlinkCodec, mavlink
-from protocol.udp_url import parse_udp_url
 from uavworld.arrays import F64
 
 __all__ = ["ROLL_ONLY_TYPE_MASK", "VehicleLink"]
@@ -70,7 +73,8 @@ class VehicleLink:
     """The ground station's link to one vehicle endpoint.
 
     Args:
-        url: ``udp:HOST:PORT`` of the vehicle's own endpoint.
+        url: the vehicle's address, ``tcp:``, ``udpin:`` or ``udp:HOST:PORT``
+            (:func:`protocol.endpoints.parse_endpoint`).
         fleet: shared fleet state, fed with every decoded message.
         key: 32-byte signing key or None.
         config: link tuning.
@@ -94,13 +98,13 @@ class VehicleLink:
         on_fix: Callable[[TargetFix], None] | None = None,
         link_id: int = 0,
     ) -> None:
-        self.url = url
-        self.host, self.port = parse_udp_url(url)
+        self.endpoint = parse_endpoint(url)
+        self.url = self.endpoint.url
         self.fleet = fleet
         self.cfg = config or LinkConfig()
         self.codec = MavlinkCodec(GCS_SYSID, GCS_COMPID, key=key, link_id=link_id)
-        self.transport = UdpTransport(url, self.codec, self._on_message,
-                                      on_frame=on_frame, on_vehicle_frame=on_vehicle_frame)
+        self.transport = open_transport(self.endpoint, self.codec, self._on_message,
+                                        on_frame=on_frame, on_vehicle_frame=on_vehicle_frame)
         self.requests = Requester(self.send, self.cfg.request_timeout_s, self.cfg.request_retries)
         self.follower = PlanFollower(url)
         self.state = LinkState.CONNECTING
@@ -112,6 +116,10 @@ class VehicleLink:
         self.wind_reports = 0
         self.max_setpoint_gap_s = 0.0
         self._last_setpoint_wall: float | None = None
+        #: the largest sim-time gap between two setpoints while ACTIVE (ArduPlane drops a
+        #: forced roll after 3 s of sim time: protocol.arduplane.GUIDED_TIMEOUT_S)
+        self.max_setpoint_gap_sim_s = 0.0
+        self._last_setpoint_sim: float | None = None
         self.history: list[tuple[float, str, LinkState]] = []
         self._on_event = on_event
         self._on_fix = on_fix
@@ -119,6 +127,12 @@ class VehicleLink:
         self._bringup: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self.guided_heartbeats = 0  # autopilot heartbeats showing GUIDED, ever
+        self.system_status: int | None = None  # the autopilot heartbeat's MAV_STATE
+        self.camera: CameraInfo | None = None  # what the bring-up learnt of the camera
+        self.bringup_error: str | None = None  # why the vehicle cannot be engaged
+        self.engaged_up_m: float | None = None  # height when engaged: the fallback's altitude
+        self.fallback = FallbackStream()
+        self.fixes_ignored = 0  # CAMERA_TRACKING_GEO_STATUS from another component
         self.seq = SeqTracker()
         self.duplicates_dropped = 0
         # Late-bound send: a replaced ``send`` (an in-process simulator in the tests) is used too.
@@ -136,9 +150,12 @@ class VehicleLink:
         new = TRANSITIONS[(event, self.state)]
         log.info("%s: %s -> %s (%s) %s", self.name, self.state.value, new.value, event, detail)
         self.state = new
+        if new is LinkState.ACTIVE and event == "engaged":
+            self.fallback.restart()
         if new is not LinkState.ACTIVE:
             self.follower.reset()
             self._last_setpoint_wall = None  # never stream a stale roll after a hand-back or a loss
+            self._last_setpoint_sim = None
         self.history.append((time.monotonic(), event, new))
         self._state_changed.set()
         self._state_changed = asyncio.Event()
@@ -189,6 +206,7 @@ class VehicleLink:
             if mtype == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPID \
                     and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
                 self.sysid, self.autopilot, self.mav_type = src, msg.autopilot, msg.type
+                self.system_status = int(msg.system_status)
                 self.follower.name = self.name
                 self.fleet.heard(src, now)
                 self.fleet.on_heartbeat(src, msg)
@@ -204,6 +222,7 @@ class VehicleLink:
         if mtype == "HEARTBEAT":
             if msg.get_srcComponent() == AUTOPILOT_COMPID:
                 self.fleet.on_heartbeat(src, msg)
+                self.system_status = int(msg.system_status)
                 if msg.custom_mode == MODE_GUIDED:
                     self.guided_heartbeats += 1
                 self._check_mode(msg.custom_mode)
@@ -217,11 +236,17 @@ class VehicleLink:
             self.wind_reports += 1
             self.fleet.on_wind(src, msg, now)
         elif mtype == "CAMERA_TRACKING_GEO_STATUS":
+            if msg.get_srcComponent() not in FIX_COMPONENTS:
+                self.fixes_ignored += 1
+                self.requests.feed(msg)
+                return
             fix = self.fleet.on_tracking(src, msg, now)
             if fix is not None and self._on_fix is not None:
                 self._on_fix(fix)
         elif mtype == "COMMAND_ACK" and msg.command == LOCKSTEP_COMMAND:
             self.lockstep.on_ack(msg)
+        elif mtype == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_REPOSITION:
+            self.fallback.on_ack(int(msg.result))
         elif mtype == "STATUSTEXT" and not self.cfg.lockstep:
             self.lockstep.on_statustext(msg, self.name)
         self.requests.feed(msg)
@@ -325,6 +350,8 @@ class VehicleLink:
                 roll = self.current_roll()
                 if roll is not None:
                     self.send_setpoint(roll)
+                    if self._send_fallback():
+                        self.send_setpoint(roll)  # cotrack's simulator ends its hold on a reposition
             await asyncio.sleep(1.0 / min(self.cfg.max_wall_hz, self.cfg.setpoint_hz * self._rate()))
 
     def send_setpoint(self, roll_rad: float) -> None:
@@ -344,6 +371,26 @@ class VehicleLink:
         if self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 1.0:
             self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - self._last_setpoint_wall)
         self._last_setpoint_wall = now
+        if self._last_setpoint_sim is not None and 0.0 <= t_sim - self._last_setpoint_sim < 60.0:
+            self.max_setpoint_gap_sim_s = max(self.max_setpoint_gap_sim_s, t_sim - self._last_setpoint_sim)
+        self._last_setpoint_sim = t_sim
+
+    def _send_fallback(self) -> bool:
+        """The periodic DO_REPOSITION to where the plan is going (:mod:`gcs_planner.link.fallback`); True if sent."""
+        c = self.cfg
+        if c.reposition_period_s <= 0 or c.lockstep or self.sysid is None or self.follower.plan is None:
+            return False
+        tr = self.fleet.track(self.sysid)
+        now = tr.clock.now(time.monotonic())
+        if not self.fallback.due(now, c.reposition_period_s):
+            return False
+        point = fallback_point(tr, now, c.reposition_lead_s, self.follower.roll_at)
+        if point is None:
+            return False
+        up = self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m
+        self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], up))
+        self.fallback.sent(now, point)
+        return True
 
     async def _watchdog_loop(self) -> None:
         while True:

@@ -16,7 +16,6 @@ from gcs_planner.link.state import TRANSITIONS, LinkState
 from gcs_planner.link.tlog import TlogWriter
 from gcs_planner.summary import LinkEvent, build_summary, format_summary
 from protocol.frames import GeoOrigin
-from protocol.udp_url import parse_udp_url
 
 ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 
@@ -100,12 +99,47 @@ def test_silence_is_measured_in_sim_time_at_the_observed_speedup():
     assert f.is_silent(1, last + 0.65)  # 2.6 s of sim time
 
 
-def test_min_separation_from_reported_positions_at_a_common_instant():
+def test_min_separation_is_the_closest_approach_between_reports():
+    # Head-on, 1 s between reports: at the reports they are 300 m and 60 m apart (same sign: before
+    # the crossing), then 180 m past it; between reports they pass within 5 m (the lateral offset).
     f = KnownFleet(ORIGIN)
-    f.on_global_position(1, _gpi(10_000, 0.0, 0.0, 200.0, vn=30.0), 1.0)
-    f.on_global_position(2, _gpi(10_100, 100.0, 3.0, 200.0, vn=30.0), 1.0)  # 0.1 s later: 1 is at y=3 too
-    assert f.min_separation_m == pytest.approx(100.0, abs=0.1)
-    assert f.min_separation_at[1:] == (1, 2)
+    for k, (n1, n2) in enumerate([(0.0, 300.0), (120.0, 180.0), (240.0, 60.0)]):
+        f.on_global_position(1, _gpi(10_000 + 500 * k, 0.0, n1, 200.0, vn=240.0), 1.0)
+        f.on_global_position(2, _gpi(10_000 + 500 * k, 5.0, n2, 200.0, vn=-240.0), 1.0)
+    assert f.min_separation_m == pytest.approx(5.0, abs=0.05)
+    t, a, b = f.min_separation_at
+    assert (a, b) == (1, 2) and t == pytest.approx(10.625, abs=1e-3)  # 300 m closed at 480 m/s
+
+
+def test_min_separation_interpolates_reports_at_different_instants():
+    # Vehicle 2 reports 0.05 s after vehicle 1; both fly east at 30 m/s, 80 m apart north:
+    # every closest approach is 80 m, whatever the instants.
+    f = KnownFleet(ORIGIN)
+    for k in range(5):
+        f.on_global_position(1, _gpi(10_000 + 100 * k, 3.0 * k, 0.0, 200.0, ve=30.0, vn=0.0), 1.0)
+        f.on_global_position(2, _gpi(10_050 + 100 * k, 1.5 + 3.0 * k, 80.0, 200.0, ve=30.0, vn=0.0), 1.0)
+    assert f.min_separation_m == pytest.approx(80.0, abs=0.05)
+    assert f.separation.pairs_checked >= 7
+
+
+def test_min_separation_does_not_bridge_an_outage_or_a_restart():
+    f = KnownFleet(ORIGIN)
+    f.on_global_position(1, _gpi(10_000, 0.0, 0.0, 200.0), 1.0)
+    f.on_global_position(2, _gpi(10_000, 0.0, 500.0, 200.0), 1.0)
+    f.on_global_position(1, _gpi(15_000, 0.0, 1000.0, 200.0), 1.0)  # 5 s later: not interpolated
+    f.on_global_position(2, _gpi(15_000, 0.0, 500.0, 200.0), 1.0)
+    assert f.separation.gaps == 2 and f.min_separation_m == math.inf
+    f.on_global_position(2, _gpi(1_000, 0.0, 0.0, 200.0), 1.0)  # restarted: its clock went back
+    f.on_global_position(2, _gpi(1_100, 0.0, 3.0, 200.0), 1.0)  # on a clock vehicle 1 never had
+    assert f.min_separation_m == math.inf
+
+
+def test_time_in_view_counts_the_run_from_the_first_decision():
+    f = KnownFleet(ORIGIN, sample_time_s=1.0)
+    f.fix_times = [5.2, 40.0, 40.6, 41.0, 41.9, 149.0, 151.0]
+    # first decision at 40.5, end at 150: intervals [40.5, 41.5) and [41.5, 42.5) and [148.5, 149.5)
+    assert f.detected_time_s(150.0, 40.5) == pytest.approx(3.0)
+    assert f.detected_time_s(None, 40.5) == pytest.approx(4.0)
 
 
 def test_link_transitions_are_named_and_closed():
@@ -119,11 +153,17 @@ def test_link_transitions_are_named_and_closed():
     assert ("pilot_took_over", LinkState.ENGAGING) not in TRANSITIONS  # our own mode change is no takeover
 
 
-@pytest.mark.parametrize("bad", ["tcp:127.0.0.1:1", "udp:127.0.0.1", "udp::14560", "udp:h:99999", "14560"])
-def test_vehicle_urls(bad):
-    assert parse_udp_url("udp:127.0.0.1:14560") == ("127.0.0.1", 14560)
-    with pytest.raises(ValueError):
-        parse_udp_url(bad)
+@pytest.mark.parametrize("bad", ["udp:127.0.0.1", "udp::14560", "udp:h:99999", "14560", "serial:/dev/tty:1"])
+def test_vehicle_addresses_go_through_the_one_parser(bad):
+    from gcs_planner.__main__ import build_parser, config_from_args
+
+    args = build_parser().parse_args(["--scenario", "urban1", "--vehicles",
+                                      "tcp:127.0.0.1:5762, udpin:0.0.0.0:14550,udpout:localhost:14560"])
+    assert config_from_args(args).vehicles == ("tcp:127.0.0.1:5762", "udpin:0.0.0.0:14550", "udp:localhost:14560")
+    with pytest.raises(ValueError, match="expected an address like tcp:|port out of range"):
+        config_from_args(build_parser().parse_args(["--scenario", "urban1", "--vehicles", bad]))
+    with pytest.raises(ValueError, match="--out routes to a tool listening on UDP"):
+        config_from_args(build_parser().parse_args(["--scenario", "urban1", "--out", "tcp:127.0.0.1:5762"]))
 
 
 def test_summary_percentiles_events_and_text():
@@ -135,7 +175,23 @@ def test_summary_percentiles_events_and_text():
     assert s.decisions == 100 and s.decision_ms_median == pytest.approx(505.0) and s.decision_ms_p95 > 940
     assert s.vehicles_lost == [2] and s.vehicles_regained == [2]
     text = format_summary(s)
-    assert "91 s of 100 s" in text and "70.0 m" in text and "lost: [2]" in text
+    assert "91 s (no decision made)" in text and "70.0 m at t=12.0 s, uav1-uav3" in text and "lost: [2]" in text
+    s2 = build_summary(method="cro", scenario="urban1", seed=0, duration_s=100.0, sim_time_s=None, wall_time_s=2.0,
+                       decision_s=[], target_detected_s=0.0, detections=0, min_separation_m=math.inf,
+                       min_separation_at=None, vehicles=[{"url": "tcp:127.0.0.1:5762", "sysid": None}],  # type: ignore[list-item]
+                       events=[], setpoints_sent=0, rejected_frames=0, frames_rx=0, frames_tx=0,
+                       skipped_decisions=0, run_span_s=None)
+    text2 = format_summary(s2)
+    assert "nan" not in text2 and "uavNone" not in text2 and "n/a in 2.0 s wall" in text2
+
+
+def test_run_span_counts_from_the_first_decision_to_the_end():
+    from gcs_planner.summary import run_span_s
+
+    assert run_span_s(50.0, 150.0, 150.2) == pytest.approx(100.0)  # "98 s of 150 s" was from the boot
+    assert run_span_s(301.0, 361.0, 361.1) == pytest.approx(60.0)
+    assert run_span_s(50.0, 150.0, 90.0) == pytest.approx(40.0)  # stopped early
+    assert run_span_s(None, None, 90.0) is None
 
 
 def test_tlog_is_read_back_by_pymavlink(tmp_path):
