@@ -249,7 +249,11 @@ class GroundStation:
 
     def _obstacles(self, t_plan: float) -> list[UavObs]:
         """Obstacle rows for a decision at ``t_plan`` (:meth:`gcs_planner.fleet.obstacles.ObstacleModel.obstacles`)."""
-        piloted = [lk.sysid for lk in self.links if lk.sysid is not None and lk.state is LinkState.PILOT]
+        # A vehicle flying but not (yet) ours (a pilot took it, or it is being brought up, e.g.
+        # climbing in TAKEOFF after a restart) is avoided as one flying straight.
+        piloted = [lk.sysid for lk in self.links if lk.sysid is not None and (
+            lk.state is LinkState.PILOT or (lk.state in (LinkState.CONFIGURING, LinkState.ENGAGING)
+                                            and lk.flying_unplanned))]
         lost = [lk.sysid for lk in self.links if lk.sysid is not None and lk.state is LinkState.LOST]
         return self.obstacle_model.obstacles(t_plan, piloted, lost)
 

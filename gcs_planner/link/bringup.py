@@ -16,14 +16,17 @@ simulation); the link state machine (:mod:`gcs_planner.link.state`) records the 
    ``RLL2SRV_TCONST`` / ``RLL2SRV_RMAX`` (roll response; none: the roll is held in latency
    compensation), ``GUID_TIMEOUT`` (cotrack's simulator only; ArduPlane's hard-coded 3 s) and
    ``WP_LOITER_RAD`` (150 m), ArduPlane's GUIDED fallback to predict a lost vehicle;
-4. **the camera** (:mod:`gcs_planner.link.camera`), in parallel with 3: CAMERA_INFORMATION from
-   component 100 of the same system gives the field of view. No answer: the vehicle is engaged
-   and planned with the map's nominal camera (``LinkConfig.no_camera_tan_fov``: it flies the
-   search), said once in the log and in the summary's ``camera``;
-5. **telemetry rates** with MAV_CMD_SET_MESSAGE_INTERVAL (each acked) per component: the
-   autopilot's ``rates_hz``, the camera's ``camera_streams`` at its own rate (interval 0; with
-   no camera component they are asked of the autopilot, as cotrack's simulator before the
-   camera component had them): ``configured``;
+4. **the camera** (:mod:`gcs_planner.link.camera`), alongside 2-7 (each unanswered request
+   costs its bounded wait once): CAMERA_INFORMATION from component 100 of the same system gives
+   the field of view, and its CAMERA_TRACKING_GEO_STATUS stream is asked of it at its own rate
+   (SET_MESSAGE_INTERVAL, interval 0). Until it answers the vehicle is planned with the map's
+   nominal camera (``LinkConfig.no_camera_tan_fov``); no answer: it stays so, engaged and flown
+   in the search, said once in the log and in the summary's ``camera``, and the stream is asked
+   of the autopilot (cotrack's simulator before the camera became a component). A vehicle
+   brought up again after a loss keeps the camera it had. In lockstep the camera is awaited
+   before step 5 (the clock is held during a bring-up: the run stays deterministic);
+5. **telemetry rates** of the autopilot with MAV_CMD_SET_MESSAGE_INTERVAL (each acked):
+   ``configured``;
 6. **wait until it flies**: a vehicle is engaged only when its HEARTBEAT says armed, in flight
    (MAV_STATE_ACTIVE, or CRITICAL: a failsafe in flight) and not in TAKEOFF. ArduPlane restarted
    comes back on the ground and disarmed: it is never commanded there; the wait is said once;
@@ -51,7 +54,7 @@ from gcs_planner.link.state import LinkState
 from protocol.arduplane import LOITER_RADIUS_M, MODE_GUIDED
 from protocol.mavlink_codec import mavlink
 
-__all__ = ["BringUpLink", "airborne", "bring_up"]
+__all__ = ["FLYING_STATES", "BringUpLink", "airborne", "bring_up"]
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +121,7 @@ async def _required(link: BringUpLink) -> dict[str, float] | None:
     if missing:
         wait = c.required_retries * c.request_timeout_s
         link.bringup_error = (f"{link.name}: required parameter(s) {', '.join(missing)} not answered "
-                              f"(or not > 0) within {wait:.0f} s: not engaged (an ArduPlane has them; "
+                              f"(or not > 0) within {wait:.1f} s: not engaged (an ArduPlane has them; "
                               f"is this a fixed-wing ArduPilot?)")
         log.error("%s", link.bringup_error)
         link.emit("bringup_failed", link.bringup_error)
@@ -149,7 +152,7 @@ async def _optional(link: BringUpLink, tr: VehicleTrack) -> None:
                     link.name, c.param_loiter_radius, tr.loiter_radius_m)
 
 
-async def _camera(link: BringUpLink, sysid: int) -> CameraInfo:
+async def _query_camera(link: BringUpLink, sysid: int) -> CameraInfo:
     c, rq = link.cfg, link.requests
     msg = request_information(sysid, c.camera_compid)
 
@@ -171,12 +174,22 @@ async def _camera(link: BringUpLink, sysid: int) -> CameraInfo:
     return CameraInfo(c.camera_compid, math.degrees(theta), "CAMERA_INFORMATION", f, w)
 
 
-async def _rates(link: BringUpLink, camera: CameraInfo) -> None:
+async def _camera(link: BringUpLink, sysid: int, tr: VehicleTrack) -> None:
+    """Step 4: learn the camera (or keep the one known), plan with its cone, ask for its reports."""
     c, rq = link.cfg, link.requests
-    for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
-        res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
-        if res != mavlink.MAV_RESULT_ACCEPTED:
-            log.warning("%s: SET_MESSAGE_INTERVAL(%d, %.1f Hz) -> %s", link.name, msg_id, hz, res)
+    known = link.camera
+    camera = known if known is not None else await _query_camera(link, sysid)
+    link.camera = camera
+    tr.tan_fov = math.tan(math.radians(camera.half_angle_deg))
+    if known is None:
+        if camera.component is None:
+            log.warning("%s: no camera component (%s): engaged and flown in the search with the map's nominal "
+                        "camera (half angle %.1f deg); fixes only if its autopilot reports them", link.name,
+                        camera.detail, camera.half_angle_deg)
+        else:
+            log.info("%s: camera component %d: half angle %.1f deg (focal length %.2f mm, sensor %.2f mm)",
+                     link.name, camera.component, camera.half_angle_deg, camera.focal_length_mm,
+                     camera.sensor_size_h_mm)
     comp = camera.component if camera.component is not None else AUTOPILOT_COMPID
     for msg_id in c.camera_streams:  # interval 0: the component's own rate
         res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 0.0, component=comp,
@@ -184,6 +197,14 @@ async def _rates(link: BringUpLink, camera: CameraInfo) -> None:
         if res != mavlink.MAV_RESULT_ACCEPTED:
             level = logging.INFO if camera.component is None else logging.WARNING
             log.log(level, "%s: SET_MESSAGE_INTERVAL(%d) to component %d -> %s", link.name, msg_id, comp, res)
+
+
+async def _rates(link: BringUpLink) -> None:
+    c, rq = link.cfg, link.requests
+    for msg_id, hz in c.rates_hz:  # one at a time: COMMAND_ACK does not say which message
+        res = await rq.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            log.warning("%s: SET_MESSAGE_INTERVAL(%d, %.1f Hz) -> %s", link.name, msg_id, hz, res)
 
 
 async def _until_airborne(link: BringUpLink, tr: VehicleTrack) -> None:
@@ -217,21 +238,35 @@ async def bring_up(link: BringUpLink) -> None:
         status = await link.lockstep.handshake(rq, c.handshake_timeout_s, sysid, link.url)
         if status is not LockstepStatus.ACCEPTED:
             return
-    values = await _required(link)
-    if values is None:
-        return
-    _, camera = await asyncio.gather(_optional(link, tr), _camera(link, sysid))
-    tr.airspeed_mps = float(values[c.param_airspeed])
-    tr.roll_limit_rad = math.radians(float(values[c.param_roll_limit]))
-    tr.tan_fov = math.tan(math.radians(camera.half_angle_deg))
-    link.camera = camera
-    if camera.component is None:
-        log.warning("%s: no camera component (%s): engaged and flown in the search with the map's nominal "
-                    "camera (half angle %.1f deg); fixes only if its autopilot reports them", link.name,
-                    camera.detail, camera.half_angle_deg)
-    log.info("%s: airspeed %.1f m/s, roll limit %.1f deg, camera half angle %.1f deg (%s)", link.name,
-             tr.airspeed_mps, values[c.param_roll_limit], camera.half_angle_deg, camera.source)
-    await _rates(link, camera)
+    # The camera is learnt alongside (each unanswered request costs its bounded wait once); the
+    # vehicle is planned with the map's nominal camera until it answers. In lockstep the clock
+    # is held during the bring-up, so it is awaited before "configured" (a deterministic run).
+    params = asyncio.gather(_required(link), _optional(link, tr))  # asked first
+    camera = asyncio.get_running_loop().create_task(_camera(link, sysid, tr), name=f"{link.name}.camera")
+    try:
+        values, _ = await params
+        if values is None:
+            camera.cancel()
+            return
+        tr.airspeed_mps = float(values[c.param_airspeed])
+        tr.roll_limit_rad = math.radians(float(values[c.param_roll_limit]))
+        if tr.tan_fov is None:
+            tr.tan_fov = c.no_camera_tan_fov
+        log.info("%s: airspeed %.1f m/s, roll limit %.1f deg", link.name, tr.airspeed_mps,
+                 values[c.param_roll_limit])
+        if c.lockstep:
+            await camera
+        await _rates(link)
+        await _engage(link, tr)
+        await camera
+    finally:
+        params.cancel()
+        camera.cancel()
+
+
+async def _engage(link: BringUpLink, tr: VehicleTrack) -> None:
+    """Steps 6-7: wait until it flies, then GUIDED (ack and heartbeat): ``configured``, ``engaged``."""
+    c, rq = link.cfg, link.requests
     link.transition("configured")
     await _until_airborne(link, tr)
     while True:

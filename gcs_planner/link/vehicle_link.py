@@ -41,7 +41,7 @@ from typing import Any
 
 from gcs_planner.contract import TargetFix
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.link.bringup import bring_up
+from gcs_planner.link.bringup import FLYING_STATES, bring_up
 from gcs_planner.link.camera import FIX_COMPONENTS, CameraInfo
 from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
@@ -160,6 +160,15 @@ class VehicleLink:
         self._state_changed.set()
         self._state_changed = asyncio.Event()
         return new
+
+    @property
+    def flying_unplanned(self) -> bool:
+        """True when the vehicle is armed and in flight (TAKEOFF included) but not commanded by us."""
+        if self.sysid is None or self.state is LinkState.ACTIVE:
+            return False
+        tr = self.fleet.track(self.sysid)
+        return bool(tr.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) and self.system_status in FLYING_STATES \
+            and tr.state_known
 
     @property
     def plannable(self) -> bool:

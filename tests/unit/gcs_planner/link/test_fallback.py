@@ -1,0 +1,94 @@
+"""ArduPlane's fallback point (DO_REPOSITION to where the plan is going): prediction, command, schedule."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from gcs_planner.fleet.known_fleet import KnownFleet
+from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
+from gcs_planner.link.state import LinkState
+from gcs_planner.link.vehicle_link import VehicleLink
+from protocol.arduplane import GUIDED_TIMEOUT_S
+from protocol.frames import GeoOrigin
+from protocol.mavlink_codec import mavlink
+
+ORIGIN = GeoOrigin(48.0, 11.0, 500.0)
+
+
+def _track(yaw_deg: float = 90.0, roll_deg: float = 0.0):
+    fleet = KnownFleet(ORIGIN)
+    tr = fleet.track(1)
+    tr.airspeed_mps, tr.roll_limit_rad, tr.tan_fov = 30.0, math.radians(45.0), 1.0
+    tr.pos_t_s = tr.att_t_s = 10.0
+    tr.east, tr.north, tr.alt_m = 100.0, 200.0, 150.0
+    tr.yaw_rad, tr.roll_rad = math.radians(yaw_deg), math.radians(roll_deg)
+    return fleet, tr
+
+
+def test_straight_plan_points_ahead_by_the_lead():
+    _, tr = _track(yaw_deg=90.0)  # east
+    e, n = fallback_point(tr, 10.0, GUIDED_TIMEOUT_S, lambda t: 0.0)
+    assert e == pytest.approx(100.0 + 30.0 * 3.0, abs=0.5) and n == pytest.approx(200.0, abs=0.5)
+    # from the report's time: a report 0.5 s old is carried on to now + lead
+    e2, _ = fallback_point(tr, 10.5, GUIDED_TIMEOUT_S, lambda t: None)
+    assert e2 == pytest.approx(100.0 + 30.0 * 3.5, abs=0.5)
+
+
+def test_a_planned_turn_bends_the_point():
+    _, tr = _track(yaw_deg=0.0)  # north
+    e, n = fallback_point(tr, 10.0, 3.0, lambda t: math.radians(30.0))  # right turn (positive roll)
+    r = 30.0**2 / (9.81 * math.tan(math.radians(30.0)))  # coordinated turn radius (roll at once: no tau read)
+    ang = 30.0 * 3.0 / r
+    assert e == pytest.approx(100.0 + r * (1 - math.cos(ang)), rel=0.03)
+    assert n == pytest.approx(200.0 + r * math.sin(ang), rel=0.03)
+
+
+def test_unknown_vehicle_gives_no_point():
+    fleet = KnownFleet(ORIGIN)
+    assert fallback_point(fleet.track(2), 0.0, 3.0, lambda t: 0.0) is None
+
+
+def test_the_command_is_a_guided_only_reposition_at_the_engaged_altitude():
+    msg = reposition_command(3, 1, ORIGIN, 100.0, -50.0, 180.0)
+    assert msg.get_type() == "COMMAND_INT" and msg.command == mavlink.MAV_CMD_DO_REPOSITION
+    assert (msg.target_system, msg.target_component, msg.frame) == (3, 1, mavlink.MAV_FRAME_GLOBAL)
+    assert (msg.param1, msg.param2, msg.param3, msg.param4) == (-1.0, 0.0, 0.0, 0.0)  # no mode change, radius kept
+    e, n, u = ORIGIN.geodetic_to_enu(msg.x * 1e-7, msg.y * 1e-7, msg.z)
+    assert float(e) == pytest.approx(100.0, abs=0.02) and float(n) == pytest.approx(-50.0, abs=0.02)
+    assert float(u) == pytest.approx(180.0, abs=0.01) and msg.z == pytest.approx(680.0, abs=0.01)
+
+
+def test_the_schedule_is_in_sim_time_and_restarts():
+    fs = FallbackStream()
+    assert fs.due(5.0, 2.0)
+    fs.sent(5.0, (1.0, 2.0))
+    assert not fs.due(6.9, 2.0) and fs.due(7.0, 2.0)
+    assert fs.due(1.0, 2.0)  # the vehicle's clock went back: a restarted autopilot
+    fs.restart()
+    assert fs.due(5.1, 2.0)
+    fs.on_ack(mavlink.MAV_RESULT_ACCEPTED)
+    fs.on_ack(mavlink.MAV_RESULT_FAILED)
+    assert fs.as_dict()["acks"] == {"MAV_RESULT_ACCEPTED": 1, "MAV_RESULT_FAILED": 1}
+
+
+def test_the_link_sends_it_periodically_then_the_setpoint_again():
+    fleet, tr = _track()
+    lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig(reposition_period_s=2.0))
+    sent = []
+    lk.send = sent.append  # type: ignore[method-assign]
+    lk.sysid, lk.state = 1, LinkState.ACTIVE
+    tr.clock.update(10.0, 0.0)
+    tr.clock.pinned = 10.0
+    assert not lk._send_fallback()  # no plan yet: the vehicle loiters at its GUIDED point anyway
+    lk.set_plan(10.0, 1.0, [0.0] * 5)
+    assert lk._send_fallback() and not lk._send_fallback()
+    tr.clock.pinned = 12.0
+    assert lk._send_fallback()
+    cmds = [m for m in sent if m.get_type() == "COMMAND_INT"]
+    assert len(cmds) == 2 and lk.fallback.sent_count == 2
+    lk.cfg = LinkConfig(lockstep=True)
+    tr.clock.pinned = 20.0
+    assert not lk._send_fallback()  # never in lockstep (cotrack's own simulator, paced)
