@@ -178,6 +178,7 @@ async def _camera(link: BringUpLink, sysid: int, tr: VehicleTrack) -> None:
     """Step 4: learn the camera (or keep the one known), plan with its cone, ask for its reports."""
     c, rq = link.cfg, link.requests
     known = link.camera
+    await asyncio.sleep(0)  # the parameter reads (started just before) go out first
     camera = known if known is not None else await _query_camera(link, sysid)
     link.camera = camera
     tr.tan_fov = math.tan(math.radians(camera.half_angle_deg))
