@@ -146,8 +146,9 @@ def test_1_gcs_flies_bare_arduplane_in_guided(fleet, tmp_path):
         assert v["transport"]["kind"] == "tcp" and v["transport"]["connects"] >= 1
         assert 0 < v["max_setpoint_gap_sim_ms"] < 3000.0, v
         assert v["fallback"]["repositions_sent"] >= 10 and v["fallback"]["acks"].get("MAV_RESULT_ACCEPTED", 0) >= 5, v
-    for sysid in (1, 2, 3):  # said once per vehicle
-        assert sum(f"uav{sysid}: no camera component" in ln for ln in gcs.lines) == 1
+    for sysid in (1, 2, 3):  # said once per vehicle: one log line, one line of the printed summary
+        said = [ln for ln in gcs.lines if f"uav{sysid}: no camera component" in ln]
+        assert len(said) == 2 and sum(ln.startswith("  ") for ln in said) == 1, said
     assert s["decisions"] >= 40 and s["setpoints_sent"] > 3 * 60 * 5
     assert s["min_separation_m"] is not None and s["min_separation_m"] >= MIN_SEPARATION_M, s["min_separation_at"]
     # every autopilot heartbeat after its engagement shows GUIDED
