@@ -49,7 +49,8 @@ def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int |
         cfg = dataclasses.replace(cfg, max_evals=max_evals)
     rng = planner_rng(seed)  # child 1 of the run seed (uavworld.seeding), as in-process
     _PLANNERS[key] = make_planner(method, scenario, rng, cfg)
-    return f"max_evals {cfg.max_evals}, solve guard {guard_s if guard_s is not None else float('nan'):.3f} s"
+    guard = f"{guard_s:.3f} s" if guard_s is not None else "off (lockstep: evaluations only)"
+    return f"max_evals {cfg.max_evals}, solve guard {guard}"
 
 
 def _set_weights(key: int, weights: Mapping[str, float]) -> dict[str, float]:

@@ -26,8 +26,12 @@ Conversions:
   and prediction of the vehicle uses the filtered estimate (still air until one arrives).
 
 Sim time. Each vehicle has a :class:`~gcs_planner.fleet.vehicle_clock.VehicleClock` fed with the sim
-timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). The fleet clock (what decisions are scheduled on) is the clock of the lowest system id
-whose clock is running; vehicles of one simulator process share one sim clock.
+timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). Vehicles of one simulator
+process share one sim clock; separate autopilots (ArduPilot SITL instances) each have their own,
+so every clock is aligned onto one fleet time base (its offset, :meth:`KnownFleet._align`) and
+every time stored here (report times, fix and wind stamps, the separation tracks) is fleet
+time. The fleet clock (what decisions are scheduled on) is the aligned clock of the lowest
+(alive) system id.
 
 Silence at a known sim time (:meth:`KnownFleet.pin_time`: in lockstep the ground station paces
 the simulator, :mod:`gcs_planner.link.lockstep`, and knows the sim time exactly, the
@@ -129,13 +133,29 @@ class KnownFleet:
         return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 
     def reference_clock(self, alive: set[int] | None = None) -> VehicleClock | None:
-        """The fleet clock: the running clock of the lowest (alive) system id."""
+        """The fleet clock: the running clock (aligned to the fleet time base) of the lowest (alive) system id."""
         for sysid in sorted(self.tracks):
             if alive is not None and sysid not in alive:
                 continue
-            if self.tracks[sysid].clock.running:
-                return self.tracks[sysid].clock
+            clk = self.tracks[sysid].clock
+            if clk.running:  # aligned at each report (KnownFleet.on_time)
+                return clk
         return None
+
+    def _align(self, tr: VehicleTrack, wall_s: float) -> None:
+        """Put ``tr``'s clock on the fleet time base (see :mod:`gcs_planner.fleet.vehicle_clock`).
+
+        The base is the clock of the lowest system id heard within the last second whose offset
+        is known; the first clock to run defines it (offset 0), a clock with no other to compare
+        with keeps its offset, and a restarted one (offset unknown) is aligned to the others, so
+        the fleet time goes on across a restart of any one vehicle.
+        """
+        ref = next((o for s, o in sorted(self.tracks.items()) if o is not tr and o.clock.running
+                    and o.clock.offset_known and wall_s - o.last_rx_wall < 1.0), None)
+        if ref is None or (tr.clock.offset_known and tr.sysid < ref.sysid):
+            tr.clock.offset_known = True  # the base (or alone): its offset stays
+            return
+        tr.clock.align(ref.clock.now(wall_s), wall_s)
 
     def now(self, wall_s: float, alive: set[int] | None = None) -> float | None:
         """The fleet clock's sim time at monotonic ``wall_s`` (None: no clock running yet)."""
@@ -147,10 +167,12 @@ class KnownFleet:
     def on_time(self, sysid: int, time_boot_ms: int, wall_s: float) -> None:
         """A sim timestamp (SYSTEM_TIME / ATTITUDE / GLOBAL_POSITION_INT time_boot_ms)."""
         tr = self.track(sysid)
-        t = time_boot_ms / 1000.0
-        if tr.rx_sim_s is not None and t + 1.0 < tr.rx_sim_s:
-            tr.rx_sim_s = None  # a restarted simulator: its clock starts over
-        tr.clock.update(t, wall_s)
+        restarts = tr.clock.restarts
+        tr.clock.update(time_boot_ms / 1000.0, wall_s)
+        if tr.clock.restarts != restarts:
+            tr.rx_sim_s = None  # a restarted simulator: its clock starts over (re-aligned below)
+        self._align(tr, wall_s)
+        t = tr.clock.to_fleet(time_boot_ms / 1000.0)
         if tr.rx_sim_s is None or t > tr.rx_sim_s:
             tr.rx_sim_s = t
 
@@ -164,8 +186,8 @@ class KnownFleet:
     def on_global_position(self, sysid: int, msg: object, wall_s: float) -> None:
         """GLOBAL_POSITION_INT: position in the scenario's ENU frame, velocity, and a sim timestamp."""
         tr = self.track(sysid)
-        t = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
+        t = tr.clock.to_fleet(msg.time_boot_ms / 1000.0)  # type: ignore[attr-defined]
         lat = msg.lat * 1e-7  # type: ignore[attr-defined]
         lon = msg.lon * 1e-7  # type: ignore[attr-defined]
         alt = msg.alt / 1000.0  # type: ignore[attr-defined]
@@ -187,7 +209,7 @@ class KnownFleet:
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
         tr.roll_rad, tr.yaw_rad = roll, yaw
         tr.yaw_rate = float(msg.yawspeed)  # type: ignore[attr-defined]
-        tr.att_t_s = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
+        tr.att_t_s = tr.clock.to_fleet(msg.time_boot_ms / 1000.0)  # type: ignore[attr-defined]
 
     def on_heartbeat(self, sysid: int, msg: object) -> None:
         """An autopilot HEARTBEAT: the vehicle's flight mode and base mode."""
