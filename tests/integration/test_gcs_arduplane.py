@@ -119,7 +119,8 @@ class Observer:
 
 
 def _enu(origin: GeoOrigin, msg) -> tuple[float, float]:
-    e, n, _ = origin.geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, 0.0)
+    lat, lon = (msg.lat_int, msg.lon_int) if hasattr(msg, "lat_int") else (msg.lat, msg.lon)  # degE7
+    e, n, _ = origin.geodetic_to_enu(lat * 1e-7, lon * 1e-7, 0.0)
     return float(e), float(n)
 
 
@@ -228,7 +229,12 @@ def test_2_a_restarted_autopilot_is_lost_avoided_not_commanded_on_the_ground_and
     p2 = _enu(origin, last2)
     for sid in (1, 3):
         d = min(math.dist(_enu(origin, m), p2) for t, m in pos[sid] if t_kill + 1 < t < t_restart)
+        print(f"\nuav{sid} came within {d:.0f} m of uav2's last known position while it was lost")
         assert d >= MIN_SEPARATION_M, (sid, d)
+    print(f"restart: lost at {lost['t_s']:.1f} s, waiting on the ground from "
+          f"{next(e['t_s'] for e in s['events'] if e['kind'] == 'waiting_airborne'):.1f} s, regained at "
+          f"{next(e['t_s'] for e in s['events'] if e['kind'] == 'regained'):.1f} s; min separation "
+          f"{s['min_separation_m']:.1f} m")
     assert s["min_separation_m"] >= MIN_SEPARATION_M, s["min_separation_at"]
 
 
@@ -268,7 +274,12 @@ def test_3_gcs_killed_the_plane_loiters_at_the_last_fallback_point(fleet, tmp_pa
     modes = {m.custom_mode for _, m in obs.of("HEARTBEAT", t_kill) if m.get_srcComponent() == 1}
     assert modes == {MODE_GUIDED}, modes
     radius = plan.setup.loiter_radius_m
+    late_t = [t for t, m in obs.of("GLOBAL_POSITION_INT", t_kill + 30.0)]
     late = [_enu(origin, m) for t, m in obs.of("GLOBAL_POSITION_INT", t_kill + 30.0)]
     assert len(late) >= 20
     dists = [math.dist(p, point) for p in late]
+    print(f"\nGS killed at t={t_kill:.1f} s (vehicle 1's clock); the last fallback point {point[0]:.0f}, "
+          f"{point[1]:.0f} m is {math.dist(point, handed_over):.0f} m from the hand-over point; "
+          f"{t_kill + 30:.0f}-{late_t[-1]:.0f} s: {min(dists):.0f}-{max(dists):.0f} m from it (radius {radius:.0f} m), "
+          f"modes {sorted(modes)}")
     assert max(dists) <= radius + 80.0, (min(dists), max(dists), radius)
