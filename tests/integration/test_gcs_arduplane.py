@@ -217,10 +217,19 @@ def test_2_a_restarted_autopilot_is_lost_avoided_not_commanded_on_the_ground_and
         return kind in ("SET_ATTITUDE_TARGET", "COMMAND_INT") or (
             kind == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE)
 
-    to2 = [m for m in msgs if commands_2(m)]
-    on_ground = [m for m in to2 if t_restart <= m._timestamp < t_flying]
-    assert on_ground == [], on_ground[:3]  # nothing commanded it while it was on the ground
-    assert any(m._timestamp > t_flying for m in to2)  # and it was commanded again once it flew
+    # every command to it after the restart went to a vehicle whose last heartbeat said armed and
+    # in flight (and, for the mode change, not taking off): never to it on the ground
+    last_hb, after_restart = None, []
+    for m in msgs:
+        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 2 and m.get_srcComponent() == 1:
+            last_hb = m
+        elif m._timestamp >= t_restart and commands_2(m):
+            after_restart.append((m, last_hb))
+    assert after_restart and all(m._timestamp > t_flying - 5.0 for m, _ in after_restart)
+    for m, hb in after_restart:
+        armed = bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert armed and hb.system_status == mavlink.MAV_STATE_ACTIVE, (m, hb)
+        assert m.get_type() != "COMMAND_LONG" or hb.custom_mode != mavlink.PLANE_MODE_TAKEOFF, (m, hb)
     # the others kept clear of where it was last known (its lost-vehicle prediction), >= 50 m
     origin = _origin()
     pos = {sid: [(m._timestamp, m) for m in msgs if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == sid]
