@@ -13,7 +13,8 @@ ground station works on one *fleet* time base: each clock carries :attr:`Vehicle
 (fleet time minus its own time), estimated by :meth:`VehicleClock.align` against the reference
 clock at each report (see :class:`gcs_planner.fleet.known_fleet.KnownFleet`), and :meth:`now`
 and :meth:`to_fleet` read fleet time. Offsets under :data:`SAME_CLOCK_S` are taken as 0 (one
-simulator's vehicles: one clock, the estimate is only arrival jitter). After a restart the
+simulator's vehicles: one clock, the estimate is only arrival jitter), those over twice that as
+estimated, with a continuous ramp between. After a restart the
 offset is re-estimated at once (a jump of more than 1 s resets it), so the fleet time goes on.
 
 Lockstep (``gcs-planner --lockstep``): the ground station itself paces the simulator, so it
@@ -58,8 +59,12 @@ class VehicleClock:
 
     @property
     def offset_s(self) -> float:
-        """Fleet time minus this clock's own time (0 below :data:`SAME_CLOCK_S`)."""
-        return self.offset_raw_s if abs(self.offset_raw_s) >= SAME_CLOCK_S else 0.0
+        """Fleet time minus this clock's own time: 0 below :data:`SAME_CLOCK_S`, the estimate above
+        twice that, a ramp between (continuous: a time never jumps as the estimate drifts)."""
+        x = abs(self.offset_raw_s)
+        if x <= SAME_CLOCK_S:
+            return 0.0
+        return self.offset_raw_s * min(1.0, (x - SAME_CLOCK_S) / SAME_CLOCK_S)
 
     def to_fleet(self, own_s: float) -> float:
         """A time of this clock (a report's ``time_boot_ms``) on the fleet's time base."""

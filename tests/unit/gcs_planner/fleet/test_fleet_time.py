@@ -65,3 +65,16 @@ def test_lockstep_pins_every_clock_without_offsets():
     f.pin_time(20.0)
     for s in (1, 2):
         assert f.tracks[s].clock.now(123.0) == 20.0 and f.tracks[s].clock.to_fleet(19.9) == 19.9
+
+
+def test_the_offset_is_continuous_through_the_same_clock_band():
+    from gcs_planner.fleet.vehicle_clock import VehicleClock
+
+    c = VehicleClock()
+    got = []
+    for k in range(0, 301):
+        c.offset_raw_s = 0.15 - 0.001 * k  # an estimate drifting from 0.15 s to -0.15 s
+        got.append(c.offset_s)
+    assert got[0] == pytest.approx(0.15) and got[-1] == pytest.approx(-0.15)
+    assert max(abs(a - b) for a, b in zip(got, got[1:])) <= 0.0021  # no jump
+    assert all(v == 0.0 for v, k in zip(got, range(301)) if abs(0.15 - 0.001 * k) <= SAME_CLOCK_S)
