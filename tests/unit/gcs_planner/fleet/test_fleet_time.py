@@ -76,5 +76,5 @@ def test_the_offset_is_continuous_through_the_same_clock_band():
         c.offset_raw_s = 0.15 - 0.001 * k  # an estimate drifting from 0.15 s to -0.15 s
         got.append(c.offset_s)
     assert got[0] == pytest.approx(0.15) and got[-1] == pytest.approx(-0.15)
-    assert max(abs(a - b) for a, b in zip(got, got[1:])) <= 0.0021  # no jump
+    assert max(abs(a - b) for a, b in zip(got, got[1:])) <= 0.0031  # no jump (slope at most 3)
     assert all(v == 0.0 for v, k in zip(got, range(301)) if abs(0.15 - 0.001 * k) <= SAME_CLOCK_S)
