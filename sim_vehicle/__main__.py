@@ -138,9 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--link", action="append", default=[], metavar="SYSIDS:key=value,...",
                    help="impair these vehicles' links: loss, burst, delay, jitter, dup, reorder "
                         "(repeatable; e.g. all:loss=0.1,delay=0.05)")
-    p.add_argument("--legacy-camera-report", choices=("on", "off"), default="on",
-                   help="transitional: the autopilot (component 1) also sends the camera's "
-                        "CAMERA_TRACKING_GEO_STATUS besides the camera component (100) (default on)")
+    p.add_argument("--legacy-camera-report", choices=("on", "off"), default="off",
+                   help="the autopilot (component 1) also sends the camera's "
+                        "CAMERA_TRACKING_GEO_STATUS besides the camera component (100), for ground "
+                        "stations older than the camera component (default off)")
     p.add_argument("--autopilot", type=_endpoint, action="append", default=[], metavar="URL",
                    help="run the world and the camera around this external autopilot instead of simulating "
                         "a vehicle (repeatable, one per UAV): tcp:HOST:PORT (e.g. ArduPilot SITL's SERIAL1 "

@@ -50,8 +50,9 @@ class SimConfig:
             their vehicles).
         legacy_camera_report: transitional (``--legacy-camera-report on|off``): each simulated
             autopilot (component 1) also sends its camera's CAMERA_TRACKING_GEO_STATUS, as it
-            did before the camera became component 100, until the ground station reads its
-            fixes from the camera component. Off: only the camera component reports.
+            did before the camera became component 100 (for ground stations that predate the
+            camera component; cotrack's reads component 100 only). Off (default): only the
+            camera component reports.
         autopilots: ``--autopilot`` addresses, one per UAV: the world runs around these external
             autopilots (``sim_vehicle.bridge``) instead of simulating vehicles; ``count`` is
             their number.
@@ -79,7 +80,7 @@ class SimConfig:
     truth_duration_s: float | None = None
     lockstep: bool = False
     links: tuple[LinkSpec, ...] = ()
-    legacy_camera_report: bool = True
+    legacy_camera_report: bool = False
     autopilots: tuple[Endpoint, ...] = ()
     autopilot_timeout_s: float = 60.0
 

@@ -26,8 +26,12 @@ Conversions:
   and prediction of the vehicle uses the filtered estimate (still air until one arrives).
 
 Sim time. Each vehicle has a :class:`~gcs_planner.fleet.vehicle_clock.VehicleClock` fed with the sim
-timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). The fleet clock (what decisions are scheduled on) is the clock of the lowest system id
-whose clock is running; vehicles of one simulator process share one sim clock.
+timestamps it reports (SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT). Vehicles of one simulator
+process share one sim clock; separate autopilots (ArduPilot SITL instances) each have their own,
+so every clock is aligned onto one fleet time base (its offset, :meth:`KnownFleet._align`) and
+every time stored here (report times, fix and wind stamps, the separation tracks) is fleet
+time. The fleet clock (what decisions are scheduled on) is the aligned clock of the lowest
+(alive) system id.
 
 Silence at a known sim time (:meth:`KnownFleet.pin_time`: in lockstep the ground station paces
 the simulator, :mod:`gcs_planner.link.lockstep`, and knows the sim time exactly, the
@@ -60,6 +64,7 @@ import numpy as np
 
 from gcs_planner.contract import TargetFix, UavObs
 from gcs_planner.fleet import vehicle_prediction as prediction
+from gcs_planner.fleet.separation import Separation
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.fleet.vehicle_track import MAX_EXTRAPOLATION_S, VehicleTrack
 from protocol.frames import GeoOrigin
@@ -87,9 +92,10 @@ class KnownFleet:
         self.tracks: dict[int, VehicleTrack] = {}
         self._fixes: list[TargetFix] = []
         self.detected_bins: set[int] = set()
+        self.fix_times: list[float] = []  # sim time of every fix (time in view, from the first decision)
         self.detections = 0
-        self.min_separation_m = math.inf
-        self.min_separation_at: tuple[float, int, int] | None = None
+        #: the true closest approach between the reported tracks (:mod:`gcs_planner.fleet.separation`)
+        self.separation = Separation(max_gap_s=MAX_EXTRAPOLATION_S)
         #: the sim time every clock reads when it is known exactly (lockstep's acknowledged
         #: horizon); None: the vehicles' clocks run freely and are extrapolated
         self.pinned_time_s: float | None = None
@@ -127,13 +133,29 @@ class KnownFleet:
         return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 
     def reference_clock(self, alive: set[int] | None = None) -> VehicleClock | None:
-        """The fleet clock: the running clock of the lowest (alive) system id."""
+        """The fleet clock: the running clock (aligned to the fleet time base) of the lowest (alive) system id."""
         for sysid in sorted(self.tracks):
             if alive is not None and sysid not in alive:
                 continue
-            if self.tracks[sysid].clock.running:
-                return self.tracks[sysid].clock
+            clk = self.tracks[sysid].clock
+            if clk.running:  # aligned at each report (KnownFleet.on_time)
+                return clk
         return None
+
+    def _align(self, tr: VehicleTrack, wall_s: float) -> None:
+        """Put ``tr``'s clock on the fleet time base (see :mod:`gcs_planner.fleet.vehicle_clock`).
+
+        The base is the clock of the lowest system id heard within the last second whose offset
+        is known; the first clock to run defines it (offset 0), a clock with no other to compare
+        with keeps its offset, and a restarted one (offset unknown) is aligned to the others, so
+        the fleet time goes on across a restart of any one vehicle.
+        """
+        ref = next((o for s, o in sorted(self.tracks.items()) if o is not tr and o.clock.running
+                    and o.clock.offset_known and wall_s - o.last_rx_wall < 1.0), None)
+        if ref is None or (tr.clock.offset_known and tr.sysid < ref.sysid):
+            tr.clock.offset_known = True  # the base (or alone): its offset stays
+            return
+        tr.clock.align(ref.clock.now(wall_s), wall_s)
 
     def now(self, wall_s: float, alive: set[int] | None = None) -> float | None:
         """The fleet clock's sim time at monotonic ``wall_s`` (None: no clock running yet)."""
@@ -145,10 +167,12 @@ class KnownFleet:
     def on_time(self, sysid: int, time_boot_ms: int, wall_s: float) -> None:
         """A sim timestamp (SYSTEM_TIME / ATTITUDE / GLOBAL_POSITION_INT time_boot_ms)."""
         tr = self.track(sysid)
-        t = time_boot_ms / 1000.0
-        if tr.rx_sim_s is not None and t + 1.0 < tr.rx_sim_s:
-            tr.rx_sim_s = None  # a restarted simulator: its clock starts over
-        tr.clock.update(t, wall_s)
+        restarts = tr.clock.restarts
+        tr.clock.update(time_boot_ms / 1000.0, wall_s)
+        if tr.clock.restarts != restarts:
+            tr.rx_sim_s = None  # a restarted simulator: its clock starts over (re-aligned below)
+        self._align(tr, wall_s)
+        t = tr.clock.to_fleet(time_boot_ms / 1000.0)
         if tr.rx_sim_s is None or t > tr.rx_sim_s:
             tr.rx_sim_s = t
 
@@ -162,8 +186,8 @@ class KnownFleet:
     def on_global_position(self, sysid: int, msg: object, wall_s: float) -> None:
         """GLOBAL_POSITION_INT: position in the scenario's ENU frame, velocity, and a sim timestamp."""
         tr = self.track(sysid)
-        t = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
+        t = tr.clock.to_fleet(msg.time_boot_ms / 1000.0)  # type: ignore[attr-defined]
         lat = msg.lat * 1e-7  # type: ignore[attr-defined]
         lon = msg.lon * 1e-7  # type: ignore[attr-defined]
         alt = msg.alt / 1000.0  # type: ignore[attr-defined]
@@ -174,7 +198,7 @@ class KnownFleet:
         tr.vel_n = msg.vx / 100.0  # type: ignore[attr-defined]
         tr.vel_e = msg.vy / 100.0  # type: ignore[attr-defined]
         tr.pos_t_s = t
-        self._update_separation(sysid, t)
+        self.separation.add(sysid, t, tr.east, tr.north, tr.alt_m)
 
     def on_attitude(self, sysid: int, msg: object, wall_s: float) -> None:
         """ATTITUDE: roll, yaw and yaw rate (rad, rad/s) and a sim timestamp."""
@@ -185,7 +209,7 @@ class KnownFleet:
         self.on_time(sysid, msg.time_boot_ms, wall_s)  # type: ignore[attr-defined]
         tr.roll_rad, tr.yaw_rad = roll, yaw
         tr.yaw_rate = float(msg.yawspeed)  # type: ignore[attr-defined]
-        tr.att_t_s = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
+        tr.att_t_s = tr.clock.to_fleet(msg.time_boot_ms / 1000.0)  # type: ignore[attr-defined]
 
     def on_heartbeat(self, sysid: int, msg: object) -> None:
         """An autopilot HEARTBEAT: the vehicle's flight mode and base mode."""
@@ -233,6 +257,7 @@ class KnownFleet:
         self._fixes.append(fix)
         self.detections += 1
         self.detected_bins.add(int(math.floor(t / self.sample_time_s)))
+        self.fix_times.append(t)
         return fix
 
     # ------------------------------------------------------------------ planner inputs
@@ -287,24 +312,28 @@ class KnownFleet:
         tr = self.tracks.get(sysid)
         return None if tr is None else prediction.lost_positions(tr, times_s, span_s)
 
-    def detected_time_s(self, t_max: float | None = None) -> float:
-        """Sim time (s) with the target detected: sample bins with at least one fix."""
-        bins = self.detected_bins
-        if t_max is not None:
-            bins = {b for b in bins if b * self.sample_time_s < t_max}
-        return len(bins) * self.sample_time_s
+    def detected_time_s(self, t_max: float | None = None, t_min: float | None = None) -> float:
+        """Sim time (s) with the target detected: sample intervals with at least one fix.
 
-    # ------------------------------------------------------------------ separation
+        With ``t_min`` (the first decision) the intervals are [t_min + k Ts, t_min + (k+1) Ts)
+        and only fixes in [t_min, t_max) count: the run, not the time since the vehicles booted.
+        Without it, the intervals of the sim clock [k Ts, (k+1) Ts) below ``t_max``.
+        """
+        ts = self.sample_time_s
+        if t_min is None:
+            bins = self.detected_bins
+            if t_max is not None:
+                bins = {b for b in bins if b * ts < t_max}
+            return len(bins) * ts
+        hi = math.inf if t_max is None else t_max
+        return len({int(math.floor((t - t_min) / ts)) for t in self.fix_times if t_min <= t < hi}) * ts
 
-    def _update_separation(self, sysid: int, t_s: float) -> None:
-        me = self.tracks[sysid]
-        for other in self.tracks.values():
-            if other.sysid == sysid or other.pos_t_s is None:
-                continue
-            if abs(other.pos_t_s - t_s) > MAX_EXTRAPOLATION_S:
-                continue  # stale or a different clock: not comparable
-            oe, on = other.position_at(t_s)
-            d = math.dist((me.east, me.north, me.alt_m), (oe, on, other.alt_m))
-            if d < self.min_separation_m:
-                self.min_separation_m = d
-                self.min_separation_at = (t_s, min(sysid, other.sysid), max(sysid, other.sysid))
+    @property
+    def min_separation_m(self) -> float:
+        """The smallest true closest approach of two vehicles so far (m; inf before a pair)."""
+        return self.separation.min_m
+
+    @property
+    def min_separation_at(self) -> tuple[float, int, int] | None:
+        """(sim time, lower sysid, higher sysid) of :attr:`min_separation_m`."""
+        return self.separation.min_at

@@ -133,7 +133,11 @@ def cmd_do_reposition(v: VehicleState, msg: Any, t_s: float) -> tuple[int, list[
     lat, lon = cmd_latlon(msg)
     if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
         return DENIED, []
-    v.set_mode(Mode.GUIDED, t_s)
+    # ArduPlane (GCS_MAVLINK_Plane::handle_command_int_do_reposition): set_mode returns at once
+    # when already in GUIDED and set_guided_WP leaves the forced roll alone, so a reposition in
+    # GUIDED moves the loiter point without cancelling a held SET_ATTITUDE_TARGET roll.
+    if v.mode != Mode.GUIDED:
+        v.set_mode(Mode.GUIDED, t_s)
     v.guided_center = v.enu_of(lat, lon)
     v.apply_nav(t_s)
     return ACCEPTED, []

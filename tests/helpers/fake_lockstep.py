@@ -33,6 +33,8 @@ class FakeVehicle:
     link: Any
     codec: MavlinkCodec
     east: float
+    #: the vehicle's camera component (100): target fixes come from it
+    camera: MavlinkCodec = field(default_factory=lambda: MavlinkCodec(0, 100))
     north: float = 0.0
     yaw: float = 0.0
     roll: float = 0.0
@@ -67,7 +69,7 @@ class FakeLockstepSim:
         self.early_fix = False  # a target fix at t = 0, before the first decision
         self.vehicles: list[FakeVehicle] = []
         for i, lk in enumerate(links):
-            v = FakeVehicle(i + 1, lk, MavlinkCodec(i + 1, 1), east=200.0 * i)
+            v = FakeVehicle(i + 1, lk, MavlinkCodec(i + 1, 1), east=200.0 * i, camera=MavlinkCodec(i + 1, 100))
             self.vehicles.append(v)
             lk.send = (lambda msg, v=v: self.receive(v, msg))
             lk.requests._send = lk.send
@@ -81,7 +83,8 @@ class FakeLockstepSim:
     def _tx(self, v: FakeVehicle, msg: Any) -> None:
         if v.sysid in self.silenced:
             return
-        v.link._on_datagram(v.codec.encode(msg))
+        codec = v.camera if msg.get_type() == "CAMERA_TRACKING_GEO_STATUS" else v.codec
+        v.link._on_datagram(codec.encode(msg))
 
     def _heartbeat(self, v: FakeVehicle) -> None:
         self._tx(v, mavlink.MAVLink_heartbeat_message(

@@ -89,7 +89,7 @@ def test_fleet_streams_at_sim_rates_to_every_peer() -> None:
         assert kinds.count("ATTITUDE") == pytest.approx(100, abs=1)
         assert kinds.count("GLOBAL_POSITION_INT") == pytest.approx(50, abs=1)
         assert all(addr == PEER for _, addr in tr.sent)
-    cams = [m for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS" and m.get_srcComponent() == 1]
+    cams = [m for m in decode(trs[2], 3) if m.get_type() == "CAMERA_TRACKING_GEO_STATUS" and m.get_srcComponent() == 100]
     assert 1 <= len(cams) <= 21  # UAV 3 starts next to the target; at most 2 Hz
 
 

@@ -42,14 +42,14 @@ def of(msgs: list, component: int, kind: str) -> list:
 
 
 def test_cli_switch_for_the_compid1_report() -> None:
-    assert parse_args([]).legacy_camera_report is True
-    assert parse_args(["--legacy-camera-report", "off"]).legacy_camera_report is False
+    assert parse_args([]).legacy_camera_report is False
+    assert parse_args(["--legacy-camera-report", "on"]).legacy_camera_report is True
     with pytest.raises(SystemExit):
         parse_args(["--legacy-camera-report", "maybe"])
 
 
-def test_switch_on_both_components_report_the_same_detections_by_default() -> None:
-    fleet, trs = make()
+def test_switch_on_both_components_report_the_same_detections() -> None:
+    fleet, trs = make(legacy_camera_report=True)
     run(fleet, 10.0)
     msgs = received(trs[2])
     legacy, component = of(msgs, 1, "CAMERA_TRACKING_GEO_STATUS"), of(msgs, 100, "CAMERA_TRACKING_GEO_STATUS")
@@ -61,9 +61,9 @@ def test_switch_on_both_components_report_the_same_detections_by_default() -> No
 
 
 def test_a_changed_camera_rate_draws_its_own_fixes_and_leaves_the_autopilot_stream_alone() -> None:
-    base, base_trs = make()
+    base, base_trs = make(legacy_camera_report=True)
     run(base, 10.0)
-    fleet, trs = make()
+    fleet, trs = make(legacy_camera_report=True)
     ask(fleet, 2, 100, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, TRACKING, 200000)  # the camera at 5 Hz
     run(fleet, 10.0)
     msgs = received(trs[2])

@@ -164,12 +164,14 @@ def test_golden_telemetry_reaches_the_fleet(monkeypatch: pytest.MonkeyPatch, sig
     assert tr.rx_sim_s == 12.5 and tr.clock.running
     side.receive("wind")
     assert side.link.wind_reports == 1
-    side.receive("camera_tracking_geo_status")
+    side.receive("camera_tracking_geo_status")  # the autopilot's legacy copy: not a fix
+    assert side.fleet.drain_fixes() == [] and side.link.fixes_ignored == 1
+    side.receive("camera_tracking_geo_status_camera")
     (fix,) = side.fleet.drain_fixes()
     assert (fix.sysid, fix.t_s, fix.h_acc_m, fix.vel_acc_mps) == (1, 12.5, 4.5, 1.5)
     assert fix.position == pytest.approx([250.0, -120.0], abs=0.02)  # 1e-7 deg is about 1 cm
     assert fix.velocity is not None and fix.velocity.tolist() == [3.0, -4.0]
-    assert side.link.quality.lost == 0 and side.link.frames_rx == 5  # seq 42..46, none lost
+    assert side.link.quality.lost == 0 and side.link.frames_rx == 6  # autopilot seq 42..46, none lost
 
 
 def test_the_golden_lockstep_ack_and_held_notice() -> None:

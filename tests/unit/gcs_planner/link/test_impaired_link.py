@@ -39,7 +39,7 @@ def _fix(east: float):
 def test_a_duplicated_fix_is_dropped_and_counted_not_fused_twice():
     lk, veh = _link()
     lk._on_datagram(veh.encode(_gpi(1.0)))
-    raw = veh.encode(_fix(10.0))
+    raw = MavlinkCodec(1, 100).encode(_fix(10.0))  # from the camera component
     lk._on_datagram(raw)
     lk._on_datagram(raw)  # the link duplicated it (same sequence number)
     assert lk.fleet.detections == 1 and len(lk.fleet.drain_fixes()) == 1

@@ -19,6 +19,7 @@ import pytest
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle.fleet import SimConfig, SimFleet
+from sim_vehicle.payload.camera import tracking_geo_status
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.vehicle import telemetry as tm
 from sim_vehicle.vehicle.messages import MSG_AUTOPILOT_VERSION, MSG_GPS_GLOBAL_ORIGIN
@@ -120,6 +121,10 @@ def test_the_signed_heartbeat_and_the_camera_report_are_golden() -> None:
     det = Detection(0, T_S, np.array([250.0, -120.0]), np.array([3.0, -4.0]), h_acc_m=4.5, vel_acc_mps=1.5,
                     distance_m=212.5)
     side.assert_golden(side.vehicle.camera_report(det), "camera_tracking_geo_status")
+    msg = tracking_geo_status(det, side.vehicle.origin, camera_device_id=0)  # the camera component's
+    golden = frame("camera_tracking_geo_status_camera")
+    codec = SimFleet(side.cfg, boot_unix_s=BOOT_UNIX_S).camera_codecs[0]
+    assert encode_as(codec, msg, golden).hex() == golden.data.hex()
 
 
 def test_a_held_lockstep_fleet_sends_the_golden_heartbeat_and_notice() -> None:

@@ -527,3 +527,19 @@ def test_roll_stick_in_fbwa_then_wings_level_when_it_stops() -> None:
     assert rig.world.roll_cmd[0] == pytest.approx(-math.radians(45))
     rig.run(1.0)  # no more stick input
     assert rig.nav.kind[0] == NavKind.LEVEL and rig.world.roll_cmd[0] == 0.0
+
+
+def test_reposition_in_guided_keeps_the_held_roll() -> None:
+    """As ArduPlane: DO_REPOSITION while GUIDED moves the GUIDED point but leaves a forced roll alone."""
+    rig = Rig(GUID_TIMEOUT=2.0)
+    rig.cmd(176, 1, 15)
+    q = euler_to_quaternion(math.radians(-20), 0, 0)
+    rig.send(mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 198, q, 0, 0, 0, 0))
+    lat, lon, _ = rig.origin.enu_to_geodetic(-400.0, 900.0, 0.0)
+    out = rig.send(mavlink.MAVLink_command_int_message(1, 1, 6, 192, 0, 0, -1, 0, 0, 0,
+                                                       int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), 200))
+    assert acks(out)[0].result == ACCEPTED and rig.vehicles[0].guided_center == pytest.approx((-400.0, 900.0), abs=0.05)
+    assert rig.nav.kind[0] == NavKind.FIXED_ROLL
+    assert rig.world.roll_cmd[0] == pytest.approx(math.radians(-20))
+    rig.run(1.5)
+    assert rig.nav.kind[0] == NavKind.FIXED_ROLL  # still the held roll, 1.5 s after the reposition
