@@ -149,6 +149,7 @@ DESCRIPTION = ("The cotrack quick start: the ground station and the simulator as
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``gcs-planner demo`` (one-line errors, exit status 2)."""
     p = _Parser(prog="gcs-planner demo", description=DESCRIPTION)
     p.add_argument("--scenario", default="urban1", help="built-in name or scenario TOML (default urban1)")
     p.add_argument("--count", type=int, default=None, help="UAVs, >= 1 (default: the scenario's, 3)")
@@ -205,9 +206,12 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     Raises:
         DemoArgumentError: naming the option and what is wrong with it.
     """
-    from sim_vehicle.__main__ import parse_link_outage
-    from sim_vehicle.impairments import LinkSpecError, parse_link_spec
-    from sim_vehicle.links import check_link_specs
+    from sim_vehicle.impairments import (
+        LinkSpecError,
+        check_link_specs,
+        parse_link_outage,
+        parse_link_spec,
+    )
     from sim_vehicle.scenario import ScenarioError, load_scenario
 
     methods = _methods()
@@ -240,7 +244,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     for text in args.link_outage:
         try:
             outage = parse_link_outage(text)
-        except argparse.ArgumentTypeError as exc:
+        except LinkSpecError as exc:
             raise DemoArgumentError(f"--link-outage: {exc}") from None
         if outage.sysid > count:
             raise DemoArgumentError(f"--link-outage {text}: there is no vehicle {outage.sysid} of {count}")
@@ -262,7 +266,7 @@ def validate(args: argparse.Namespace) -> DemoPlan:
 def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base_port: int,
                    recording_id: str, viewer: bool) -> tuple[list[str], list[str]]:
     """The ground station's and the simulator's command lines (pure)."""
-    from protocol.rerun_sinks import part_path
+    from protocol.rerun_merge import part_path
 
     py = sys.executable
     rrd = run_dir / "run.rrd"
@@ -305,13 +309,15 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the demo with ``argv``: both processes, the merged recording, the summary; the exit status."""
     args = build_parser().parse_args(argv)
     try:
         plan = validate(args)
     except DemoArgumentError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
         return 2
-    from protocol.rerun_sinks import has_display, merge_recordings, new_recording_id, part_path
+    from protocol.rerun_merge import merge_recordings, part_path
+    from protocol.rerun_sinks import has_display, new_recording_id
 
     scenario, count, duration = plan.scenario, plan.count, plan.duration_s
     try:

@@ -8,7 +8,7 @@ Usage::
 Every family shares the base layout of ``docs/method.md`` §6 ([ours] where the paper is
 silent): a square area (``--size``, 1.5 km), flight altitude 200 m, airspeed 30 m/s, a target
 start on the free ground the target can drive (the centre third of the area, in the main
-connected part of the street network, :class:`sim_vehicle.target.FreeGround`), and
+connected part of the street network, :class:`sim_vehicle.free_ground.FreeGround`), and
 ``--uavs`` UAVs within 300 m of it, at least 100 m apart, random headings. Ground cover is
 the share of the area under buildings (exact union of the boxes); it is measured and
 printed for every file and written in its header.
@@ -47,7 +47,6 @@ city. The same arguments always give the same file.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from collections.abc import Sequence
@@ -56,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_vehicle.free_ground import FreeGround
 from sim_vehicle.scenario import (
     Area,
     CityMap,
@@ -70,8 +70,7 @@ from sim_vehicle.scenario import (
     parse_scenario,
     scenario_to_toml,
 )
-from sim_vehicle.target import FreeGround
-from tools.cli import summary_line
+from tools import cli
 from uavworld.arrays import F64
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
@@ -289,7 +288,8 @@ def scenario_file_text(sc: Scenario, command: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.scenario_gen", description=summary_line(__doc__))
+    """Run ``python -m tools.scenario_gen`` with ``argv``: write one scenario file."""
+    ap = cli.ToolParser(__name__, __doc__)
     ap.add_argument("--family", default="sparse", choices=FAMILIES, help="scenario family (default sparse)")
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--out", type=Path, required=True, help="output .toml path ('-' for stdout)")
@@ -319,4 +319,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli.run(main)

@@ -4,8 +4,9 @@ One row per (family, method), pooled over the family's maps and the run seeds:
 
 * ``runs``, ``maps``;
 * visibility time (s): mean, a 95 % percentile-bootstrap interval of the mean
-  (:func:`bootstrap_ci`: 10,000 resamples of the runs from ``default_rng(seed)``, so the same
-  results always give the same interval), minimum and standard deviation (ddof = 1);
+  (:func:`bootstrap_ci`, ``scipy.stats.bootstrap`` with 10,000 resamples of the runs drawn by
+  ``default_rng(seed)``, so the same results always give the same interval), minimum and
+  standard deviation (ddof = 1);
 * ``longest_gap_s``: the longest stretch of consecutive truth-log rows in which no UAV sees the
   target, over every run (sample time x rows, so 1 s resolution at Ts = 1 s);
 * ``reacquire_median_s``: median duration of the losses that ended with the target seen again
@@ -14,10 +15,11 @@ One row per (family, method), pooled over the family's maps and the run seeds:
 * ``min_sep_m`` (minimum over runs of the sampled inter-UAV distance) and
   ``runs_below_min_sep`` (runs ever closer than the map's ``vehicle.min_separation_m``);
 * decision time p50 / p95 (ms) over every decision of every run
-  (:func:`tools.report_data.decision_times_ms`) and the mean evaluations per decision.
+  (:func:`tools.reports.report_data.decision_times_ms`) and the mean evaluations per decision.
 
-The run data are read with :mod:`tools.report`'s loaders (``summary.csv``, truth logs,
-decision logs), so the numbers are the ones ``python -m tools.report`` prints per scenario.
+The run data are read with the report's loaders (:mod:`tools.reports.report_data`:
+``summary.csv``, truth logs, decision logs), so the numbers are the ones ``python -m tools.report``
+prints per scenario.
 """
 
 from __future__ import annotations
@@ -30,8 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.reports.report import _min_sep_limit
-from tools.reports.report_data import Campaign, RunRow, decision_times_ms, label, read_csv_columns
+from tools.closed_loop import format_cell
+from tools.reports.report_data import (
+    Campaign,
+    RunRow,
+    decision_times_ms,
+    label,
+    min_sep_limit,
+    read_csv_columns,
+)
 
 __all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "leaderboard", "occlusion_gaps",
            "render_markdown", "write_csv"]
@@ -47,18 +56,33 @@ def family_of(scenario: str) -> str:
 
 def bootstrap_ci(values: Sequence[float] | np.ndarray, seed: int = 0, level: float = 0.95,
                  resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the mean of ``values`` (deterministic for a seed).
+    """Two-sided percentile-bootstrap interval of the mean of ``values`` (deterministic for a seed).
 
-    One value gives the degenerate interval (v, v); no value gives (nan, nan).
+    ``scipy.stats.bootstrap`` with ``method="percentile"``: ``resamples`` resamples of the values
+    with replacement, drawn by ``np.random.default_rng(seed)``; the interval is the
+    ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles of the resampled means. It describes
+    the uncertainty of the mean over these runs' seeds, not over other maps.
+
+    Args:
+        values: one number per run (visible seconds).
+        seed: seed of the resampling generator.
+        level: confidence level, in (0, 1).
+        resamples: number of bootstrap resamples.
+
+    Returns:
+        (low, high). One value gives the degenerate interval (v, v) (scipy needs two);
+        no value gives (nan, nan).
     """
+    from scipy.stats import bootstrap
+
     v = np.asarray(values, dtype=np.float64)
     if v.size == 0:
         return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, v.size, size=(resamples, v.size))].mean(axis=1)
-    a = 100.0 * (1.0 - level) / 2.0
-    lo, hi = np.percentile(means, [a, 100.0 - a])
-    return float(lo), float(hi)
+    if v.size == 1:
+        return float(v[0]), float(v[0])
+    res = bootstrap((v,), np.mean, n_resamples=resamples, confidence_level=level, method="percentile",
+                    vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) -> tuple[float, list[float], int]:
@@ -84,6 +108,14 @@ def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) 
 
 @dataclass(frozen=True)
 class LeaderRow:
+    """One leaderboard row: a (family, method) pooled over the family's maps and the seeds.
+
+    The fields are the module docstring's figures: visibility in s (mean, its bootstrap
+    interval, minimum, std), the longest occlusion gap and the median re-acquisition time in s,
+    recovered and open losses, the minimum separation in m and the runs under the limit,
+    decision-time percentiles in ms and the mean evaluations per decision.
+    """
+
     family: str
     method: str
     runs: int
@@ -137,7 +169,7 @@ def leaderboard(camp: Campaign, seed: int = 0,
                 reacquire_median_s=float(np.median(recovered)) if recovered else math.nan,
                 losses_recovered=len(recovered), losses_unrecovered=unrecovered,
                 min_sep_m=float(min(r["min_sep_m"] for _, r in runs)),
-                runs_below_min_sep=sum(r["min_sep_m"] < _min_sep_limit(camp, sc) for sc, r in runs),
+                runs_below_min_sep=sum(r["min_sep_m"] < min_sep_limit(camp, sc) for sc, r in runs),
                 decision_ms_p50=float(np.percentile(times, 50)) if times.size else math.nan,
                 decision_ms_p95=float(np.percentile(times, 95)) if times.size else math.nan,
                 nfev_per_decision=float(np.mean([r["nfev_per_decision"] for _, r in runs])),
@@ -146,11 +178,12 @@ def leaderboard(camp: Campaign, seed: int = 0,
 
 
 def write_csv(path: Path, rows: Sequence[LeaderRow]) -> Path:
+    """Write ``leaderboard.csv`` (:data:`LEADERBOARD_COLUMNS`, the campaigns' number format)."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(LEADERBOARD_COLUMNS), lineterminator="\n")
         w.writeheader()
         for r in rows:
-            w.writerow({k: (repr(round(v, 6)) if isinstance(v, float) else v) for k, v in asdict(r).items()})
+            w.writerow({k: format_cell(v) for k, v in asdict(r).items()})
     return path
 
 

@@ -30,9 +30,9 @@ __all__ = ["CHUNK_REACTIONS", "CompiledRun", "run_compiled"]
 
 logger = logging.getLogger(__name__)
 
-#: Reactions per engine call when a wall-clock guard is set: about 1.5 ms at N=3, L=5 and
-#: 6 ms at N=10, L=10 (the guard's worst overrun); an engine call costs ~50 us (numba
-#: unboxes the Generator), so a 5000-evaluation decision makes about 8 calls.
+#: Reactions per engine call when a wall-clock guard is set: a chunk is the guard's worst
+#: overrun, and each engine call has a fixed cost (numba unboxes the Generator), so a chunk is
+#: a few milliseconds of reactions (timings: docs/results/design-notes.md).
 CHUNK_REACTIONS = 512
 
 assert POOL == eng.POOL, "the two engines must refill their draw pools in the same blocks"
@@ -74,10 +74,13 @@ def run_compiled(state: CroState, kernel: tuple[Any, tuple[Any, ...]], lower: F6
     Args:
         state: the solve's state after the initial population; updated in place.
         kernel: ``Problem.kernel``, the compiled cost ``(cfunc, args)``.
-        lower, upper: the bounds.
-        nfev, max_evals: evaluations done so far and the budget.
+        lower: (dim,) lower bounds.
+        upper: (dim,) upper bounds.
+        nfev: evaluations done so far.
+        max_evals: the evaluation budget.
         target: stop once the best cost is at or below it (None: no target).
-        best_f, best_x: the best evaluated so far.
+        best_f: the best cost evaluated so far.
+        best_x: (dim,) its point.
         deadline: ``time.perf_counter()`` value after which no further chunk is started.
         check_energy: also track, after every reaction, the relative drift of
             ``sum(PE + KE) + buffer``, the smallest KE and the smallest buffer (reported in

@@ -8,19 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_planner.adapters.rerun_log import (
-    RerunLogger,
+from gcs_planner.adapters.rerun_geometry import (
     attitude_quaternion_xyzw,
     covariance_ellipse,
     footprint_circle,
 )
+from gcs_planner.adapters.rerun_log import RerunLogger
+from protocol.rerun_merge import part_path
 from protocol.rerun_sinks import (
     DEFAULT_CONNECT_URL,
     RerunSinkError,
     has_display,
     parse_sink_spec,
     parse_sink_specs,
-    part_path,
 )
 
 

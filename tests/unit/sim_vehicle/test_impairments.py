@@ -13,6 +13,7 @@ from sim_vehicle.impairments import (
     LinkSpecError,
     parse_link_spec,
 )
+from tests.helpers.determinism import check_seed_determinism
 
 
 def _run(imp: LinkImpairment, n: int = 20000, seed: int = 1, dt: float = 0.02):
@@ -91,10 +92,8 @@ def test_duplicates_and_reorders_are_counted_and_real():
 
 
 def test_same_seed_same_fate_and_other_seed_differs():
-    a = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=7)[1]
-    b = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=7)[1]
-    c = _run(LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0), n=3000, seed=8)[1]
-    assert a == b and a != c
+    imp = LinkImpairment(loss=0.3, jitter_s=0.05, dup=0.1, reorder=0.1, burst=2.0)
+    check_seed_determinism(lambda seed: _run(imp, n=3000, seed=seed)[1], 7, other_seed=8)
 
 
 def test_parse_link_spec():
@@ -124,3 +123,17 @@ def test_parse_link_spec():
 def test_parse_link_spec_rejects_bad_values_clearly(bad, what):
     with pytest.raises(LinkSpecError, match=what):
         parse_link_spec(bad)
+
+
+def test_link_outage_parser_and_the_silent_window() -> None:
+    from sim_vehicle.impairments import FleetLinks, LinkOutage, parse_link_outage
+
+    assert parse_link_outage("2:10:20") == LinkOutage(2, 10.0, 20.0)
+    for bad in ("1:5", "1:5:5", "0:1:2", "x:1:2", "1:2:3:4"):
+        with pytest.raises(LinkSpecError, match="SYSID:T_START:T_END"):
+            parse_link_outage(bad)
+    links = FleetLinks((), (LinkOutage(2, 10.0, 20.0),), 2, np.random.default_rng(0))
+    assert not links.any
+    assert [links.silent(1, t) for t in (9.99, 10.0, 19.99, 20.0)] == [False, True, True, False]
+    assert not any(links.silent(0, t) for t in (9.99, 10.0, 15.0, 20.0))  # sysid 1 is not named
+    assert not FleetLinks((), (), 2, np.random.default_rng(0)).silent(1, 15.0)

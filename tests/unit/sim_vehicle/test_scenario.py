@@ -17,7 +17,8 @@ from sim_vehicle.scenario import (
     parse_scenario,
     scenario_to_toml,
 )
-from tools.scenario_gen import generate_scenario
+from tests.helpers.determinism import assert_same_outcome, check_seed_determinism
+from tools.scenario_gen import FAMILIES, generate_family, generate_scenario, scenario_file_text
 from tools.scenario_gen import main as scenario_gen_main
 
 MINIMAL = """\
@@ -194,13 +195,14 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
 
 
 def test_generator_is_seeded_and_loadable(tmp_path: Path) -> None:
-    a = scenario_to_toml(generate_scenario(5))
-    assert a == scenario_to_toml(generate_scenario(5))
-    assert a != scenario_to_toml(generate_scenario(6))
+    check_seed_determinism(lambda seed: scenario_to_toml(generate_scenario(seed)), 5, other_seed=6)
     out1, out2 = tmp_path / "g1.toml", tmp_path / "g2.toml"
-    assert scenario_gen_main(["--seed", "5", "--out", str(out1)]) == 0
-    assert scenario_gen_main(["--seed", "5", "--out", str(out2)]) == 0
-    assert out1.read_bytes() == out2.read_bytes()
+
+    def written(out: Path) -> bytes:
+        assert scenario_gen_main(["--seed", "5", "--out", str(out)]) == 0
+        return out.read_bytes()
+
+    assert_same_outcome(lambda: written(out1), lambda: written(out2), names=(out1.name, out2.name))
     sc = load_scenario(out1)
     assert_same(sc, generate_scenario(5))
     assert sc.buildings.shape == (30, 5) and sc.n_uavs == 3
@@ -226,3 +228,76 @@ def test_generator_options(tmp_path: Path) -> None:
     sc = load_scenario(out)
     assert sc.buildings.shape == (5, 5) and sc.n_uavs == 6
     assert sc.area.width_m == 1000.0 and sc.sensor.fov_half_angle_deg == 30.0
+
+
+UNKNOWN = [
+    # (description, transform of MINIMAL, the message's tail)
+    ("typo beside the real key", lambda s: s.replace("fov_half_angle_deg = 40.0",
+                                                     "fov_half_angle_deg = 40.0\nfov_half_angle_dge = 30.0"),
+     "unknown key [sensor] fov_half_angle_dge (did you mean fov_half_angle_deg?)"),
+    ("typo instead of a required key", lambda s: s.replace("fov_half_angle_deg", "fov_half_angle_dge"),
+     "unknown key [sensor] fov_half_angle_dge (did you mean fov_half_angle_deg?)"),
+    ("typo in a truth section", lambda s: s.replace("start_y = 100.0", "start_y = 100.0\nspeed_mpss = 3.0"),
+     "unknown key [target] speed_mpss (did you mean speed_mps?)"),
+    ("typo in an array of tables", lambda s: s.replace("height = 80.0", "hieght = 80.0"),
+     "unknown key [[buildings]] #2 hieght (did you mean height?)"),
+    ("typo in a [[uavs]] table", lambda s: s.replace("heading_deg = 90.0", "heading = 90.0"),
+     "unknown key [[uavs]] #1 heading (did you mean heading_deg?)"),
+    ("unknown key, nothing near", lambda s: s.replace("alt_m = 400.0", "alt_m = 400.0\nzoom = 2"),
+     "unknown key [origin] zoom (known keys: lat_deg, lon_deg, alt_m)"),
+    ("unknown top-level key", lambda s: s.replace('name = "tiny"', 'name = "tiny"\nnmae = "x"'),
+     "unknown key nmae (did you mean name?)"),
+    ("unknown section", lambda s: s + "\n[sensr]\nnoise_std_m = 1.0\n",
+     "unknown section [sensr] (did you mean [sensor]?)"),
+    ("unknown truth section", lambda s: s + "\n[wnd]\neast_mps = 1.0\n",
+     "unknown section [wnd] (did you mean [wind]?)"),
+    ("unknown array of tables", lambda s: s.replace("[[uavs]]", "[[uav]]"),
+     "unknown section [[uav]] (did you mean [[uavs]]?)"),
+]
+
+
+@pytest.mark.parametrize("desc, transform, tail", UNKNOWN, ids=[u[0] for u in UNKNOWN])
+def test_unknown_keys_and_sections_name_file_key_and_the_nearest_known_one(desc, transform, tail,
+                                                                          tmp_path: Path) -> None:
+    text = transform(MINIMAL)
+    assert text != MINIMAL, desc
+    path = tmp_path / "my_city.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(err.value) == f"{path}: {tail}"
+
+
+def test_a_clean_file_with_every_documented_key_loads(tmp_path: Path) -> None:
+    every = MINIMAL.replace("[sensor]\n", "[timing]\nduration_s = 50.0\nsample_time_s = 0.5\n"
+                            "physics_rate_hz = 100.0\n\n[vehicle]\nairspeed_mps = 25.0\naltitude_m = 150.0\n"
+                            "roll_limit_deg = 40.0\nroll_time_constant_s = 0.3\nroll_rate_limit_dps = 80.0\n"
+                            "min_separation_m = 40.0\n\n[wind]\neast_mps = 1.0\nnorth_mps = 2.0\n"
+                            "estimate_noise_mps = 0.3\nestimate_settle_s = 4.0\n\n[sensor]\n"
+                            "noise_std_m = 3.0\nreport_rate_hz = 4.0\n")
+    every = every.replace("[target]\n", '[target]\nspeed_mps = 12.0\nroute_seed = 4\nstreet_margin_m = 8.0\n'
+                          'min_leg_m = 120.0\nmax_leg_m = 400.0\nbehaviour = "evasive"\nspeed_min_mps = 5.0\n'
+                          'speed_max_mps = 18.0\nspeed_hold_s = 6.0\nstop_probability = 0.1\nstop_s = 4.0\n'
+                          'uturn_probability = 0.2\n')
+    path = tmp_path / "every.toml"
+    path.write_text(every, encoding="utf-8")
+    sc = load_scenario(path)
+    assert sc.timing.physics_rate_hz == 100.0 and sc.vehicle.min_separation_m == 40.0
+    assert sc.wind.estimate_settle_s == 4.0 and sc.sensor.report_rate_hz == 4.0
+    assert sc.target.behaviour == "evasive" and sc.target.uturn_probability == 0.2
+    assert_same(sc, parse_scenario(scenario_to_toml(sc)))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_generated_files_round_trip_through_the_writer(family: str, tmp_path: Path) -> None:
+    for seed in (0, 3):
+        sc = generate_family(family, seed, name=f"{family}-m{seed}")
+        text = scenario_file_text(sc, f"python -m tools.scenario_gen --family {family} --seed {seed}")
+        assert text.startswith("# cotrack scenario generated by: python -m tools.scenario_gen")
+        # The documented layout: one [[buildings]] / [[uavs]] table each, after the sections.
+        assert text.count("\n[[buildings]]\n") == len(sc.buildings)
+        assert text.count("\n[[uavs]]\n") == sc.n_uavs
+        path = tmp_path / f"{family}-{seed}.toml"
+        path.write_text(text, encoding="utf-8")
+        assert_same(sc, load_scenario(path))
+        assert_same(sc, parse_scenario(scenario_to_toml(sc)))

@@ -11,7 +11,9 @@ from scipy.special import erfc
 
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_kernel import los_clear_kernel, rollout_kernel
+from gcs_planner.planning.cost_reference import cost_reference
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import assert_identical
 from tests.helpers.planner import fleet
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import line_of_sight_clear, visible
@@ -103,7 +105,7 @@ def test_vectorised_cost_equals_loop_and_numpy_reference(cfg):
     X = rng.uniform(p.lower, p.upper, (300, p.dim))
     batch = p.cost(X)
     loop = np.array([p.cost(x)[0] for x in X])
-    ref = p.cost_reference(X)
+    ref = cost_reference(p, X)
     np.testing.assert_allclose(batch, loop, rtol=1e-13, atol=1e-12)
     np.testing.assert_allclose(batch, ref, rtol=1e-9, atol=1e-9)
     assert np.ptp(batch) > 10.0  # the cost actually discriminates between plans
@@ -136,7 +138,7 @@ def test_compiled_slab_matches_reference_line_of_sight():
     T = np.column_stack([rng.uniform(0, 1500, (4000, 2)), np.full(4000, 0.5)])
     ref = line_of_sight_clear(S, T, boxes)
     fast = np.array([los_clear_kernel(*s, *t, boxes, boxes.shape[0]) for s, t in zip(S, T)])
-    np.testing.assert_array_equal(fast, ref)
+    assert_identical(ref, fast, what="the compiled line-of-sight kernel")
     assert 0.05 < ref.mean() < 0.98  # both outcomes are exercised
 
 
@@ -215,7 +217,7 @@ def test_compiled_cost_equals_reference_with_three_hypotheses_among_buildings(vi
     fast = p.cost(X)
     assert np.ptp(fast) > 10.0
     if visibility == "exact":
-        np.testing.assert_allclose(fast, p.cost_reference(X), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(fast, cost_reference(p, X), rtol=1e-9, atol=1e-9)
     else:  # the raster of each virtual step agrees with the exact test for nearly every plan
         exact = HorizonProblem(p1.fleet, hyps, sc.buildings, 1.0, CostConfig(), target_weights=[0.5, 0.25, 0.25])
         assert np.mean(np.isclose(fast, exact.cost(X))) > 0.97

@@ -8,15 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from gcs_planner.planning.rhc import (
-    PlannerConfig,
-    default_config,
-    evaluate_plan_terms,
-    make_planner,
-    shift_plan,
-    target_hypotheses,
-)
+from gcs_planner.planning.methods import default_config, make_planner
+from gcs_planner.planning.rhc import PlannerConfig, evaluate_plan_terms, shift_plan
+from gcs_planner.tracking.forecast import target_hypotheses
 from sim_vehicle.scenario import load_scenario
+from tests.helpers.determinism import (
+    assert_identical,
+    assert_same_outcome,
+    check_seed_determinism,
+    fields,
+)
 from tests.helpers.planner import fix, run_loop, uav_obs
 
 
@@ -47,14 +48,14 @@ def _fixes(t=0.0):
 
 
 def test_same_seed_same_decision(scenario):
-    a = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
-    b = make_planner("cro", scenario, np.random.default_rng(7), _cfg(scenario))
-    c = make_planner("cro", scenario, np.random.default_rng(8), _cfg(scenario))
-    for t in (0.0, 1.0):
-        da, db, dc = (p.decide(t, _uavs(), _fixes(t)) for p in (a, b, c))
-        np.testing.assert_array_equal(da.plan, db.plan)
-        assert da.cost == db.cost and da.nfev == db.nfev and 590 <= da.nfev <= 600
-    assert not np.array_equal(da.plan, dc.plan)
+    def decisions(seed):
+        p = make_planner("cro", scenario, np.random.default_rng(seed), _cfg(scenario))
+        return [p.decide(t, _uavs(), _fixes(t)) for t in (0.0, 1.0)]
+
+    runs = check_seed_determinism(decisions, 7, other_seed=8,
+                                  key=lambda ds: [fields("plan", "cost", "nfev")(d) for d in ds],
+                                  differ_key=lambda ds: ds[-1].plan)
+    assert all(590 <= d.nfev <= 600 for d in runs.same[0])
 
 
 def test_decision_shapes_bounds_and_terms(scenario):
@@ -103,17 +104,32 @@ def test_handles_uav_set_changes_and_warm_start(scenario):
 
 
 def test_shared_initial_population_across_methods(scenario):
-    pops = []
-    for method in ("cro", "random"):
+    def initial_population(method):
         p = make_planner(method, scenario, np.random.default_rng(3), _cfg(scenario, method))
         p.decide(0.0, _uavs(), _fixes())
-        fleet = p.last_problem.fleet
-        pops.append(p._initial_population(p.last_problem, fleet))
-    np.testing.assert_array_equal(pops[0][2:], pops[1][2:])
+        return p._initial_population(p.last_problem, p.last_problem.fleet)
+
+    assert_same_outcome(lambda: initial_population("cro"), lambda: initial_population("random"),
+                        key=lambda X: X[2:], names=("cro", "random"))
+
+
+def test_the_shared_population_has_the_rows_each_optimizer_takes(scenario):
+    from gcs_planner.optimizers import OPTIMIZERS, CMAESConfig, CROConfig, PSOConfig
+    from gcs_planner.planning.methods import METHODS
+
+    assert set(METHODS) == set(OPTIMIZERS) | {"lgvf"}
+    for method in ("cro", "ga", "pso", "cmaes", "random"):  # 100 rows by default, for every method
+        assert make_planner(method, scenario, np.random.default_rng(0), _cfg(scenario, method))._init_rows == 100
+    for method, opt, rows in (("cro", CROConfig(pop_size=20), 20), ("pso", PSOConfig(swarm_size=30), 30),
+                              ("cmaes", CMAESConfig(init_size=40, popsize=8), 40)):
+        cfg = _cfg(scenario, method, optimizer=opt)
+        assert make_planner(method, scenario, np.random.default_rng(0), cfg)._init_rows == rows
+    assert make_planner("cro", scenario, np.random.default_rng(0),
+                        _cfg(scenario, init_rows=10))._init_rows == 10  # capped by the planner's own
 
 
 def test_no_estimate_searches_and_unknown_method_raises(scenario):
-    from gcs_planner.planning.cost import FleetState
+    from gcs_planner.planning.fleet_state import FleetState
     from gcs_planner.planning.search.searcher import Searcher
 
     cfg = _cfg(scenario)
@@ -145,7 +161,7 @@ def test_lgvf_via_factory(scenario):
 
 def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_changes(scenario):
     from gcs_planner.optimizers import OPTIMIZERS, CROConfig
-    from gcs_planner.planning.rhc import CRO_ENERGY_UNIT
+    from gcs_planner.planning.methods import CRO_ENERGY_UNIT
 
     cro = default_config("cro", scenario).optimizer
     assert cro == dataclasses.replace(CROConfig(), energy_unit=CRO_ENERGY_UNIT) and CRO_ENERGY_UNIT == 100.0
@@ -157,12 +173,15 @@ def test_cro_reads_table1_energies_in_the_planners_energy_unit_and_nothing_else_
                     for c in (_cfg(scenario), raw))
     assert not np.array_equal(d_new.plan, d_raw.plan)
     # ... and a GA planner's decision is the same whatever CRO's unit is (scoped override).
-    from tools.closed_loop.planner_config import apply_overrides
+    from tools.closed_loop import apply_overrides
 
     ga_cfg = apply_overrides(_cfg(scenario, "ga"), (("cro.energy_unit", "1"),), "ga")
-    d1, d2 = (make_planner("ga", scenario, np.random.default_rng(3), c).decide(0.0, _uavs(), _fixes())
-              for c in (_cfg(scenario, "ga"), ga_cfg))
-    np.testing.assert_array_equal(d1.plan, d2.plan)
+
+    def ga_decision(cfg):
+        return make_planner("ga", scenario, np.random.default_rng(3), cfg).decide(0.0, _uavs(), _fixes())
+
+    assert_same_outcome(lambda: ga_decision(_cfg(scenario, "ga")), lambda: ga_decision(ga_cfg),
+                        key=lambda d: d.plan, names=("ga", "ga with cro.energy_unit=1"))
 
 
 def _windy(uavs, we, wn):
@@ -173,6 +192,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     """The cost's roll-out drifts by wind x t in the ground station's wind estimate; no estimate
     (the fields' default 0) is the calm roll-out."""
     from gcs_planner.planning.cost import HorizonProblem
+    from gcs_planner.planning.cost_reference import cost_reference
 
     calm = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
     windy = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
@@ -192,7 +212,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     np.testing.assert_allclose(rw[..., 1] - rc[..., 1], np.broadcast_to(-6.0 * t, rc.shape[:-1]), atol=1e-9)
     np.testing.assert_allclose(rw[..., 2], rc[..., 2])  # the wind moves the vehicle, not its heading
     # The compiled cost the optimizers call uses the same wind as the reference roll-out.
-    np.testing.assert_allclose(pw.cost(X), pw.cost_reference(X), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(pw.cost(X), cost_reference(pw, X), rtol=1e-9, atol=1e-6)
     assert not np.allclose(pw.cost(X), pc.cost(X))
     # The decision's predicted paths are the windy roll-out of the chosen plan.
     np.testing.assert_allclose(d_wind.predicted_paths, pw.predicted_paths(d_wind.plan.reshape(-1)))
@@ -202,7 +222,7 @@ def test_planner_rolls_the_fleet_out_in_the_estimated_wind(scenario):
     np.testing.assert_array_equal(ref.cost(X), pc.cost(X))
     zero = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario))
     d_zero = zero.decide(0.0, _windy(_uavs(), 0.0, 0.0), _fixes())
-    np.testing.assert_array_equal(d_zero.plan, d_calm.plan)
+    assert_identical(d_calm.plan, d_zero.plan, what="the same seed's plan in zero wind")
     # Before any target fix the fleet holds its roll, and its predicted paths drift too.
     hold_c = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario)).decide(0.0, _uavs(), [])
     hold_w = make_planner("cro", scenario, np.random.default_rng(5), _cfg(scenario)).decide(
