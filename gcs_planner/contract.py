@@ -33,6 +33,15 @@ class UavObs:
         airspeed_mps, roll_limit_rad, tan_fov: the vehicle's parameters as read from it.
         wind_east_mps, wind_north_mps: the wind the ground station believes this vehicle flies
             in (from the vehicle's own ``WIND`` estimate, filtered; 0 until one arrives).
+        roll_lag_s: time constant of the first-order response through which the vehicle flies
+            a roll command, seconds, as the ground station identified it
+            (:mod:`gcs_planner.fleet.roll_tracker`); 0: the command is flown at once (the
+            paper's model).
+        turn_gain: the vehicle's heading rate over the coordinated-turn rate
+            ``g tan(roll) / v`` (1: the paper's model).
+        sep_margin_m: this vehicle's separation margin, metres, added to the cost's separation
+            distances of every pair it is in (the prediction error the ground station measured
+            for it; 0: none).
     """
 
     sysid: int
@@ -46,6 +55,9 @@ class UavObs:
     tan_fov: float
     wind_east_mps: float = 0.0
     wind_north_mps: float = 0.0
+    roll_lag_s: float = 0.0
+    turn_gain: float = 1.0
+    sep_margin_m: float = 0.0
 
 
 @dataclass(frozen=True)

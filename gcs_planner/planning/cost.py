@@ -78,7 +78,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.planning.cost_kernel import terms_kernel
+from gcs_planner.planning.cost_kernel import LAG_ARCS, terms_kernel
 from gcs_planner.planning.fleet_state import FleetState
 from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
@@ -259,7 +259,8 @@ class HorizonProblem:
         uniq, inv = np.unique(alt_keys, return_inverse=True)
         self._uav = np.column_stack([
             fl.east, fl.north, fl.yaw, fl.airspeed, fl.alt, reach * reach, fl.roll,
-            1.0 / fl.roll_limit, fl.roll_limit, inv.astype(np.float64),
+            1.0 / fl.roll_limit, fl.roll_limit, inv.astype(np.float64), fl.roll_lag, fl.turn_gain,
+            fl.sep_margin,
         ]).astype(np.float64)
         if cfg.visibility == "raster":
             self._rasters, self._rorigin = self._build_rasters(uniq, r_max, near)
@@ -381,21 +382,49 @@ class HorizonProblem:
     def rollout(self, X: F64) -> F64:
         """(n, N, L + E, 3) east, north, yaw after each step, with ``uavworld.dynamics.dubins_step``.
 
-        Steps beyond the horizon L (the terminal extension) hold the last planned roll.
+        Steps beyond the horizon L (the terminal extension) hold the last planned roll. A
+        vehicle with a roll lag (``FleetState.roll_lag``) flies each step as
+        :data:`~gcs_planner.planning.cost_kernel.LAG_ARCS` arcs at the mean of its first-order
+        roll response over each (as the compiled kernel, :func:`~gcs_planner.planning.cost_kernel.
+        rollout_kernel`); its turn gain enters as the roll whose coordinated-turn rate is the
+        gain times the flown roll's, ``atan(gain tan(roll))``.
         """
         X = self.as_population(X)
+        fl = self.fleet
         n, N, L, Lt = X.shape[0], self.n_uavs, self.horizon, self.n_steps
-        U = np.clip(X.reshape(n, N, L), -self.fleet.roll_limit[None, :, None], self.fleet.roll_limit[None, :, None])
-        obst = ~self.fleet.has_camera
+        U = np.clip(X.reshape(n, N, L), -fl.roll_limit[None, :, None], fl.roll_limit[None, :, None])
+        obst = ~fl.has_camera
         if obst.any():  # obstacle rows hold their current roll, whatever x says
-            U[:, obst, :] = self.fleet.roll[None, obst, None]
-        e = np.broadcast_to(self.fleet.east, (n, N)).copy()
-        nn = np.broadcast_to(self.fleet.north, (n, N)).copy()
-        psi = np.broadcast_to(self.fleet.yaw, (n, N)).copy()
+            U[:, obst, :] = fl.roll[None, obst, None]
+        e = np.broadcast_to(fl.east, (n, N)).copy()
+        nn = np.broadcast_to(fl.north, (n, N)).copy()
+        psi = np.broadcast_to(fl.yaw, (n, N)).copy()
         out = np.empty((n, N, Lt, 3))
+        lagged = bool(np.any(fl.roll_lag > 0))
+        h = self.dt_s / LAG_ARCS
+        T = np.where(fl.roll_lag > 0, fl.roll_lag, 1.0)
+        a = np.where(fl.roll_lag > 0, np.exp(-h / T), 0.0)  # no lag: the arc flies the command
+        c = np.where(fl.roll_lag > 0, T / h * (1.0 - a), 0.0)
+        p = np.broadcast_to(fl.roll, (n, N)).copy()
+
+        gained = fl.turn_gain != 1.0
+
+        def flown(phi: F64) -> F64:
+            if not gained.any():
+                return phi  # the paper's model, bit for bit
+            eff: F64 = np.where(gained, np.arctan(fl.turn_gain * np.tan(phi)), phi)
+            return eff
+
         for l in range(Lt):
-            e, nn, psi = dubins_step(e, nn, psi, U[:, :, min(l, L - 1)], self.fleet.airspeed[None, :], self.dt_s,
-                                     self.wind[0], self.wind[1])
+            u = U[:, :, min(l, L - 1)]
+            if lagged:
+                for _ in range(LAG_ARCS):
+                    e, nn, psi = dubins_step(e, nn, psi, flown(u + (p - u) * c), fl.airspeed[None, :], h)
+                    p = u + (p - u) * a
+                e, nn = e + self.wind[0] * self.dt_s, nn + self.wind[1] * self.dt_s
+            else:
+                e, nn, psi = dubins_step(e, nn, psi, flown(u), fl.airspeed[None, :], self.dt_s,
+                                         self.wind[0], self.wind[1])
             out[:, :, l, 0], out[:, :, l, 1], out[:, :, l, 2] = e, nn, psi
         return out
 

@@ -30,12 +30,20 @@ from numba import cfunc, njit, types
 
 from uavworld.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
-__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "OBSTACLE_REACH2_M2", "UAV_FIELDS", "horizon_cost_cfunc",
-           "los_clear_kernel", "pair_ac_kernel", "rollout_kernel", "terms_kernel"]
+__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_REACH2_M2", "UAV_FIELDS",
+           "arc_kernel", "horizon_cost_cfunc", "los_clear_kernel", "pair_ac_kernel", "rollout_kernel",
+           "terms_kernel"]
 
-#: Column layout of the per-UAV parameter array passed to the kernels.
+#: Column layout of the per-UAV parameter array passed to the kernels. The last three (the
+#: vehicle's identified roll lag, turn gain and separation margin,
+#: :class:`gcs_planner.planning.fleet_state.FleetState`) may be left off: a 10-column array
+#: flies the paper's model (no lag, gain 1, no margin).
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
-              "roll_limit", "raster_index")
+              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin")
+
+#: Arcs per step of a vehicle with a roll lag: the flown roll (a first-order response) is held
+#: over each arc at its exact mean over the arc (see :func:`rollout_kernel`).
+LAG_ARCS = 4
 
 #: A row whose squared footprint radius is below this (a footprint under 1 mm) is an
 #: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
@@ -102,6 +110,28 @@ def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: 
 
 
 @njit(cache=True)
+def arc_kernel(e: float, n: float, psi: float, s0: float, c0: float, phi: float, v: float, gain: float,
+               h: float) -> tuple[float, float, float, float, float]:
+    """One exact ZOH arc of ``h`` s at roll ``phi``: (east, north, yaw, sin yaw, cos yaw) after it.
+
+    The heading turns at ``gain * g tan(phi) / v`` (gain 1: the paper's model; the product by
+    1.0 is exact, so gain 1 gives the paper's bits); no wind (the caller adds it).
+    """
+    if abs(phi) >= _STRAIGHT:
+        rate = _G * math.tan(phi) / v * gain
+        psi1 = psi + rate * h
+        r = v / rate
+        s1 = math.sin(psi1)
+        c1 = math.cos(psi1)
+        n += r * (s1 - s0)
+        e += r * (c0 - c1)
+        return e, n, psi1, s1, c1
+    n += v * h * c0
+    e += v * h * s0
+    return e, n, psi, s0, c0
+
+
+@njit(cache=True)
 def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float, wind_e: float,
                    wind_n: float, out: np.ndarray) -> None:
     """Positions after each step: out[i, l] = (east, north, yaw) after applying roll x[i*L+l].
@@ -110,36 +140,46 @@ def rollout_kernel(x: np.ndarray, uav: np.ndarray, L: int, L_tot: int, dt: float
     unwrapped, which changes nothing downstream and saves a modulo per step); the roll is clipped
     to the vehicle's limit, as the autopilot clamps commands. Steps l >= L (the terminal
     extension, up to L_tot) hold the last planned roll.
+
+    [ours] A vehicle with a roll lag T > 0 (column ``roll_lag``) flies the commanded roll
+    through a first-order response ``phi' = (u - phi) / T`` from its roll now (``roll_prev``):
+    each step is split into :data:`LAG_ARCS` arcs of ``h = dt / LAG_ARCS``, each flown at the
+    exact mean of the response over it, ``u + (p - u) (T / h) (1 - exp(-h / T))`` from the
+    roll ``p`` at the arc's start (which then becomes ``u + (p - u) exp(-h / T)``, exactly);
+    the wind is added once per step. The heading rate is ``turn_gain * g tan(phi) / v``. A
+    10-column ``uav`` (no such columns), T = 0 and gain 1 give the paper's roll-out bit for bit.
     """
     N = uav.shape[0]
+    ext = uav.shape[1] > 12
     for i in range(N):
         e = uav[i, 0]
         n = uav[i, 1]
         psi = uav[i, 2]
         v = uav[i, 3]
         lim = uav[i, 8]
+        lag = uav[i, 10] if ext else 0.0
+        gain = uav[i, 11] if ext else 1.0
         s0 = math.sin(psi)
         c0 = math.cos(psi)
+        p = uav[i, 6]
+        h = dt / LAG_ARCS
+        a = 0.0
+        c = 0.0
+        if lag > 0.0:
+            a = math.exp(-h / lag)
+            c = lag / h * (1.0 - a)
         for l in range(L_tot):
             phi = x[i * L + min(l, L - 1)]
             if phi > lim:
                 phi = lim
             elif phi < -lim:
                 phi = -lim
-            if abs(phi) >= _STRAIGHT:
-                rate = _G * math.tan(phi) / v
-                psi1 = psi + rate * dt
-                r = v / rate
-                s1 = math.sin(psi1)
-                c1 = math.cos(psi1)
-                n += r * (s1 - s0)
-                e += r * (c0 - c1)
-                psi = psi1
-                s0 = s1
-                c0 = c1
+            if lag > 0.0:
+                for _ in range(LAG_ARCS):
+                    e, n, psi, s0, c0 = arc_kernel(e, n, psi, s0, c0, phi + (p - phi) * c, v, gain, h)
+                    p = phi + (p - phi) * a
             else:
-                n += v * dt * c0
-                e += v * dt * s0
+                e, n, psi, s0, c0 = arc_kernel(e, n, psi, s0, c0, phi, v, gain, dt)
             e += wind_e * dt
             n += wind_n * dt
             out[i, l, 0] = e
@@ -171,7 +211,9 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
 
     J_AC sums :func:`pair_ac_kernel` over the pairs (obstacle rows included) at each step end
-    and, with sep_midpoints, at each step's chord midpoint, weighted like the steps.
+    and, with sep_midpoints, at each step's chord midpoint, weighted like the steps; a pair's
+    erfc centre d and barrier distance are widened by the sum of the two vehicles'
+    ``sep_margin`` columns (when ``uav`` has them). The roll-out is :func:`rollout_kernel`.
 
     consts: [dt, C, P, sigma, kappa, d, tz, use_raster, cell, wind_e, wind_n, L, w_term,
     w1, w2, w3, w_pull, H, q_0 .. q_{H-1}, barrier_m, barrier_weight, sep_midpoints] (H target
@@ -215,6 +257,23 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
         sep_mid = consts[20 + H] > 0.5
         if bar_w > 0.0 and bar_m * bar_m > far2:
             far2 = bar_m * bar_m
+    # [ours] per-pair thresholds: the erfc centre and the barrier distance widened by both
+    # vehicles' separation margins (column sep_margin); with no margins every pair gets the
+    # scalars above, bit for bit.
+    pd = np.full((N, N), d_safe)
+    pb = np.full((N, N), bar_m)
+    pf = np.full((N, N), far2)
+    if uav.shape[1] > 12:
+        for a in range(N):
+            for b in range(a + 1, N):
+                m = uav[a, 12] + uav[b, 12]
+                if m != 0.0:
+                    pd[a, b] = d_safe + m
+                    pb[a, b] = bar_m + m
+                    f2 = (d_safe + m + 6.0 / kappa) ** 2
+                    if bar_w > 0.0 and (bar_m + m) * (bar_m + m) > f2:
+                        f2 = (bar_m + m) * (bar_m + m)
+                    pf[a, b] = f2
     pos = np.empty((N, L_tot, 3))
     # Obstacle rows (reach2 below OBSTACLE_REACH2_M2) ignore their decision variables and
     # hold their current roll (roll_prev) over the whole horizon: rolled out from a copy.
@@ -277,7 +336,7 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                     ey = pos[a, j, 1] - pos[b, j, 1]
                     ez = uav[a, 4] - uav[b, 4]
                     ez2 = ez * ez
-                    jac += wj * pair_ac_kernel(ex * ex + ey * ey + ez2, kappa, d_safe, far2, bar_m, bar_w)
+                    jac += wj * pair_ac_kernel(ex * ex + ey * ey + ez2, kappa, pd[a, b], pf[a, b], pb[a, b], bar_w)
                     if sep_mid:
                         if j == 0:
                             sx = uav[a, 0] - uav[b, 0]
@@ -287,7 +346,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                             sy = pos[a, j - 1, 1] - pos[b, j - 1, 1]
                         mx = 0.5 * (sx + ex)
                         my = 0.5 * (sy + ey)
-                        jac += wj * pair_ac_kernel(mx * mx + my * my + ez2, kappa, d_safe, far2, bar_m, bar_w)
+                        jac += wj * pair_ac_kernel(mx * mx + my * my + ez2, kappa, pd[a, b], pf[a, b], pb[a, b],
+                                                   bar_w)
         jreg = 0.0
         for i in range(N):
             if uav[i, 5] < OBSTACLE_REACH2_M2:

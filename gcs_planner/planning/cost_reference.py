@@ -40,10 +40,14 @@ def _visibility(problem: HorizonProblem, P: F64, tgt: F64) -> NDArray[np.bool_]:
     return vis
 
 
-def pair_ac(config: CostConfig, dist: F64) -> F64:
-    """J_AC of a pair at distance ``dist`` (m): the erfc term plus the separation barrier."""
-    short = np.maximum(config.barrier_m - dist, 0.0) / BARRIER_SCALE_M
-    ac: F64 = erfc(config.kappa_per_m * (dist - config.d_safe_m)) + config.barrier_weight * short * short
+def pair_ac(config: CostConfig, dist: F64, margin_m: float = 0.0) -> F64:
+    """J_AC of a pair at distance ``dist`` (m): the erfc term plus the separation barrier.
+
+    ``margin_m`` (the pair's two separation margins) widens both the erfc centre and the barrier.
+    """
+    short = np.maximum(config.barrier_m + margin_m - dist, 0.0) / BARRIER_SCALE_M
+    ac: F64 = (erfc(config.kappa_per_m * (dist - (config.d_safe_m + margin_m)))
+               + config.barrier_weight * short * short)
     return ac
 
 
@@ -76,9 +80,10 @@ def terms_reference(problem: HorizonProblem, X: F64) -> F64:
     for a in range(N):
         for b in range(a + 1, N):
             dz = fl.alt[a] - fl.alt[b]
+            margin = float(fl.sep_margin[a] + fl.sep_margin[b])
             for Q in (P[..., :2], M) if cfg.sep_midpoints else (P[..., :2],):
                 dxy = Q[:, a] - Q[:, b]
-                j_ac += (pair_ac(cfg, np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz)) * wj).sum(axis=1)
+                j_ac += (pair_ac(cfg, np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz), margin) * wj).sum(axis=1)
     U = np.clip(X.reshape(n, N, L), -fl.roll_limit[None, :, None], fl.roll_limit[None, :, None])
     prev = np.concatenate([np.broadcast_to(fl.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
     du = (U - prev) / fl.roll_limit[None, :, None] * cam[None, :, None]

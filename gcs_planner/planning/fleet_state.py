@@ -10,7 +10,7 @@ the anti-collision term only, and no plan of it is ever sent.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,9 +27,18 @@ def is_obstacle(uav: UavObs) -> bool:
     return (uav.alt_m * uav.tan_fov) ** 2 < OBSTACLE_REACH2_M2
 
 
+def _unset() -> F64:
+    return np.zeros(0)
+
+
 @dataclass(frozen=True)
 class FleetState:
-    """The UAVs at the decision instant as arrays of shape (N,) (ENU m, rad, m/s)."""
+    """The UAVs at the decision instant as arrays of shape (N,) (ENU m, rad, m/s).
+
+    ``roll_lag`` (s), ``turn_gain`` and ``sep_margin`` (m) are each vehicle's identified roll
+    response and separation margin (:class:`~gcs_planner.contract.UavObs`); left empty they are
+    the paper's model: no lag, gain 1, no margin.
+    """
 
     sysids: tuple[int, ...]
     east: F64
@@ -40,6 +49,15 @@ class FleetState:
     alt: F64
     roll_limit: F64
     tan_fov: F64
+    roll_lag: F64 = field(default_factory=_unset)
+    turn_gain: F64 = field(default_factory=_unset)
+    sep_margin: F64 = field(default_factory=_unset)
+
+    def __post_init__(self) -> None:
+        n = len(self.sysids)
+        for name, default in (("roll_lag", 0.0), ("turn_gain", 1.0), ("sep_margin", 0.0)):
+            if np.asarray(getattr(self, name)).size == 0:
+                object.__setattr__(self, name, np.full(n, default))
 
     @classmethod
     def from_obs(cls, uavs: Sequence[UavObs]) -> FleetState:
@@ -51,19 +69,23 @@ class FleetState:
             sysids=tuple(int(u.sysid) for u in uavs),
             east=arr("east"), north=arr("north"), yaw=arr("yaw_rad"), roll=arr("roll_rad"),
             airspeed=arr("airspeed_mps"), alt=arr("alt_m"), roll_limit=arr("roll_limit_rad"),
-            tan_fov=arr("tan_fov"),
+            tan_fov=arr("tan_fov"), roll_lag=arr("roll_lag_s"), turn_gain=arr("turn_gain"),
+            sep_margin=arr("sep_margin_m"),
         )
         fs.validate()
         return fs
 
     def validate(self) -> None:
         """Raise ValueError on non-finite or non-physical values."""
-        for name in ("east", "north", "yaw", "roll", "airspeed", "alt", "roll_limit", "tan_fov"):
+        for name in ("east", "north", "yaw", "roll", "airspeed", "alt", "roll_limit", "tan_fov", "roll_lag",
+                     "turn_gain", "sep_margin"):
             a = getattr(self, name)
             if a.shape != (len(self.sysids),) or not np.all(np.isfinite(a)):
                 raise ValueError(f"FleetState.{name}: expected {len(self.sysids)} finite values")
         if np.any(self.airspeed <= 0) or np.any(self.roll_limit <= 0) or np.any(self.tan_fov <= 0):
             raise ValueError("FleetState: airspeed, roll_limit and tan_fov must be > 0")
+        if np.any(self.roll_lag < 0) or np.any(self.turn_gain <= 0) or np.any(self.sep_margin < 0):
+            raise ValueError("FleetState: roll_lag and sep_margin must be >= 0, turn_gain > 0")
 
     @property
     def n(self) -> int:
