@@ -83,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ack-timeout", type=float, default=10.0, metavar="S",
                    help="lockstep: wall seconds to wait for a vehicle's acknowledgement before "
                         "going on without it for that step (default 10)")
+    p.add_argument("--no-roll-id", action="store_true",
+                   help="fly the advertised roll model (no online identification of each vehicle's roll "
+                        "response, no measured separation margin)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p
 
@@ -107,7 +110,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
         timeout_s=args.timeout, planner_executor=args.planner_executor,
         obstacles=ObstacleConfig(lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget)),
-        lockstep=args.lockstep, ack_timeout_s=args.ack_timeout,
+        lockstep=args.lockstep, ack_timeout_s=args.ack_timeout, roll_id=not args.no_roll_id,
     )
 
 

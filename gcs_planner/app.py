@@ -81,7 +81,8 @@ class AppConfig:
     ``obstacles`` are the piloted and lost vehicles' settings (:class:`ObstacleConfig`), ``link``
     the link tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s``
     is the wall time without an answer after which a bring-up is taken to need sim time (an
-    impaired uplink) and a span is released (long enough for a loaded machine).
+    impaired uplink) and a span is released (long enough for a loaded machine). ``roll_id``: identify
+    each vehicle's roll response online and fly it (:mod:`gcs_planner.fleet.roll_tracker`).
     """
 
     scenario: str
@@ -109,6 +110,7 @@ class AppConfig:
     lockstep: bool = False
     ack_timeout_s: float = 10.0
     bringup_stall_s: float = 2.0
+    roll_id: bool = True
 
 
 class GroundStation:
@@ -146,7 +148,8 @@ class GroundStation:
         self.decision_loop = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
-            obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision)
+            obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision,
+            identify=cfg.roll_id)
         self.pacer = LockstepPacer(
             self.links, self.fleet, physics_rate_hz=sc.timing.physics_rate_hz, sample_time_s=self.sample_time_s,
             ack_timeout_s=cfg.ack_timeout_s, handshake_timeout_s=link_cfg.handshake_timeout_s,
@@ -365,6 +368,8 @@ class GroundStation:
                 link_quality=lk.quality.as_dict(), duplicates_dropped=lk.duplicates_dropped,
                 lockstep=lk.lockstep.status.value if self.cfg.lockstep else None,
                 ack_timeouts=lk.lockstep.ack_timeouts, held_notices=lk.lockstep.held_notices,
+                roll_model=self.fleet.roll_id.vehicles[lk.sysid].as_dict()
+                if self.cfg.roll_id and lk.sysid in self.fleet.roll_id.vehicles else None,
             ))
         return rows
 

@@ -12,6 +12,11 @@ guard is ``0.6 * Ts / speedup`` unless ``solve_guard_s`` overrides it.
 
 Duration: the run ends ``duration_s`` of sim time after the first decision (:attr:`DecisionLoop.end_t`).
 
+Roll model (``identify``, default on): each decision's vehicles carry their identified roll lag,
+turn gain and separation margin (:meth:`gcs_planner.fleet.known_fleet.KnownFleet.identify`),
+each applied decision's one-step predictions are kept to measure the margin, and the
+decision's ``info["roll_model"]`` holds every vehicle's fit for the observers (Rerun, MQTT).
+
 Lockstep (:meth:`DecisionLoop.run_lockstep`, ``gcs-planner --lockstep``): the pacer of
 :mod:`gcs_planner.link.lockstep` releases the simulator and calls :meth:`DecisionLoop.decide_at`
 at each acknowledged sample instant; the planner then has no wall-clock guard (evaluations only),
@@ -143,13 +148,15 @@ class DecisionLoop:
         obstacles: ``obstacles(t_plan)`` -> extra obstacle rows for a decision.
         alive: ``alive()`` -> system ids whose link is up (their clocks schedule decisions).
         on_decision: called with (decision, uavs, fixes) after each applied decision.
+        identify: fly each vehicle's identified roll model and separation margin (module doc).
     """
 
     def __init__(self, scenario: CityMap, fleet: KnownFleet, links: Sequence[PlannedLink], host: PlannerHost, *,
                  method: str,
                  seed: int, max_evals: int | None, solve_guard_s: float | None, duration_s: float,
                  obstacles: Callable[[float], list[UavObs]], alive: Callable[[], set[int]],
-                 on_decision: Callable[[Decision, list[UavObs], list[TargetFix]], None]) -> None:
+                 on_decision: Callable[[Decision, list[UavObs], list[TargetFix]], None],
+                 identify: bool = True) -> None:
         self.scenario = scenario
         self.sample_time_s = scenario.timing.sample_time_s
         self.fleet = fleet
@@ -164,6 +171,7 @@ class DecisionLoop:
         self._obstacles = obstacles
         self._alive = alive
         self._on_decision = on_decision
+        self.identify = identify
         self.paused = False
         self._pending_weights: dict[str, float] | None = None
         # the record
@@ -304,6 +312,8 @@ class DecisionLoop:
         uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt))
         if not uavs:
             return False
+        if self.identify:
+            uavs = self.fleet.identify(t_plan, uavs)
         uavs += self._obstacles(t_plan)
         if self._pending_weights is not None:
             w, self._pending_weights = self._pending_weights, None
@@ -335,6 +345,10 @@ class DecisionLoop:
         self.decision_s.append(solve)
         self.solve_inner_s.append(solve_inner)
         self.decisions.append(decision)
+        if self.identify:
+            self.fleet.roll_id.on_decision(decision)
+            if isinstance(decision.info, dict):
+                decision.info["roll_model"] = self.fleet.roll_id.summary()
         row = DecisionRow(
             t_s=round(float(t_plan), 3),
             nfev=int(decision.nfev), cost=float(decision.cost) if math.isfinite(decision.cost) else None,

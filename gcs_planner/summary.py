@@ -13,7 +13,9 @@ setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions``.
 CAMERA_TRACKING_GEO_STATUS fix was received; ``min_separation_m`` is the smallest 3D
 distance between two vehicles' *reported* positions (extrapolated to a common instant).
 Each ``vehicles`` entry has ``wind``: the ground station's filtered estimate of that vehicle's
-WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle.
+WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle, and
+``roll_model``: its identified roll response and separation margin
+(:meth:`gcs_planner.fleet.roll_tracker.VehicleRollTracker.as_dict`; None with ``--no-roll-id``).
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ class VehicleSummary(TypedDict):
     lockstep: str | None
     ack_timeouts: int
     held_notices: int
+    roll_model: dict[str, Any] | None
 
 
 class SeparationAt(TypedDict):
@@ -219,6 +222,13 @@ def format_summary(s: RunSummary) -> str:
             lines.append(f"  link of uav{v.get('sysid')}: loss {100 * q['loss']:.1f} % "
                          f"(recent {100 * q['loss_recent']:.1f} %), {q['lost']} lost, "
                          f"{q['duplicates']} duplicate(s) dropped, {q['late']} late")
+    for v in s.vehicles:
+        m = v.get("roll_model") if isinstance(v, dict) else None
+        if isinstance(m, dict):
+            fit = (f"delay {m['delay_s']:.2f} s + tau {m['tau_s']:.2f} s, rms {m['rms_deg']:.1f} deg"
+                   if "delay_s" in m else "no fit yet")
+            lines.append(f"  roll model of uav{v.get('sysid')} ({m['source']}): lag {m['lag_s']:.2f} s ({fit}), "
+                         f"turn gain {m['turn_gain']:.2f}, separation margin {m['sep_margin_m']:.1f} m")
     if s.vehicles_lost or s.vehicles_regained:
         lines.append(f"  vehicles lost: {s.vehicles_lost}, regained: {s.vehicles_regained}")
     return "\n".join(lines)

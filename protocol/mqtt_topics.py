@@ -10,7 +10,10 @@ Topic tree (``<fleet>`` defaults to ``default``; no ``/``, ``+`` or ``#`` in it)
                                              (the last will is "offline" with "clean": false)
     cotrack/<fleet>/vehicle/<sysid>/state    one UAV's reported state
     cotrack/<fleet>/target/estimate          filtered target state and covariance
-    cotrack/<fleet>/plan                     the latest decision (roll commands, horizons)
+    cotrack/<fleet>/plan                     the latest decision (roll commands, horizons; with
+                                             the ground station's online identification also
+                                             "roll_model": {sysid: {lag_s, delay_s, tau_s,
+                                             turn_gain, rms_deg, sep_margin_m, ...}})
     cotrack/<fleet>/metrics                  scalar metrics (cost, decision time, ...)
     cotrack/<fleet>/events                   event lines
     cotrack/<fleet>/cmd                      commands TO the ground station (subscribed, qos 1)
@@ -255,7 +258,14 @@ def estimate_payload(t_s: float, state: Sequence[float] | NDArray[np.float64], c
 
 
 def decision_payload(decision: Any, method: str | None = None) -> dict[str, Any]:
-    """The plan of a ``gcs_planner.contract.Decision`` (angles in degrees, paths as [east, north])."""
+    """The plan of a ``gcs_planner.contract.Decision`` (angles in degrees, paths as [east, north]).
+
+    ``roll_model``: each vehicle's identified roll model (``decision.info["roll_model"]``, keyed
+    by system id as a string), when the ground station identifies them.
+    """
+    info = getattr(decision, "info", None)
+    models = info.get("roll_model") if isinstance(info, Mapping) else None
+    extra: dict[str, Any] = {"roll_model": dict(models)} if isinstance(models, Mapping) else {}
     return {
         "t": _r(decision.t_s), "method": method, "sysids": [int(s) for s in decision.sysids],
         "roll_cmd_deg": [_r(math.degrees(v), 3) for v in np.asarray(decision.roll_cmd, dtype=np.float64)],
@@ -263,6 +273,7 @@ def decision_payload(decision: Any, method: str | None = None) -> dict[str, Any]
         "predicted_paths_m": np.round(np.asarray(decision.predicted_paths, dtype=np.float64), 2),
         "target_pred_m": np.round(np.asarray(decision.target_pred, dtype=np.float64), 2),
         "cost": _r(decision.cost, 6), "nfev": int(decision.nfev), "solve_s": _r(decision.solve_s, 4),
+        **extra,
     }
 
 

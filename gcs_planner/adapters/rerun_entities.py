@@ -18,6 +18,9 @@ path                                        archetype               content
 ``/world/uav/<id>/los``                     LineStrips3D            UAV -> target estimate; green visible,
                                                                     red occluded, grey outside the footprint
 ``/world/uav/<id>/plan``                    LineStrips3D            predicted path over the horizon
+``/world/uav/<id>/roll_model/<name>``       Scalars                 the identified roll model, per decision:
+                                                                    ``lag_s``, ``delay_s``, ``tau_s``,
+                                                                    ``turn_gain``, ``rms_deg``, ``sep_margin_m``
 ``/world/target/estimate``                  Points3D                filtered target position
 ``/world/target/covariance``                Ellipsoids3D            2-sigma position covariance (flat in z)
 ``/world/target/prediction``                LineStrips3D            predicted target path over the horizon
@@ -54,7 +57,7 @@ from typing import Any
 from protocol.rerun_layout import EVENTS, SIM_TIME
 
 __all__ = ["DECISION", "M_COST", "M_DETECTED", "M_DT", "M_NFEV", "M_ROLL", "M_ROLL_CMD", "M_SEP", "M_WIND",
-           "SEARCH", "TARGET_COV", "TARGET_EST", "TARGET_FIXES", "TARGET_HYP", "TARGET_PRED", "UAV",
+           "ROLL_MODEL", "ROLL_MODEL_SCALARS", "SEARCH", "TARGET_COV", "TARGET_EST", "TARGET_FIXES", "TARGET_HYP", "TARGET_PRED", "UAV",
            "default_blueprint"]
 
 #: The decision timeline (sequence 0, 1, ...) of the rows written at each decision.
@@ -76,6 +79,10 @@ M_ROLL_CMD = "/metrics/roll_cmd"
 M_ROLL = "/metrics/roll"
 #: The ground station's filtered wind estimate per UAV (speed, m/s).
 M_WIND = "/metrics/wind_speed"
+#: Child of ``/world/uav/<id>`` holding the identified roll model's scalars (gcs_planner.fleet.roll_tracker).
+ROLL_MODEL = "roll_model"
+#: The ``roll_model`` entries logged as scalars.
+ROLL_MODEL_SCALARS = ("lag_s", "delay_s", "tau_s", "turn_gain", "rms_deg", "sep_margin_m")
 
 
 def default_blueprint() -> Any:

@@ -322,10 +322,23 @@ class RerunLogger:
             rec.log(entity.TARGET_HYP, rr.LineStrips3D([np.hstack([h, zcol]) for h in hyp], radii=0.4,
                                                 colors=[120, 150, 240, 160]))
         self._log_search(info)
+        self._log_roll_models(info.get("roll_model"))
         self._scalar(entity.M_COST, float(decision.cost), "cost")
         self._scalar(entity.M_DT, float(decision.solve_s), "decision time (s)")
         self._scalar(entity.M_NFEV, float(decision.nfev), "cost evaluations")
         self._scalar(entity.M_DETECTED, 1.0 if seen else 0.0, "detected (ground station)", [40, 90, 230])
+
+    def _log_roll_models(self, models: object) -> None:
+        """Each vehicle's identified roll model (``Decision.info["roll_model"]``) as scalars under its entity."""
+        if not isinstance(models, Mapping):
+            return
+        for sid, m in models.items():
+            if not isinstance(m, Mapping):
+                continue
+            for key in entity.ROLL_MODEL_SCALARS:
+                v = m.get(key)
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+                    self._scalar(f"{entity.UAV}/{sid}/{entity.ROLL_MODEL}/{key}", float(v), f"{key} UAV {sid}")
 
     def _log_search(self, info: Mapping[str, object]) -> None:
         """The belief's richest cells (orange, radius by mass) and the search goals; cleared after."""

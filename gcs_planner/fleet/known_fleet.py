@@ -48,6 +48,11 @@ roll setpoints sent to it (kept per track) and its GUID_TIMEOUT / WP_LOITER_RAD 
 :data:`~protocol.arduplane.GUIDED_TIMEOUT_S` / ``LOITER_RADIUS_M``) with ArduPlane's GUIDED
 fallback, so the ground station can keep the others clear of it (see
 :mod:`gcs_planner.fleet.obstacles`).
+
+Each vehicle's roll response is identified online (:attr:`KnownFleet.roll_id`, a
+:class:`~gcs_planner.fleet.roll_tracker.RollTracker`): every ATTITUDE feeds it, and
+:meth:`KnownFleet.identify` hands it the setpoints sent since the last decision and fills the
+decision's ``UavObs`` with the fitted roll lag, turn gain and separation margin.
 """
 
 
@@ -60,6 +65,7 @@ import numpy as np
 
 from gcs_planner.contract import TargetFix, UavObs
 from gcs_planner.fleet import vehicle_prediction as prediction
+from gcs_planner.fleet.roll_tracker import RollTracker
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.fleet.vehicle_track import MAX_EXTRAPOLATION_S, VehicleTrack
 from protocol.frames import GeoOrigin
@@ -93,6 +99,9 @@ class KnownFleet:
         #: the sim time every clock reads when it is known exactly (lockstep's acknowledged
         #: horizon); None: the vehicles' clocks run freely and are extrapolated
         self.pinned_time_s: float | None = None
+        #: the vehicles' identified roll models and separation margins
+        self.roll_id = RollTracker(sample_time_s=sample_time_s)
+        self._cmd_fed_t: dict[int, float] = {}
 
     # ------------------------------------------------------------------ tracks and clocks
 
@@ -186,6 +195,8 @@ class KnownFleet:
         tr.roll_rad, tr.yaw_rad = roll, yaw
         tr.yaw_rate = float(msg.yawspeed)  # type: ignore[attr-defined]
         tr.att_t_s = msg.time_boot_ms / 1000.0  # type: ignore[attr-defined]
+        if tr.airspeed_mps is not None:
+            self.roll_id.vehicle(sysid, tr.roll_tau_s).estimator.add_attitude(tr.att_t_s, roll, yaw, tr.airspeed_mps)
 
     def on_heartbeat(self, sysid: int, msg: object) -> None:
         """An autopilot HEARTBEAT: the vehicle's flight mode and base mode."""
@@ -271,6 +282,26 @@ class KnownFleet:
             if obs is not None:
                 out.append(obs)
         return out
+
+    def identify(self, t_s: float, uavs: list[UavObs]) -> list[UavObs]:
+        """``uavs`` with each vehicle's identified roll lag, turn gain and separation margin.
+
+        The setpoints sent since the last call (the tracks' ``setpoints``) go to the
+        estimators first; see :class:`~gcs_planner.fleet.roll_tracker.RollTracker`.
+        """
+        for u in uavs:
+            tr = self.tracks.get(u.sysid)
+            if tr is None or not tr.setpoints:
+                continue
+            est = self.roll_id.vehicle(u.sysid, tr.roll_tau_s).estimator
+            fed = self._cmd_fed_t.get(u.sysid, -math.inf)
+            if tr.setpoints[-1][0] < fed - 2.0:
+                fed = -math.inf  # a restarted clock
+            for t, roll in tr.setpoints:
+                if t > fed:
+                    est.add_command(t, roll)
+            self._cmd_fed_t[u.sysid] = tr.setpoints[-1][0]
+        return self.roll_id.apply(t_s, uavs)
 
     def last_heard_sim_s(self, sysid: int) -> float | None:
         """The latest sim time this vehicle reported (position or attitude), None if never."""

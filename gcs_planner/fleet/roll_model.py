@@ -184,28 +184,23 @@ class RollModelEstimator:
         span = np.searchsorted(cmd[:, 0], grid, side="right") - 1
         if math.degrees(float(np.std(cmd[np.clip(span, 0, None), 1]))) < cfg.min_command_std_deg:
             return None  # the command held still: nothing to learn about the response
-        def rms(d: float, tau: float) -> float:
-            # the command in effect at t - d: the last setpoint sent at or before it
-            idx = np.searchsorted(cmd[:, 0], grid - d, side="right") - 1
-            u = cmd[np.clip(idx, 0, None), 1]
+        # every delay at once: U[i, k] is the command in effect at grid[k] - delays[i] (the last
+        # setpoint sent at or before it); then one filter pass per time constant over all delays
+        delays = np.arange(0.0, cfg.max_delay_s + 1e-9, cfg.delay_step_s)
+        idx = np.searchsorted(cmd[:, 0], grid[None, :] - delays[:, None], side="right") - 1
+        U = cmd[np.clip(idx, 0, None), 1]
+        zi = np.full((delays.size, 1), meas[0])
+        best_err, best_d, best_tau = math.inf, 0.0, 0.0
+        for tau in cfg.taus_s:
             a = math.exp(-cfg.grid_dt_s / tau)
             # y[k] = a y[k-1] + (1 - a) u[k-1] from y[0] = the reported roll: the exact response
             # of the lag to u held over each grid step
-            y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], u, zi=[meas[0]])
-            return float(np.sqrt(np.mean((y - meas) ** 2)))
-
-        # coarse to fine: every 4th delay and every 2nd tau, then the full grid around the best
-        delays = np.arange(0.0, cfg.max_delay_s + 1e-9, cfg.delay_step_s)
-        taus = np.asarray(cfg.taus_s, dtype=np.float64)
-        coarse = [(rms(float(d), float(tau)), i, j) for i, d in enumerate(delays) if i % 4 == 0
-                  for j, tau in enumerate(taus) if j % 2 == 0]
-        _, bi, bj = min(coarse)
-        fine = [(rms(float(delays[i]), float(taus[j])), i, j)
-                for i in range(max(0, bi - 4), min(len(delays), bi + 5))
-                for j in range(max(0, bj - 2), min(len(taus), bj + 3))]
-        err, bi, bj = min(coarse + fine)
-        best = (float(delays[bi]), float(taus[bj]), err)
-        return best[0], best[1], math.degrees(best[2]), int(grid.size)
+            Y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], U, axis=1, zi=zi)
+            err = np.sqrt(np.mean((Y - meas[None, :]) ** 2, axis=1))
+            i = int(np.argmin(err))
+            if err[i] < best_err:
+                best_err, best_d, best_tau = float(err[i]), float(delays[i]), float(tau)
+        return best_d, best_tau, math.degrees(best_err), int(grid.size)
 
     def _fit_turn(self) -> float | None:
         cfg = self.cfg

@@ -6,7 +6,7 @@ Usage::
         --method cro,lgvf [--method ga ...] --seeds 0-9 --out DIR
         [--duration S] [--workers N | --dask tcp://HOST:8786]
         [--max-evals N] [--set KEY=VALUE ...] [--variant LABEL=METHOD:KEY=VALUE,...] [--time-guard]
-        [--roll-lag S]
+        [--roll-lag S] [--identify [--identify-set KEY=VALUE ...]]
         [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]
          [--convergence-methods cro,ga,pso,cmaes]]
 
@@ -19,7 +19,12 @@ Model mismatch, measured in-process as the live stack would meet it: a scenario 
 ``[wind]`` section (``east_mps``, ``north_mps``, ``estimate_noise_mps``, ...) flies the world
 in that wind while the planner rolls out in the vehicles' noisy, settling estimate of it;
 ``--roll-lag S`` gives the vehicles a hidden first-order roll lag of S seconds
-(``World(..., roll_lag_s=S)``) that the planner's model does not have. Outputs in DIR:
+(``World(..., roll_lag_s=S)``) that the planner's model does not have. ``--identify`` runs
+the ground station's online roll identification and separation margins in the loop
+(:class:`gcs_planner.fleet.roll_tracker.RollTracker`; ``--identify-set`` overrides a field of
+its :class:`~gcs_planner.fleet.roll_tracker.RollTrackConfig`, e.g. ``margin_percentile=95``);
+the summary then also has ``id_lag_s, id_turn_gain, id_sep_margin_m`` (fleet means at the end)
+and ``roll_model`` (JSON, per vehicle). Outputs in DIR:
 
 * ``summary.csv``: one row per run, columns ``scenario, method, seed, visible_s, min_sep_m,
   max_sep_m, decision_ms_p50, decision_ms_p95, nfev_per_decision`` then extras
@@ -54,6 +59,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 import multiprocessing
@@ -64,6 +70,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from gcs_planner.fleet.roll_tracker import RollTrackConfig
 from tools import cli
 from tools.closed_loop import (
     DEFAULT_PLANNER_FACTORY,
@@ -125,6 +132,8 @@ def build_specs(
     time_guard: bool = False,
     roll_lag_s: float = 0.0,
     oracle_fixes: bool = False,
+    identify: bool = False,
+    identify_config: Sequence[tuple[str, float]] = (),
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -147,12 +156,24 @@ def build_specs(
                     config=tuple(overrides) + tuple(extra), convergence_at=conv,
                     convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
                     time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s,
-                    oracle_fixes=oracle_fixes,
+                    oracle_fixes=oracle_fixes, identify=identify, identify_config=tuple(identify_config),
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("two scenarios share a name; give the files distinct `name =` values")
     return specs
+
+
+def _identify_pair(text: str) -> tuple[str, float]:
+    """``KEY=VALUE`` of ``--identify-set`` (a RollTrackConfig number field), checked."""
+    key, sep, value = text.partition("=")
+    fields = {f.name for f in dataclasses.fields(RollTrackConfig)} - {"identification"}
+    if not sep or key not in fields:
+        raise ValueError(f"--identify-set expects KEY=VALUE with KEY one of {sorted(fields)}, got {text!r}")
+    try:
+        return key, float(value)
+    except ValueError:
+        raise ValueError(f"--identify-set {key}: not a number: {value!r}") from None
 
 
 def write_result(out: Path, res: RunResult) -> None:
@@ -379,6 +400,11 @@ def make_parser() -> cli.ToolParser:
                          "so results do not depend on machine load or --workers)")
     ap.add_argument("--roll-lag", type=float, default=0.0, metavar="S",
                     help="hidden roll lag of the simulated vehicles, seconds (model mismatch; default 0)")
+    ap.add_argument("--identify", action="store_true",
+                    help="identify each vehicle's roll response online and widen the separation by its "
+                         "measured prediction error (the ground station's RollTracker)")
+    ap.add_argument("--identify-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a RollTrackConfig field (number), e.g. margin_percentile=95 (repeatable)")
     ap.add_argument("--planner-factory", default=DEFAULT_PLANNER_FACTORY, help=argparse.SUPPRESS)
     ap.add_argument("--resume", action="store_true",
                     help="keep runs already in DIR/summary.csv (same options as before) and run the rest")
@@ -406,13 +432,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             overrides=overrides, convergence_at=args.convergence_at,
             convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
             convergence_methods=conv_methods, time_guard=args.time_guard, roll_lag_s=args.roll_lag,
+            identify=args.identify, identify_config=[_identify_pair(kv) for kv in args.identify_set],
         )
     except ValueError as exc:  # includes ScenarioError
         ap.error(str(exc))
     manifest = {"argv": list(sys.argv[1:] if argv is None else argv), "scenarios": scenarios, "methods": methods,
                 "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides],
                 "variants": [[lab, base, [list(x) for x in sets]] for lab, base, sets in variants],
-                "time_guard": args.time_guard, "roll_lag_s": args.roll_lag, **git_provenance()}
+                "time_guard": args.time_guard, "roll_lag_s": args.roll_lag, "identify": args.identify,
+                "identify_set": list(args.identify_set), **git_provenance()}
     print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
                                        progress=not args.no_progress, manifest=manifest,

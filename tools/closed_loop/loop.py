@@ -21,7 +21,11 @@ What the planner is given is what the live ground station has: the map (``scenar
 :class:`uavworld.map.CityMap`), the vehicles' reported states, their wind estimates and the
 camera fixes; never the scenario's truth (``[wind]``, ``[target]``, ``[[uavs]]``). An optional
 hidden roll lag (``RunSpec.roll_lag_s``) makes the vehicles follow a roll command more slowly
-than the planner's model assumes (model mismatch).
+than the planner's model assumes (model mismatch). With ``RunSpec.identify`` the loop runs the
+ground station's online identification (:class:`gcs_planner.fleet.roll_tracker.RollTracker`)
+from what a ground station sees: the roll commands it applied and the vehicles' attitude at
+the simulator's ATTITUDE rate (10 Hz; never the hidden lag); the fit and the margins go into
+the vehicles' ``UavObs`` at every decision and into the metrics (``roll_model``).
 
 :func:`run_one` is the whole run of a :class:`~tools.closed_loop.run_spec.RunSpec` (planner
 built, loop flown, truth log read back), top-level so process pools and Dask can call it;
@@ -30,6 +34,8 @@ built, loop flown, truth log read back), top-level so process pools and Dask can
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import tempfile
 import time
@@ -40,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.contract import Decision, Planner, TargetFix, UavObs
+from gcs_planner.fleet.roll_tracker import RollTrackConfig, RollTracker
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.world import World
@@ -56,7 +63,10 @@ from tools.closed_loop.world_adapters import (
     uav_observations,
 )
 
-__all__ = ["DecisionHook", "run_closed_loop", "run_one", "sample_ticks", "step_sample"]
+__all__ = ["ATTITUDE_RATE_HZ", "DecisionHook", "run_closed_loop", "run_one", "sample_ticks", "step_sample"]
+
+#: The rate the identification samples the vehicles' attitude at (the simulator's ATTITUDE rate).
+ATTITUDE_RATE_HZ = 10.0
 
 #: Hook called after each decision, before the world steps:
 #: ``hook(k, t_s, uavs, planner, decision)``; returns rows for the convergence output.
@@ -149,6 +159,8 @@ def run_closed_loop(
     hook: DecisionHook | None = None,
     roll_lag_s: float = 0.0,
     oracle: bool = False,
+    identify: bool = False,
+    identify_config: RollTrackConfig | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
     """Run one closed loop and write its truth log.
 
@@ -162,6 +174,8 @@ def run_closed_loop(
         roll_lag_s: hidden roll lag of the world's vehicles, seconds (0: none).
         oracle: DIAGNOSTIC: :func:`~tools.closed_loop.world_adapters.oracle_fixes` instead of
             the cameras' (``RunSpec.oracle_fixes``).
+        identify: run the online roll identification and separation margins (module docstring).
+        identify_config: its settings (None: the defaults).
 
     Returns:
         (metrics, decision rows, hook rows). Metrics hold the summary figures except the
@@ -192,10 +206,21 @@ def run_closed_loop(
 
     wind_reports = WindReports(world.n)
     wind_reports.on_tick(world)  # the report at t = 0
+    tracker = RollTracker(identify_config, sample_time_s=ts) if identify else None
+    att_every = max(1, int(round(1.0 / (ATTITUDE_RATE_HZ * world.dt_phys))))
+
+    def report_attitude(w: World) -> None:
+        if tracker is not None and int(round(w.t_s / w.dt_phys)) % att_every == 0:
+            for i in range(w.n):
+                tracker.vehicle(i + 1, float(w.roll_tau[i]))  # RLL2SRV_TCONST, as advertised
+                tracker.add_attitude(i + 1, w.t_s, float(w.roll[i]), float(w.yaw[i]), float(w.airspeed[i]))
+
+    report_attitude(world)
 
     def track_sep(w: World) -> None:
         nonlocal tick_min_sep
         wind_reports.on_tick(w)
+        report_attitude(w)
         if w.n > 1:
             tick_min_sep = min(tick_min_sep, float(_pair_distances(w).min()))
 
@@ -205,9 +230,15 @@ def run_closed_loop(
             uavs = uav_observations(world, wind_reports)
             fixes, pending = pending, []
             t0 = time.perf_counter()
+            if tracker is not None:
+                uavs = tracker.apply(t, uavs)
             decision = planner.decide(t, uavs, fixes)
             elapsed_ms = (time.perf_counter() - t0) * 1e3
             apply_roll_commands(world, decision, planner.method)
+            if tracker is not None:
+                tracker.on_decision(decision)
+                for sysid, roll in zip(decision.sysids, decision.roll_cmd, strict=True):
+                    tracker.add_command(int(sysid), t, float(roll))
             airspeeds = apply_airspeed_commands(world, decision, planner.method)
 
             truth_xy, _ = world.target_state()
@@ -249,7 +280,19 @@ def run_closed_loop(
         "world_seed": world_seed,
         "roll_lag_s": world.roll_lag_s,
     }
+    if tracker is not None:
+        models = tracker.summary()
+        metrics["roll_model"] = json.dumps(models, sort_keys=True)  # one CSV cell
+        for key in ("lag_s", "turn_gain", "sep_margin_m"):
+            metrics[f"id_{key}"] = float(np.mean([m[key] for m in models.values()]))
     return metrics, decisions, hook_rows
+
+
+def _track_config(spec: RunSpec) -> RollTrackConfig:
+    """The spec's RollTrackConfig (its ``identify_config`` overrides; ints where the field is one)."""
+    kinds = {f.name: f.type for f in dataclasses.fields(RollTrackConfig)}
+    over = {k: int(v) if kinds.get(k) in (int, "int") else float(v) for k, v in spec.identify_config}
+    return RollTrackConfig(**over)  # type: ignore[arg-type]
 
 
 def run_one(spec: RunSpec) -> RunResult:
@@ -267,7 +310,8 @@ def run_one(spec: RunSpec) -> RunResult:
         path = Path(tmp) / "truth.csv"
         metrics, decisions, conv = run_closed_loop(scenario, planner, world_seed, path,
                                                    spec.duration_s, hook, roll_lag_s=spec.roll_lag_s,
-                                                   oracle=spec.oracle_fixes)
+                                                   oracle=spec.oracle_fixes, identify=spec.identify,
+                                                   identify_config=_track_config(spec))
         truth_csv = path.read_text(encoding="utf-8")
     summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
     summary.update(metrics)

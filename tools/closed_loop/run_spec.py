@@ -72,6 +72,9 @@ class RunSpec:
             (:func:`tools.closed_loop.world_adapters.oracle_fixes`), so it always knows where the
             target is and how fast it moves, but not where it will go. What such a planner still
             loses is lost to geometry, the horizon and occlusion, not to estimation or search.
+        identify: run the ground station's online roll identification and separation margins
+            (:class:`gcs_planner.fleet.roll_tracker.RollTracker`) in the loop.
+        identify_config: ``((field, value), ...)`` overrides of its ``RollTrackConfig``.
     """
 
     scenario_toml: str
@@ -88,6 +91,8 @@ class RunSpec:
     planner_method: str | None = None
     roll_lag_s: float = 0.0
     oracle_fixes: bool = False
+    identify: bool = False
+    identify_config: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0.0):
