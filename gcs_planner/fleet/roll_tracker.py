@@ -52,6 +52,8 @@ class RollTrackConfig:
         min_margin_samples: the margin is 0 until this many errors were measured.
         margin_scale: the margin is the percentile times this.
         max_margin_m: the margin never exceeds this (a glitch must not push the fleet apart).
+        fly_fit: give the planner the fitted lag and turn gain (False: the advertised model
+            only, with the measured margin; an ablation, docs/results/roll-model.md).
     """
 
     identification: RollIdConfig = field(default_factory=RollIdConfig)
@@ -62,6 +64,7 @@ class RollTrackConfig:
     min_margin_samples: int = 5
     margin_scale: float = 1.0
     max_margin_m: float = 60.0
+    fly_fit: bool = True
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.margin_percentile <= 100.0 and self.margin_scale >= 0.0 and self.max_margin_m >= 0.0):
@@ -129,7 +132,7 @@ class VehicleRollTracker:
 
     def fields(self) -> tuple[float, float, float]:
         """(roll_lag_s, turn_gain, sep_margin_m) for the vehicle's UavObs."""
-        m = self.model
+        m = self.model if self.cfg.fly_fit else None
         lag = m.lag_s if m is not None else (self.advertised_tau_s or 0.0)
         gain = m.turn_gain if m is not None else 1.0
         return float(lag), float(gain), self.margin_m
@@ -138,7 +141,8 @@ class VehicleRollTracker:
         """The summary's / MQTT's ``roll_model`` entry of this vehicle."""
         lag, gain, margin = self.fields()
         fit = self.estimator.model
-        out: dict[str, Any] = {"source": "fit" if self.model is not None else "advertised",
+        flown = self.model is not None and self.cfg.fly_fit
+        out: dict[str, Any] = {"source": "fit" if flown else "advertised",
                                "lag_s": round(lag, 3), "turn_gain": round(gain, 4),
                                "sep_margin_m": round(margin, 2), "prediction_errors": len(self.errors)}
         if fit is not None:

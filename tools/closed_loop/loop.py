@@ -291,7 +291,9 @@ def run_closed_loop(
 def _track_config(spec: RunSpec) -> RollTrackConfig:
     """The spec's RollTrackConfig (its ``identify_config`` overrides; ints where the field is one)."""
     kinds = {f.name: f.type for f in dataclasses.fields(RollTrackConfig)}
-    over = {k: int(v) if kinds.get(k) in (int, "int") else float(v) for k, v in spec.identify_config}
+    cast = {"int": int, "bool": bool}
+    over = {k: cast.get(str(getattr(kinds.get(k), "__name__", kinds.get(k))), float)(v)
+            for k, v in spec.identify_config}
     return RollTrackConfig(**over)  # type: ignore[arg-type]
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import re
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,15 +86,11 @@ def test_closed_loop_identification_recovers_the_hidden_lag_and_fills_the_metric
     from sim_vehicle.scenario import load_scenario
     from tools.closed_loop.loop import run_closed_loop
     from tools.closed_loop.planner_config import build_config
-    from tools.closed_loop.planner_factory import load_factory
-    from tools.closed_loop.planner_factory import DEFAULT_PLANNER_FACTORY
+    from tools.closed_loop.planner_factory import DEFAULT_PLANNER_FACTORY, load_factory
 
     sc = load_scenario("urban1")
     cfg = build_config(DEFAULT_PLANNER_FACTORY, "lgvf", sc.map, ())
     planner = load_factory(DEFAULT_PLANNER_FACTORY)("lgvf", sc.map, np.random.default_rng(0), cfg)
-    import tempfile
-    from pathlib import Path
-
     with tempfile.TemporaryDirectory() as tmp:
         metrics, _, _ = run_closed_loop(sc, planner, 0, Path(tmp) / "t.csv", duration_s=40.0, roll_lag_s=1.0,
                                         identify=True)
