@@ -8,6 +8,7 @@ Short runs (a few seconds of sim time) on the built-in urban1 with the real plan
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -338,3 +339,23 @@ def test_roll_lag_option_reaches_the_world(tmp_path: Path) -> None:
     assert lagged[0] < prompt[0]  # the lagged roll is still building up after the first second
     with pytest.raises(SystemExit):
         experiment.main(base + ["--out", str(tmp_path / "bad"), "--roll-lag", "-1"])
+
+
+def test_identify_option_puts_the_fit_in_the_summary(tmp_path: Path) -> None:
+    """--identify runs the ground station's roll identification in the loop: the summary has the
+    fleet's fitted lag, turn gain and margin and the per-vehicle roll_model; a bad --identify-set
+    is refused; without --identify none of it."""
+    base = ["--scenario", "urban1", "--method", "lgvf", "--seeds", "0", "--duration", "30", "--no-progress",
+            "--roll-lag", "1.0"]
+    out = tmp_path / "id"
+    assert experiment.main(base + ["--out", str(out), "--identify", "--identify-set", "margin_percentile=95"]) == 0
+    _, summary = _read(out / "summary.csv")
+    models = json.loads(summary[0]["roll_model"])
+    assert set(models) == {"1", "2", "3"}
+    assert float(summary[0]["id_lag_s"]) > 0.25  # the fit (about 1.25 s) or the advertised 0.25 s, never 0
+    plain = tmp_path / "plain"
+    assert experiment.main(base + ["--out", str(plain)]) == 0
+    _, summary0 = _read(plain / "summary.csv")
+    assert "roll_model" not in summary0[0]
+    with pytest.raises(SystemExit):
+        experiment.main(base + ["--out", str(tmp_path / "bad"), "--identify", "--identify-set", "nope=1"])
