@@ -309,7 +309,8 @@ class DecisionLoop:
             log.info("planner %s (%s executor): seed %d, %s (%s)", self.method, self.host.kind, self.seed,
                      info, "lockstep" if clk is None else f"sim rate {clk.rate:.2f}")
         by_sysid = {lk.sysid: lk for lk in self.links if lk.sysid is not None}
-        uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt))
+        uavs = self.fleet.predict(t_plan, active, roll_at=lambda sid, tt: by_sysid[sid].roll_at(tt),
+                                  identified=self.identify)
         if not uavs:
             return False
         if self.identify:

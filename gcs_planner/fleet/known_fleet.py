@@ -266,11 +266,12 @@ class KnownFleet:
 
     def predict(self, t_s: float, sysids: list[int],
                 roll_at: Callable[[int, float], float | None] | None = None,
-                step_s: float = 0.02) -> list[UavObs]:
+                step_s: float = 0.02, identified: bool = False) -> list[UavObs]:
         """UavObs of ``sysids`` predicted to sim time ``t_s`` (:func:`gcs_planner.fleet.vehicle_prediction.predict`).
 
         ``roll_at(sysid, t)`` is the roll the ground station commands that vehicle at ``t``;
-        ``step_s`` the integration step, s.
+        ``step_s`` the integration step, s; ``identified``: roll through the vehicle's identified
+        lag (:attr:`roll_id`) once it has a trusted fit, instead of its advertised one.
         """
         out = []
         for sysid in sysids:
@@ -278,7 +279,8 @@ class KnownFleet:
             if tr is None:
                 continue
             ra = None if roll_at is None else (lambda t, s=sysid: roll_at(s, t))
-            obs = prediction.predict(tr, t_s, ra, step_s)
+            fit = self.roll_id.vehicles[sysid].model if identified and sysid in self.roll_id.vehicles else None
+            obs = prediction.predict(tr, t_s, ra, step_s, roll_tau_s=fit.lag_s if fit is not None else None)
             if obs is not None:
                 out.append(obs)
         return out

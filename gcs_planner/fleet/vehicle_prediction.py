@@ -46,7 +46,7 @@ def observe(tr: VehicleTrack, t_s: float) -> UavObs | None:
 
 
 def predict(tr: VehicleTrack, t_s: float, roll_at: Callable[[float], float | None] | None = None,
-            step_s: float = 0.02) -> UavObs | None:
+            step_s: float = 0.02, roll_tau_s: float | None = None) -> UavObs | None:
     """The track predicted to sim time ``t_s`` with the vehicle model (None: not known yet).
 
     Latency compensation for a decision made for a slightly later instant: from the last
@@ -54,8 +54,9 @@ def predict(tr: VehicleTrack, t_s: float, roll_at: Callable[[float], float | Non
     (:func:`uavworld.dynamics.dubins_step`, in the vehicle's filtered wind estimate) is integrated in
     ``step_s`` steps, the roll following ``roll_at(t)`` (the roll the ground
     station is commanding then) through the first-order roll response read from the
-    vehicle (RLL2SRV_TCONST / RLL2SRV_RMAX) when known, else held at the reported roll.
-    At most :data:`MAX_EXTRAPOLATION_S` ahead.
+    vehicle (RLL2SRV_TCONST / RLL2SRV_RMAX) when known, else held at the reported roll;
+    ``roll_tau_s`` replaces the time constant (the ground station's identified roll lag,
+    :mod:`gcs_planner.fleet.roll_tracker`). At most :data:`MAX_EXTRAPOLATION_S` ahead.
     """
     if not tr.params_known or not tr.state_known:
         return None
@@ -67,11 +68,12 @@ def predict(tr: VehicleTrack, t_s: float, roll_at: Callable[[float], float | Non
     dt = horizon / k if k else 0.0
     lim = float(tr.roll_limit_rad)  # type: ignore[arg-type]
     we, wn = tr.wind.en
+    tau = roll_tau_s if roll_tau_s is not None and roll_tau_s > 0 else tr.roll_tau_s
     for i in range(k):
         t = t0 + i * dt
         cmd = roll_at(t) if roll_at is not None else None
-        if cmd is not None and tr.roll_tau_s is not None and tr.roll_rate_rps is not None:
-            roll = float(roll_autopilot_step(roll, cmd, dt, tr.roll_tau_s, tr.roll_rate_rps, lim))
+        if cmd is not None and tau is not None and tr.roll_rate_rps is not None:
+            roll = float(roll_autopilot_step(roll, cmd, dt, tau, tr.roll_rate_rps, lim))
         ee, nn, yy = dubins_step(e, n, yaw, roll, float(tr.airspeed_mps), dt,  # type: ignore[arg-type]
                                  we, wn)
         e, n, yaw = float(ee), float(nn), float(yy)
