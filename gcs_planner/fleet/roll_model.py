@@ -15,7 +15,8 @@ hold it) and of the vehicle's reports (``ATTITUDE``: roll, heading; its airspeed
 - **roll**: ``phi' = (u(t - delay) - phi) / tau``, a pure delay and a first-order lag, by grid
   search over (delay, tau) minimising the rms error of the simulated roll against the reported
   one on a uniform grid (the first-order recursion is exact for a command held over each grid
-  step; scipy's ``lfilter`` runs it). The fit needs the command to move: below
+  step; scipy's ``lfilter`` runs it, every delay in one pass per time constant: the full grid,
+  ~13 ms for a 30 s window on the 2-core machine of docs/results/roll-model.md). The fit needs the command to move: below
   ``min_command_std_deg`` over the window it is not updated (a vehicle holding one roll says
   nothing about its response);
 - **turn**: the heading rate against the coordinated-turn rate of the reported roll,
