@@ -83,7 +83,8 @@ class AppConfig:
     ``obstacles`` are the piloted and lost vehicles' settings (:class:`ObstacleConfig`), ``link``
     the link tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s``
     is the wall time without an answer after which a bring-up is taken to need sim time (an
-    impaired uplink) and a span is released (long enough for a loaded machine).
+    impaired uplink) and a span is released (long enough for a loaded machine). ``roll_id``: identify
+    each vehicle's roll response online and fly it (:mod:`gcs_planner.fleet.roll_tracker`).
     """
 
     scenario: str
@@ -111,6 +112,7 @@ class AppConfig:
     lockstep: bool = False
     ack_timeout_s: float = 10.0
     bringup_stall_s: float = 2.0
+    roll_id: bool = True
 
 
 class GroundStation:
@@ -149,7 +151,8 @@ class GroundStation:
         self.decision_loop = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
-            obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision)
+            obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision,
+            identify=cfg.roll_id)
         self.pacer = LockstepPacer(
             self.links, self.fleet, physics_rate_hz=sc.timing.physics_rate_hz, sample_time_s=self.sample_time_s,
             ack_timeout_s=cfg.ack_timeout_s, handshake_timeout_s=link_cfg.handshake_timeout_s,
@@ -364,7 +367,13 @@ class GroundStation:
     def _vehicle_rows(self) -> list[VehicleSummary]:
         """One summary entry per link (:func:`gcs_planner.link.summary_rows.vehicle_row`)."""
         return [vehicle_row(lk, self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None,
-                            self.cfg.lockstep) for lk in self.links]
+                            self.cfg.lockstep, self._roll_model_of(lk.sysid)) for lk in self.links]
+
+    def _roll_model_of(self, sysid: int | None) -> dict[str, Any] | None:
+        """The summary's ``roll_model`` of a vehicle (None: identification off or never fed)."""
+        if not self.cfg.roll_id or sysid not in self.fleet.roll_id.vehicles:
+            return None
+        return self.fleet.roll_id.vehicles[sysid].as_dict()
 
     def build_summary(self) -> RunSummary:
         """The run summary from the counters collected so far (also after Ctrl-C)."""

@@ -16,7 +16,9 @@ no decision was made); ``min_separation_m`` is the true closest approach of two 
 *reported* tracks, straight between consecutive reports (:mod:`gcs_planner.fleet.separation`),
 at ``min_separation_at``.
 Each ``vehicles`` entry has ``wind``: the ground station's filtered estimate of that vehicle's
-WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle.
+WIND reports (:meth:`gcs_planner.fleet.wind.WindFilter.as_dict`), also printed per vehicle, and
+``roll_model``: its identified roll response and separation margin
+(:meth:`gcs_planner.fleet.roll_tracker.VehicleRollTracker.as_dict`; None with ``--no-roll-id``).
 """
 
 from __future__ import annotations
@@ -79,6 +81,7 @@ class VehicleSummary(TypedDict):
     bringup_error: str | None
     fallback: dict[str, Any]
     transport: dict[str, Any]
+    roll_model: dict[str, Any] | None
 
 
 class SeparationAt(TypedDict):
@@ -261,6 +264,13 @@ def format_summary(s: RunSummary) -> str:
             lines.append(f"  link of {_vehicle_name(v)}: loss {100 * q['loss']:.1f} % "
                          f"(recent {100 * q['loss_recent']:.1f} %), {q['lost']} lost, "
                          f"{q['duplicates']} duplicate(s) dropped, {q['late']} late")
+    for v in s.vehicles:
+        m = v.get("roll_model") if isinstance(v, dict) else None
+        if isinstance(m, dict):
+            fit = (f"delay {m['delay_s']:.2f} s + tau {m['tau_s']:.2f} s, rms {m['rms_deg']:.1f} deg"
+                   if "delay_s" in m else "no fit yet")
+            lines.append(f"  roll model of uav{v.get('sysid')} ({m['source']}): lag {m['lag_s']:.2f} s ({fit}), "
+                         f"turn gain {m['turn_gain']:.2f}, separation margin {m['sep_margin_m']:.1f} m")
     if s.vehicles_lost or s.vehicles_regained:
         lines.append(f"  vehicles lost: {s.vehicles_lost}, regained: {s.vehicles_regained}")
     return "\n".join(lines)

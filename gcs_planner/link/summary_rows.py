@@ -26,8 +26,13 @@ def transport_row(lk: VehicleLink) -> dict[str, Any]:
     return row
 
 
-def vehicle_row(lk: VehicleLink, tr: VehicleTrack | None, lockstep: bool) -> VehicleSummary:
-    """The summary entry of one link (``tr``: its vehicle's track, None if never identified)."""
+def vehicle_row(lk: VehicleLink, tr: VehicleTrack | None, lockstep: bool,
+                roll_model: dict[str, Any] | None = None) -> VehicleSummary:
+    """The summary entry of one link (``tr``: its vehicle's track, None if never identified).
+
+    ``roll_model`` is the vehicle's identified roll response
+    (:meth:`gcs_planner.fleet.roll_tracker.VehicleRollTracker.as_dict`), None when not identified.
+    """
     return VehicleSummary(
         url=lk.url, sysid=lk.sysid, state=lk.state.value, autopilot=lk.autopilot,
         type=lk.mav_type, setpoints_sent=lk.setpoints_sent, frames_rx=lk.frames_rx,
@@ -43,4 +48,5 @@ def vehicle_row(lk: VehicleLink, tr: VehicleTrack | None, lockstep: bool) -> Veh
         ack_timeouts=lk.lockstep.ack_timeouts, held_notices=lk.lockstep.held_notices,
         camera=lk.camera.as_dict() if lk.camera is not None else None,
         bringup_error=lk.bringup_error, fallback=lk.fallback.as_dict(), transport=transport_row(lk),
+        roll_model=roll_model,
     )
