@@ -49,28 +49,41 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
-import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
 from tools.ports import free_udp_block
+from tools.processes import OwnedChild, StopSignals
 from uavworld.map import map_to_toml
 from uavworld.seeding import world_seed_for
 
-__all__ = ["DemoArgumentError", "DemoPlan", "build_commands", "build_parser", "main", "truth_metrics", "validate"]
+__all__ = ["EXIT_DONE", "EXIT_FAILED", "EXIT_USAGE", "DemoArgumentError", "DemoPlan", "build_commands",
+           "build_parser", "main", "truth_metrics", "validate"]
+
+#: The run ended, or SIGINT/SIGTERM/SIGHUP stopped it (everything stopped, results written).
+EXIT_DONE = 0
+#: Something the demo started failed (everything else stopped, results written as far as they go).
+EXIT_FAILED = 1
+#: Bad arguments or no ArduPlane binary: nothing started or written.
+EXIT_USAGE = 2
 
 
-def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float) -> dict[str, Any]:
-    """Visible time and true separations from a ``--truth-log`` CSV (rows with t <= duration)."""
+def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float,
+                  start_s: float = 0.0) -> dict[str, Any]:
+    """Visible time and true separations from a ``--truth-log`` CSV.
+
+    Counts the rows with ``start_s < t <= start_s + duration_s`` (the simulator's own clock
+    starts at 0; ArduPlane's counts from its boot, and the run from the first decision).
+    """
     rows = []
     with open(path, newline="", encoding="utf-8") as fh:
         for row in csv.DictReader(fh):
             try:
-                if 0.0 < float(row["t"]) <= duration_s + 1e-6:
+                if start_s < float(row["t"]) <= start_s + duration_s + 1e-6:
                     rows.append(row)
             except (KeyError, ValueError):
                 continue
@@ -91,52 +104,6 @@ def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float) -> 
     }
 
 
-class _Child:
-    """A child process with its output copied to a log file (and optionally echoed)."""
-
-    def __init__(self, name: str, args: list[str], log_path: Path, echo_prefixes: tuple[str, ...] = ()) -> None:
-        env = dict(os.environ)
-        env.setdefault("MAVLINK20", "1")
-        # the Rerun viewer binary sits next to the interpreter in a venv that may not be active
-        env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
-        self.name = name
-        self.log_path = log_path
-        self.lines: list[str] = []
-        self._echo = echo_prefixes
-        self._ready = threading.Event()
-        self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                  bufsize=1, env=env)
-        self._t = threading.Thread(target=self._pump, daemon=True)
-        self._t.start()
-
-    def _pump(self) -> None:
-        assert self.p.stdout is not None
-        with open(self.log_path, "w", encoding="utf-8") as fh:
-            for line in self.p.stdout:
-                fh.write(line)
-                fh.flush()
-                line = line.rstrip("\n")
-                self.lines.append(line)
-                if line.startswith(("ready", "gcs-planner: ")):
-                    self._ready.set()
-                if self._echo and line.startswith(self._echo):
-                    print(line, flush=True)
-        self._ready.set()
-
-    def wait_ready(self, timeout_s: float) -> bool:
-        return self._ready.wait(timeout_s) and self.p.poll() is None
-
-    def stop(self, timeout_s: float = 10.0) -> None:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGTERM)
-            try:
-                self.p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        self._t.join(5)
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error on stderr (exit 2), no usage dump."""
 
@@ -146,6 +113,10 @@ class _Parser(argparse.ArgumentParser):
 
 DESCRIPTION = ("The cotrack quick start: the ground station and the simulator as two processes "
                "talking MAVLink over loopback UDP, a Rerun recording and the summary.")
+
+
+#: ``--autopilot``: cotrack's own simulated vehicles, or ArduPlane SITL.
+AUTOPILOTS = ("cotrack", "arduplane")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -177,6 +148,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--link", action="append", default=[], metavar="SYSIDS:key=value,...",
                    help="pass to the simulator: impair these vehicles' links (loss, burst, delay, "
                         "jitter, dup, reorder; repeatable), e.g. all:loss=0.1,delay=0.05")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="cotrack",
+                   help="who flies the UAVs: cotrack's simulated vehicles (default), or one ArduPlane "
+                        "SITL instance each, with the simulator as their world and camera")
+    p.add_argument("--arduplane", default=None, metavar="PATH",
+                   help="with --autopilot arduplane: the arduplane binary (default $ARDUPLANE, then "
+                        "'arduplane' on the PATH)")
+    p.add_argument("--arduplane-defaults", default=None, metavar="PATH",
+                   help="with --autopilot arduplane: its default parameter file (default plane.parm "
+                        "next to it or in its ArduPilot tree)")
     return p
 
 
@@ -198,6 +178,7 @@ class DemoPlan:
     scenario: Any  # sim_vehicle.scenario.Scenario
     count: int
     duration_s: float
+    arduplane: Any = None  # tools.ardupilot.launch.LaunchPlan with --autopilot arduplane
 
 
 def validate(args: argparse.Namespace) -> DemoPlan:
@@ -260,12 +241,42 @@ def validate(args: argparse.Namespace) -> DemoPlan:
     except LinkSpecError as exc:
         raise DemoArgumentError(str(exc)) from None
     duration = args.duration if args.duration is not None else scenario.timing.duration_s
-    return DemoPlan(scenario, count, float(duration))
+    launch = None
+    if args.autopilot == "arduplane":
+        launch = _validate_arduplane(args, scenario, count)
+    elif args.arduplane is not None or args.arduplane_defaults is not None:
+        raise DemoArgumentError("--arduplane and --arduplane-defaults need --autopilot arduplane")
+    return DemoPlan(scenario, count, float(duration), launch)
+
+
+def _validate_arduplane(args: argparse.Namespace, scenario: Any, count: int) -> Any:
+    """The ArduPlane launch of ``--autopilot arduplane`` (nothing started yet)."""
+    from tools.ardupilot.binary import ArduPlaneNotFoundError
+    from tools.ardupilot.launch import plan_launch
+
+    if args.lockstep:
+        raise DemoArgumentError("--lockstep cannot be used with --autopilot arduplane: ArduPilot's lockstep "
+                                "is with its physics backend, not over MAVLink; ArduPlane SITL runs free "
+                                "at --speedup (ArduPilot's own speed-up)")
+    if args.roll_lag:
+        raise DemoArgumentError("--roll-lag cannot be used with --autopilot arduplane: ArduPlane flies the "
+                                "vehicles, not the simulator")
+    try:
+        return plan_launch(scenario, count, arduplane=args.arduplane, arduplane_defaults=args.arduplane_defaults)
+    except ArduPlaneNotFoundError as exc:
+        raise DemoArgumentError(f"--autopilot arduplane: {exc}") from None
+    except ValueError as exc:
+        raise DemoArgumentError(f"--autopilot arduplane: {exc}") from None
 
 
 def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base_port: int,
-                   recording_id: str, viewer: bool) -> tuple[list[str], list[str]]:
-    """The ground station's and the simulator's command lines (pure)."""
+                   recording_id: str, viewer: bool, autopilots: Sequence[str] = ()) -> tuple[list[str], list[str]]:
+    """The ground station's and the simulator's command lines (pure).
+
+    ``autopilots``: with ``--autopilot arduplane``, each SITL instance's SERIAL1 URL
+    (``tcp:127.0.0.1:5762+10N``), in system id order: the simulator gets one ``--autopilot`` each
+    and runs until stopped (the autopilots' clock counts from their boot, not from the run).
+    """
     from protocol.rerun_merge import part_path
 
     py = sys.executable
@@ -291,8 +302,14 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
     # then stops it); its truth log stops at the duration: duration / Ts rows.
     sim_args = [py, "-m", "sim_vehicle", "--scenario", args.scenario, "--count", str(count),
                 "--base-port", str(base_port), "--speedup", str(args.speedup),
-                "--seed", str(world_seed_for(args.seed)), "--duration", str(duration + 10.0),
-                "--truth-log", str(run_dir / "truth.csv"), "--truth-duration", str(duration)]
+                "--seed", str(world_seed_for(args.seed)), "--truth-log", str(run_dir / "truth.csv")]
+    if autopilots:
+        if len(autopilots) != count:
+            raise ValueError(f"{len(autopilots)} autopilot URLs for {count} vehicles")
+        for url in autopilots:
+            sim_args += ["--autopilot", url]
+    else:
+        sim_args += ["--duration", str(duration + 10.0), "--truth-duration", str(duration)]
     for o in args.link_outage:
         sim_args += ["--link-outage", o]
     for spec in args.link:
@@ -308,14 +325,110 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
     return gcs_args, sim_args
 
 
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("MAVLINK20", "1")
+    # the Rerun viewer binary sits next to the interpreter in a venv that may not be active
+    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
+    return env
+
+
+def _echo(prefixes: tuple[str, ...]) -> Any:
+    def on_line(line: str) -> None:
+        if line.startswith(prefixes):
+            print(line, flush=True)
+    return on_line
+
+
+#: The ground station's summary lines (``format_summary``): printed once, at the end.
+_SUMMARY_PREFIXES = ("cotrack gcs-planner:", "  ")
+
+
+class _Run:
+    """What one demo run started and how it ended (the launcher's bookkeeping)."""
+
+    def __init__(self, stop: StopSignals) -> None:
+        self.stop = stop
+        self.gcs: OwnedChild | None = None
+        self.sim: OwnedChild | None = None
+        self.fleet: Any = None  # tools.demo_arduplane.ArduPlaneFleet with --autopilot arduplane
+        self.failure: str | None = None
+        self.gcs_status: int | None = None
+        self.sim_status: int | None = None
+
+    def fail(self, message: str) -> None:
+        if self.failure is None:
+            self.failure = message
+
+    def shutdown(self) -> None:
+        """Stop everything in order: the ground station, the simulator, the autopilots.
+
+        The signal that stopped the launcher is forwarded (SIGTERM when the run ended on its
+        own): each writes what it writes at exit (summary, truth log, recording part).
+        """
+        sig = self.stop.signal if self.stop.signal is not None else signal.SIGTERM
+        if self.gcs is not None:
+            self.gcs_status = self.gcs.stop(sig, GCS_STOP_TIMEOUT_S)
+        if self.sim is not None:
+            self.sim_status = self.sim.stop(sig, SIM_STOP_TIMEOUT_S)
+        if self.fleet is not None:
+            self.fleet.stop()
+
+
+#: Wall seconds the ground station gets to write its summary and recording after the signal.
+GCS_STOP_TIMEOUT_S = 30.0
+#: Wall seconds the simulator gets to close its truth log and recording.
+SIM_STOP_TIMEOUT_S = 15.0
+
+
+def _start_processes(run: _Run, gcs_args: list[str], sim_args: list[str], run_dir: Path) -> None:
+    """Start the ground station, then the simulator; wait for the ground station to end.
+
+    Returns when the ground station ended, a stop signal arrived, or a start failed
+    (:attr:`_Run.failure`).
+    """
+    env = _child_env()
+    # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
+    run.gcs = OwnedChild("gcs-planner", gcs_args, run_dir / "planner.log", env=env,
+                         ready_prefixes=("gcs-planner: ",), on_line=_echo(("gcs-planner: [",)))
+    if not run.gcs.wait_ready(120, run.stop.event):
+        if not run.stop.requested:
+            run.fail("gcs-planner failed to start:\n" + "\n".join(run.gcs.lines[-20:]))
+        return
+    run.sim = OwnedChild("sim-vehicle", sim_args, run_dir / "sim.log", env=env)
+    if not run.sim.wait_ready(60, run.stop.event):
+        if not run.stop.requested:
+            run.fail("sim-vehicle failed to start:\n" + "\n".join(run.sim.lines[-20:]))
+        return
+    print(f"  simulator and ground station running (logs: {run_dir}/sim.log, planner.log)", flush=True)
+    code = run.gcs.wait(run.stop.event)
+    if code is not None and code != 0:
+        tail = [line for line in run.gcs.lines if line.strip() and not line.startswith(_SUMMARY_PREFIXES)][-10:]
+        run.fail(f"gcs-planner exited with status {code}:\n" + "\n".join(tail))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the demo with ``argv``: both processes, the merged recording, the summary; the exit status."""
-    args = build_parser().parse_args(argv)
+    """Run the demo with ``argv``: every process, the merged recording, the summary; the exit status.
+
+    Exit status (:data:`EXIT_DONE`, :data:`EXIT_FAILED`, :data:`EXIT_USAGE`): 0 when the run
+    ended, also when SIGINT, SIGTERM or SIGHUP stopped it (at any point: everything it started
+    is stopped, and the summary, ``run.rrd`` and ``demo.json`` are written as far as the run
+    got); 1 when something it started failed (a process that did not start, the ground
+    station ending with an error, an ArduPlane instance or take-off failing); 2 for bad
+    arguments, before anything is started or written.
+    """
+    # Before anything starts, so that a signal at any point stops cleanly; explicit, so that
+    # SIGINT works also when the shell started us with it ignored (``&``). Restored at the end.
+    with StopSignals() as stop:
+        return _main(build_parser().parse_args(argv), stop)
+
+
+def _main(args: argparse.Namespace, stop: StopSignals) -> int:
     try:
         plan = validate(args)
     except DemoArgumentError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     from protocol.rerun_merge import merge_recordings, part_path
     from protocol.rerun_sinks import has_display, new_recording_id
 
@@ -324,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
         base = free_udp_block(count, first=args.base_port)
     except RuntimeError as exc:
         print(f"gcs-planner demo: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = Path(args.run_dir or f"runs/{scenario.name}-{args.method}-seed{args.seed}-{stamp}")
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -335,58 +448,70 @@ def main(argv: list[str] | None = None) -> int:
     rrd = run_dir / "run.rrd"
     rid = new_recording_id()
     viewer = has_display() and not args.no_viewer and not args.no_rerun
-    gcs_args, sim_args = build_commands(args, plan, run_dir, base, rid, viewer)
 
     pace = f"speed-up {args.speedup:g}" if args.speedup > 0 else "full speed"
     if args.lockstep:
         pace += " in lockstep"
-    print(f"cotrack demo: {scenario.name}, {count} UAVs, {args.method}, {duration:.0f} s of sim time at "
+    who = " on ArduPlane SITL" if plan.arduplane is not None else ""
+    print(f"cotrack demo: {scenario.name}, {count} UAVs{who}, {args.method}, {duration:.0f} s of sim time at "
           f"{pace}, seed {args.seed} (world seed {wseed}), ports {base}..{base + 10 * (count - 1)}",
           flush=True)
     print(f"  run directory: {run_dir}", flush=True)
     if not args.no_rerun and not viewer:
         print("  Rerun: no display (or --no-viewer): no viewer spawned; recording to " + str(rrd), flush=True)
     t0 = time.monotonic()
-    # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
-    gcs = _Child("gcs-planner", gcs_args, run_dir / "planner.log", echo_prefixes=("gcs-planner: [",))
-    sim: _Child | None = None
-    rc = 1
+    run = _Run(stop)
+    autopilots: list[str] = []
     try:
-        if not gcs.wait_ready(120):
-            print("gcs-planner failed to start:\n" + "\n".join(gcs.lines[-20:]), file=sys.stderr)
-            return 1
-        sim = _Child("sim-vehicle", sim_args, run_dir / "sim.log")
-        if not sim.wait_ready(60):
-            print("sim-vehicle failed to start:\n" + "\n".join(sim.lines[-20:]), file=sys.stderr)
-            return 1
-        print(f"  simulator and ground station running (logs: {run_dir}/sim.log, planner.log)", flush=True)
-        rc = gcs.p.wait()
-    except KeyboardInterrupt:
-        print("  interrupted: stopping (the summary is still written)", flush=True)
+        if plan.arduplane is not None:
+            from tools.demo_arduplane import ArduPlaneFleet, FleetError
+
+            run.fleet = ArduPlaneFleet(plan.arduplane, run_dir, args.speedup)
+            try:
+                autopilots = run.fleet.start(stop.event)
+            except FleetError as exc:
+                run.fail(str(exc))
+        if run.failure is None and not stop.requested:
+            gcs_args, sim_args = build_commands(args, plan, run_dir, base, rid, viewer, autopilots)
+            _start_processes(run, gcs_args, sim_args, run_dir)
+        if stop.signal is not None:
+            print(f"  {stop.signal.name} received: stopping everything (the summary is still written)",
+                  flush=True)
     finally:
-        gcs.stop()
-        if sim is not None:
-            sim.stop()
+        run.shutdown()
     wall = time.monotonic() - t0
-    if rc != 0:
-        tail = [line for line in gcs.lines if line.strip()][-10:]
-        print(f"gcs-planner exited with status {rc}:\n" + "\n".join(tail), file=sys.stderr)
+    if stop.signal is None and run.fleet is not None and run.failure is None:
+        ended = run.fleet.ended_on_their_own()
+        if ended:
+            run.fail("ArduPlane SITL instance(s) ended during the run: " + "; ".join(ended))
+    if run.failure is not None:
+        print(run.failure, file=sys.stderr, flush=True)
 
     # --- results
-    for line in gcs.lines:
-        if line.startswith(("cotrack gcs-planner:", "  ")):
+    gcs_lines = run.gcs.lines if run.gcs is not None else []
+    for line in gcs_lines:
+        if line.startswith(_SUMMARY_PREFIXES):
             print(line)
     summary_path = run_dir / "summary.json"
-    result: dict[str, Any] = {"run_dir": str(run_dir), "wall_s": wall, "speedup": args.speedup,
-                              "seed": args.seed, "world_seed": wseed}
+    status = EXIT_FAILED if run.failure is not None else EXIT_DONE
+    result: dict[str, Any] = {
+        "run_dir": str(run_dir), "wall_s": wall, "speedup": args.speedup, "seed": args.seed, "world_seed": wseed,
+        "autopilot": args.autopilot, "status": status, "stopped_by": stop.signal.name if stop.signal else None,
+        "failure": run.failure, "gcs_status": run.gcs_status, "sim_status": run.sim_status}
+    summary: dict[str, Any] = {}
     if summary_path.exists():
-        s = json.loads(summary_path.read_text(encoding="utf-8"))
-        result["planner"] = {k: s.get(k) for k in ("decisions", "decision_ms_median", "decision_ms_p95",
-                                                   "target_detected_s", "min_separation_m", "vehicles_lost",
-                                                   "vehicles_regained", "setpoints_sent", "rejected_frames")}
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        result["planner"] = {k: summary.get(k) for k in (
+            "decisions", "decision_ms_median", "decision_ms_p95", "target_detected_s", "min_separation_m",
+            "vehicles_lost", "vehicles_regained", "setpoints_sent", "rejected_frames")}
+    if run.fleet is not None:
+        result["sitl"] = run.fleet.report()
     truth = run_dir / "truth.csv"
     if truth.exists():
-        tm = truth_metrics(truth, scenario.timing.sample_time_s, duration)
+        start = 0.0
+        if plan.arduplane is not None:  # the autopilots' clock: the run starts at the first decision
+            start = float((summary.get("extra") or {}).get("first_decision_t_s") or 0.0)
+        tm = truth_metrics(truth, scenario.timing.sample_time_s, duration, start_s=start)
         result["truth"] = tm
         sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
         print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {duration:.0f} s, "
@@ -400,7 +525,9 @@ def main(argv: list[str] | None = None) -> int:
         except (FileNotFoundError, RuntimeError) as exc:
             print(f"  Rerun recording could not be written: {exc}")
     (run_dir / "demo.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    return 0 if rc == 0 else rc
+    if stop.signal is not None:
+        print(f"  stopped by {stop.signal.name}: exit status {status}", flush=True)
+    return status
 
 
 if __name__ == "__main__":

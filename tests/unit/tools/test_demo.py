@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -23,8 +24,8 @@ def no_processes(monkeypatch, tmp_path):
     def _forbidden(*a, **k):
         raise AssertionError(f"the demo started a process: {a[:2]}")
 
-    monkeypatch.setattr(demo, "_Child", _forbidden)
-    monkeypatch.setattr(demo.subprocess, "Popen", _forbidden)
+    monkeypatch.setattr(demo, "OwnedChild", _forbidden)
+    monkeypatch.setattr(subprocess, "Popen", _forbidden)
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
@@ -53,6 +54,11 @@ def no_processes(monkeypatch, tmp_path):
     (["--link", "all:lose=0.1"], "--link"),
     (["--link", "4:loss=0.1"], "no vehicle 4"),
     (["--lockstep", "--speedup", "-1"], "--speedup"),
+    (["--autopilot", "px4"], "--autopilot"),
+    (["--arduplane", "/bin/true"], "--arduplane and --arduplane-defaults need --autopilot arduplane"),
+    (["--autopilot", "arduplane", "--arduplane", "/no/such/arduplane"], "/no/such/arduplane (from --arduplane) does not exist"),
+    (["--autopilot", "arduplane", "--lockstep"], "--lockstep cannot be used with --autopilot arduplane: ArduPilot's lockstep"),
+    (["--autopilot", "arduplane", "--roll-lag", "0.5"], "--roll-lag cannot be used with --autopilot arduplane"),
 ])
 def test_bad_arguments_exit_2_with_one_line_and_start_nothing(no_processes, capsys, argv, expect) -> None:
     run_dir = no_processes / "run"
@@ -144,3 +150,40 @@ def test_help_is_plain_text() -> None:
     text = demo.build_parser().format_help()
     assert "``" not in text and ":mod:" not in text and ":class:" not in text
     assert "cotrack quick start" in text and "--roll-lag" in text
+
+
+def test_no_arduplane_binary_anywhere_is_a_usage_error(no_processes, capsys, monkeypatch) -> None:
+    monkeypatch.delenv("ARDUPLANE", raising=False)
+    monkeypatch.setenv("PATH", str(no_processes))  # no arduplane on it
+    run_dir = no_processes / "run"
+    assert demo.main(["--autopilot", "arduplane", "--run-dir", str(run_dir)]) == demo.EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no ArduPlane SITL binary: give --arduplane PATH, $ARDUPLANE" in err[0], err
+    assert not run_dir.exists()
+
+
+def test_arduplane_command_lines_give_the_simulator_one_autopilot_per_uav(tmp_path) -> None:
+    binary = tmp_path / "arduplane"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    args = demo.build_parser().parse_args(["--autopilot", "arduplane", "--arduplane", str(binary), "--count", "2",
+                                           "--duration", "30", "--speedup", "4", "--no-rerun"])
+    plan = demo.validate(args)
+    assert plan.arduplane is not None and plan.arduplane.binary == binary.resolve()
+    assert [v.sysid for v in plan.arduplane.vehicles] == [1, 2]
+    urls = ["tcp:127.0.0.1:5772", "tcp:127.0.0.1:5782"]
+    gcs, sim = demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls)
+    assert [sim[k + 1] for k, a in enumerate(sim) if a == "--autopilot"] == urls
+    assert sim[sim.index("--speedup") + 1] == "4.0" and "--lockstep" not in sim + gcs
+    # the autopilots' clock counts from their boot: the simulator runs until the demo stops it
+    assert "--duration" not in sim and "--truth-duration" not in sim
+    assert gcs[gcs.index("--fleet") + 1] == "2" and gcs[gcs.index("--duration") + 1] == "30.0"
+    with pytest.raises(ValueError, match="1 autopilot URLs for 2 vehicles"):
+        demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls[:1])
+
+
+def test_truth_metrics_window_starts_where_asked(tmp_path) -> None:
+    path = tmp_path / "truth.csv"
+    _truth_csv(path, 100.0)
+    m = demo.truth_metrics(path, 1.0, 20.0, start_s=60.0)  # rows 61..80
+    assert m["rows"] == 20 and m["visible_s"] == 10.0 and m["min_sep_m"] == pytest.approx(161.0)
