@@ -15,7 +15,9 @@ import dataclasses
 import enum
 import math
 import multiprocessing
+import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -115,13 +117,31 @@ def _warm_up(method: str, scenario: CityMap, max_evals: int | None) -> float:
     return time.perf_counter() - t0
 
 
-def _worker_init() -> None:
-    """Worker process: ignore SIGINT.
+#: Wall seconds between the worker's checks that the ground station still runs.
+PARENT_POLL_S = 0.5
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Worker thread: end the worker process once the ground station is gone.
+
+    A ground station that was SIGKILLed cannot shut its worker down, and a pool worker blocked
+    on its call queue does not notice: it would live on as an orphan. ``PR_SET_PDEATHSIG``
+    does not fit (it fires when the *thread* that started the worker ends, and the pool starts
+    workers from whichever thread submits); the parent's pid changing does.
+    """
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Worker process: ignore SIGINT; exit when the ground station ``parent_pid`` is gone.
 
     Ctrl-C reaches the whole process group; the ground station shuts the worker down itself,
     so no KeyboardInterrupt traceback comes from it.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
 
 
 class PlannerWorker:
@@ -135,7 +155,7 @@ class PlannerWorker:
         self._executor: Executor
         if kind == "process":
             self._executor = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=_worker_init)
+                                                 initializer=_worker_init, initargs=(os.getpid(),))
         else:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self.built = False

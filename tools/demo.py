@@ -325,6 +325,22 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
     return gcs_args, sim_args
 
 
+def _truth_window(summary: dict[str, Any], duration_s: float, *, arduplane: bool) -> tuple[float, float]:
+    """(start, length) of the truth log's part the ground station flew, in the log's sim seconds.
+
+    cotrack's simulator starts its clock with the run: (0, duration). ArduPlane's clock counts
+    from its boot, so the run starts at the ground station's first decision. A run stopped
+    early (a signal) ends at the ground station's last sim time.
+    """
+    extra = summary.get("extra") or {}
+    start = float(extra.get("first_decision_t_s") or 0.0) if arduplane else 0.0
+    end = start + duration_s
+    last = summary.get("sim_time_s")
+    if isinstance(last, int | float) and math.isfinite(last) and start < last < end:
+        end = float(last)
+    return start, end - start
+
+
 def _child_env() -> dict[str, str]:
     env = dict(os.environ)
     env.setdefault("MAVLINK20", "1")
@@ -508,13 +524,11 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
         result["sitl"] = run.fleet.report()
     truth = run_dir / "truth.csv"
     if truth.exists():
-        start = 0.0
-        if plan.arduplane is not None:  # the autopilots' clock: the run starts at the first decision
-            start = float((summary.get("extra") or {}).get("first_decision_t_s") or 0.0)
-        tm = truth_metrics(truth, scenario.timing.sample_time_s, duration, start_s=start)
-        result["truth"] = tm
+        start, span = _truth_window(summary, duration, arduplane=plan.arduplane is not None)
+        tm = truth_metrics(truth, scenario.timing.sample_time_s, span, start_s=start)
+        result["truth"] = {**tm, "from_s": start, "to_s": start + span}
         sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
-        print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {duration:.0f} s, "
+        print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {span:.0f} s, "
               f"minimum true separation {sep} (limit {scenario.vehicle.min_separation_m:.0f} m)")
     if not args.no_rerun:
         parts = [part_path(rrd, "planner"), part_path(rrd, "sim")]
