@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
@@ -204,6 +205,11 @@ class ObserverBase:
         return None
 
 
+#: Sim seconds the fleet clock must go back to count as restarted (as
+#: :meth:`gcs_planner.fleet.known_fleet.KnownFleet.on_time` decides it for a vehicle).
+CLOCK_RESTART_BACKSTEP_S = 1.0
+
+
 class RerunObserver(ObserverBase):
     """Feeds :class:`gcs_planner.adapters.rerun_log.RerunLogger` from the ground station.
 
@@ -230,15 +236,23 @@ class RerunObserver(ObserverBase):
             self._history_seen[i] = len(lk.history)
 
     async def run(self) -> None:
-        """Log the fleet's poses at ``pose_hz`` of sim time, and each link's transitions."""
-        last_t = -1.0
+        """Log the fleet's poses at ``pose_hz`` of sim time, and each link's transitions.
+
+        The fleet clock is an estimate (the last report extrapolated at the estimated rate) and
+        steps back by a few milliseconds when a report arrives earlier than extrapolated; a
+        pose logged then would go back in time on every pose entity (Rerun marks such an entity
+        as unsorted, as the merged demo recording's ``/metrics/roll/<id>`` sometimes was). Such
+        steps are skipped; only a clock that went back more than
+        :data:`CLOCK_RESTART_BACKSTEP_S` (a restarted vehicle) is logged from its new time on.
+        """
+        last_t = -math.inf
         while True:
             wall = time.monotonic()
             clk = self.gs.fleet.reference_clock(self.gs.alive() or None)
             self._log_transitions(clk.now(wall) if clk is not None else 0.0)
             if clk is not None:
                 t = clk.now(wall)
-                if t - last_t >= 1.0 / self.pose_hz or t < last_t:
+                if t - last_t >= 1.0 / self.pose_hz or t < last_t - CLOCK_RESTART_BACKSTEP_S:
                     alive = sorted(self.gs.alive())
                     uavs = self.gs.fleet.observations(t, alive)
                     if uavs:
