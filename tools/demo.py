@@ -13,7 +13,12 @@ Run directory (default ``runs/<scenario>-<method>-seed<K>-<UTC time>/``)::
                     t = Ts to t = duration (100 rows for the 100 s scenario at Ts = 1 s)
     run.tlog        every MAVLink frame the ground station sent and received
     run.rrd         one Rerun recording: planner side + simulator truth (merged parts)
+    demo.json       the printed figures, how the run ended (status, stopped_by, failure)
     planner.log, sim.log   the two processes' output
+
+With ``--autopilot arduplane`` also ``arduplane.parm`` (the parameter overlay),
+``arduplane-sysid<K>.log`` (each SITL instance's output) and ``sitl.json`` (instances, ports,
+homes, loiter points, take-off times); see :mod:`tools.demo_arduplane`.
 
 Rerun: a native viewer is spawned when there is a display (``DISPLAY`` or
 ``WAYLAND_DISPLAY``) unless ``--no-viewer``; the ``.rrd`` file is always written. Both
@@ -31,9 +36,28 @@ fast as the planner decides. ``--link SYSIDS:key=value,...`` (repeatable) is pas
 simulator: seeded loss, bursts, delay, jitter, duplicates, reordering on the vehicles' links
 (``sim_vehicle.impairments``).
 
+ArduPlane (``--autopilot arduplane [--arduplane PATH]``; the binary from ``--arduplane``, else
+``$ARDUPLANE``, else ``arduplane`` on the PATH): one ArduPlane SITL instance per UAV on free
+instance numbers (:mod:`tools.ardupilot`), with the scenario's vehicle parameters, wind and
+homes, taken off and handed over loitering in GUIDED at the start points; then the simulator
+as their world and camera (``sim-vehicle --autopilot tcp:127.0.0.1:<SERIAL1 port>``, one per
+UAV) and the ground station on the simulator's per-UAV UDP endpoints as usual. ``--speedup`` is
+ArduPilot's own, free-running: ``--lockstep`` (and ``--roll-lag``, a property of cotrack's own
+vehicle) are refused with it.
+
 Arguments are checked before anything starts (the method against the ground station's list,
-the scenario file, counts, speed-up, durations, ports, link outages, link specs): a bad one
-gives one line on standard error and exit status 2, and no run directory.
+the scenario file, counts, speed-up, durations, ports, link outages, link specs, the ArduPlane
+binary): a bad one gives one line on standard error and exit status 2, and no run directory.
+
+The launcher owns what it starts (:mod:`tools.processes`): each child runs in its own session
+(a terminal's Ctrl-C reaches the launcher only) with ``PR_SET_PDEATHSIG`` (it dies with a
+SIGKILLed launcher); SIGINT, SIGTERM and SIGHUP have explicit handlers (so ``kill -INT`` works on
+a demo started with ``&``, where the shell ignores SIGINT). On one of them, at any point, the
+launcher forwards it to the ground station, then the simulator (bounded waits, then SIGKILL of
+the process group), stops the SITL instances, prints the summary once, merges ``run.rrd``,
+writes ``demo.json`` and exits 0. Exit status: 0 the run ended or a signal stopped it; 1 a
+failure of something it started (a process that did not start, the ground station ending
+with an error, an ArduPlane instance or take-off failing); 2 bad arguments.
 
 The visible time is reported twice: by the ground station (sample intervals with at least one
 camera fix received) and by the simulator's truth log (``Ts x`` rows with ``visible = 1``,
