@@ -282,9 +282,11 @@ def _validate_arduplane(args: argparse.Namespace, scenario: Any, count: int) -> 
         raise DemoArgumentError("--lockstep cannot be used with --autopilot arduplane: ArduPilot's lockstep "
                                 "is with its physics backend, not over MAVLink; ArduPlane SITL runs free "
                                 "at --speedup (ArduPilot's own speed-up)")
-    if args.roll_lag:
-        raise DemoArgumentError("--roll-lag cannot be used with --autopilot arduplane: ArduPlane flies the "
-                                "vehicles, not the simulator")
+    unsupported = [flag for flag, used in (("--roll-lag", bool(args.roll_lag)), ("--link", bool(args.link)),
+                                           ("--link-outage", bool(args.link_outage))) if used]
+    if unsupported:
+        raise DemoArgumentError(f"{', '.join(unsupported)} cannot be used with --autopilot arduplane: ArduPlane "
+                                "flies the vehicles, not the simulator (sim-vehicle refuses them with --autopilot)")
     try:
         return plan_launch(scenario, count, arduplane=args.arduplane, arduplane_defaults=args.arduplane_defaults)
     except ArduPlaneNotFoundError as exc:
@@ -350,19 +352,21 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
 
 
 def _truth_window(summary: dict[str, Any], duration_s: float, *, arduplane: bool) -> tuple[float, float]:
-    """(start, length) of the truth log's part the ground station flew, in the log's sim seconds.
+    """(start, length) of the truth log's part to count, in the log's (the world's) sim seconds.
 
-    cotrack's simulator starts its clock with the run: (0, duration). ArduPlane's clock counts
-    from its boot, so the run starts at the ground station's first decision. A run stopped
-    early (a signal) ends at the ground station's last sim time.
+    cotrack's simulator starts its clock with the run: (0, duration), and a run stopped early
+    (a signal) ends at the ground station's last sim time. Around ArduPlane the world's clock
+    starts when the simulator is ready, while the ground station's counts from the autopilots'
+    boot (``sim_vehicle.bridge``): the two are not aligned, so the whole log counts (the world
+    ran from just before the ground station's first decision to just after its end).
     """
-    extra = summary.get("extra") or {}
-    start = float(extra.get("first_decision_t_s") or 0.0) if arduplane else 0.0
-    end = start + duration_s
+    if arduplane:
+        return 0.0, math.inf
+    end = duration_s
     last = summary.get("sim_time_s")
-    if isinstance(last, int | float) and math.isfinite(last) and start < last < end:
+    if isinstance(last, int | float) and math.isfinite(last) and 0.0 < last < end:
         end = float(last)
-    return start, end - start
+    return 0.0, end
 
 
 def _child_env() -> dict[str, str]:
@@ -549,11 +553,15 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
     truth = run_dir / "truth.csv"
     if truth.exists():
         start, span = _truth_window(summary, duration, arduplane=plan.arduplane is not None)
-        tm = truth_metrics(truth, scenario.timing.sample_time_s, span, start_s=start)
-        result["truth"] = {**tm, "from_s": start, "to_s": start + span}
+        ts = scenario.timing.sample_time_s
+        tm = truth_metrics(truth, ts, span, start_s=start)
+        result["truth"] = {**tm, "from_s": start, "to_s": start + span if math.isfinite(span) else None}
         sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
-        print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {span:.0f} s, "
+        print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {tm['rows'] * ts:.0f} s, "
               f"minimum true separation {sep} (limit {scenario.vehicle.min_separation_m:.0f} m)")
+        closest = truth.with_name(truth.name + ".summary.json")  # the simulator's, at the physics rate
+        if closest.exists():
+            result["truth_closest_approach"] = json.loads(closest.read_text(encoding="utf-8"))
     if not args.no_rerun:
         parts = [part_path(rrd, "planner"), part_path(rrd, "sim")]
         try:

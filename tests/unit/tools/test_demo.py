@@ -59,6 +59,8 @@ def no_processes(monkeypatch, tmp_path):
     (["--autopilot", "arduplane", "--arduplane", "/no/such/arduplane"], "/no/such/arduplane (from --arduplane) does not exist"),
     (["--autopilot", "arduplane", "--lockstep"], "--lockstep cannot be used with --autopilot arduplane: ArduPilot's lockstep"),
     (["--autopilot", "arduplane", "--roll-lag", "0.5"], "--roll-lag cannot be used with --autopilot arduplane"),
+    (["--autopilot", "arduplane", "--link", "all:loss=0.1", "--link-outage", "1:5:9"],
+     "--link, --link-outage cannot be used with --autopilot arduplane"),
 ])
 def test_bad_arguments_exit_2_with_one_line_and_start_nothing(no_processes, capsys, argv, expect) -> None:
     run_dir = no_processes / "run"
