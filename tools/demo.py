@@ -351,22 +351,37 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
     return gcs_args, sim_args
 
 
-def _truth_window(summary: dict[str, Any], duration_s: float, *, arduplane: bool) -> tuple[float, float]:
-    """(start, length) of the truth log's part to count, in the log's (the world's) sim seconds.
+def _truth_window(summary: dict[str, Any], duration_s: float, world_first_s: float | None) -> tuple[float, float]:
+    """(start, length) of the truth log's part the ground station flew, in the world's sim seconds.
 
-    cotrack's simulator starts its clock with the run: (0, duration), and a run stopped early
-    (a signal) ends at the ground station's last sim time. Around ArduPlane the world's clock
-    starts when the simulator is ready, while the ground station's counts from the autopilots'
-    boot (``sim_vehicle.bridge``): the two are not aligned, so the whole log counts (the world
-    ran from just before the ground station's first decision to just after its end).
+    cotrack's simulator starts its clock with the run: (0, duration). Around ArduPlane
+    (``world_first_s`` given) the world's clock starts when the simulator is ready while the
+    ground station's counts from the autopilots' boot, so the run starts at the world time of
+    the first decision. A run stopped early (a signal) ends at the ground station's last sim time.
     """
-    if arduplane:
-        return 0.0, math.inf
-    end = duration_s
+    extra = summary.get("extra") or {}
+    first = extra.get("first_decision_t_s")
     last = summary.get("sim_time_s")
-    if isinstance(last, int | float) and math.isfinite(last) and 0.0 < last < end:
-        end = float(last)
-    return 0.0, end
+    span = duration_s
+    if isinstance(first, int | float) and isinstance(last, int | float) and math.isfinite(last - first):
+        span = min(span, max(0.0, float(last) - float(first)))
+    if world_first_s is not None:
+        return world_first_s, span
+    return 0.0, span if isinstance(first, int | float) else duration_s
+
+
+def world_time_of_first_decision(speedup: float, sim_ready_at: float | None,
+                                 first_decision_at: float | None) -> float | None:
+    """The world's sim time at the ground station's first decision, around external autopilots.
+
+    ``sim-vehicle --autopilot`` runs its world clock at ``speedup`` x the wall time since its
+    ``ready`` line (``sim_vehicle.bridge.app``); both instants are the launcher's
+    ``time.monotonic()`` when it read the two lines (milliseconds late each, a few hundredths
+    of a sim second at speed-up 4). None when either is unknown.
+    """
+    if sim_ready_at is None or first_decision_at is None:
+        return None
+    return max(0.0, speedup * (first_decision_at - sim_ready_at))
 
 
 def _child_env() -> dict[str, str]:
@@ -377,10 +392,17 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _echo(prefixes: tuple[str, ...]) -> Any:
+#: What the ground station logs at its first decision (``gcs_planner.decision_loop``).
+FIRST_DECISION_MARK = "first decision at t="
+
+
+def _gcs_output(run: _Run) -> Any:
+    """The ground station's line callback: echo its progress lines, note its first decision's wall time."""
     def on_line(line: str) -> None:
-        if line.startswith(prefixes):
+        if line.startswith("gcs-planner: ["):
             print(line, flush=True)
+        if run.first_decision_at is None and FIRST_DECISION_MARK in line:
+            run.first_decision_at = time.monotonic()
     return on_line
 
 
@@ -399,6 +421,8 @@ class _Run:
         self.failure: str | None = None
         self.gcs_status: int | None = None
         self.sim_status: int | None = None
+        #: ``time.monotonic()`` when the ground station logged its first decision.
+        self.first_decision_at: float | None = None
 
     def fail(self, message: str) -> None:
         if self.failure is None:
@@ -434,7 +458,7 @@ def _start_processes(run: _Run, gcs_args: list[str], sim_args: list[str], run_di
     env = _child_env()
     # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
     run.gcs = OwnedChild("gcs-planner", gcs_args, run_dir / "planner.log", env=env,
-                         ready_prefixes=("gcs-planner: ",), on_line=_echo(("gcs-planner: [",)))
+                         ready_prefixes=("gcs-planner: ",), on_line=_gcs_output(run))
     if not run.gcs.wait_ready(120, run.stop.event):
         if not run.stop.requested:
             run.fail("gcs-planner failed to start:\n" + "\n".join(run.gcs.lines[-20:]))
@@ -552,10 +576,14 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
         result["sitl"] = run.fleet.report()
     truth = run_dir / "truth.csv"
     if truth.exists():
-        start, span = _truth_window(summary, duration, arduplane=plan.arduplane is not None)
+        world_first = None
+        if plan.arduplane is not None:
+            world_first = world_time_of_first_decision(args.speedup, run.sim.ready_at if run.sim else None,
+                                                       run.first_decision_at)
+        start, span = _truth_window(summary, duration, world_first)
         ts = scenario.timing.sample_time_s
         tm = truth_metrics(truth, ts, span, start_s=start)
-        result["truth"] = {**tm, "from_s": start, "to_s": start + span if math.isfinite(span) else None}
+        result["truth"] = {**tm, "from_s": start, "to_s": start + span}
         sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
         print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {tm['rows'] * ts:.0f} s, "
               f"minimum true separation {sep} (limit {scenario.vehicle.min_separation_m:.0f} m)")

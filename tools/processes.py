@@ -137,6 +137,8 @@ class OwnedChild:
         self._ready_prefixes = ready_prefixes
         self._on_line = on_line
         self._ready = threading.Event()
+        #: ``time.monotonic()`` when the ready line was read (None before).
+        self.ready_at: float | None = None
         parent = os.getpid()
         self.p = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True, bufsize=1, env=env,
@@ -162,7 +164,8 @@ class OwnedChild:
                 fh.flush()
                 line = raw.rstrip("\n")
                 self.lines.append(line)
-                if line.startswith(self._ready_prefixes):
+                if line.startswith(self._ready_prefixes) and not self._ready.is_set():
+                    self.ready_at = time.monotonic()
                     self._ready.set()
                 if self._on_line is not None:
                     self._on_line(line)

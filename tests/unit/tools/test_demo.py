@@ -189,3 +189,29 @@ def test_truth_metrics_window_starts_where_asked(tmp_path) -> None:
     _truth_csv(path, 100.0)
     m = demo.truth_metrics(path, 1.0, 20.0, start_s=60.0)  # rows 61..80
     assert m["rows"] == 20 and m["visible_s"] == 10.0 and m["min_sep_m"] == pytest.approx(161.0)
+
+
+def test_truth_window_follows_the_ground_station_run() -> None:
+    done = {"sim_time_s": 100.4, "extra": {"first_decision_t_s": 0.4}}
+    assert demo._truth_window(done, 100.0, None) == (0.0, 100.0)
+    stopped = {"sim_time_s": 37.0, "extra": {"first_decision_t_s": 0.5}}  # a signal at 37 s
+    assert demo._truth_window(stopped, 100.0, None) == (0.0, pytest.approx(36.5))
+    assert demo._truth_window({}, 100.0, None) == (0.0, 100.0)  # no summary: the scenario's duration
+    # around ArduPlane: the ground station's clock is the autopilots' (boot at 0), the world's starts later
+    ap = {"sim_time_s": 479.2, "extra": {"first_decision_t_s": 459.2}}
+    assert demo._truth_window(ap, 20.0, 28.0) == (28.0, pytest.approx(20.0))
+
+
+def test_world_time_of_the_first_decision_from_the_two_lines_wall_times() -> None:
+    assert demo.world_time_of_first_decision(4.0, 100.0, 107.25) == pytest.approx(29.0)
+    assert demo.world_time_of_first_decision(4.0, None, 107.25) is None
+    assert demo.world_time_of_first_decision(4.0, 100.0, None) is None
+    assert demo.world_time_of_first_decision(4.0, 100.0, 99.0) == 0.0  # never before the world's start
+
+
+def test_the_first_decision_mark_is_what_the_ground_station_logs() -> None:
+    import inspect
+
+    from gcs_planner import decision_loop
+
+    assert demo.FIRST_DECISION_MARK.replace("t=", "t=%.2f") in inspect.getsource(decision_loop)
