@@ -324,8 +324,10 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
         gcs_args += ["--recording-id", recording_id, "--rerun", f"save={part_path(rrd, 'planner')}"]
         if viewer:
             gcs_args.append("spawn")
-    # The simulator runs on past the duration (the ground station finishes first and the demo
-    # then stops it); its truth log stops at the duration: duration / Ts rows.
+    # The simulator runs until the demo stops it, after the ground station ended: the ground
+    # station's run counts from its first decision, which a loaded machine delays (a simulator
+    # stopping at its own duration + 10 s once went silent under a ground station still flying).
+    # Its truth log stops at the duration: duration / Ts rows.
     sim_args = [py, "-m", "sim_vehicle", "--scenario", args.scenario, "--count", str(count),
                 "--base-port", str(base_port), "--speedup", str(args.speedup),
                 "--seed", str(world_seed_for(args.seed)), "--truth-log", str(run_dir / "truth.csv")]
@@ -335,7 +337,7 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
         for url in autopilots:
             sim_args += ["--autopilot", url]
     else:
-        sim_args += ["--duration", str(duration + 10.0), "--truth-duration", str(duration)]
+        sim_args += ["--truth-duration", str(duration)]
     for o in args.link_outage:
         sim_args += ["--link-outage", o]
     for spec in args.link:

@@ -99,8 +99,8 @@ def test_command_lines_pass_everything_through(tmp_path) -> None:
     assert opt(sim, "--count") == "2" and opt(sim, "--base-port") == "15000" and opt(sim, "--speedup") == "8.0"
     assert opt(sim, "--roll-lag") == "0.4" and opt(sim, "--link-outage") == "2:5:9"
     assert opt(sim, "--seed") == opt(gcs, "--sim-seed")
-    # the simulator outlives the ground station; its truth log stops at the duration
-    assert float(opt(sim, "--duration")) > 30.0 and opt(sim, "--truth-duration") == "30.0"
+    # the simulator runs until the demo stops it after the ground station; its truth log stops at the duration
+    assert "--duration" not in sim and opt(sim, "--truth-duration") == "30.0"
     default = demo.validate(demo.build_parser().parse_args([]))
     assert (default.count, default.duration_s) == (3, load_scenario("urban1").timing.duration_s)
     gcs0, sim0 = demo.build_commands(demo.build_parser().parse_args([]), default, tmp_path, 15000, "r", False)
@@ -178,7 +178,7 @@ def test_arduplane_command_lines_give_the_simulator_one_autopilot_per_uav(tmp_pa
     assert [sim[k + 1] for k, a in enumerate(sim) if a == "--autopilot"] == urls
     assert sim[sim.index("--speedup") + 1] == "4.0" and "--lockstep" not in sim + gcs
     # the autopilots' clock counts from their boot: the simulator runs until the demo stops it
-    assert "--duration" not in sim and "--truth-duration" not in sim
+    assert "--duration" not in sim and "--truth-duration" not in sim  # the world's clock starts late
     assert gcs[gcs.index("--fleet") + 1] == "2" and gcs[gcs.index("--duration") + 1] == "30.0"
     with pytest.raises(ValueError, match="1 autopilot URLs for 2 vehicles"):
         demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls[:1])
