@@ -242,22 +242,27 @@ class RerunObserver(ObserverBase):
         steps back by a few milliseconds when a report arrives earlier than extrapolated; a
         pose logged then would go back in time on every pose entity (Rerun marks such an entity
         as unsorted, as the merged demo recording's ``/metrics/roll/<id>`` sometimes was). Such
-        steps are skipped; only a clock that went back more than
-        :data:`CLOCK_RESTART_BACKSTEP_S` (a restarted vehicle) is logged from its new time on.
+        steps are skipped. So are the poses while the fleet clock is another vehicle's than the
+        last pose's and behind it (autopilots with their own boot clocks, e.g. ArduPlane SITL
+        instances, differ by seconds: the reference moves to the next vehicle when the lowest
+        system id is lost). Only the same clock gone back by more than
+        :data:`CLOCK_RESTART_BACKSTEP_S` (its vehicle restarted) is logged from its new time on.
         """
         last_t = -math.inf
+        last_clk: object | None = None
         while True:
             wall = time.monotonic()
             clk = self.gs.fleet.reference_clock(self.gs.alive() or None)
             self._log_transitions(clk.now(wall) if clk is not None else 0.0)
             if clk is not None:
                 t = clk.now(wall)
-                if t - last_t >= 1.0 / self.pose_hz or t < last_t - CLOCK_RESTART_BACKSTEP_S:
+                restarted = clk is last_clk and t < last_t - CLOCK_RESTART_BACKSTEP_S
+                if t - last_t >= 1.0 / self.pose_hz or restarted:
                     alive = sorted(self.gs.alive())
                     uavs = self.gs.fleet.observations(t, alive)
                     if uavs:
                         self.rr.log_uavs(t, uavs)
-                    last_t = t
+                    last_t, last_clk = t, clk
                 await asyncio.sleep(min(0.2, 1.0 / (self.pose_hz * max(1.0, clk.rate))))
             else:
                 await asyncio.sleep(0.1)
