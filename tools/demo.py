@@ -445,6 +445,9 @@ class _Run:
             self.fleet.stop()
 
 
+#: Wall seconds for the ground station's first line (imports; the planner's warm-up took up to
+#: 90 s on a loaded 2-core machine).
+GCS_READY_TIMEOUT_S = 300.0
 #: Wall seconds the ground station gets to write its summary and recording after the signal.
 GCS_STOP_TIMEOUT_S = 30.0
 #: Wall seconds the simulator gets to close its truth log and recording.
@@ -461,7 +464,7 @@ def _start_processes(run: _Run, gcs_args: list[str], sim_args: list[str], run_di
     # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
     run.gcs = OwnedChild("gcs-planner", gcs_args, run_dir / "planner.log", env=env,
                          ready_prefixes=("gcs-planner: ",), on_line=_gcs_output(run))
-    if not run.gcs.wait_ready(120, run.stop.event):
+    if not run.gcs.wait_ready(GCS_READY_TIMEOUT_S, run.stop.event):
         if not run.stop.requested:
             run.fail("gcs-planner failed to start:\n" + "\n".join(run.gcs.lines[-20:]))
         return
