@@ -526,9 +526,10 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
     if args.lockstep:
         pace += " in lockstep"
     who = " on ArduPlane SITL" if plan.arduplane is not None else ""
+    ports = "UDP ports picked after the take-off" if plan.arduplane is not None else \
+        f"ports {base}..{base + 10 * (count - 1)}"
     print(f"cotrack demo: {scenario.name}, {count} UAVs{who}, {args.method}, {duration:.0f} s of sim time at "
-          f"{pace}, seed {args.seed} (world seed {wseed}), ports {base}..{base + 10 * (count - 1)}",
-          flush=True)
+          f"{pace}, seed {args.seed} (world seed {wseed}), {ports}", flush=True)
     print(f"  run directory: {run_dir}", flush=True)
     if not args.no_rerun and not viewer:
         print("  Rerun: no display (or --no-viewer): no viewer spawned; recording to " + str(rrd), flush=True)
@@ -542,7 +543,12 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
             run.fleet = ArduPlaneFleet(plan.arduplane, run_dir, args.speedup)
             try:
                 autopilots = run.fleet.start(stop.event)
-            except FleetError as exc:
+                # picked now, not before the take-off: another program may take a free port
+                # in those seconds (one did: the simulator then could not bind it)
+                base = free_udp_block(count, first=args.base_port)
+                print(f"  simulator's UDP ports for the ground station: {base}..{base + 10 * (count - 1)}",
+                      flush=True)
+            except (FleetError, RuntimeError) as exc:
                 run.fail(str(exc))
         if run.failure is None and not stop.requested:
             gcs_args, sim_args = build_commands(args, plan, run_dir, base, rid, viewer, autopilots)
