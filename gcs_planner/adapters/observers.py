@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
@@ -204,6 +205,11 @@ class ObserverBase:
         return None
 
 
+#: Sim seconds the fleet clock must go back to count as restarted (as
+#: :meth:`gcs_planner.fleet.known_fleet.KnownFleet.on_time` decides it for a vehicle).
+CLOCK_RESTART_BACKSTEP_S = 1.0
+
+
 class RerunObserver(ObserverBase):
     """Feeds :class:`gcs_planner.adapters.rerun_log.RerunLogger` from the ground station.
 
@@ -230,20 +236,33 @@ class RerunObserver(ObserverBase):
             self._history_seen[i] = len(lk.history)
 
     async def run(self) -> None:
-        """Log the fleet's poses at ``pose_hz`` of sim time, and each link's transitions."""
-        last_t = -1.0
+        """Log the fleet's poses at ``pose_hz`` of sim time, and each link's transitions.
+
+        The fleet clock is an estimate (the last report extrapolated at the estimated rate) and
+        steps back by a few milliseconds when a report arrives earlier than extrapolated; a
+        pose logged then would go back in time on every pose entity (Rerun marks such an entity
+        as unsorted, as the merged demo recording's ``/metrics/roll/<id>`` sometimes was). Such
+        steps are skipped. So are the poses while the fleet clock is another vehicle's than the
+        last pose's and behind it (autopilots with their own boot clocks, e.g. ArduPlane SITL
+        instances, differ by seconds: the reference moves to the next vehicle when the lowest
+        system id is lost). Only the same clock gone back by more than
+        :data:`CLOCK_RESTART_BACKSTEP_S` (its vehicle restarted) is logged from its new time on.
+        """
+        last_t = -math.inf
+        last_clk: object | None = None
         while True:
             wall = time.monotonic()
             clk = self.gs.fleet.reference_clock(self.gs.alive() or None)
             self._log_transitions(clk.now(wall) if clk is not None else 0.0)
             if clk is not None:
                 t = clk.now(wall)
-                if t - last_t >= 1.0 / self.pose_hz or t < last_t:
+                restarted = clk is last_clk and t < last_t - CLOCK_RESTART_BACKSTEP_S
+                if t - last_t >= 1.0 / self.pose_hz or restarted:
                     alive = sorted(self.gs.alive())
                     uavs = self.gs.fleet.observations(t, alive)
                     if uavs:
                         self.rr.log_uavs(t, uavs)
-                    last_t = t
+                    last_t, last_clk = t, clk
                 await asyncio.sleep(min(0.2, 1.0 / (self.pose_hz * max(1.0, clk.rate))))
             else:
                 await asyncio.sleep(0.1)

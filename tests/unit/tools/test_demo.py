@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -23,8 +24,8 @@ def no_processes(monkeypatch, tmp_path):
     def _forbidden(*a, **k):
         raise AssertionError(f"the demo started a process: {a[:2]}")
 
-    monkeypatch.setattr(demo, "_Child", _forbidden)
-    monkeypatch.setattr(demo.subprocess, "Popen", _forbidden)
+    monkeypatch.setattr(demo, "OwnedChild", _forbidden)
+    monkeypatch.setattr(subprocess, "Popen", _forbidden)
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
@@ -53,6 +54,13 @@ def no_processes(monkeypatch, tmp_path):
     (["--link", "all:lose=0.1"], "--link"),
     (["--link", "4:loss=0.1"], "no vehicle 4"),
     (["--lockstep", "--speedup", "-1"], "--speedup"),
+    (["--autopilot", "px4"], "--autopilot"),
+    (["--arduplane", "/bin/true"], "--arduplane and --arduplane-defaults need --autopilot arduplane"),
+    (["--autopilot", "arduplane", "--arduplane", "/no/such/arduplane"], "/no/such/arduplane (from --arduplane) does not exist"),
+    (["--autopilot", "arduplane", "--lockstep"], "--lockstep cannot be used with --autopilot arduplane: ArduPilot's lockstep"),
+    (["--autopilot", "arduplane", "--roll-lag", "0.5"], "--roll-lag cannot be used with --autopilot arduplane"),
+    (["--autopilot", "arduplane", "--link", "all:loss=0.1", "--link-outage", "1:5:9"],
+     "--link, --link-outage cannot be used with --autopilot arduplane"),
 ])
 def test_bad_arguments_exit_2_with_one_line_and_start_nothing(no_processes, capsys, argv, expect) -> None:
     run_dir = no_processes / "run"
@@ -91,8 +99,8 @@ def test_command_lines_pass_everything_through(tmp_path) -> None:
     assert opt(sim, "--count") == "2" and opt(sim, "--base-port") == "15000" and opt(sim, "--speedup") == "8.0"
     assert opt(sim, "--roll-lag") == "0.4" and opt(sim, "--link-outage") == "2:5:9"
     assert opt(sim, "--seed") == opt(gcs, "--sim-seed")
-    # the simulator outlives the ground station; its truth log stops at the duration
-    assert float(opt(sim, "--duration")) > 30.0 and opt(sim, "--truth-duration") == "30.0"
+    # the simulator runs until the demo stops it after the ground station; its truth log stops at the duration
+    assert "--duration" not in sim and opt(sim, "--truth-duration") == "30.0"
     default = demo.validate(demo.build_parser().parse_args([]))
     assert (default.count, default.duration_s) == (3, load_scenario("urban1").timing.duration_s)
     gcs0, sim0 = demo.build_commands(demo.build_parser().parse_args([]), default, tmp_path, 15000, "r", False)
@@ -144,3 +152,66 @@ def test_help_is_plain_text() -> None:
     text = demo.build_parser().format_help()
     assert "``" not in text and ":mod:" not in text and ":class:" not in text
     assert "cotrack quick start" in text and "--roll-lag" in text
+
+
+def test_no_arduplane_binary_anywhere_is_a_usage_error(no_processes, capsys, monkeypatch) -> None:
+    monkeypatch.delenv("ARDUPLANE", raising=False)
+    monkeypatch.setenv("PATH", str(no_processes))  # no arduplane on it
+    run_dir = no_processes / "run"
+    assert demo.main(["--autopilot", "arduplane", "--run-dir", str(run_dir)]) == demo.EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no ArduPlane SITL binary: give --arduplane PATH, $ARDUPLANE" in err[0], err
+    assert not run_dir.exists()
+
+
+def test_arduplane_command_lines_give_the_simulator_one_autopilot_per_uav(tmp_path) -> None:
+    binary = tmp_path / "arduplane"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    args = demo.build_parser().parse_args(["--autopilot", "arduplane", "--arduplane", str(binary), "--count", "2",
+                                           "--duration", "30", "--speedup", "4", "--no-rerun"])
+    plan = demo.validate(args)
+    assert plan.arduplane is not None and plan.arduplane.binary == binary.resolve()
+    assert [v.sysid for v in plan.arduplane.vehicles] == [1, 2]
+    urls = ["tcp:127.0.0.1:5772", "tcp:127.0.0.1:5782"]
+    gcs, sim = demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls)
+    assert [sim[k + 1] for k, a in enumerate(sim) if a == "--autopilot"] == urls
+    assert sim[sim.index("--speedup") + 1] == "4.0" and "--lockstep" not in sim + gcs
+    # the autopilots' clock counts from their boot: the simulator runs until the demo stops it
+    assert "--duration" not in sim and "--truth-duration" not in sim  # the world's clock starts late
+    assert gcs[gcs.index("--fleet") + 1] == "2" and gcs[gcs.index("--duration") + 1] == "30.0"
+    with pytest.raises(ValueError, match="1 autopilot URLs for 2 vehicles"):
+        demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls[:1])
+
+
+def test_truth_metrics_window_starts_where_asked(tmp_path) -> None:
+    path = tmp_path / "truth.csv"
+    _truth_csv(path, 100.0)
+    m = demo.truth_metrics(path, 1.0, 20.0, start_s=60.0)  # rows 61..80
+    assert m["rows"] == 20 and m["visible_s"] == 10.0 and m["min_sep_m"] == pytest.approx(161.0)
+
+
+def test_truth_window_follows_the_ground_station_run() -> None:
+    done = {"sim_time_s": 100.4, "extra": {"first_decision_t_s": 0.4}}
+    assert demo._truth_window(done, 100.0, None) == (0.0, 100.0)
+    stopped = {"sim_time_s": 37.0, "extra": {"first_decision_t_s": 0.5}}  # a signal at 37 s
+    assert demo._truth_window(stopped, 100.0, None) == (0.0, pytest.approx(36.5))
+    assert demo._truth_window({}, 100.0, None) == (0.0, 100.0)  # no summary: the scenario's duration
+    # around ArduPlane: the ground station's clock is the autopilots' (boot at 0), the world's starts later
+    ap = {"sim_time_s": 479.2, "extra": {"first_decision_t_s": 459.2}}
+    assert demo._truth_window(ap, 20.0, 28.0) == (28.0, pytest.approx(20.0))
+
+
+def test_world_time_of_the_first_decision_from_the_two_lines_wall_times() -> None:
+    assert demo.world_time_of_first_decision(4.0, 100.0, 107.25) == pytest.approx(29.0)
+    assert demo.world_time_of_first_decision(4.0, None, 107.25) is None
+    assert demo.world_time_of_first_decision(4.0, 100.0, None) is None
+    assert demo.world_time_of_first_decision(4.0, 100.0, 99.0) == 0.0  # never before the world's start
+
+
+def test_the_first_decision_mark_is_what_the_ground_station_logs() -> None:
+    import inspect
+
+    from gcs_planner import decision_loop
+
+    assert demo.FIRST_DECISION_MARK.replace("t=", "t=%.2f") in inspect.getsource(decision_loop)
