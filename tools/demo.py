@@ -80,6 +80,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
+import numpy as np
+
+from sim_vehicle.separation import SeparationMonitor
 from tools.ports import free_udp_block
 from tools.processes import OwnedChild, StopSignals
 from uavworld.map import map_to_toml
@@ -102,6 +105,11 @@ def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float,
 
     Counts the rows with ``start_s < t <= start_s + duration_s`` (the simulator's own clock
     starts at 0; ArduPlane's counts from its boot, and the run from the first decision).
+    ``min_sep_m`` is the smallest distance at the rows; ``min_sep_between_rows_m`` the closest
+    approach with each UAV moving on a straight line between consecutive rows
+    (:class:`sim_vehicle.separation.SeparationMonitor`), which sees a pair crossing between
+    two rows. The simulator's ``<truth log>.summary.json`` has it at the physics rate, but over
+    the whole world log (an ArduPlane fleet's also after the ground station let it go).
     """
     rows = []
     with open(path, newline="", encoding="utf-8") as fh:
@@ -112,18 +120,22 @@ def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float,
             except (KeyError, ValueError):
                 continue
     if not rows:
-        return {"rows": 0, "visible_s": 0.0, "min_sep_m": None, "max_sep_m": None}
+        return {"rows": 0, "visible_s": 0.0, "min_sep_m": None, "min_sep_between_rows_m": None, "max_sep_m": None}
     n = sum(1 for k in rows[0] if k.startswith("uav") and k.endswith("_x"))
     seps: list[float] = []
+    closest = SeparationMonitor(list(range(1, n + 1)))
     for row in rows:
         pos = [(float(row[f"uav{i}_x"]), float(row[f"uav{i}_y"]), float(row[f"uav{i}_z"])) for i in range(1, n + 1)]
         d = [math.dist(a, b) for i, a in enumerate(pos) for b in pos[i + 1:]]
         if d:
             seps.append(min(d))
+        closest.update(float(row["t"]), np.array(pos, dtype=np.float64).reshape(n, 3))
+    between = closest.minimum_m
     return {
         "rows": len(rows),
         "visible_s": sample_time_s * sum(int(r["visible"]) for r in rows),
         "min_sep_m": min(seps) if seps else None,
+        "min_sep_between_rows_m": between if math.isfinite(between) else None,
         "max_sep_m": max(seps) if seps else None,
     }
 
@@ -595,7 +607,8 @@ def _main(args: argparse.Namespace, stop: StopSignals) -> int:
         ts = scenario.timing.sample_time_s
         tm = truth_metrics(truth, ts, span, start_s=start)
         result["truth"] = {**tm, "from_s": start, "to_s": start + span}
-        sep = "n/a" if tm["min_sep_m"] is None else f"{tm['min_sep_m']:.1f} m"
+        best = tm["min_sep_between_rows_m"]
+        sep = "n/a" if best is None else f"{best:.1f} m"
         print(f"  simulator truth log: target visible {tm['visible_s']:.0f} s of {tm['rows'] * ts:.0f} s, "
               f"minimum true separation {sep} (limit {scenario.vehicle.min_separation_m:.0f} m)")
         closest = truth.with_name(truth.name + ".summary.json")  # the simulator's, at the physics rate

@@ -51,9 +51,10 @@ __all__ = ["COLUMNS", "PORTS_PER_RUN", "build_parser", "demo_command", "main", "
 PORTS_PER_RUN = 500
 
 #: Columns of ``live_summary.csv`` (one row per run).
-COLUMNS = ("scenario", "seed", "method", "lockstep", "visible_s", "min_sep_m", "inprocess_visible_s",
+COLUMNS = ("scenario", "seed", "method", "autopilot", "lockstep", "visible_s", "min_sep_m", "inprocess_visible_s",
            "inprocess_min_sep_m", "detected_s", "min_sep_reported_m", "decisions", "p50_ms", "p95_ms", "skipped",
-           "vehicles_lost", "link_loss_max", "wall_s", "load1", "base_port", "status", "cmd")
+           "vehicles_lost", "link_loss_max", "max_gap_sim_s", "roll_model", "events", "wall_s", "load1", "base_port",
+           "status", "cmd")
 
 
 def _load_inprocess(paths: list[str]) -> dict[tuple[str, str, int], dict[str, str]]:
@@ -75,6 +76,10 @@ def demo_command(spec: dict[str, Any], base_port: int) -> list[str]:
            "--base-port", str(base_port), "--no-viewer"]
     if spec["lockstep"]:
         cmd.append("--lockstep")
+    if spec.get("autopilot", "cotrack") == "arduplane":
+        cmd += ["--autopilot", "arduplane"]
+        if spec.get("arduplane"):
+            cmd += ["--arduplane", spec["arduplane"]]
     for link in spec["links"]:
         cmd += ["--link", link]
     return cmd + list(spec["extra"])
@@ -90,7 +95,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=spec.get("cwd"))
     wall = time.monotonic() - t0
     row: dict[str, Any] = {k: None for k in COLUMNS}
-    row.update(scenario=spec["scenario"], seed=spec["seed"], method=spec["method"], lockstep=spec["lockstep"],
+    row.update(scenario=spec["scenario"], seed=spec["seed"], method=spec["method"],
+               autopilot=spec.get("autopilot", "cotrack"), lockstep=spec["lockstep"],
                wall_s=round(wall, 1), load1=round(load0, 2), base_port=base,
                cmd=" ".join(["python", "-m", "gcs_planner", "demo"] + cmd[4:]))
     demo, summ = run_dir / "demo.json", run_dir / "summary.json"
@@ -101,12 +107,33 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     d = json.loads(demo.read_text(encoding="utf-8"))
     s = json.loads(summ.read_text(encoding="utf-8"))
     losses = [v["link_quality"]["loss"] for v in s.get("vehicles", []) if isinstance(v.get("link_quality"), dict)]
-    row.update(status="ok", visible_s=d["truth"]["visible_s"], min_sep_m=d["truth"]["min_sep_m"],
+    truth = d["truth"]
+    between = truth.get("min_sep_between_rows_m")
+    gaps = [v.get("max_setpoint_gap_sim_ms") for v in s.get("vehicles", [])]
+    gaps = [g for g in gaps if g is not None]
+    row.update(max_gap_sim_s=round(max(gaps) / 1000.0, 2) if gaps else None,
+               roll_model=_roll_models(s.get("vehicles", [])),
+               events=[f"{e.get('kind')} uav{e.get('sysid')}" for e in s.get("events", [])
+                       if e.get("kind") != "silent_at_end"])
+    row.update(status="ok", visible_s=truth["visible_s"], min_sep_m=between if between is not None else truth["min_sep_m"],
                detected_s=s["target_detected_s"], min_sep_reported_m=s["min_separation_m"],
                decisions=s["decisions"], p50_ms=s["decision_ms_median"], p95_ms=s["decision_ms_p95"],
                skipped=s["skipped_decisions"], vehicles_lost=s.get("vehicles_lost", []),
                link_loss_max=max(losses) if losses else None)
     return row
+
+
+def _roll_models(vehicles: list[dict[str, Any]]) -> str:
+    """``uav1 0.35 s x0.70; ...``: each vehicle's identified lag and turn gain ('-': none)."""
+    out = []
+    for v in vehicles:
+        rm = v.get("roll_model")
+        if not isinstance(rm, dict):
+            continue
+        lag, gain = rm.get("lag_s"), rm.get("turn_gain")
+        src = "fit" if rm.get("source") == "fit" else "adv"
+        out.append(f"uav{v.get('sysid')} {_f(lag, 2)} s x{_f(gain, 2)} ({src})")
+    return "; ".join(out) or "-"
 
 
 def _map_local(specs: list[dict[str, Any]], workers: int) -> Iterable[dict[str, Any]]:
@@ -131,18 +158,21 @@ def _f(v: Any, nd: int = 0) -> str:
 
 def table(results: list[dict[str, Any]]) -> str:
     """``live_table.md``: one Markdown row per run (a failed run: its status and wall time)."""
-    lines = ["| scenario | seed | visible (truth) s | min sep (truth) m | in-process visible s | in-process min sep m "
-             "| GCS detected s | decisions | decide p50 / p95 ms | link loss max | lost | wall s | load avg |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | seed | autopilot | visible (truth) s | min sep (truth) m | in-process visible s "
+             "| in-process min sep m | GCS detected s | decisions | decide p50 / p95 ms | link loss max | lost "
+             "| max setpoint gap (sim) s | roll model (lag, turn gain) | events | wall s | load avg |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
+        ap = r.get("autopilot") or "cotrack"
         if r["status"] != "ok":
-            lines.append(f"| {r['scenario']} | {r['seed']} | {r['status']} | | | | | | | | | {_f(r['wall_s'], 1)} "
-                         f"| {r['load1']} |")
+            lines.append(f"| {r['scenario']} | {r['seed']} | {ap} | {r['status']} | | | | | | | | | | | "
+                         f"| {_f(r['wall_s'], 1)} | {r['load1']} |")
             continue
-        lines.append(f"| {r['scenario']} | {r['seed']} | {_f(r['visible_s'])} | {_f(r['min_sep_m'], 1)} "
+        lines.append(f"| {r['scenario']} | {r['seed']} | {ap} | {_f(r['visible_s'])} | {_f(r['min_sep_m'], 1)} "
                      f"| {_f(r['inprocess_visible_s'])} | {_f(r['inprocess_min_sep_m'], 1)} | {_f(r['detected_s'])} "
                      f"| {r['decisions']} | {_f(r['p50_ms'])} / {_f(r['p95_ms'])} | {_f(r['link_loss_max'], 3)} "
-                     f"| {r['vehicles_lost']} | {_f(r['wall_s'], 1)} | {r['load1']} |")
+                     f"| {r['vehicles_lost']} | {_f(r.get('max_gap_sim_s'), 2)} | {r.get('roll_model') or '-'} "
+                     f"| {', '.join(r.get('events') or []) or '-'} | {_f(r['wall_s'], 1)} | {r['load1']} |")
     return "\n".join(lines)
 
 
@@ -162,6 +192,10 @@ def build_parser() -> cli.ToolParser:
     p.add_argument("--base-port", type=int, default=20000, help="ports of run i from base + 500 i (default 20000)")
     p.add_out(default="runs/live")
     p.add_argument("--inprocess", nargs="*", default=[], help="tools.experiment output dirs to compare with")
+    p.add_argument("--autopilot", default="cotrack",
+                   help="comma list of cotrack (cotrack's simulated planes) and arduplane (ArduPlane SITL "
+                        "through sim-vehicle --autopilot; free-running only); each run once per autopilot")
+    p.add_argument("--arduplane", default=None, metavar="PATH", help="the ArduPlane SITL binary (else $ARDUPLANE)")
     p.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more arguments for the demo")
     return p
 
@@ -177,17 +211,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not lockstep and (a.workers > 1 or a.dask):
         print(f"{ap.prog}: warning: parallel runs without lockstep share the cores: the wall-clock "
               "solve guard makes their results depend on the load", file=sys.stderr)
+    autopilots = cli.comma_list(a.autopilot)
+    if not autopilots or any(x not in ("cotrack", "arduplane") for x in autopilots):
+        return ap.fail(f"--autopilot: cotrack and/or arduplane, got {a.autopilot!r}")
+    if "arduplane" in autopilots and lockstep:
+        return ap.fail("--autopilot arduplane needs --no-lockstep (ArduPilot's lockstep is with its physics "
+                       "backend, not over MAVLink)")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     inproc = _load_inprocess(a.inprocess)
     specs: list[dict[str, Any]] = []
     for sc in cli.comma_list(a.scenarios):
         for seed in a.seeds:
-            i = len(specs)
-            specs.append({"scenario": sc, "seed": seed, "method": a.method, "speedup": speedup,
-                          "lockstep": lockstep, "links": list(a.link), "extra": list(a.extra),
-                          "run_dir": str((out / f"{sc}-{a.method}-seed{seed}").resolve()),
-                          "base_port": a.base_port + PORTS_PER_RUN * (i % 80), "cwd": os.getcwd()})
+            for pilot in autopilots:
+                i = len(specs)
+                tag = "" if pilot == "cotrack" and len(autopilots) == 1 else f"-{pilot}"
+                specs.append({"scenario": sc, "seed": seed, "method": a.method, "speedup": speedup,
+                              "lockstep": lockstep, "links": list(a.link), "extra": list(a.extra),
+                              "autopilot": pilot, "arduplane": a.arduplane,
+                              "run_dir": str((out / f"{sc}-{a.method}-seed{seed}{tag}").resolve()),
+                              "base_port": a.base_port + PORTS_PER_RUN * (i % 80), "cwd": os.getcwd()})
     mapper: Callable[[], Iterable[dict[str, Any]]] = (
         (lambda: _map_dask(specs, a.dask)) if a.dask else (lambda: _map_local(specs, a.workers)))
     t0 = time.monotonic()
@@ -199,12 +242,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         row["inprocess_min_sep_m"] = float(ip["min_sep_m"]) if ip else None
         results.append(row)
         if row["status"] == "ok":
-            print(f"{row['scenario']} seed {row['seed']}: visible {row['visible_s']:.0f} s, min sep "
+            print(f"{row['scenario']} seed {row['seed']} {row['autopilot']}: visible {row['visible_s']:.0f} s, min sep "
                   f"{_f(row['min_sep_m'], 1)} m, p50 {_f(row['p50_ms'])} ms, lost {row['vehicles_lost']}, "
                   f"wall {row['wall_s']:.1f} s, load {row['load1']}", flush=True)
         else:
             print(f"{row['scenario']} seed {row['seed']}: {row['status']}\n{row.get('log_tail', '')}", flush=True)
-    results.sort(key=lambda r: (r["scenario"], r["seed"]))
+    results.sort(key=lambda r: (r["scenario"], r["seed"], r["autopilot"]))
     total = time.monotonic() - t0
     (out / "live_summary.json").write_text(json.dumps({"total_wall_s": round(total, 1), "runs": results},
                                                       indent=2) + "\n", encoding="utf-8")
