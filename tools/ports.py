@@ -12,6 +12,7 @@ bound, never overlap).
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 
@@ -45,8 +46,12 @@ def _scan(kind: int, count: int, spacing: int, first: int | None, step: int) -> 
         candidates = list(range(first, min(first + 2000, 65536 - spacing * (count - 1)), step))
     else:
         span = top - lo
-        start = lo + (os.getpid() * 7919) % span
-        candidates = [lo + (start - lo + k * step) % span for k in range(span // step)]
+        start = (os.getpid() * 7919) % span
+        # Every base of the range, visited in strides of ``step`` (coprime with the span, so the
+        # walk reaches each base once): blocks handed out in a row land apart, and a long-lived
+        # process (a whole pytest session) does not run out after span / step blocks.
+        stride = step if math.gcd(step, span) == 1 else 1
+        candidates = [lo + (start + k * stride) % span for k in range(span)]
     for base in candidates:
         ports = [base + spacing * i for i in range(count)]
         if not _handed_out.intersection(ports) and _binds(kind, ports):

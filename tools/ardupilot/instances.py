@@ -28,14 +28,12 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import ctypes
 import logging
 import os
 import shutil
 import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -46,6 +44,7 @@ from typing import IO
 
 from tools.ardupilot.allocation import InstanceLease, lease_instance
 from tools.ardupilot.homes import Home
+from tools.processes import die_with_parent
 
 __all__ = ["SitlFleet", "SitlInstance", "SitlStartError", "stop_all"]
 
@@ -53,30 +52,8 @@ log = logging.getLogger(__name__)
 
 #: Prefix of an instance's temporary directory (``<prefix>I<N>-<random>`` in the temp dir).
 WORKDIR_PREFIX = "cotrack-arduplane-"
-_PR_SET_PDEATHSIG = 1
 _RUNNING: set[SitlInstance] = set()
 _RUNNING_LOCK = threading.Lock()
-
-
-def _libc_prctl() -> object | None:
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        return ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-
-#: ``prctl`` from the C library, resolved before any fork (None off Linux).
-_PRCTL = _libc_prctl()
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """In the child between fork and exec: ask for SIGKILL when the parent goes away."""
-    if _PRCTL is not None:
-        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGKILL)  # type: ignore[operator]
-        if os.getppid() != parent_pid:  # the parent died before prctl took effect
-            os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _listening_tcp_ports() -> set[int] | None:
@@ -188,7 +165,7 @@ class SitlInstance:
         parent = os.getpid()
         self.proc = subprocess.Popen(self.command_line(), cwd=self.workdir, stdin=subprocess.DEVNULL,
                                      stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
-                                     preexec_fn=lambda: _die_with_parent(parent))
+                                     preexec_fn=lambda: die_with_parent(parent))
         with _RUNNING_LOCK:
             _RUNNING.add(self)
         log.info("SITL instance %d (sysid %d) started, pid %d: %s", self.instance, self.sysid,

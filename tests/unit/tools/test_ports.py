@@ -34,3 +34,19 @@ def test_a_block_from_a_requested_base_skips_a_taken_port() -> None:
         assert base >= first + 400 and (base - first) % 100 == 0
     finally:
         taken.close()
+
+
+def test_a_long_lived_process_does_not_run_out_of_blocks() -> None:
+    """A pytest session asks for hundreds of blocks: each is new, none overlaps another."""
+    from tools import ports
+
+    seen: set[int] = set()
+    for _ in range(300):
+        base = ports.free_udp_block(3)
+        block = {base, base + 10, base + 20}
+        assert not seen & block
+        seen |= block
+    for _ in range(50):
+        p = ports.free_tcp_port()
+        assert p not in seen
+        seen.add(p)
