@@ -97,6 +97,8 @@ EXIT_DONE = 0
 EXIT_FAILED = 1
 #: Bad arguments or no ArduPlane binary: nothing started or written.
 EXIT_USAGE = 2
+#: Wall seconds the demo's ground station waits for a silent fleet (``gcs-planner --idle-exit``).
+GCS_IDLE_EXIT_S = 60.0
 
 
 def truth_metrics(path: str | Path, sample_time_s: float, duration_s: float,
@@ -326,7 +328,11 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
                 "--base-port", str(base_port), "--method", args.method, "--duration", str(duration),
                 "--seed", str(args.seed), "--sim-seed", str(world_seed_for(args.seed)),
                 "--summary", str(run_dir / "summary.json"), "--tlog", str(run_dir / "run.tlog"),
-                "--timeout", str(duration / (args.speedup or 1.0) * 3 + 60)]
+                "--timeout", str(duration / (args.speedup or 1.0) * 3 + 60),
+                # The simulator starts after the ground station is ready; on a loaded machine its
+                # start took more than the ground station's default 10 s of patience. The demo
+                # watches both processes, so a long wait here does not hide a dead simulator.
+                "--idle-exit", str(GCS_IDLE_EXIT_S)]
     if args.lockstep:
         gcs_args.append("--lockstep")
     if args.max_evals is not None:

@@ -259,7 +259,8 @@ def test_camera_reports_target_only_while_visible(tmp_path) -> None:
     log = tmp_path / "t.csv"
     sim = SimProcess(count=3, speedup=5.0, args=["--truth-log", str(log), "--duration", "14"])
     with sim:
-        with MavClient(sim.vehicles[2]) as c:  # UAV 3 starts 80 m from the target
+        # UAV 3 starts 80 m from the target; its fixes come from its camera component (100)
+        with MavClient(sim.vehicles[2], components=(1, 100)) as c:
             c.set_message_interval(30, 20.0)
             msgs = c.collect_until(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms >= 10000,
                                    ["ATTITUDE", "CAMERA_TRACKING_GEO_STATUS"])
@@ -277,6 +278,7 @@ def test_camera_reports_target_only_while_visible(tmp_path) -> None:
         elif t_now is not None:
             reports.append((t_now, m))
     assert len(reports) >= 4, f"{len(reports)} reports, uav3 saw the target {int(sees.sum())} of {len(sees)} s"
+    assert {m.get_srcComponent() for _, m in reports} == {100}  # the autopilot's legacy copy is off
     for t, m in reports:
         e, n, _ = origin.geodetic_to_enu(m.lat * 1e-7, m.lon * 1e-7, m.alt)
         ex, ey = np.interp(t, t_rows, tx), np.interp(t, t_rows, ty)
