@@ -335,16 +335,19 @@ class GroundStation:
                         await stack.enter_async_context(lk)
                     for ob in self.observers:
                         await stack.enter_async_context(ob)
-                    async with asyncio.TaskGroup() as tg:
-                        for lk in self.links:
-                            tg.create_task(lk.run(), name=f"link[{lk.url}]")
-                        for r in self.routers:
-                            tg.create_task(r.run(), name=f"router[{r.url}]")
-                        for ob in self.observers:
-                            tg.create_task(ob.run(), name=ob.task_name)
-                        tg.create_task(self._decision_task(), name="planner.tick")
-                        await tg.create_task(self._stop_guard(), name="run.stop")
-                        raise _Stop
+                    try:
+                        async with asyncio.TaskGroup() as tg:
+                            for lk in self.links:
+                                tg.create_task(lk.run(), name=f"link[{lk.url}]")
+                            for r in self.routers:
+                                tg.create_task(r.run(), name=f"router[{r.url}]")
+                            for ob in self.observers:
+                                tg.create_task(ob.run(), name=ob.task_name)
+                            tg.create_task(self._decision_task(), name="planner.tick")
+                            await tg.create_task(self._stop_guard(), name="run.stop")
+                            raise _Stop
+                    finally:
+                        self._hand_back()  # the links are still open
             except* _Stop:
                 pass
         except asyncio.CancelledError:  # Ctrl-C / SIGTERM: the summary is still written
@@ -355,6 +358,23 @@ class GroundStation:
             self.summary = self.build_summary()
             self._finish(self.summary)
         return self.summary
+
+    def _hand_back(self) -> None:
+        """At the end (also on Ctrl-C): each ACTIVE vehicle to its own loiter layer (VehicleLink.hand_back)."""
+        step = self.cfg.link.handback_layer_m
+        if step <= 0:
+            return
+        active = sorted((lk for lk in self.links if lk.sysid is not None), key=lambda lk: lk.sysid or 0)
+        rank = 0
+        for lk in active:
+            try:
+                point = lk.hand_back(rank * step)
+            except Exception:  # a closing socket must not cost the summary
+                log.exception("%s: hand-back failed", lk.name)
+                continue
+            if point is not None:
+                log.info("%s: handed back: loiter at (%.0f, %.0f) m, %.0f m higher", lk.name, *point, rank * step)
+                rank += 1
 
     def _finish(self, summary: RunSummary) -> None:
         self.observers.close()

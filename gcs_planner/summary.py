@@ -269,6 +269,8 @@ def format_summary(s: RunSummary) -> str:
         if isinstance(m, dict):
             fit = (f"delay {m['delay_s']:.2f} s + tau {m['tau_s']:.2f} s, rms {m['rms_deg']:.1f} deg"
                    if "delay_s" in m else "no fit yet")
+            if "delay_s" in m and m["source"] != "fit":
+                fit = f"last fit, {m.get('samples')} samples, not yet trusted: " + fit
             lines.append(f"  roll model of uav{v.get('sysid')} ({m['source']}): lag {m['lag_s']:.2f} s ({fit}), "
                          f"turn gain {m['turn_gain']:.2f}, separation margin {m['sep_margin_m']:.1f} m")
     if s.vehicles_lost or s.vehicles_regained:

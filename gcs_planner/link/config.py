@@ -44,6 +44,9 @@ class LinkConfig:
         reposition_period_s: sim seconds between MAV_CMD_DO_REPOSITION fallbacks sent to an
             ACTIVE vehicle (0: none; never in lockstep), see :mod:`gcs_planner.link.fallback`.
         reposition_lead_s: how far ahead (sim s) the fallback point is predicted along the plan.
+        handback_layer_m: at the end of a run, the k-th ACTIVE vehicle (by system id) is sent
+            its last fallback point at its engaged height + k times this (0: no hand-back),
+            so that the planes the ground station lets go do not loiter in one layer.
     """
 
     lockstep: bool = False
@@ -74,3 +77,4 @@ class LinkConfig:
     camera_streams: tuple[int, ...] = (mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_GEO_STATUS,)
     reposition_period_s: float = 2.0
     reposition_lead_s: float = GUIDED_TIMEOUT_S
+    handback_layer_m: float = 50.0

@@ -392,13 +392,27 @@ class VehicleLink:
         now = tr.clock.now(time.monotonic())
         if not self.fallback.due(now, c.reposition_period_s):
             return False
-        point = fallback_point(tr, now, c.reposition_lead_s, self.follower.roll_at)
-        if point is None:
-            return False
-        up = self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m
-        self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], up))
-        self.fallback.sent(now, point)
-        return True
+        return self._reposition(now, 0.0) is not None
+
+    def _reposition(self, now: float, layer_up_m: float) -> tuple[float, float] | None:
+        """DO_REPOSITION to the plan's point ``reposition_lead_s`` ahead, ``layer_up_m`` above the engaged height."""
+        assert self.sysid is not None
+        tr = self.fleet.track(self.sysid)
+        point = fallback_point(tr, now, self.cfg.reposition_lead_s, self.follower.roll_at)
+        if point is not None:
+            up = (self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m) + layer_up_m
+            self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], up))
+            self.fallback.sent(now, point)
+        return point
+
+    def hand_back(self, layer_up_m: float) -> tuple[float, float] | None:
+        """End of a run: DO_REPOSITION to where the plan goes, ``layer_up_m`` higher; the point sent.
+
+        Only to an ACTIVE vehicle with a plan, never in lockstep (docs/ground-station.md, "Flying ArduPlane").
+        """
+        if self.cfg.lockstep or self.sysid is None or self.state is not LinkState.ACTIVE or self.follower.plan is None:
+            return None
+        return self._reposition(self.fleet.track(self.sysid).clock.now(time.monotonic()), layer_up_m)
 
     async def _watchdog_loop(self) -> None:
         while True:

@@ -74,7 +74,7 @@ def test_the_schedule_is_in_sim_time_and_restarts():
     assert fs.as_dict()["acks"] == {"MAV_RESULT_ACCEPTED": 1, "MAV_RESULT_FAILED": 1}
 
 
-def test_the_link_sends_it_periodically_then_the_setpoint_again():
+def test_the_link_sends_it_periodically():
     fleet, tr = _track()
     lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig(reposition_period_s=2.0))
     sent = []
@@ -92,3 +92,46 @@ def test_the_link_sends_it_periodically_then_the_setpoint_again():
     lk.cfg = LinkConfig(lockstep=True)
     tr.clock.pinned = 20.0
     assert not lk._send_fallback()  # never in lockstep (cotrack's own simulator, paced)
+
+
+def test_the_hand_back_sends_the_plan_point_one_layer_up_and_only_to_an_active_planned_vehicle():
+    fleet, tr = _track()
+    lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig())
+    sent = []
+    lk.send = sent.append  # type: ignore[method-assign]
+    lk.sysid, lk.state, lk.engaged_up_m = 1, LinkState.ACTIVE, 150.0
+    tr.clock.update(10.0, 0.0)
+    tr.clock.pinned = 10.0
+    assert lk.hand_back(50.0) is None and sent == []  # no plan: nothing to hand back
+    lk.set_plan(10.0, 1.0, [0.0] * 5)
+    point = lk.hand_back(50.0)
+    assert point == pytest.approx(fallback_point(tr, 10.0, GUIDED_TIMEOUT_S, lambda t: 0.0), abs=0.5)
+    (cmd,) = sent
+    assert cmd.command == mavlink.MAV_CMD_DO_REPOSITION and cmd.param2 == 0.0
+    _, _, up = ORIGIN.geodetic_to_enu(cmd.x * 1e-7, cmd.y * 1e-7, cmd.z)
+    assert float(up) == pytest.approx(200.0, abs=0.01)  # engaged 150 m + one 50 m layer
+    lk.state = LinkState.LOST
+    assert lk.hand_back(0.0) is None
+    lk.state, lk.cfg = LinkState.ACTIVE, LinkConfig(lockstep=True)
+    assert lk.hand_back(0.0) is None and len(sent) == 1
+
+
+def test_the_station_hands_back_its_active_vehicles_in_layers(monkeypatch):
+    from gcs_planner.app import GroundStation
+
+    class _Link:
+        def __init__(self, sysid, active):
+            self.sysid, self.name, self.active, self.layers = sysid, f"uav{sysid}", active, []
+
+        def hand_back(self, layer):
+            if not self.active:
+                return None
+            self.layers.append(layer)
+            return (0.0, 0.0)
+
+    links = [_Link(3, True), _Link(1, True), _Link(2, False)]
+    gs = GroundStation.__new__(GroundStation)
+    gs.cfg = type("C", (), {"link": LinkConfig(handback_layer_m=40.0)})()
+    gs.links = links
+    gs._hand_back()
+    assert [lk.layers for lk in links] == [[40.0], [0.0], []]  # by system id; a vehicle not handed back takes no layer
