@@ -17,6 +17,7 @@ of it (``sitl.json``)::
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 from collections.abc import Callable
@@ -37,10 +38,12 @@ from tools.ardupilot.takeoff import (
     take_off,
 )
 
-__all__ = ["OVERLAY_NAME", "LaunchPlan", "plan_launch"]
+__all__ = ["LOITER_LAYER_M", "OVERLAY_NAME", "LaunchPlan", "plan_launch"]
 
 #: The overlay's file name in the run directory.
 OVERLAY_NAME = "arduplane.parm"
+#: Height between hand-over layers of vehicles whose loiters would overlap, m.
+LOITER_LAYER_M = 50.0
 
 
 def _alive(instance: SitlInstance) -> Callable[[], bool]:
@@ -57,12 +60,33 @@ class LaunchPlan:
     binary: Path
     defaults: Path | None
 
+    def loiter_altitudes(self) -> list[float]:
+        """Each vehicle's hand-over altitude: the scenario's, or a layer above where loiters overlap.
+
+        All planes circle the same way at ``WP_LOITER_RAD`` = R. Two loiters whose centres are
+        closer than 2 R + the scenario's minimum separation can bring their planes together
+        (downtown's start points are 158 m apart with R = 150 m: 15 m was measured), so a
+        vehicle gets the lowest layer (the scenario altitude + k x :data:`LOITER_LAYER_M`) in
+        which no earlier vehicle's loiter is that close; apart ones (urban1, urban2) stay at k = 0.
+        The ground station keeps each vehicle at the height it was engaged at.
+        """
+        s = self.setup
+        clear = 2.0 * s.loiter_radius_m + self.scenario.vehicle.min_separation_m
+        layers: list[int] = []
+        for i, v in enumerate(self.vehicles):
+            k = 0
+            while any(layers[j] == k and math.hypot(v.loiter_x_m - w.loiter_x_m, v.loiter_y_m - w.loiter_y_m) < clear
+                      for j, w in enumerate(self.vehicles[:i])):
+                k += 1
+            layers.append(k)
+        return [s.altitude_m + LOITER_LAYER_M * k for k in layers]
+
     def targets(self) -> list[TakeoffTarget]:
-        """Each vehicle's hand-over: its loiter point at the scenario altitude."""
+        """Each vehicle's hand-over: its loiter point at its altitude (:meth:`loiter_altitudes`)."""
         s = self.setup
         return [TakeoffTarget(sysid=v.sysid, lat_deg=v.loiter_lat_deg, lon_deg=v.loiter_lon_deg,
-                              alt_m=s.altitude_m, radius_m=s.loiter_radius_m, takeoff_alt_m=s.takeoff_alt_m)
-                for v in self.vehicles]
+                              alt_m=alt, radius_m=s.loiter_radius_m, takeoff_alt_m=s.takeoff_alt_m)
+                for v, alt in zip(self.vehicles, self.loiter_altitudes(), strict=True)]
 
     def fleet(self, run_dir: str | os.PathLike[str], speedup: float, first_instance: int = 0) -> SitlFleet:
         """The fleet (not started): writes the overlay into ``run_dir``.
@@ -94,7 +118,7 @@ class LaunchPlan:
         """
         by_sysid = {r.sysid: r for r in results or []}
         vehicles = []
-        for v, inst in zip(self.vehicles, fleet.instances, strict=True):
+        for v, inst, alt in zip(self.vehicles, fleet.instances, self.loiter_altitudes(), strict=True):
             r = by_sysid.get(v.sysid)
             vehicles.append({
                 "sysid": v.sysid, "instance": inst.instance, "pid": inst.pid,
@@ -102,7 +126,7 @@ class LaunchPlan:
                 "home": {"lat_deg": v.home.lat_deg, "lon_deg": v.home.lon_deg, "alt_m": v.home.alt_m,
                          "heading_deg": v.home.heading_deg, "x_m": v.home_x_m, "y_m": v.home_y_m},
                 "loiter": {"lat_deg": v.loiter_lat_deg, "lon_deg": v.loiter_lon_deg, "x_m": v.loiter_x_m,
-                           "y_m": v.loiter_y_m, "alt_m": self.setup.altitude_m, "radius_m": self.setup.loiter_radius_m},
+                           "y_m": v.loiter_y_m, "alt_m": alt, "radius_m": self.setup.loiter_radius_m},
                 "log": str(inst.log_path),
                 "takeoff": None if r is None else {"times_sim_s": r.times_s, "wall_s": r.wall_s,
                                                    "alt_m": r.alt_m, "distance_m": r.distance_m},
