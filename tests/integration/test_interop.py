@@ -225,7 +225,7 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
         try:
             hb = wait_heartbeat_mode(gcs, LOITER)
             with MavsdkProbe(url, duration_s=40.0) as sdk:
-                system = sdk.wait_event(30, event="system")
+                system = sdk.wait_event(90, event="system")  # mavsdk_server start-up: ~30 s seen on a loaded machine
                 assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
                                   "vehicle": "FIXED_WING", "connected": True}
                 tel = sdk.wait_event(30, event="telemetry")
