@@ -99,6 +99,28 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+#: The signals that end a simulator run cleanly (its report still printed).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def add_stop_handlers(loop: asyncio.AbstractEventLoop, callback: Callable[..., None], *args: Any) -> None:
+    """Call ``callback(*args)`` on SIGINT / SIGTERM (nothing where the loop cannot: non-Unix)."""
+    for sig in STOP_SIGNALS:
+        try:
+            loop.add_signal_handler(sig, callback, *args)
+        except (NotImplementedError, RuntimeError):  # pragma: no cover - non-Unix
+            pass
+
+
+def remove_stop_handlers(loop: asyncio.AbstractEventLoop) -> None:
+    """Undo :func:`add_stop_handlers`."""
+    for sig in STOP_SIGNALS:
+        try:
+            loop.remove_signal_handler(sig)
+        except (NotImplementedError, RuntimeError):  # pragma: no cover
+            pass
+
+
 async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
               error: Callable[[str], None] = _stderr) -> int:
     """Run the fleet until ``cfg.duration_s`` (sim) or SIGINT/SIGTERM; return exit status.
@@ -148,11 +170,7 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
         stop.set()
         wake.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, _stop, "signal")
-        except (NotImplementedError, RuntimeError):  # pragma: no cover - non-Unix
-            pass
+    add_stop_handlers(loop, _stop, "signal")
     if cfg.truth_log is not None:
         fleet.truth = TruthLogWriter(cfg.truth_log, cfg.count)
     for i in range(cfg.count):
@@ -175,11 +193,7 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
             fleet.rerun.close()
         for tr in transports:
             tr.close()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                loop.remove_signal_handler(sig)
-            except (NotImplementedError, RuntimeError):  # pragma: no cover
-                pass
+        remove_stop_handlers(loop)
     for i, (c, v) in enumerate(zip(fleet.codecs, fleet.vehicles)):
         counters = {**c.counters.as_dict(), **v.counters.as_dict(), **fleet.counters(i)}
         emit(f"stats sysid={i + 1} " + " ".join(f"{k}={val}" for k, val in counters.items()))

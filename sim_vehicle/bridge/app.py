@@ -34,13 +34,12 @@ import asyncio
 import functools
 import logging
 import math
-import signal
 import time
 from collections.abc import Callable
 from typing import Any
 
 from protocol.endpoints import EndpointKind
-from sim_vehicle.app import _stderr, free_loop
+from sim_vehicle.app import _stderr, add_stop_handlers, free_loop, remove_stop_handlers
 from sim_vehicle.bridge.autopilot import AutopilotBridge, hello
 from sim_vehicle.bridge.fleet import BridgeFleet
 from sim_vehicle.config import SimConfig
@@ -226,11 +225,7 @@ async def run_bridge(cfg: SimConfig, *, emit: Callable[[str], None] = print,
         reason = signame
         stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, _stop, "signal")
-        except (NotImplementedError, RuntimeError):  # pragma: no cover - non-Unix
-            pass
+    add_stop_handlers(loop, _stop, "signal")
     opened = await _open(cfg, fleet, clock, stop, error)
     if opened is None:
         return 1
@@ -269,11 +264,7 @@ async def run_bridge(cfg: SimConfig, *, emit: Callable[[str], None] = print,
             fleet.rerun.close()
         for t in transports:
             t.close()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                loop.remove_signal_handler(sig)
-            except (NotImplementedError, RuntimeError):  # pragma: no cover
-                pass
+        remove_stop_handlers(loop)
     _report(cfg, fleet, time.monotonic() - wall0, reason, emit)
     return 0
 
