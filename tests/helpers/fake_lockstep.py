@@ -32,9 +32,9 @@ class FakeVehicle:
     sysid: int
     link: Any
     codec: MavlinkCodec
-    east: float
     #: the vehicle's camera component (100): target fixes come from it
-    camera: MavlinkCodec = field(default_factory=lambda: MavlinkCodec(0, 100))
+    camera: MavlinkCodec
+    east: float
     north: float = 0.0
     yaw: float = 0.0
     roll: float = 0.0
@@ -69,7 +69,7 @@ class FakeLockstepSim:
         self.early_fix = False  # a target fix at t = 0, before the first decision
         self.vehicles: list[FakeVehicle] = []
         for i, lk in enumerate(links):
-            v = FakeVehicle(i + 1, lk, MavlinkCodec(i + 1, 1), east=200.0 * i, camera=MavlinkCodec(i + 1, 100))
+            v = FakeVehicle(i + 1, lk, MavlinkCodec(i + 1, 1), MavlinkCodec(i + 1, 100), east=200.0 * i)
             self.vehicles.append(v)
             lk.send = (lambda msg, v=v: self.receive(v, msg))
             lk.requests._send = lk.send
