@@ -19,21 +19,28 @@ simulator facing a ground station without it), 3 no vehicle ever answered within
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
 import os
 import signal
 import sys
+import time
+from typing import TYPE_CHECKING
 
-from gcs_planner.app import AppConfig, GroundStation
-from gcs_planner.fleet.obstacles import ObstacleConfig
-from gcs_planner.link.router import Router
+from gcs_planner.planner_worker import process_start_mono
 from gcs_planner.planning.methods import METHODS
-from gcs_planner.summary import format_summary
-from protocol.endpoints import parse_endpoint
-from uavworld.map import BUILTIN_SCENARIOS, MapError, load_map
+from uavworld.map import BUILTIN_SCENARIOS
+
+if TYPE_CHECKING:
+    from gcs_planner.app import AppConfig, GroundStation
 
 __all__ = ["build_parser", "main"]
+
+#: The process's start on the monotonic clock (the summary's ``startup_wall_s`` counts from here).
+PROCESS_START_MONO = process_start_mono()
+
+# This module is kept light at import: a spawned planner worker imports it again (as the main
+# module of its process) before it runs anything, and the ground station starts that worker
+# first, so everything heavy is imported inside the functions that use it.
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,7 +99,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def config_from_args(args: argparse.Namespace) -> AppConfig:
+def vehicle_urls(args: argparse.Namespace) -> tuple[str, ...]:
+    """The vehicles' addresses of ``--vehicles`` / ``--fleet`` (and ``--out`` checked).
+
+    Raises:
+        ValueError: a bad address or count.
+    """
+    from gcs_planner.link.router import Router
+    from protocol.endpoints import parse_endpoint
+
     if args.vehicles:
         urls = tuple(u.strip() for u in args.vehicles.split(",") if u.strip())
         if not urls:
@@ -105,6 +120,19 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     urls = tuple(parse_endpoint(u).url for u in urls)  # fail early with a clear message
     for u in args.out:
         Router(u, lambda target: [])  # validates: --out is udp:HOST:PORT
+    return urls
+
+
+def config_from_args(args: argparse.Namespace) -> AppConfig:
+    """The :class:`~gcs_planner.app.AppConfig` of the parsed command line.
+
+    Raises:
+        ValueError: a bad address or count.
+    """
+    from gcs_planner.app import AppConfig
+    from gcs_planner.fleet.obstacles import ObstacleConfig
+
+    urls = vehicle_urls(args)
     return AppConfig(
         scenario=args.scenario, vehicles=urls, method=args.method, duration_s=args.duration,
         seed=args.seed, sim_seed=args.sim_seed, out=tuple(args.out), signing_key=args.signing_key,
@@ -118,6 +146,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
 
 
 async def _amain(gs: GroundStation) -> None:
+    import asyncio
+
     task = asyncio.current_task()
     assert task is not None
     loop = asyncio.get_running_loop()
@@ -149,24 +179,39 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
                         format="%(asctime)s %(levelname).1s %(name)s: %(message)s")
+    from uavworld.map import MapError, load_map
+
     try:
         scenario = load_map(args.scenario)
-        cfg = config_from_args(args)
+        vehicle_urls(args)
     except (MapError, ValueError) as exc:
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
         return 2
-    gs = GroundStation(cfg, scenario)
-    from gcs_planner.adapters.observers import attach_observers
+    # The planner worker first, so that its warm-up (imports, compiled kernels, the run's planner
+    # and its map tables) runs while this process imports the rest and brings the links up.
+    from gcs_planner.planner_worker import PlannerWorker
 
+    host = PlannerWorker(args.planner_executor)
+    host.start_warm_up(args.method, scenario, args.seed, args.max_evals)
+    submitted = time.monotonic()
+    from gcs_planner.adapters.observers import attach_observers
+    from gcs_planner.app import GroundStation
+    from gcs_planner.summary import format_summary
+
+    cfg = config_from_args(args)  # checked above
+    gs = GroundStation(cfg, scenario, host=host, started_mono=PROCESS_START_MONO)
+    gs.startup_marks.update(warm_up_submitted=submitted, station_built=time.monotonic())
     try:
         for line in attach_observers(gs):
             print(f"gcs-planner: {line}", flush=True)
     except Exception as exc:  # noqa: BLE001 - e.g. a bad --rerun sink: say so and stop
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
+        host.shutdown()
         return 2
-    warm = gs.prepare()  # the planner is loaded before any vehicle is engaged
     print(f"gcs-planner: {cfg.method} on {scenario.name}, vehicles {', '.join(cfg.vehicles)} "
-          f"(planner ready in {warm:.1f} s)", flush=True)
+          f"(planner warming up in its {host.kind} worker)", flush=True)
+    import asyncio
+
     try:
         asyncio.run(_amain(gs))
     except (KeyboardInterrupt, asyncio.CancelledError):

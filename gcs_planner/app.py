@@ -121,9 +121,17 @@ class GroundStation:
     Args:
         cfg: the configuration.
         scenario: already loaded scenario (None: load ``cfg.scenario``).
+        host: the planner worker, when the caller started it already (``gcs-planner`` does, with
+            its warm-up, first thing: :meth:`PlannerWorker.start_warm_up`); None: one is made here.
+        started_mono: ``time.monotonic()`` of the process's start, the origin of the summary's
+            ``startup_wall_s`` (None: when this object was made).
     """
 
-    def __init__(self, cfg: AppConfig, scenario: CityMap | None = None) -> None:
+    def __init__(self, cfg: AppConfig, scenario: CityMap | None = None, *, host: PlannerWorker | None = None,
+                 started_mono: float | None = None) -> None:
+        self.started_mono = time.monotonic() if started_mono is None else started_mono
+        #: start-up steps of the caller (``time.monotonic()``), with the loop's and the worker's in the summary
+        self.startup_marks: dict[str, float] = {}
         self.cfg = cfg
         self.scenario = scenario or load_map(cfg.scenario)
         sc = self.scenario
@@ -146,7 +154,7 @@ class GroundStation:
             for i, url in enumerate(cfg.vehicles)
         ]
         self.events: list[LinkEvent] = []
-        self.host = PlannerWorker(cfg.planner_executor)
+        self.host = host if host is not None else PlannerWorker(cfg.planner_executor)
         self.obstacle_model = ObstacleModel(cfg.obstacles, self.fleet, self.sample_time_s)
         self.decision_loop = DecisionLoop(
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
@@ -174,7 +182,12 @@ class GroundStation:
 
     def prepare(self) -> float:
         """Start the planner worker and warm it up (blocking; call before :meth:`run`)."""
+        self.start_warm_up()
         return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
+
+    def start_warm_up(self) -> None:
+        """Start the planner worker's warm-up without waiting (the first decision waits for it)."""
+        self.host.start_warm_up(self.cfg.method, self.scenario, self.cfg.seed, self.cfg.max_evals)
 
     # ------------------------------------------------------------------ views of the decision loop
 
@@ -237,6 +250,7 @@ class GroundStation:
             self._was_lost.add(sysid)
             ev = LinkEvent("lost", sysid, t, time.monotonic() - self._t_start_wall, detail)
         elif kind == "engaged":
+            self.decision_loop.marks.setdefault("first_engaged", time.monotonic())
             if sysid not in self._was_lost:
                 return
             self._was_lost.discard(sysid)
@@ -326,7 +340,7 @@ class GroundStation:
 
     async def run(self) -> RunSummary:
         """Run until the duration (sim time) is reached, the fleet is silent, or cancelled."""
-        self._t_start_wall = time.monotonic()
+        self._t_start_wall = self.startup_marks["event_loop"] = time.monotonic()
         try:
             try:
                 # The links' sockets and the observers' connections outlive the tasks using them.
@@ -384,6 +398,11 @@ class GroundStation:
             write_summary(summary, self.cfg.summary_path)
             log.info("summary written to %s", self.cfg.summary_path)
 
+    def _startup_marks(self) -> dict[str, float]:
+        """Wall seconds from the process's start to each start-up step (this process's and the worker's)."""
+        marks = {**self.startup_marks, **getattr(self.host, "warm_marks", {}), **self.decision_loop.marks}
+        return {k: round(v - self.started_mono, 4) for k, v in sorted(marks.items(), key=lambda kv: kv[1])}
+
     def _vehicle_rows(self) -> list[VehicleSummary]:
         """One summary entry per link (:func:`gcs_planner.link.summary_rows.vehicle_row`)."""
         return [vehicle_row(lk, self.fleet.tracks.get(lk.sysid) if lk.sysid is not None else None,
@@ -415,7 +434,9 @@ class GroundStation:
             frames_rx=sum(lk.codec.counters.frames_ok for lk in self.links),
             frames_tx=sum(lk.codec.frames_out for lk in self.links),
             skipped_decisions=loop.skipped_decisions, sim_seed=self.cfg.sim_seed,
-            exit_reason=self.exit_reason,
+            exit_reason=self.exit_reason, first_decision_t_s=loop.first_decision_t,
+            startup_wall_s=None if loop.first_decision_mono is None else loop.first_decision_mono - self.started_mono,
+            first_decision_ms=1000 * loop.decision_s[0] if loop.decision_s else None,
             extra={"routers": [{"url": r.url, "to_client": r.to_client, "from_client": r.from_client,
                                 "undeliverable": r.undeliverable} for r in self.routers],
                    "source": self.scenario.source, "planner_executor": self.host.kind,
@@ -426,6 +447,7 @@ class GroundStation:
                    "ack_timeouts": self.pacer.ack_timeouts if self.pacer else 0, "error": self.error,
                    "method_at_start": self.cfg.method,
                    "first_decision_t_s": loop.first_decision_t, "end_t_s": self.end_t,
+                   "startup_marks_s": self._startup_marks(),
                    "decisions_discarded_while_paused": loop.discarded_while_paused,
                    "solve_ms_in_worker_median": 1000 * float(np.median(loop.solve_inner_s))
                    if loop.solve_inner_s else None},

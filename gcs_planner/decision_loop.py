@@ -182,6 +182,10 @@ class DecisionLoop:
         self.skipped_decisions = 0
         self.discarded_while_paused = 0
         self.first_decision_t: float | None = None
+        #: ``time.monotonic()`` when the first decision was applied (its plan streaming)
+        self.first_decision_mono: float | None = None
+        #: start-up steps on ``time.monotonic()`` (the summary's ``extra.startup_marks_s``)
+        self.marks: dict[str, float] = {}
         #: sim time the run ends: the first decision's time + duration (None until then)
         self.end_t: float | None = None
         self.decision_wall_rows: list[DecisionWallRow] = []  # lockstep: the wall-clock side
@@ -241,13 +245,22 @@ class DecisionLoop:
             log.info("planner %s warmed up in %.2f s", self.method, warm)
         except Exception:  # noqa: BLE001 - the real decisions will report the problem
             log.exception("planner warm-up failed")
+        self.marks.setdefault("warm_up_awaited", time.monotonic())
 
     async def run(self) -> None:
         """The free-running loop: decide every Ts of the fleet's sim clock (see the module doc)."""
+        # The warm-up runs while the links come up: the engagement is timed meanwhile, and the
+        # first decision waits for both.
+        warm = asyncio.ensure_future(self._warm_up())
+        try:
+            await self._run(warm)
+        finally:
+            warm.cancel()
+
+    async def _run(self, warm: asyncio.Future[None]) -> None:
         Ts = self.sample_time_s
         next_t: float | None = None
         engaged_t: float | None = None  # sim time the first vehicle was seen plannable
-        await self._warm_up()
         while True:
             clk = self.fleet.reference_clock(self._alive())
             if clk is None:
@@ -267,6 +280,9 @@ class DecisionLoop:
                     engaged_t = t
                 if not self.fleet.has_fixes and t < engaged_t + Ts:
                     await asyncio.sleep(0.005)
+                    continue
+                if not warm.done():
+                    await asyncio.wait([warm], timeout=0.05)
                     continue
                 next_t = t
             # Start early by the expected decision latency, so the plan is ready at next_t.
@@ -375,6 +391,9 @@ class DecisionLoop:
                     roll = lk.current_roll()
                     if roll is not None:
                         lk.send_setpoint(roll)
+        if self.first_decision_mono is None:
+            self.first_decision_mono = self.marks["first_decision_applied"] = time.monotonic()
+            self.marks["first_decision_start"] = time.monotonic() - solve
         if clk is None:
             self._on_decision(decision, uavs, fixes)
             return True

@@ -11,6 +11,7 @@ GIL with the solver's Python parts). The two compared: docs/results/design-notes
 from __future__ import annotations
 
 import asyncio
+import copy
 import dataclasses
 import enum
 import math
@@ -20,7 +21,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
@@ -33,16 +34,21 @@ if TYPE_CHECKING:  # the planners are imported in the worker only (numba stays o
     from gcs_planner.planning.lgvf import LgvfPlanner
     from gcs_planner.planning.rhc import RhcPlanner
 
-__all__ = ["PlannerWorker"]
+__all__ = ["PlannerWorker", "process_start_mono"]
 
 #: The planner of this (worker) process or thread host, keyed by host id.
 _PLANNERS: dict[int, RhcPlanner | LgvfPlanner] = {}
+#: ``time.monotonic()`` at the warm-up's steps in this worker (:func:`_warm_marks`).
+_WARM_MARKS: dict[str, float] = {}
+#: Planners the warm-up built ahead of the first decision, keyed by host id, with their
+#: (method, map source, seed, max_evals): :func:`_build` takes one that matches.
+_READY: dict[int, tuple[tuple[str, str, int, int | None], RhcPlanner | LgvfPlanner]] = {}
 
 _T = TypeVar("_T")
 
 
-def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
-           guard_s: float | None) -> str:
+def _make(method: str, scenario: CityMap, seed: int, max_evals: int | None,
+          guard_s: float | None) -> RhcPlanner | LgvfPlanner:
     from gcs_planner.planning.methods import default_config, make_planner
 
     cfg = default_config(method, scenario)
@@ -50,9 +56,36 @@ def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int |
     if max_evals is not None:
         cfg = dataclasses.replace(cfg, max_evals=max_evals)
     rng = planner_rng(seed)  # child 1 of the run seed (uavworld.seeding), as in-process
-    _PLANNERS[key] = make_planner(method, scenario, rng, cfg)
+    return make_planner(method, scenario, rng, cfg)
+
+
+def _set_guard(planner: RhcPlanner | LgvfPlanner, guard_s: float | None) -> None:
+    """The wall-clock guard of a planner built before the sim rate was known (RHC only has one)."""
+    from gcs_planner.planning.rhc import RhcPlanner
+
+    if isinstance(planner, RhcPlanner):
+        planner.config = dataclasses.replace(planner.config, max_time_s=guard_s)
+
+
+def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
+           guard_s: float | None) -> str:
+    """The planner of host ``key``: the one :func:`_warm_up` built for these settings, else a new one.
+
+    A planner is built from (method, map, seed, budget) alone (its guard is a setting read at each
+    decision), so the pre-built one and one built now are the same planner.
+    """
+    ready = _READY.pop(key, None)
+    if ready is not None and ready[0] == (method, scenario.source, seed, max_evals):
+        planner = ready[1]
+        _set_guard(planner, guard_s)
+        how = "built during the warm-up"
+    else:
+        planner = _make(method, scenario, seed, max_evals, guard_s)
+        how = "built now"
+    _PLANNERS[key] = planner
     guard = f"{guard_s:.3f} s" if guard_s is not None else "off (lockstep: evaluations only)"
-    return f"max_evals {cfg.max_evals}, solve guard {guard}"
+    budget = getattr(getattr(planner, "config", None), "max_evals", None)
+    return f"max_evals {budget}, solve guard {guard}, {how}"
 
 
 def _set_weights(key: int, weights: Mapping[str, float]) -> dict[str, float]:
@@ -102,20 +135,64 @@ def _decide(key: int, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[Target
     return dataclasses.replace(d, info=_plain(d.info)), solve
 
 
-def _warm_up(method: str, scenario: CityMap, max_evals: int | None) -> float:
-    """One throwaway planner and decision so compiled kernels and caches are loaded."""
-    from gcs_planner.planning.methods import default_config, make_planner
+def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | None = None,
+             seed: int | None = None) -> float:
+    """Load every compiled kernel and cache a decision uses, so nothing compiles in flight.
 
+    With ``key`` and ``seed``, the run's planner is built now too (:func:`_build` takes it) and its
+    map tables computed (the search's view table, :meth:`Searcher.prepare`); then a copy of it
+    flies the throwaway decisions: two of the search (no fix yet: the belief, the goals, the
+    separation guard), one tracking decision on a fix (the cost kernel and the optimizer) and
+    one more without a new fix. The run's planner itself decides nothing here (its generator
+    and estimator are untouched). Without them (a host that was not told the seed) a throwaway
+    planner does the same.
+    """
     t0 = time.perf_counter()
-    cfg = dataclasses.replace(default_config(method, scenario), max_evals=min(200, max_evals or 200))
-    planner = make_planner(method, scenario, np.random.default_rng(0), cfg)
+    marks = {"worker_process_start": process_start_mono(), "warm_up_start": time.monotonic()}
+    import gcs_planner.planning.rhc  # noqa: F401 - numba and the compiled kernels' caches
+
+    marks["worker_imports"] = time.monotonic()
+    planner = _make(method, scenario, 0 if seed is None else seed, max_evals, None)
+    searcher = getattr(planner, "searcher", None)
+    if searcher is not None:
+        searcher.prepare()
+    marks["planner_built"] = time.monotonic()
+    if key is not None and seed is not None:
+        _READY[key] = ((method, scenario.source, seed, max_evals), planner)
+        planner = copy.deepcopy(planner)
+    from gcs_planner.planning.rhc import RhcPlanner
+
+    if isinstance(planner, RhcPlanner):
+        planner.config = dataclasses.replace(planner.config, max_evals=min(200, max_evals or 200))
     cx, cy = scenario.area.center
     v = scenario.vehicle
+    Ts = scenario.timing.sample_time_s
     uavs = [UavObs(i + 1, cx + 60.0 * i, cy, v.altitude_m, 0.0, 0.0, v.airspeed_mps,
                    math.radians(v.roll_limit_deg), scenario.sensor.tan_fov) for i in range(2)]
-    planner.decide(0.0, uavs, [TargetFix(1, 0.0, np.array([cx, cy]), None, 5.0)])
-    planner.decide(scenario.timing.sample_time_s, uavs, [])
+    planner.decide(0.0, uavs, [])
+    planner.decide(Ts, uavs, [])
+    planner.decide(2 * Ts, uavs, [TargetFix(1, 2 * Ts, np.array([cx, cy]), None, 5.0)])
+    planner.decide(3 * Ts, uavs, [])
+    marks["warm_up_end"] = time.monotonic()
+    _WARM_MARKS.update(marks)
     return time.perf_counter() - t0
+
+
+def _warm_marks() -> dict[str, float]:
+    """The warm-up's ``time.monotonic()`` marks in this worker (one clock for every process on Linux)."""
+    return dict(_WARM_MARKS)
+
+
+def process_start_mono() -> float:
+    """``time.monotonic()`` of this process's start (Linux: its start time in ``/proc``; else now)."""
+    now = time.monotonic()
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - age if 0.0 <= age < 3600.0 else now
 
 
 #: Wall seconds between the worker's checks that the ground station still runs.
@@ -161,21 +238,39 @@ class PlannerWorker:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self.built = False
         self.warmed: float | None = None
+        self._warming: Future[float] | None = None
+        #: the warm-up's steps (``time.monotonic()``), read once it is done
+        self.warm_marks: dict[str, float] = {}
 
     async def _call(self, fn: Callable[..., _T], *args: object) -> _T:
         return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
 
+    def start_warm_up(self, method: str, scenario: CityMap, seed: int, max_evals: int | None) -> None:
+        """Start the worker and its warm-up now, without waiting (:meth:`warm_up` waits for it).
+
+        The warm-up also builds the run's planner for ``seed`` (the first decision then only
+        sets its solve guard), so it runs while the links are brought up.
+        """
+        if self._warming is None and self.warmed is None:
+            self._warming = self._executor.submit(_warm_up, method, scenario, max_evals, self._key, seed)
+
     async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
-        """Start the worker and load the planner's compiled code (once; its time in seconds)."""
+        """Wait for the warm-up :meth:`start_warm_up` started (or run one now); its time in seconds."""
         if self.warmed is not None:
             return self.warmed
-        self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
+        if self._warming is not None:
+            warmed: float = await asyncio.wrap_future(self._warming)
+            self.warmed = warmed
+        else:
+            self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
+        self.warm_marks = await self._call(_warm_marks)
         return self.warmed
 
     def warm_up_blocking(self, method: str, scenario: CityMap, max_evals: int | None,
                          timeout_s: float = 300.0) -> float:
         """Start the worker and load the planner's compiled code now (before any link opens)."""
-        self.warmed = float(self._executor.submit(_warm_up, method, scenario, max_evals).result(timeout_s))
+        fut = self._warming or self._executor.submit(_warm_up, method, scenario, max_evals)
+        self.warmed = float(fut.result(timeout_s))
         return self.warmed
 
     async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,

@@ -7,7 +7,13 @@ named ``_ms``/``wall``):
 ``method, scenario, seed, sim_seed, duration_s, sim_time_s, run_span_s, wall_time_s, decisions,
 decision_ms_median, decision_ms_p95, decision_ms_max, target_detected_s, detections,
 min_separation_m, min_separation_at, vehicles, vehicles_lost, vehicles_regained, events,
-setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions``.
+setpoints_sent, rejected_frames, frames_rx, frames_tx, skipped_decisions, first_decision_t_s,
+startup_wall_s, first_decision_ms``.
+
+Start-up: ``first_decision_t_s`` is the sim time the first decision was made for (None: no
+decision), ``startup_wall_s`` the wall seconds from the process's start to that decision applied
+(the plan streaming; imports, the planner's warm-up, the links' bring-up and the decision itself),
+``first_decision_ms`` that decision's own wall time (``python -m tools.bench.startup`` measures both).
 
 ``target_detected_s`` counts the sample intervals of the run (from the first decision,
 ``extra.first_decision_t_s``, to the end) in which at least one CAMERA_TRACKING_GEO_STATUS fix
@@ -121,6 +127,9 @@ class RunSummary:
     sim_seed: int | None = None
     exit_reason: str = ""
     run_span_s: float | None = None
+    first_decision_t_s: float | None = None
+    startup_wall_s: float | None = None
+    first_decision_ms: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -178,6 +187,9 @@ def build_summary(
     sim_seed: int | None = None,
     exit_reason: str = "",
     run_span_s: float | None = None,
+    first_decision_t_s: float | None = None,
+    startup_wall_s: float | None = None,
+    first_decision_ms: float | None = None,
     extra: dict[str, Any] | None = None,
 ) -> RunSummary:
     """Assemble the summary from the run's counters (decision_s: wall seconds per decision)."""
@@ -197,7 +209,8 @@ def build_summary(
         events=[asdict(e) for e in events], setpoints_sent=setpoints_sent,
         rejected_frames=rejected_frames, frames_rx=frames_rx, frames_tx=frames_tx,
         skipped_decisions=skipped_decisions, sim_seed=sim_seed, exit_reason=exit_reason,
-        run_span_s=run_span_s, extra=dict(extra or {}),
+        run_span_s=run_span_s, first_decision_t_s=first_decision_t_s, startup_wall_s=startup_wall_s,
+        first_decision_ms=first_decision_ms, extra=dict(extra or {}),
     )
 
 
@@ -236,6 +249,9 @@ def format_summary(s: RunSummary) -> str:
         f"  setpoints sent: {s.setpoints_sent}, frames rx/tx: {s.frames_rx}/{s.frames_tx}, "
         f"rejected frames: {s.rejected_frames}",
     ]
+    if s.startup_wall_s is not None and s.first_decision_t_s is not None:
+        lines.insert(1, f"  start-up: first decision {s.startup_wall_s:.2f} s after the process started "
+                        f"(for t={s.first_decision_t_s:.1f} s sim; it took {_fmt(s.first_decision_ms, 'ms')})")
     for v in s.vehicles:
         name = _vehicle_name(v)
         err = v.get("bringup_error")

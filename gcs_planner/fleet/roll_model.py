@@ -15,7 +15,7 @@ hold it) and of the vehicle's reports (``ATTITUDE``: roll, heading; its airspeed
 - **roll**: ``phi' = (u(t - delay) - phi) / tau``, a pure delay and a first-order lag, by grid
   search over (delay, tau) minimising the rms error of the simulated roll against the reported
   one on a uniform grid (the first-order recursion is exact for a command held over each grid
-  step; scipy's ``lfilter`` runs it, every delay in one pass per time constant: the full grid,
+  step; one numpy recursion runs it for every delay and time constant at once: the full grid,
   ~13 ms for a 30 s window on the 2-core machine of docs/results/roll-model.md). The fit needs the command to move: below
   ``min_command_std_deg`` over the window it is not updated (a vehicle holding one roll says
   nothing about its response);
@@ -37,7 +37,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
@@ -109,6 +108,25 @@ class RollIdConfig:
         lo, hi = self.turn_gain_bounds
         if not 0 < lo <= 1.0 <= hi:
             raise ValueError("RollIdConfig.turn_gain_bounds must bracket 1")
+
+
+def _lag_responses(a: F64, U: F64, y0: float) -> F64:
+    """(T, D, K) first-order lag responses: ``y[k] = a y[k-1] + (1 - a) u[k-1]``, ``y[0] = y0``.
+
+    One row per pole ``a`` (T,) and command row of ``U`` (D, K): the exact response of the lag
+    to ``u`` held over each grid step, the recursion over the K steps with every pole and row
+    at once (what ``scipy.signal.lfilter([0, 1 - a], [1, -a], U, zi=y0)`` computes, term for
+    term, without importing scipy.signal, ~0.6 s at the ground station's start).
+    """
+    aa = a[:, None]
+    gain = (1.0 - a)[:, None]
+    Y = np.empty((a.size, *U.shape))
+    y = np.full((a.size, U.shape[0]), y0)
+    Y[:, :, 0] = y
+    for k in range(1, U.shape[1]):
+        y = gain * U[None, :, k - 1] + aa * y
+        Y[:, :, k] = y
+    return Y
 
 
 class RollModelEstimator:
@@ -190,14 +208,11 @@ class RollModelEstimator:
         delays = np.arange(0.0, cfg.max_delay_s + 1e-9, cfg.delay_step_s)
         idx = np.searchsorted(cmd[:, 0], grid[None, :] - delays[:, None], side="right") - 1
         U = cmd[np.clip(idx, 0, None), 1]
-        zi = np.full((delays.size, 1), meas[0])
+        poles = np.array([math.exp(-cfg.grid_dt_s / tau) for tau in cfg.taus_s])
+        Ys = _lag_responses(poles, U, float(meas[0]))
         best_err, best_d, best_tau = math.inf, 0.0, 0.0
-        for tau in cfg.taus_s:
-            a = math.exp(-cfg.grid_dt_s / tau)
-            # y[k] = a y[k-1] + (1 - a) u[k-1] from y[0] = the reported roll: the exact response
-            # of the lag to u held over each grid step
-            Y, _ = lfilter([0.0, 1.0 - a], [1.0, -a], U, axis=1, zi=zi)
-            err = np.sqrt(np.mean((Y - meas[None, :]) ** 2, axis=1))
+        for j, tau in enumerate(cfg.taus_s):
+            err = np.sqrt(np.mean((Ys[j] - meas[None, :]) ** 2, axis=1))
             i = int(np.argmin(err))
             if err[i] < best_err:
                 best_err, best_d, best_tau = float(err[i]), float(delays[i]), float(tau)

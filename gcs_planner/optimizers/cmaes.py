@@ -31,7 +31,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-import cma
 import numpy as np
 
 from gcs_planner.optimizers.base import Optimizer, StopReason, initial_population
@@ -107,6 +106,10 @@ class CMAES(Optimizer):
         return self.rng.standard_normal(shape)
 
     def _new_es(self, x0: F64) -> None:
+        # cma is imported when a CMA-ES run starts: it imports matplotlib and scipy.stats (~0.9 s),
+        # which every other method (and the ground station's start-up) does without.
+        import cma
+
         p = self.problem
         span = p.span
         opts = {

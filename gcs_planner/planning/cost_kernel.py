@@ -28,6 +28,8 @@ import math
 import numpy as np
 from numba import cfunc, njit, types
 
+# OBSTACLE_REACH2_M2 lives with the fleet arrays, which the ground station's event loop imports without numba
+from gcs_planner.planning.fleet_state import OBSTACLE_REACH2_M2
 from uavworld.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
 __all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_REACH2_M2", "UAV_FIELDS",
@@ -44,11 +46,6 @@ UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", 
 #: Arcs per step of a vehicle with a roll lag: the flown roll (a first-order response) is held
 #: over each arc at its exact mean over the arc (see :func:`rollout_kernel`).
 LAG_ARCS = 4
-
-#: A row whose squared footprint radius is below this (a footprint under 1 mm) is an
-#: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
-#: anti-collision term only, never J_s (it cannot see), J_pull or J_reg. See gcs_planner.planning.cost.
-OBSTACLE_REACH2_M2 = 1e-6
 
 #: Length scale of the separation barrier: a shortfall of this much below ``barrier_m`` costs
 #: ``barrier_weight`` (times w_ac), the penalty grows with its square. See gcs_planner.planning.cost.

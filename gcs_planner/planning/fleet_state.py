@@ -16,10 +16,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_planner.contract import UavObs
-from gcs_planner.planning.cost_kernel import OBSTACLE_REACH2_M2
 from uavworld.arrays import F64
 
-__all__ = ["FleetState", "is_obstacle"]
+__all__ = ["OBSTACLE_REACH2_M2", "FleetState", "is_obstacle"]
+
+#: A row whose squared footprint radius is below this (a footprint under 1 mm) is an
+#: obstacle the ground station cannot command (a piloted or lost vehicle): it enters the
+#: anti-collision term only, never J_s (it cannot see), J_pull or J_reg. See gcs_planner.planning.cost
+#: (the compiled kernel, :mod:`gcs_planner.planning.cost_kernel`, reads it from here).
+OBSTACLE_REACH2_M2 = 1e-6
 
 
 def is_obstacle(uav: UavObs) -> bool:

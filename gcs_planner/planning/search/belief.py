@@ -38,10 +38,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 from scipy import ndimage
-from scipy.signal import fftconvolve
 
 from gcs_planner.planning.cost_kernel import los_clear_kernel
 from gcs_planner.planning.fleet_state import FleetState
+from gcs_planner.planning.search.fft_convolve import fftconvolve
 from uavworld.arrays import F64
 from uavworld.map import CityMap
 from uavworld.visibility import TARGET_HEIGHT_M, visible

@@ -172,6 +172,15 @@ class Searcher:
         self._goals: dict[int, tuple[float, float]] = {}
         self._view: ViewTable | None = None
 
+    def prepare(self) -> None:
+        """Compute the map's goal-view table now rather than at the first search decision.
+
+        The ground station's warm-up calls it, so the first decision (a search, when no fix came
+        yet) fits one sample time; the table depends on the map and the settings only.
+        """
+        if self.belief is not None and self.config.goal_value == "view" and self._view is None:
+            self._view = ViewTable(self.belief, self.city, self.config.goal_step_m)
+
     def stop(self) -> None:
         """Tracking again: the next search starts from a fresh prior."""
         self.mode = None

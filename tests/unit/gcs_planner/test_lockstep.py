@@ -193,16 +193,26 @@ def test_cli_lockstep_flag_and_exit_status_on_a_refused_handshake(monkeypatch, c
         never_heard = False
         error = "vehicle 1 at udp:127.0.0.1:14560 is not in lockstep (...)"
 
-        def __init__(self, *a):
-            pass
-
-        def prepare(self):
-            return 0.0
+        def __init__(self, *a, **kw):
+            self.startup_marks = {}
 
         async def run(self):
             return None
 
-    monkeypatch.setattr(cli, "GroundStation", _GS)
+    class _Host:
+        kind = "fake"
+
+        def __init__(self, *a):
+            pass
+
+        def start_warm_up(self, *a):
+            pass
+
+        def shutdown(self):
+            pass
+
+    monkeypatch.setattr("gcs_planner.app.GroundStation", _GS)
+    monkeypatch.setattr("gcs_planner.planner_worker.PlannerWorker", _Host)
     monkeypatch.setattr("gcs_planner.adapters.observers.attach_observers", lambda gs: [])
     assert cli.main(["--scenario", "urban1", "--lockstep"]) == 2
     assert "gcs-planner: error: vehicle 1 at udp:127.0.0.1:14560 is not in lockstep" in capsys.readouterr().err
