@@ -179,6 +179,13 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
                         format="%(asctime)s %(levelname).1s %(name)s: %(message)s")
+    # The planner worker first, so that its imports and warm-up (compiled kernels, the run's
+    # planner and its map tables) run while this process loads the map, imports the rest and
+    # brings the links up.
+    from gcs_planner.planner_worker import PlannerWorker
+
+    host = PlannerWorker(args.planner_executor)
+    host.preload()
     from uavworld.map import MapError, load_map
 
     try:
@@ -186,12 +193,8 @@ def _main(args: argparse.Namespace) -> int:
         vehicle_urls(args)
     except (MapError, ValueError) as exc:
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
+        host.shutdown()
         return 2
-    # The planner worker first, so that its warm-up (imports, compiled kernels, the run's planner
-    # and its map tables) runs while this process imports the rest and brings the links up.
-    from gcs_planner.planner_worker import PlannerWorker
-
-    host = PlannerWorker(args.planner_executor)
     host.start_warm_up(args.method, scenario, args.seed, args.max_evals)
     submitted = time.monotonic()
     from gcs_planner.adapters.observers import attach_observers

@@ -178,6 +178,15 @@ def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | N
     return time.perf_counter() - t0
 
 
+def _preload() -> float:
+    """Import the planner's modules (numba, the compiled kernels' caches, the estimator's scipy); ``monotonic()`` after."""
+    import gcs_planner.planning.methods
+    import gcs_planner.planning.rhc  # noqa: F401
+
+    _WARM_MARKS.setdefault("worker_preloaded", time.monotonic())
+    return time.monotonic()
+
+
 def _warm_marks() -> dict[str, float]:
     """The warm-up's ``time.monotonic()`` marks in this worker (one clock for every process on Linux)."""
     return dict(_WARM_MARKS)
@@ -239,11 +248,17 @@ class PlannerWorker:
         self.built = False
         self.warmed: float | None = None
         self._warming: Future[float] | None = None
+        self._preloading: Future[float] | None = None
         #: the warm-up's steps (``time.monotonic()``), read once it is done
         self.warm_marks: dict[str, float] = {}
 
     async def _call(self, fn: Callable[..., _T], *args: object) -> _T:
         return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
+
+    def preload(self) -> None:
+        """Start the worker and its imports now (before the map is even loaded); returns at once."""
+        if self._preloading is None:
+            self._preloading = self._executor.submit(_preload)
 
     def start_warm_up(self, method: str, scenario: CityMap, seed: int, max_evals: int | None) -> None:
         """Start the worker and its warm-up now, without waiting (:meth:`warm_up` waits for it).
