@@ -6,6 +6,7 @@ Usage::
         [--method cro|ga|pso|cmaes|lgvf] [--duration S] [--rerun SINK ...] [--mqtt mqtt://HOST:PORT]
         [--out udp:HOST:PORT] [--signing-key KEY] [--summary PATH.json] [--tlog PATH] [--seed K]
         [--lockstep [--ack-timeout S]]   # pace a sim-vehicle --lockstep: deterministic runs
+        [--cue X,Y[,R]]                  # an operator's cue: the target within R m of (X, Y)
     gcs-planner demo [...]     # the quick start: simulator + planner, see tools.demo
 
 ``--duration S`` counts from the first decision (the run ends at its sim time + S), not from
@@ -13,7 +14,8 @@ the vehicles' boot. SIGINT and SIGTERM stop the run with its summary (also when 
 the background, where the shell ignores SIGINT). Exit status: 0 done, 2 bad arguments or a
 lockstep mismatch (``--lockstep`` facing a simulator not in lockstep, or a held lockstep
 simulator facing a ground station without it), 3 no vehicle ever answered within
-``--idle-exit`` seconds, 130 interrupted before the run.
+``--idle-exit`` seconds, 130 interrupted before the run. A ``--cue`` outside the map, in a
+building or malformed is refused with exit status 2 (:mod:`gcs_planner.cue`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from uavworld.map import BUILTIN_SCENARIOS
 
 if TYPE_CHECKING:
     from gcs_planner.app import AppConfig, GroundStation
+    from uavworld.map import CityMap
 
 __all__ = ["build_parser", "main"]
 
@@ -95,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-roll-id", action="store_true",
                    help="fly the advertised roll model (no online identification of each vehicle's roll "
                         "response, no measured separation margin)")
+    p.add_argument("--cue", default=None, metavar="X,Y[,R]",
+                   help="an operator's cue: the target is within R m (default 150) of X m east, Y m north of "
+                        "the map origin; the search starts from it (refused: exit 2)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p
 
@@ -123,6 +129,25 @@ def vehicle_urls(args: argparse.Namespace) -> tuple[str, ...]:
     return urls
 
 
+def check_cue_arg(text: str | None, scenario: CityMap) -> None:
+    """``--cue X,Y[,R]`` checked against the map (:class:`gcs_planner.cue.CueDesk`).
+
+    Raises:
+        ValueError: malformed, not finite, outside the map or in a building (the reason).
+    """
+    if text is None:
+        return
+    from gcs_planner.cue import CueDesk, parse_cue_arg
+    from protocol.frames import GeoOrigin
+
+    x, y, r = parse_cue_arg(text)
+    o = scenario.origin
+    try:
+        CueDesk(scenario, GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m)).check(x, y, r, "--cue")
+    except ValueError as exc:
+        raise ValueError(f"--cue {text}: {exc}") from None
+
+
 def config_from_args(args: argparse.Namespace) -> AppConfig:
     """The :class:`~gcs_planner.app.AppConfig` of the parsed command line.
 
@@ -130,9 +155,11 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         ValueError: a bad address or count.
     """
     from gcs_planner.app import AppConfig
+    from gcs_planner.cue import parse_cue_arg
     from gcs_planner.fleet.obstacles import ObstacleConfig
 
     urls = vehicle_urls(args)
+    cue = None if args.cue is None else parse_cue_arg(args.cue)
     return AppConfig(
         scenario=args.scenario, vehicles=urls, method=args.method, duration_s=args.duration,
         seed=args.seed, sim_seed=args.sim_seed, out=tuple(args.out), signing_key=args.signing_key,
@@ -141,7 +168,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         max_evals=args.max_evals, solve_guard_s=args.solve_guard, idle_exit_s=args.idle_exit,
         timeout_s=args.timeout, planner_executor=args.planner_executor,
         obstacles=ObstacleConfig(lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget)),
-        lockstep=args.lockstep, ack_timeout_s=args.ack_timeout, roll_id=not args.no_roll_id,
+        lockstep=args.lockstep, ack_timeout_s=args.ack_timeout, roll_id=not args.no_roll_id, cue=cue,
     )
 
 
@@ -191,6 +218,7 @@ def _main(args: argparse.Namespace) -> int:
     try:
         scenario = load_map(args.scenario)
         vehicle_urls(args)
+        check_cue_arg(args.cue, scenario)
     except (MapError, ValueError) as exc:
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
         host.shutdown()

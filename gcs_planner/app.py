@@ -47,10 +47,12 @@ import numpy as np
 
 from gcs_planner.adapters.observers import Observers
 from gcs_planner.contract import Decision, UavObs
+from gcs_planner.cue import CueDesk, CueIntake
 from gcs_planner.decision_loop import DecisionLoop
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.obstacles import ObstacleConfig, ObstacleModel
 from gcs_planner.link.config import LinkConfig
+from gcs_planner.link.fallback import hand_back_fleet
 from gcs_planner.link.lockstep import HeldSimulatorWatch, LockstepPacer
 from gcs_planner.link.router import Router
 from gcs_planner.link.state import LinkState
@@ -65,6 +67,7 @@ from gcs_planner.summary import (
     build_summary,
     final_events,
     run_span_s,
+    startup_marks_s,
     write_summary,
 )
 from protocol.frames import GeoOrigin
@@ -84,7 +87,8 @@ class AppConfig:
     the link tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s``
     is the wall time without an answer after which a bring-up is taken to need sim time (an
     impaired uplink) and a span is released (long enough for a loaded machine). ``roll_id``: identify
-    each vehicle's roll response online and fly it (:mod:`gcs_planner.fleet.roll_tracker`).
+    each vehicle's roll response online and fly it (:mod:`gcs_planner.fleet.roll_tracker`). ``cue``:
+    ``--cue X,Y,R``, an operator's cue for the first decision (:mod:`gcs_planner.cue`).
     """
 
     scenario: str
@@ -113,6 +117,7 @@ class AppConfig:
     ack_timeout_s: float = 10.0
     bringup_stall_s: float = 2.0
     roll_id: bool = True
+    cue: tuple[float, float, float] | None = None
 
 
 class GroundStation:
@@ -121,10 +126,8 @@ class GroundStation:
     Args:
         cfg: the configuration.
         scenario: already loaded scenario (None: load ``cfg.scenario``).
-        host: the planner worker, when the caller started it already (``gcs-planner`` does, with
-            its warm-up, first thing: :meth:`PlannerWorker.start_warm_up`); None: one is made here.
-        started_mono: ``time.monotonic()`` of the process's start, the origin of the summary's
-            ``startup_wall_s`` (None: when this object was made).
+        host: the planner worker, already warming up (``gcs-planner`` starts it first); None: made here.
+        started_mono: ``time.monotonic()`` of the process's start, origin of ``startup_wall_s`` (None: now).
     """
 
     def __init__(self, cfg: AppConfig, scenario: CityMap | None = None, *, host: PlannerWorker | None = None,
@@ -142,7 +145,9 @@ class GroundStation:
         self.fleet = KnownFleet(self.origin, self.sample_time_s, cfg.silence_s)
         key = signing_key(cfg.signing_key) if cfg.signing_key else None
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
-        self.routers = [Router(u, self._resolve) for u in cfg.out]
+        self.cues = CueIntake(CueDesk(sc, self.origin), now=self._now_sim, deliver=lambda c: self.decision_loop.cue(c),
+                              announce=self._announce_cue)
+        self.routers = [Router(u, self._resolve, on_roi=self.cues.on_roi, key=key) for u in cfg.out]
         # A vehicle without a camera component is planned with the map's nominal camera.
         link_cfg = dataclasses.replace(cfg.link, lockstep=cfg.lockstep, no_camera_tan_fov=sc.sensor.tan_fov)
         self.observers = Observers()
@@ -177,17 +182,13 @@ class GroundStation:
         self.error: str | None = None
         self.commands: list[dict[str, Any]] = []
         self.summary: RunSummary | None = None
-        if cfg.planner_executor == "thread":
-            import gcs_planner.planning.rhc  # noqa: F401 - heavy import (numba) before the loop runs
+        if cfg.cue is not None:  # checked by the CLI; a refusal here is in the summary's cues
+            self.cue("--cue", x=cfg.cue[0], y=cfg.cue[1], radius_m=cfg.cue[2])
 
     def prepare(self) -> float:
-        """Start the planner worker and warm it up (blocking; call before :meth:`run`)."""
-        self.start_warm_up()
-        return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
-
-    def start_warm_up(self) -> None:
-        """Start the planner worker's warm-up without waiting (the first decision waits for it)."""
+        """Start the planner worker and warm it up (blocking; else the first decision waits for it)."""
         self.host.start_warm_up(self.cfg.method, self.scenario, self.cfg.seed, self.cfg.max_evals)
+        return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
 
     # ------------------------------------------------------------------ views of the decision loop
 
@@ -219,13 +220,22 @@ class GroundStation:
     # ------------------------------------------------------------------ callbacks
 
     def handle_command(self, cmd: dict[str, Any]) -> dict[str, Any]:
-        """A validated remote command (MQTT): pause / resume / method / weights (:meth:`DecisionLoop.command`)."""
+        """A validated remote command (MQTT): pause / resume / method / weights (:meth:`DecisionLoop.command`), cue."""
         t = self._now_sim()
         self.commands.append({"t_s": t, **cmd})
+        if cmd["cmd"] == "cue":
+            return self.cue("MQTT", **{k: v for k, v in cmd.items() if k in ("x", "y", "lat", "lon", "radius_m")})
         result = self.decision_loop.command(cmd)
         log.warning("command %s -> %s", cmd, result)
         self.observers.event(LinkEvent("command", 0, t, time.monotonic() - self._t_start_wall, str(cmd)))
         return result
+
+    def cue(self, source: str, **where: Any) -> dict[str, Any]:
+        """An operator's cue (:meth:`gcs_planner.cue.CueIntake.offer`: ``x``/``y`` or ``lat``/``lon``, ``radius_m``)."""
+        return self.cues.offer(source, **where)
+
+    def _announce_cue(self, t: float | None, text: str) -> None:
+        self.observers.event(LinkEvent("cue", 0, t, time.monotonic() - self._t_start_wall, text))
 
     def _resolve(self, target: int) -> list[VehicleLink]:
         if target == 0:
@@ -245,20 +255,17 @@ class GroundStation:
 
     def _on_event(self, kind: str, link: VehicleLink, detail: str) -> None:
         sysid = link.sysid if link.sysid is not None else -1
-        t = self._now_sim()
-        if kind == "lost":
-            self._was_lost.add(sysid)
-            ev = LinkEvent("lost", sysid, t, time.monotonic() - self._t_start_wall, detail)
-        elif kind == "engaged":
-            self.decision_loop.marks.setdefault("first_engaged", time.monotonic())
+        t, wall = self._now_sim(), time.monotonic()
+        if kind == "engaged":
+            self.decision_loop.marks.setdefault("first_engaged", wall)
             if sysid not in self._was_lost:
                 return
             self._was_lost.discard(sysid)
-            ev = LinkEvent("regained", sysid, t, time.monotonic() - self._t_start_wall, detail)
-        elif kind in ("pilot", "handed_back", "bringup_failed", "waiting_airborne"):
-            ev = LinkEvent(kind, sysid, t, time.monotonic() - self._t_start_wall, detail)
-        else:
+        elif kind == "lost":
+            self._was_lost.add(sysid)
+        elif kind not in ("pilot", "handed_back", "bringup_failed", "waiting_airborne"):
             return
+        ev = LinkEvent("regained" if kind == "engaged" else kind, sysid, t, wall - self._t_start_wall, detail)
         self.events.append(ev)
         if kind not in ("bringup_failed", "waiting_airborne"):  # the link said those already
             log.warning("vehicle %d %s at t=%s %s", sysid, ev.kind, f"{t:.1f}" if t is not None else "?", detail)
@@ -374,21 +381,8 @@ class GroundStation:
         return self.summary
 
     def _hand_back(self) -> None:
-        """At the end (also on Ctrl-C): each ACTIVE vehicle to its own loiter layer (VehicleLink.hand_back)."""
-        step = self.cfg.link.handback_layer_m
-        if step <= 0:
-            return
-        active = sorted((lk for lk in self.links if lk.sysid is not None), key=lambda lk: lk.sysid or 0)
-        rank = 0
-        for lk in active:
-            try:
-                point = lk.hand_back(rank * step)
-            except Exception:  # a closing socket must not cost the summary
-                log.exception("%s: hand-back failed", lk.name)
-                continue
-            if point is not None:
-                log.info("%s: handed back: loiter at (%.0f, %.0f) m, %.0f m higher", lk.name, *point, rank * step)
-                rank += 1
+        """At the end (also on Ctrl-C): each ACTIVE vehicle to its own loiter layer (:func:`hand_back_fleet`)."""
+        hand_back_fleet(self.links, self.cfg.link.handback_layer_m)
 
     def _finish(self, summary: RunSummary) -> None:
         self.observers.close()
@@ -397,11 +391,6 @@ class GroundStation:
         if self.cfg.summary_path:
             write_summary(summary, self.cfg.summary_path)
             log.info("summary written to %s", self.cfg.summary_path)
-
-    def _startup_marks(self) -> dict[str, float]:
-        """Wall seconds from the process's start to each start-up step (this process's and the worker's)."""
-        marks = {**self.startup_marks, **getattr(self.host, "warm_marks", {}), **self.decision_loop.marks}
-        return {k: round(v - self.started_mono, 4) for k, v in sorted(marks.items(), key=lambda kv: kv[1])}
 
     def _vehicle_rows(self) -> list[VehicleSummary]:
         """One summary entry per link (:func:`gcs_planner.link.summary_rows.vehicle_row`)."""
@@ -438,7 +427,8 @@ class GroundStation:
             startup_wall_s=None if loop.first_decision_mono is None else loop.first_decision_mono - self.started_mono,
             first_decision_ms=1000 * loop.decision_s[0] if loop.decision_s else None,
             extra={"routers": [{"url": r.url, "to_client": r.to_client, "from_client": r.from_client,
-                                "undeliverable": r.undeliverable} for r in self.routers],
+                                "undeliverable": r.undeliverable, "roi_commands": r.roi_commands}
+                               for r in self.routers],
                    "source": self.scenario.source, "planner_executor": self.host.kind,
                    "cpu_s_main_process": time.process_time(),
                    "decision_log": loop.decision_rows, "commands": self.commands,
@@ -447,7 +437,9 @@ class GroundStation:
                    "ack_timeouts": self.pacer.ack_timeouts if self.pacer else 0, "error": self.error,
                    "method_at_start": self.cfg.method,
                    "first_decision_t_s": loop.first_decision_t, "end_t_s": self.end_t,
-                   "startup_marks_s": self._startup_marks(),
+                   "startup_marks_s": startup_marks_s(self.started_mono, self.startup_marks,
+                                                      getattr(self.host, "warm_marks", {}), loop.marks),
+                   "cues": self.cues.log, "cues_refused": self.cues.refused, "cues_applied": loop.cue_rows,
                    "decisions_discarded_while_paused": loop.discarded_while_paused,
                    "solve_ms_in_worker_median": 1000 * float(np.median(loop.solve_inner_s))
                    if loop.solve_inner_s else None},

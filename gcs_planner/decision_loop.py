@@ -41,6 +41,7 @@ from typing import Any, Protocol, TypedDict
 import numpy as np
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.cue import Cue
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.link.lockstep import LockstepPacer
@@ -105,6 +106,9 @@ class PlannerHost(Protocol):
 
     async def set_weights(self, weights: Mapping[str, float]) -> dict[str, float]:
         """Change the cost weights (w1/w2/w3); the weights now in use."""
+
+    async def cue(self, x_m: float, y_m: float, radius_m: float, t_s: float) -> str:
+        """An operator's cue to the planner's search (map frame); what the search did with it."""
 
 
 class DecisionRow(TypedDict):
@@ -174,6 +178,9 @@ class DecisionLoop:
         self.identify = identify
         self.paused = False
         self._pending_weights: dict[str, float] | None = None
+        self._pending_cues: list[Cue] = []
+        #: the cues handed to the planner: the cue, the decision's sim time, what the search did
+        self.cue_rows: list[dict[str, Any]] = []
         # the record
         self.decision_s: list[float] = []
         self.solve_inner_s: list[float] = []
@@ -211,6 +218,10 @@ class DecisionLoop:
     def set_weights(self, weights: Mapping[str, float]) -> None:
         """Cost weights (w1, w2, w3) to apply from the next decision on."""
         self._pending_weights = {**(self._pending_weights or {}), **weights}
+
+    def cue(self, cue: Cue) -> None:
+        """An operator's cue, handed to the planner at the next decision (:meth:`Searcher.cue`)."""
+        self._pending_cues.append(cue)
 
     def command(self, cmd: Mapping[str, Any]) -> dict[str, Any]:
         """Apply a validated remote command (:func:`protocol.mqtt_topics.parse_command`); its result.
@@ -338,6 +349,16 @@ class DecisionLoop:
                 log.info("cost weights now %s", await self.host.set_weights(w))
             except Exception:  # noqa: BLE001 - e.g. a planner without weights
                 log.exception("could not change the cost weights")
+        while self._pending_cues:
+            c = self._pending_cues.pop(0)
+            try:
+                what = await self.host.cue(c.x_m, c.y_m, c.radius_m, t_plan)
+            except Exception as exc:  # noqa: BLE001 - a cue must not stop the decisions
+                log.exception("cue %s not applied", c)
+                what = f"failed: {exc}"
+            self.cue_rows.append({**c.as_dict(), "t_s": round(float(t_plan), 3), "search": what})
+            log.warning("cue (%.0f, %.0f) m, radius %.0f m from %s at t=%.2f s: %s",
+                        c.x_m, c.y_m, c.radius_m, c.source, t_plan, what)
         if self.first_decision_t is None:
             self.first_decision_t = t_plan
             self.end_t = t_plan + self.duration_s

@@ -110,6 +110,14 @@ def _set_weights(key: int, weights: Mapping[str, float]) -> dict[str, float]:
     return {"w1": cost.w_obs, "w2": cost.w_ac, "w3": cost.w_reg}
 
 
+def _cue(key: int, x_m: float, y_m: float, radius_m: float, t_s: float) -> str:
+    """An operator's cue to the hosted planner's search (:meth:`Searcher.cue`); what it did with it."""
+    searcher = getattr(_PLANNERS[key], "searcher", None)
+    if searcher is None:
+        return "ignored (this planner has no search)"
+    return str(searcher.cue(x_m, y_m, radius_m, t_s))
+
+
 def _plain(value: Any) -> Any:
     """Builtins/numpy only, so unpickling a Decision in the ground station imports nothing.
 
@@ -303,6 +311,10 @@ class PlannerWorker:
     async def set_weights(self, weights: Mapping[str, float]) -> dict[str, float]:
         """Change the planner's cost weights (``w1``/``w2``/``w3``); the weights now in use."""
         return dict(await self._call(_set_weights, self._key, dict(weights)))
+
+    async def cue(self, x_m: float, y_m: float, radius_m: float, t_s: float) -> str:
+        """An operator's cue to the planner's search (map frame, m; sim time ``t_s``); what it did."""
+        return str(await self._call(_cue, self._key, x_m, y_m, radius_m, t_s))
 
     def shutdown(self) -> None:
         """Stop the worker and wait for it, so the process exits cleanly (no leaked semaphores, no orphan).

@@ -38,7 +38,7 @@ from typing import Any, TypedDict
 import numpy as np
 
 __all__ = ["LinkEvent", "RunSummary", "SeparationAt", "VehicleSummary", "build_summary", "final_events",
-           "format_summary", "run_span_s", "write_summary"]
+           "format_summary", "run_span_s", "startup_marks_s", "write_summary"]
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,14 @@ def run_span_s(first_decision_t_s: float | None, end_t_s: float | None, last_t_s
         return None
     end = last_t_s if end_t_s is None else min(end_t_s, last_t_s)
     return max(0.0, end - first_decision_t_s)
+
+
+def startup_marks_s(started_mono: float, *marks: dict[str, float]) -> dict[str, float]:
+    """Wall seconds from the process's start to each start-up step (``time.monotonic()`` marks), in order."""
+    merged: dict[str, float] = {}
+    for m in marks:
+        merged.update(m)
+    return {k: round(v - started_mono, 4) for k, v in sorted(merged.items(), key=lambda kv: kv[1])}
 
 
 def final_events(events: list[LinkEvent], last_rx_s: float) -> list[LinkEvent]:

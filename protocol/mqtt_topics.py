@@ -28,6 +28,13 @@ Commands (JSON object; ``id`` is optional and echoed back)::
     {"id": 2, "cmd": "resume"}
     {"id": 3, "cmd": "method", "method": "pso"}    cro | ga | pso | cmaes | lgvf
     {"id": 4, "cmd": "weights", "w1": 1.0, "w3": 0.5}   any of w1, w2, w3 (finite, >= 0)
+    {"id": 5, "cmd": "cue", "x": 620, "y": 410, "radius_m": 150}
+                                                   an operator's cue: the target is within radius_m
+                                                   (default 150) of x m east, y m north of the map
+                                                   origin; or "lat" / "lon" (degrees) for x / y
+
+A cue outside the map, inside a building or malformed is refused (``ok`` false, ``error`` says
+why) and changes nothing; an accepted one's result is the cue in the map's frame.
 
 Reply: ``{"id": <echo or null>, "ok": true|false, "error": null|"why", "result": {...}|null}``.
 """
@@ -64,7 +71,7 @@ __all__ = [
 ]
 
 ROOT = "cotrack"
-COMMANDS = ("pause", "resume", "method", "weights")
+COMMANDS = ("pause", "resume", "method", "weights", "cue")
 METHODS = ("cro", "ga", "pso", "cmaes", "lgvf")
 WEIGHTS = ("w1", "w2", "w3")
 MAX_COMMAND_BYTES = 16 * 1024
@@ -314,7 +321,8 @@ def parse_command(raw: bytes | str) -> tuple[Any, dict[str, Any]]:
 
     Returns:
         ``(id, command)`` where ``command`` is normalised: ``{"cmd": "pause"}``,
-        ``{"cmd": "method", "method": "pso"}``, ``{"cmd": "weights", "w1": 1.0, ...}``.
+        ``{"cmd": "method", "method": "pso"}``, ``{"cmd": "weights", "w1": 1.0, ...}``,
+        ``{"cmd": "cue", "x": 620.0, "y": 410.0[, "radius_m": 150.0]}`` (or ``lat`` / ``lon``).
 
     Raises:
         CommandError: carrying ``.cmd_id`` (the id if one could be read, else None).
@@ -361,6 +369,19 @@ def parse_command(raw: bytes | str) -> tuple[Any, dict[str, Any]]:
                 cmd[w] = float(v)
         if len(cmd) == 1:
             raise fail("'weights' needs at least one of w1, w2, w3")
+    elif name == "cue":
+        allowed.update(("x", "y", "lat", "lon", "radius_m"))
+        pair = ("x", "y") if "x" in obj or "y" in obj else ("lat", "lon")
+        if not all(k in obj for k in pair) or (pair == ("x", "y") and ("lat" in obj or "lon" in obj)):
+            raise fail("'cue' needs x and y (metres east, north of the map origin) or lat and lon (degrees), not both")
+        for k in (*pair, "radius_m"):
+            if k in obj:
+                v = obj[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise fail(f"{k!r} must be a finite number, got {v!r}")
+                cmd[k] = float(v)
+        if "radius_m" in cmd and not cmd["radius_m"] > 0:
+            raise fail(f"'radius_m' must be > 0, got {cmd['radius_m']!r}")
     else:
         raise fail(f"unknown command {name!r} (one of {', '.join(COMMANDS)})")
     extra = sorted(set(obj) - allowed)

@@ -25,17 +25,52 @@ the vehicle's roll response when known; :func:`reposition_command` builds the co
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from gcs_planner.fleet.vehicle_track import VehicleTrack
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 
-__all__ = ["FallbackStream", "fallback_point", "reposition_command"]
+__all__ = ["FallbackStream", "fallback_point", "hand_back_fleet", "reposition_command"]
+
+log = logging.getLogger(__name__)
+
+
+class HandBackLink(Protocol):
+    """What :func:`hand_back_fleet` needs of a link (:class:`gcs_planner.link.vehicle_link.VehicleLink`)."""
+
+    sysid: int | None
+
+    @property
+    def name(self) -> str:
+        """The link's name for the log."""
+
+    def hand_back(self, layer_up_m: float) -> tuple[float, float] | None:
+        """DO_REPOSITION where the plan goes, ``layer_up_m`` higher; the point sent (None: none)."""
+
+
+def hand_back_fleet(links: Iterable[HandBackLink], step_m: float) -> None:
+    """At the end of a run: each ACTIVE vehicle, in system-id order, to its own loiter layer ``step_m`` apart.
+
+    Nothing when ``step_m`` <= 0; a link that fails (a closing socket) is logged and skipped.
+    """
+    if step_m <= 0:
+        return
+    rank = 0
+    for lk in sorted((lk for lk in links if lk.sysid is not None), key=lambda lk: lk.sysid or 0):
+        try:
+            point = lk.hand_back(rank * step_m)
+        except Exception:  # a closing socket must not cost the summary
+            log.exception("%s: hand-back failed", lk.name)
+            continue
+        if point is not None:
+            log.info("%s: handed back: loiter at (%.0f, %.0f) m, %.0f m higher", lk.name, *point, rank * step_m)
+            rank += 1
 
 
 def fallback_point(tr: VehicleTrack, t_s: float, lead_s: float,

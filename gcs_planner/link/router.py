@@ -10,6 +10,14 @@ link socket and are forwarded out like any other vehicle traffic.
 
 The router does not re-sign: with ``--signing-key`` the attached tool must sign with the
 same key (MAVProxy: ``signing key <passphrase>``) or the vehicles reject its frames.
+
+One command is not forwarded: ``MAV_CMD_DO_SET_ROI_LOCATION`` (``COMMAND_LONG`` or
+``COMMAND_INT``, what QGroundControl's "ROI" sends) to a fleet vehicle designates the target
+for the ground station (an operator's cue, :mod:`gcs_planner.cue`). ``on_roi(msg)`` takes it
+and returns the MAV_RESULT, which the router answers the tool with a ``COMMAND_ACK`` from the
+addressed vehicle's system and component (signed with ``key`` when the run signs); the
+vehicle never sees it. Only the tool's commands are read so: the ground station's own
+commands to its vehicles go over the links, not through here.
 """
 
 from __future__ import annotations
@@ -17,14 +25,20 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Callable, Iterable
-from typing import Protocol
+from typing import Any, Protocol
 
 from protocol.endpoints import EndpointKind, parse_endpoint
-from protocol.mavlink_codec import MavlinkCodec
+from protocol.mavlink_codec import MavlinkCodec, mavlink
 
 __all__ = ["Router"]
 
 log = logging.getLogger(__name__)
+
+
+def is_roi_command(msg: Any) -> bool:
+    """True for a ``COMMAND_LONG`` / ``COMMAND_INT`` of ``MAV_CMD_DO_SET_ROI_LOCATION``."""
+    return (msg.get_type() in ("COMMAND_LONG", "COMMAND_INT")
+            and int(getattr(msg, "command", -1)) == mavlink.MAV_CMD_DO_SET_ROI_LOCATION)
 
 
 class RawSink(Protocol):
@@ -50,9 +64,12 @@ class Router:
     Args:
         url: ``udp:HOST:PORT`` of the listening tool.
         resolve: ``resolve(target_system)`` -> the links to deliver to (0 = all).
+        on_roi: takes a tool's DO_SET_ROI_LOCATION, returns the MAV_RESULT (None: forwarded like the rest).
+        key: the run's signing key, for those acknowledgements.
     """
 
-    def __init__(self, url: str, resolve: Callable[[int], Iterable[RawSink]]) -> None:
+    def __init__(self, url: str, resolve: Callable[[int], Iterable[RawSink]], *,
+                 on_roi: Callable[[Any], int] | None = None, key: bytes | None = None) -> None:
         ep = parse_endpoint(url)
         if ep.kind is not EndpointKind.UDPOUT:
             raise ValueError(f"--out routes to a tool listening on UDP: expected udp:HOST:PORT, got {url!r}")
@@ -65,6 +82,10 @@ class Router:
         self.from_client = 0
         self.undeliverable = 0
         self.socket_errors = 0
+        self.roi_commands = 0  # DO_SET_ROI_LOCATION commands taken as cues (answered, not forwarded)
+        self._on_roi = on_roi
+        self._key = key
+        self._ack_codecs: dict[tuple[int, int], MavlinkCodec] = {}
 
     def from_vehicle(self, raw: bytes, src_sysid: int) -> None:
         """Forward one raw frame received from a vehicle to the attached tool."""
@@ -81,9 +102,30 @@ class Router:
             if not links:
                 self.undeliverable += 1
                 continue
+            if self._on_roi is not None and is_roi_command(msg):
+                self._answer_roi(msg, target or int(getattr(links[0], "sysid", 0) or 0))
+                continue
             for link in links:
                 link.send_raw(raw)
             self.from_client += 1
+
+    def _answer_roi(self, msg: Any, sysid: int) -> None:
+        """Take a tool's DO_SET_ROI_LOCATION as a cue and acknowledge it as vehicle ``sysid``."""
+        assert self._on_roi is not None
+        try:
+            result = int(self._on_roi(msg))
+        except Exception:  # a cue that cannot be taken must not stop the route
+            log.exception("router: DO_SET_ROI_LOCATION not taken")
+            result = int(mavlink.MAV_RESULT_FAILED)
+        self.roi_commands += 1
+        comp = int(getattr(msg, "target_component", 0) or 1)
+        codec = self._ack_codecs.get((sysid, comp))
+        if codec is None:
+            codec = self._ack_codecs[(sysid, comp)] = MavlinkCodec(sysid, comp, key=self._key)
+        ack = mavlink.MAVLink_command_ack_message(int(msg.command), result, 0, 0, msg.get_srcSystem(),
+                                                 msg.get_srcComponent())
+        if self._transport is not None and not self._transport.is_closing():
+            self._transport.sendto(codec.encode(ack))
 
     @property
     def rejected_frames(self) -> int:

@@ -189,6 +189,21 @@ class TargetBelief:
         self.p[self.support] = (1.0 - self.floor) * w / w.sum()
         self.p += self.floor * u
 
+    def reset_cue(self, x_m: float, y_m: float, radius_m: float) -> None:
+        """An operator's cue: uniform on the support within ``radius_m`` of (``x_m``, ``y_m``), plus ``floor``.
+
+        The operator says "within R of here", so every drivable cell of that disc is as likely
+        as any other (no Gaussian shape the operator did not state); ``floor`` x uniform is mixed
+        in as for every prior (a wrong cue is not believed forever). When no support cell is
+        that close (a cue beside a wide block, or on a patch the streets do not reach), the
+        disc grows to the nearest support cell plus one cell.
+        """
+        d = np.hypot(self.cells_xy[:, 0] - float(x_m), self.cells_xy[:, 1] - float(y_m))
+        w = (d <= max(float(radius_m), float(d.min()) + self.cell_m)).astype(np.float64)
+        u = self._support_f / self._support_f.sum()
+        self.p = self.floor * u
+        self.p[self.support] += (1.0 - self.floor) * w / w.sum()
+
     # ------------------------------------------------------------------ updates
 
     def predict(self, dt_s: float) -> None:

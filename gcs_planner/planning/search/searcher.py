@@ -171,6 +171,8 @@ class Searcher:
         self._t_s: float | None = None
         self._goals: dict[int, tuple[float, float]] = {}
         self._view: ViewTable | None = None
+        #: an operator's cue for the next search (x, y, radius, sim time), :meth:`cue`
+        self._cue: tuple[float, float, float, float] | None = None
 
     def prepare(self) -> None:
         """Compute the map's goal-view table now rather than at the first search decision.
@@ -180,6 +182,23 @@ class Searcher:
         """
         if self.belief is not None and self.config.goal_value == "view" and self._view is None:
             self._view = ViewTable(self.belief, self.city, self.config.goal_step_m)
+
+    def cue(self, x_m: float, y_m: float, radius_m: float, t_s: float) -> str:
+        """An operator's cue at sim time ``t_s``: the target is within ``radius_m`` of (``x_m``, ``y_m``).
+
+        Searching now (no fix yet, or the estimate went stale): the belief restarts from the
+        cue's prior at once (:meth:`TargetBelief.reset_cue`), "applied". Tracking: the cue is kept
+        as the prior of the next search, unless a fix comes after it (the estimate then knows
+        better), "kept". The ring search has no belief: "ignored".
+        """
+        if self.belief is None:
+            return "ignored (the ring search has no belief)"
+        if self.mode is not None:
+            self.belief.reset_cue(x_m, y_m, radius_m)
+            self._goals, self._cue = {}, None
+            return "applied"
+        self._cue = (float(x_m), float(y_m), float(radius_m), float(t_s))
+        return "kept"
 
     def stop(self) -> None:
         """Tracking again: the next search starts from a fresh prior."""
@@ -192,6 +211,9 @@ class Searcher:
 
         The lost search starts from the estimate; a prior search's info says there is none.
         """
+        last_fix = estimator.t_last_fix_s
+        if self._cue is not None and last_fix is not None and last_fix > self._cue[3]:
+            self._cue = None  # a fix came after the cue
         if mode == "lost":
             return self.rolls(t_s, fleet, mode, estimator.x[:2], estimator.P[:2, :2])
         roll, info = self.rolls(t_s, fleet, mode)
@@ -210,7 +232,11 @@ class Searcher:
             return search_rolls(self.city, fleet), info
         b = self.belief
         if mode != self.mode:
-            if mode == "lost" and est_mean is not None and est_cov is not None:
+            if self._cue is not None:  # an operator's cue (:meth:`cue`) is the prior of this search
+                b.reset_cue(*self._cue[:3])
+                self._cue = None
+                info["search_from_cue"] = True
+            elif mode == "lost" and est_mean is not None and est_cov is not None:
                 b.reset_gaussian(est_mean, est_cov)
             elif self.config.prior == "fleet":
                 cam = fleet.has_camera
