@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from gcs_planner.contract import TargetFix, UavObs
-from gcs_planner.cue import DEFAULT_CUE_RADIUS_M, CueDesk, CueError, CueIntake, parse_cue_arg, roi_position
+from gcs_planner.cue import (
+    DEFAULT_CUE_RADIUS_M,
+    CueDesk,
+    CueError,
+    CueIntake,
+    parse_cue_arg,
+    roi_position,
+)
 from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.methods import default_config, make_planner
 from protocol.frames import GeoOrigin, deg_e7
