@@ -241,8 +241,14 @@ def _vehicle_name(v: VehicleSummary) -> str:
 
 
 def format_summary(s: RunSummary) -> str:
-    """The human summary printed at exit."""
-    sim = _fmt(s.sim_time_s, "s sim")
+    """The human summary printed at exit.
+
+    A run in which no vehicle ever answered says so (what it waited for, and how long) instead
+    of sim-time and link figures it never had.
+    """
+    heard = any(v.get("frames_rx", 0) for v in s.vehicles)
+    sim = _fmt(s.sim_time_s, "s sim") if s.sim_time_s is not None else (
+        "no vehicle answered" if not heard else "no sim time received")
     span = f" of {s.run_span_s:.0f} s (from the first decision)" if s.run_span_s is not None \
         else " (no decision made)"
     lines = [
@@ -284,13 +290,16 @@ def format_summary(s: RunSummary) -> str:
                          + (f", {rej} rejected" if rej else ""))
     for v in s.vehicles:
         q = v.get("link_quality") if isinstance(v, dict) else None
-        if isinstance(q, dict):
+        if not v.get("frames_rx", 0):
+            lines.append(f"  link of {_vehicle_name(v)}: nothing received ({v.get('frames_tx', 0)} frame(s) sent): "
+                         "no vehicle answered there (is the simulator running, on these ports?)")
+        elif isinstance(q, dict):
             lines.append(f"  link of {_vehicle_name(v)}: loss {100 * q['loss']:.1f} % "
                          f"(recent {100 * q['loss_recent']:.1f} %), {q['lost']} lost, "
                          f"{q['duplicates']} duplicate(s) dropped, {q['late']} late")
     for v in s.vehicles:
         m = v.get("roll_model") if isinstance(v, dict) else None
-        if isinstance(m, dict):
+        if isinstance(m, dict) and v.get("sysid") is not None:
             fit = (f"delay {m['delay_s']:.2f} s + tau {m['tau_s']:.2f} s, rms {m['rms_deg']:.1f} deg"
                    if "delay_s" in m else "no fit yet")
             if "delay_s" in m and m["source"] != "fit":
