@@ -131,11 +131,12 @@ class TimedDecisionRow(DecisionRow):
 
 
 class DecisionWallRow(TypedDict):
-    """The wall-clock side of a lockstep decision (``decision_wall_log``)."""
+    """The wall-clock side of a lockstep decision (``decision_wall_log``; CPU: the solve's thread time, -1 unknown)."""
 
     t_s: float
     solve_ms: float
     solve_inner_ms: float
+    solve_cpu_ms: float
 
 
 class DecisionLoop:
@@ -394,8 +395,10 @@ class DecisionLoop:
             roll_cmd_deg=[round(math.degrees(float(r)), 2) for r in decision.roll_cmd],
             stop=str(decision.info.get("stop_reason", "")) if isinstance(decision.info, dict) else "",
         )
+        cpu = decision.info.get("solve_cpu_s") if isinstance(decision.info, dict) else None
         timing = DecisionWallRow(t_s=row["t_s"], solve_ms=round(1000 * solve, 2),
-                                 solve_inner_ms=round(1000 * solve_inner, 2))
+                                 solve_inner_ms=round(1000 * solve_inner, 2),
+                                 solve_cpu_ms=round(1000 * float(cpu), 2) if cpu is not None else -1.0)
         if clk is None:  # lockstep
             self.decision_rows.append(row)  # nothing wall-clock in it: two runs compare equal
             self.decision_wall_rows.append(timing)

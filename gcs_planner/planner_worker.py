@@ -137,10 +137,13 @@ def _plain(value: Any) -> Any:
 
 
 def _decide(key: int, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> tuple[Decision, float]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     d = _PLANNERS[key].decide(t_s, uavs, fixes)
     solve = time.perf_counter() - t0
-    return dataclasses.replace(d, info=_plain(d.info)), solve
+    info = _plain(d.info)
+    if isinstance(info, dict):  # the solve's CPU time: the rest of its wall time was waiting for a core
+        info["solve_cpu_s"] = time.thread_time() - c0
+    return dataclasses.replace(d, info=info), solve
 
 
 def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | None = None,
