@@ -205,6 +205,9 @@ def test_cli_lockstep_flag_and_exit_status_on_a_refused_handshake(monkeypatch, c
         def __init__(self, *a):
             pass
 
+        def preload(self):
+            pass
+
         def start_warm_up(self, *a):
             pass
 
