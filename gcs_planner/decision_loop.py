@@ -192,6 +192,8 @@ class DecisionLoop:
         self.first_decision_t: float | None = None
         #: ``time.monotonic()`` when the first decision was applied (its plan streaming)
         self.first_decision_mono: float | None = None
+        #: this process's CPU seconds when the first decision was applied
+        self.first_decision_cpu_s: float | None = None
         #: start-up steps on ``time.monotonic()`` (the summary's ``extra.startup_marks_s``)
         self.marks: dict[str, float] = {}
         #: sim time the run ends: the first decision's time + duration (None until then)
@@ -417,6 +419,7 @@ class DecisionLoop:
                         lk.send_setpoint(roll)
         if self.first_decision_mono is None:
             self.first_decision_mono = self.marks["first_decision_applied"] = time.monotonic()
+            self.first_decision_cpu_s = time.process_time()
             self.marks["first_decision_start"] = time.monotonic() - solve
         if clk is None:
             self._on_decision(decision, uavs, fixes)

@@ -40,6 +40,8 @@ __all__ = ["PlannerWorker", "process_start_mono"]
 _PLANNERS: dict[int, RhcPlanner | LgvfPlanner] = {}
 #: ``time.monotonic()`` at the warm-up's steps in this worker (:func:`_warm_marks`).
 _WARM_MARKS: dict[str, float] = {}
+#: this worker's CPU seconds (``time.process_time()``, the whole process) at the warm-up's end
+_WARM_CPU: dict[str, float] = {}
 #: Planners the warm-up built ahead of the first decision, keyed by host id, with their
 #: (method, map source, seed, max_evals): :func:`_build` takes one that matches.
 _READY: dict[int, tuple[tuple[str, str, int, int | None], RhcPlanner | LgvfPlanner]] = {}
@@ -186,6 +188,7 @@ def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | N
     planner.decide(3 * Ts, uavs, [])
     marks["warm_up_end"] = time.monotonic()
     _WARM_MARKS.update(marks)
+    _WARM_CPU["warm_up_end"] = time.process_time()
     return time.perf_counter() - t0
 
 
@@ -198,9 +201,9 @@ def _preload() -> float:
     return time.monotonic()
 
 
-def _warm_marks() -> dict[str, float]:
-    """The warm-up's ``time.monotonic()`` marks in this worker (one clock for every process on Linux)."""
-    return dict(_WARM_MARKS)
+def _warm_marks() -> tuple[dict[str, float], dict[str, float]]:
+    """The warm-up's ``time.monotonic()`` marks in this worker (one clock for every process on Linux), its CPU."""
+    return dict(_WARM_MARKS), dict(_WARM_CPU)
 
 
 def process_start_mono() -> float:
@@ -262,6 +265,8 @@ class PlannerWorker:
         self._preloading: Future[float] | None = None
         #: the warm-up's steps (``time.monotonic()``), read once it is done
         self.warm_marks: dict[str, float] = {}
+        #: the worker's CPU seconds at the warm-up's end (``warm_up_end``; a thread worker: the whole process's)
+        self.warm_cpu_s: dict[str, float] = {}
 
     async def _call(self, fn: Callable[..., _T], *args: object) -> _T:
         return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
@@ -289,7 +294,7 @@ class PlannerWorker:
             self.warmed = warmed
         else:
             self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
-        self.warm_marks = await self._call(_warm_marks)
+        self.warm_marks, self.warm_cpu_s = await self._call(_warm_marks)
         return self.warmed
 
     def warm_up_blocking(self, method: str, scenario: CityMap, max_evals: int | None,

@@ -127,6 +127,11 @@ class Router:
         if self._transport is not None and not self._transport.is_closing():
             self._transport.sendto(codec.encode(ack))
 
+    def counters(self) -> dict[str, Any]:
+        """The route's counters for the run summary (``extra.routers``)."""
+        return {"url": self.url, "to_client": self.to_client, "from_client": self.from_client,
+                "undeliverable": self.undeliverable, "roi_commands": self.roi_commands}
+
     @property
     def rejected_frames(self) -> int:
         """Frames from the tool the codec rejected (bad CRC, garbage, ...)."""
