@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall seconds per decision (default 0.6 * sample time / speed-up)")
     p.add_argument("--idle-exit", type=float, default=10.0,
                    help="exit when no vehicle was heard for this many wall seconds (default 10); "
-                        "exit status 3 when none ever answered")
+                        "exit status 3 when none ever answered (counted from the planner being warm)")
     p.add_argument("--planner-executor", choices=("process", "thread"), default="process",
                    help="where decisions run: a worker process (default) or a worker thread")
     p.add_argument("--timeout", type=float, default=None,
@@ -232,6 +232,7 @@ def _main(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)  # checked above
     gs = GroundStation(cfg, scenario, host=host, started_mono=PROCESS_START_MONO)
     gs.startup_marks.update(warm_up_submitted=submitted, station_built=time.monotonic())
+    gs.decision_loop.on_warm = lambda s: print(f"gcs-planner: planner ready (warm-up {s:.1f} s)", flush=True)
     try:
         for line in attach_observers(gs):
             print(f"gcs-planner: {line}", flush=True)

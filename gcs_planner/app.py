@@ -289,7 +289,7 @@ class GroundStation:
         - ``duration reached``: the fleet clock reached :attr:`end_t` (sim time of the first
           decision + ``duration_s``: a planner started late still flies the whole duration);
         - ``no vehicle heard for N s``: the fleet went silent for ``idle_exit_s`` wall seconds,
-          or no vehicle answered at all within ``idle_exit_s`` of the start (then
+          or no vehicle answered at all within ``idle_exit_s`` of the planner being warm (then
           :attr:`never_heard` is set and the CLI exits non-zero; meanwhile the URLs waited for
           are logged every few seconds);
         - ``timeout``: ``timeout_s`` wall seconds whatever happens;
@@ -328,7 +328,8 @@ class GroundStation:
                     self.exit_reason = f"no vehicle heard for {self.cfg.idle_exit_s:.0f} s"
                     return
             else:
-                waited = wall - self._t_start_wall
+                # counted from the planner's warm-up's end (a cold one compiles for a while)
+                waited = wall - max(self._t_start_wall, self.decision_loop.marks.get("warm_up_awaited", wall))
                 if waited > self.cfg.idle_exit_s:
                     self.never_heard = True
                     self.exit_reason = (f"no vehicle heard for {self.cfg.idle_exit_s:.0f} s "

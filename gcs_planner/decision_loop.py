@@ -192,6 +192,8 @@ class DecisionLoop:
         self.first_decision_t: float | None = None
         #: ``time.monotonic()`` when the first decision was applied (its plan streaming)
         self.first_decision_mono: float | None = None
+        #: called once the planner is warm, with the warm-up's seconds (``gcs-planner`` prints "planner ready")
+        self.on_warm: Callable[[float], None] | None = None
         #: this process's CPU seconds when the first decision was applied
         self.first_decision_cpu_s: float | None = None
         #: start-up steps on ``time.monotonic()`` (the summary's ``extra.startup_marks_s``)
@@ -254,12 +256,15 @@ class DecisionLoop:
     # ------------------------------------------------------------------ the loop
 
     async def _warm_up(self) -> None:
+        warm = math.nan
         try:
             warm = await self.host.warm_up(self.method, self.scenario, self.max_evals)
             log.info("planner %s warmed up in %.2f s", self.method, warm)
         except Exception:  # noqa: BLE001 - the real decisions will report the problem
             log.exception("planner warm-up failed")
         self.marks.setdefault("warm_up_awaited", time.monotonic())
+        if self.on_warm is not None:
+            self.on_warm(warm)
 
     async def run(self) -> None:
         """The free-running loop: decide every Ts of the fleet's sim clock (see the module doc)."""

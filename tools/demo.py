@@ -479,9 +479,11 @@ def _start_processes(run: _Run, gcs_args: list[str], sim_args: list[str], run_di
     (:attr:`_Run.failure`).
     """
     env = _child_env()
-    # The ground station first: it sends first (udpout-style) and is warmed up when the sim starts.
+    # The ground station first: it sends first (udpout-style), and the simulator starts once its
+    # planner is warm ("planner ready"), so the world does not run ahead during a cold warm-up.
     run.gcs = OwnedChild("gcs-planner", gcs_args, run_dir / "planner.log", env=env,
-                         ready_prefixes=("gcs-planner: ",), on_line=_gcs_output(run))
+                         ready_prefixes=("gcs-planner: planner ready", "gcs-planner: error"),
+                         on_line=_gcs_output(run))
     if not run.gcs.wait_ready(GCS_READY_TIMEOUT_S, run.stop.event):
         if not run.stop.requested:
             run.fail("gcs-planner failed to start:\n" + "\n".join(run.gcs.lines[-20:]))

@@ -175,7 +175,7 @@ class OwnedChild:
         """Wait until it printed a ready line; False if it ended, timed out or ``stop`` was set."""
         deadline = time.monotonic() + timeout_s
         while not self._ready.wait(0.1):
-            if (stop is not None and stop.is_set()) or time.monotonic() > deadline:
+            if (stop is not None and stop.is_set()) or time.monotonic() > deadline or self.p.poll() is not None:
                 return False
         return self.running and not (stop is not None and stop.is_set())
 

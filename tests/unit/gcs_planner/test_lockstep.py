@@ -195,6 +195,7 @@ def test_cli_lockstep_flag_and_exit_status_on_a_refused_handshake(monkeypatch, c
 
         def __init__(self, *a, **kw):
             self.startup_marks = {}
+            self.decision_loop = type("Loop", (), {"on_warm": None})()
 
         async def run(self):
             return None
