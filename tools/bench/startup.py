@@ -11,7 +11,10 @@ run's summary:
 - ``first_decision_ms``: the first decision's own wall time (it must fit one sample time of
   sim time: ``Ts / speed-up``, 250 ms at speed-up 4);
 - the start-up steps (``extra.startup_marks_s``: the worker's imports, the planner built, the
-  warm-up's end, the first engagement), median over the runs.
+  warm-up's end, the first engagement), median over the runs;
+- the CPU seconds of the main process to its first decision and of the planner worker to its
+  warm-up's end (``extra.startup_cpu_s``): on a loaded machine the wall figures are mostly
+  waiting for a core, these are the work itself.
 
 The first run of a fresh checkout compiles numba's caches (tens of seconds); ``--discard 1``
 (the default) leaves the first run out of the statistics. Printed as Markdown with the machine
@@ -79,7 +82,8 @@ def run_once(scenario: str, base_port: int, duration_s: float, summary: Path, me
     return {"startup_wall_s": float(s["startup_wall_s"]), "first_decision_ms": float(s["first_decision_ms"]),
             "first_decision_t_s": float(s["first_decision_t_s"]), "decision_ms_p95": s.get("decision_ms_p95"),
             "skipped_decisions": int(s.get("skipped_decisions", 0)),
-            "marks": dict(s.get("extra", {}).get("startup_marks_s", {}))}
+            "marks": dict(s.get("extra", {}).get("startup_marks_s", {})),
+            "cpu": dict(s.get("extra", {}).get("startup_cpu_s") or {})}
 
 
 def _stats(values: Sequence[float], nd: int = 2) -> str:
@@ -137,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| first decision | {_stats([r['first_decision_ms'] for r in kept], 0)} ms "
           f"(one sample time at this speed-up: {1000 / args.speedup:.0f} ms) |")
     print(f"| decisions skipped (over-runs) | {_stats([r['skipped_decisions'] for r in kept], 0)} |")
+    for who in ("main", "worker"):
+        cpu = [float(r["cpu"][who]) for r in kept if r["cpu"].get(who) is not None]
+        print(f"| CPU of the {who} process to {'its first decision' if who == 'main' else 'its warm-up end'} "
+              f"| {_stats(cpu)} s |")
     names = sorted({k for r in kept for k in r["marks"]}, key=lambda k: float(np.median(
         [r["marks"][k] for r in kept if k in r["marks"]])))
     for k in names:
