@@ -182,7 +182,8 @@ def test_summary_percentiles_events_and_text():
                        events=[], setpoints_sent=0, rejected_frames=0, frames_rx=0, frames_tx=0,
                        skipped_decisions=0, run_span_s=None)
     text2 = format_summary(s2)
-    assert "nan" not in text2 and "uavNone" not in text2 and "n/a in 2.0 s wall" in text2
+    assert "nan" not in text2 and "uavNone" not in text2 and "no vehicle answered in 2.0 s wall" in text2
+    assert "link of tcp:127.0.0.1:5762: nothing received (0 frame(s) sent)" in text2
 
 
 def test_run_span_counts_from_the_first_decision_to_the_end():
