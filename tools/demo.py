@@ -2,7 +2,8 @@
 
 Starts the ground station and the simulator as two separate processes talking MAVLink over
 loopback UDP, runs the scenario (default ``urban1``, 3 UAVs, CRO, the full 100 s of sim
-time at speed-up 4, i.e. about 25 s of wall time), records to Rerun, and prints the
+time at speed-up 4, i.e. 25 s of flight and about 33 s of wall time in all once numba's
+caches are warm), records to Rerun, and prints the
 summary. No broker is needed.
 
 Run directory (default ``runs/<scenario>-<method>-seed<K>-<UTC time>/``)::
