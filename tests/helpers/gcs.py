@@ -104,7 +104,9 @@ def start_planner(base_port: int, *, scenario: str = "urban1", count: int = 3, m
     if max_evals is not None:
         args += ["--max-evals", str(max_evals)]
     proc = Proc(args + list(extra), "gcs-planner", **popen)
-    proc.wait_line("gcs-planner: ", 60.0)  # printed once imports are done, before the links open
+    # printed once the planner worker is warm (the links are already probing): a simulator started
+    # now meets a ground station that decides at once, as one started after the planner's warm-up
+    proc.wait_line("gcs-planner: planner ready", 120.0)
     return proc
 
 
