@@ -15,9 +15,14 @@ Map sections (every key below is read; optional keys show their default)::
     [origin]   lat_deg, lon_deg, alt_m    # geodetic origin of the local frame (WGS84)
     [area]     x_min, y_min, x_max, y_max # flyable/ground area, metres
     [timing]   duration_s = 100, sample_time_s = 1, physics_rate_hz = 50
-    [sensor]   fov_half_angle_deg         # required; gimbaled nadir cone half angle
+    [sensor]   fov_half_angle_deg         # required; camera cone half angle
                noise_std_m = 5            # geolocation noise (1 sigma, per axis)
                report_rate_hz = 2         # CAMERA_TRACKING_GEO_STATUS rate while visible
+               gimbal = "nadir"           # "nadir" (the paper's) or "pointable"; with
+                                          # "pointable" only (uavworld.camera):
+               max_tilt_deg = 60          #   largest tilt of the boresight from straight down
+               slew_rate_dps = 90         #   largest slew rate of the boresight, deg/s
+               max_range_m = 600          #   largest slant range of a recognised target, m
     [vehicle]  airspeed_mps = 30, altitude_m = 200, roll_limit_deg = 45,
                roll_time_constant_s = 0.25, roll_rate_limit_dps = 90,
                min_separation_m = 50      # nominal vehicle limits (the fleet reports its own)
@@ -55,7 +60,9 @@ if TYPE_CHECKING:
 __all__ = [
     "BUILDING_KEYS",
     "BUILTIN_SCENARIOS",
+    "GIMBALS",
     "MAP_SECTIONS",
+    "POINTABLE_KEYS",
     "TRUTH_SECTIONS",
     "Area",
     "CityMap",
@@ -71,10 +78,15 @@ __all__ = [
     "map_to_toml",
     "parse_map",
     "section_values",
+    "sensor_values",
 ]
 
 #: The map's sections in file order; ``buildings`` is an array of tables (``[[buildings]]``).
 MAP_SECTIONS = ("origin", "area", "timing", "sensor", "vehicle", "buildings")
+#: ``[sensor] gimbal`` values.
+GIMBALS = ("nadir", "pointable")
+#: ``[sensor]`` keys of a pointable gimbal only.
+POINTABLE_KEYS = ("max_tilt_deg", "slew_rate_dps", "max_range_m")
 #: The truth sections: read by the simulator only (``sim_vehicle.scenario``), which checks
 #: their keys; the map loader lets them pass unread.
 TRUTH_SECTIONS = ("wind", "target", "uavs")
@@ -139,17 +151,53 @@ class TimingConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """``[sensor]``: the gimbaled nadir camera every vehicle carries.
+    """``[sensor]``: the camera every vehicle carries, on a nadir or a pointable gimbal.
+
+    ``gimbal = "nadir"`` (the default) is the paper's sensor: a cone of half angle
+    ``fov_half_angle_deg`` held straight down. ``"pointable"`` is a gimbal the ground station
+    points (:mod:`uavworld.camera`): the same cone about the gimbal's actual boresight, tilted
+    at most ``max_tilt_deg`` from straight down, slewing at most ``slew_rate_dps``, and a
+    target recognised up to ``max_range_m`` of slant range. The three pointable keys are
+    refused in a nadir file (the paper's sensor has no such limits), and a nadir map is
+    written back without them, so every nadir file reads and writes as before.
 
     Attributes:
         fov_half_angle_deg: half angle of the camera cone, degrees (0 < angle <= 89).
         noise_std_m: geolocation noise of a detection, 1 sigma per axis, m.
         report_rate_hz: rate of ``CAMERA_TRACKING_GEO_STATUS`` while the target is visible.
+        gimbal: ``"nadir"`` or ``"pointable"``.
+        max_tilt_deg: pointable only: largest angle of the boresight from straight down, deg.
+        slew_rate_dps: pointable only: largest angular rate of the boresight, deg/s.
+        max_range_m: pointable only: largest slant range at which the target is recognised, m.
     """
 
     fov_half_angle_deg: float
     noise_std_m: float = 5.0
     report_rate_hz: float = 2.0
+    gimbal: str = "nadir"
+    max_tilt_deg: float = 60.0
+    slew_rate_dps: float = 90.0
+    max_range_m: float = 600.0
+
+    @property
+    def pointable(self) -> bool:
+        """True for a pointable gimbal."""
+        return self.gimbal == "pointable"
+
+    @property
+    def half_angle_rad(self) -> float:
+        """The cone's half angle, rad."""
+        return math.radians(self.fov_half_angle_deg)
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """Pointable: the largest tilt from straight down, rad."""
+        return math.radians(self.max_tilt_deg)
+
+    @property
+    def slew_rate_rad_s(self) -> float:
+        """Pointable: the largest slew rate, rad/s."""
+        return math.radians(self.slew_rate_dps)
 
     @property
     def tan_fov(self) -> float:
@@ -245,10 +293,19 @@ def map_from_tables(data: dict[str, Any], source: str, default_name: str) -> Cit
         physics_rate_hz=t.number("physics_rate_hz", 50.0, minimum=50.0),
     )
     s = root.sub("sensor", required=True, keys=field_names(SensorConfig))
+    gimbal = s.choice("gimbal", "nadir", GIMBALS)
+    if gimbal == "nadir":
+        for key in POINTABLE_KEYS:
+            if key in s.table:
+                raise s.fail(key, 'applies to gimbal = "pointable" only (this [sensor] is nadir)')
     sensor = SensorConfig(
         fov_half_angle_deg=s.number("fov_half_angle_deg", minimum=0.0, maximum=89.0, strict_min=True),
         noise_std_m=s.number("noise_std_m", 5.0, minimum=0.0),
         report_rate_hz=s.number("report_rate_hz", 2.0, minimum=0.0, strict_min=True),
+        gimbal=gimbal,
+        max_tilt_deg=s.number("max_tilt_deg", 60.0, minimum=0.0, maximum=89.0),
+        slew_rate_dps=s.number("slew_rate_dps", 90.0, minimum=0.0, strict_min=True),
+        max_range_m=s.number("max_range_m", 600.0, minimum=0.0, strict_min=True),
     )
     v = root.sub("vehicle", keys=field_names(VehicleConfig))
     vehicle = VehicleConfig(
@@ -297,13 +354,22 @@ def section_values(obj: DataclassInstance, *, floats: bool = False) -> dict[str,
     return out
 
 
+def sensor_values(sensor: SensorConfig) -> dict[str, Any]:
+    """``[sensor]`` as file values: a nadir sensor without the gimbal keys (its file as before)."""
+    values = section_values(sensor)
+    if not sensor.pointable:
+        for key in ("gimbal", *POINTABLE_KEYS):
+            values.pop(key, None)
+    return values
+
+
 def map_tables(city: CityMap) -> tuple[dict[str, Any], list[dict[str, float]]]:
     """The map's top-level values and sections, and its ``[[buildings]]`` tables, as plain data."""
     tables: dict[str, Any] = {"name": city.name,
                               "origin": section_values(city.origin, floats=True),
                               "area": section_values(city.area, floats=True),
                               "timing": section_values(city.timing),
-                              "sensor": section_values(city.sensor),
+                              "sensor": sensor_values(city.sensor),
                               "vehicle": section_values(city.vehicle)}
     buildings = [dict(zip(BUILDING_KEYS, (float(x) for x in row), strict=True)) for row in city.buildings]
     return tables, buildings

@@ -191,6 +191,22 @@ class TableReader:
             raise self.fail(key, f"expected an integer, got {value!r}")
         return value
 
+    def choice(self, key: str, default: str, choices: Sequence[str]) -> str:
+        """The string at ``key``, one of ``choices`` (``default`` when absent).
+
+        Raises:
+            MapError: not a string, or not one of ``choices`` (the message lists them).
+        """
+        if key not in self.table:
+            return default
+        value = self.table[key]
+        if not isinstance(value, str):
+            raise self.fail(key, f"expected a string, got {type(value).__name__} {value!r}")
+        if value not in choices:
+            listed = ", ".join(f'"{c}"' for c in choices)
+            raise self.fail(key, f"must be one of {listed}, got {value!r}")
+        return value
+
     def sub(self, key: str, *, required: bool = False, keys: Sequence[str] | None = None) -> TableReader:
         """The reader of sub-table ``key`` (an empty one when absent and not ``required``).
 
