@@ -11,6 +11,7 @@ positive roll banks right.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -42,6 +43,16 @@ class UavObs:
         sep_margin_m: this vehicle's separation margin, metres, added to the cost's separation
             distances of every pair it is in (the prediction error the ground station measured
             for it; 0: none).
+        pointable: [ours] the camera is on a pointable gimbal (``[sensor] gimbal = "pointable"``,
+            :mod:`uavworld.camera`); False: the paper's nadir cone. The planner assumes a
+            pointable gimbal looks at the predicted target (the region of interest the ground
+            station commands, ``Decision.gimbal_roi``): it sees the target within
+            :func:`uavworld.camera.pointable_reach_m` of its ground point, line of sight permitting.
+        max_tilt_rad: pointable only: largest tilt of the boresight from straight down, rad.
+        max_range_m: pointable only: largest slant range at which the target is recognised, m.
+        has_camera: False for a vehicle without a camera (none answered at bring-up): it is
+            flown (anti-collision, smoothness, the approach term) but never counts as seeing
+            the target nor as searching.
     """
 
     sysid: int
@@ -58,6 +69,10 @@ class UavObs:
     roll_lag_s: float = 0.0
     turn_gain: float = 1.0
     sep_margin_m: float = 0.0
+    pointable: bool = False
+    max_tilt_rad: float = 0.0
+    max_range_m: float = math.inf
+    has_camera: bool = True
 
 
 @dataclass(frozen=True)
@@ -95,6 +110,11 @@ class Decision:
         info: optimizer-specific diagnostics (reaction counts, convergence history, ...).
         airspeed_cmd: optional (N,) airspeed commands, m/s; None means "keep the airspeed".
             Only the LGVF-phase baseline sets it; the live MAVLink link does not apply it.
+        gimbal_roi: [ours] optional (N, 3) regions of interest, ENU m (z above ground), one per
+            UAV of ``sysids``: where each pointable gimbal is to look (the estimated target
+            while tracking, the search's aim while searching); a row of NaN: no region of
+            interest (the gimbal's neutral, straight down). None: no gimbal to point (a nadir
+            fleet), nothing is sent.
     """
 
     t_s: float
@@ -111,6 +131,7 @@ class Decision:
     solve_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
     airspeed_cmd: F64 | None = None
+    gimbal_roi: F64 | None = None
 
 
 class Planner(Protocol):

@@ -78,8 +78,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.planning.cost_kernel import LAG_ARCS, terms_kernel
+from gcs_planner.planning.cost_kernel import LAG_ARCS, OBSTACLE_REACH2_M2, terms_kernel
 from gcs_planner.planning.fleet_state import FleetState
+from gcs_planner.planning.sensor_reach import los_slope, near_buildings, raster_cell_m
 from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear
@@ -122,6 +123,10 @@ class CostConfig:
         visibility: "exact" (slab test per evaluation) or "raster" (lookup in a per-decision
             line-of-sight raster over each step's footprint disc).
         raster_cell_m: raster cell size, metres.
+        raster_max_cells: [ours] with a pointable camera in the fleet, the raster's side has at
+            most this many cells (the cell grows: 8.8 m for the 565 m reach of the default
+            pointable gimbal at 200 m); a nadir fleet keeps ``raster_cell_m``
+            (:func:`gcs_planner.planning.sensor_reach.raster_cell_m`).
         target_height_m: height of the target point for line-of-sight tests.
     """
 
@@ -141,6 +146,7 @@ class CostConfig:
     terminal_weight: float = 1.0
     visibility: Literal["exact", "raster"] = "exact"
     raster_cell_m: float = 5.0
+    raster_max_cells: int = 128
     target_height_m: float = TARGET_HEIGHT_M
 
     def __post_init__(self) -> None:
@@ -148,8 +154,8 @@ class CostConfig:
             raise ValueError(f"CostConfig.visibility must be 'exact' or 'raster', not {self.visibility!r}")
         if self.terminal_hold_steps < 0 or self.terminal_weight < 0:
             raise ValueError("CostConfig: terminal_hold_steps and terminal_weight must be >= 0")
-        if not (self.sigma_m > 0 and self.kappa_per_m > 0 and self.raster_cell_m > 0):
-            raise ValueError("CostConfig: sigma_m, kappa_per_m and raster_cell_m must be > 0")
+        if not (self.sigma_m > 0 and self.kappa_per_m > 0 and self.raster_cell_m > 0 and self.raster_max_cells > 0):
+            raise ValueError("CostConfig: sigma_m, kappa_per_m, raster_cell_m and raster_max_cells must be > 0")
         if not (math.isfinite(self.barrier_m) and self.barrier_m >= 0
                 and math.isfinite(self.barrier_weight) and self.barrier_weight >= 0):
             raise ValueError("CostConfig: barrier_m and barrier_weight must be finite and >= 0, got "
@@ -170,20 +176,6 @@ class CostTerms:
     j_reg: float
     j_pull: float
     total: float
-
-
-def near_buildings(buildings: F64, point: F64, radius_m: float) -> F64:
-    """Rows of ``buildings`` (B, 5) whose footprint comes within ``radius_m`` of ``point`` (2,).
-
-    A line of sight from a UAV whose footprint covers the target stays inside the disc of
-    radius ``h tan(theta)`` around the target, so only these boxes can block it.
-    """
-    if buildings.shape[0] == 0:
-        return buildings.reshape(0, 5)
-    dx = np.maximum(0.0, np.maximum(buildings[:, 0] - point[0], point[0] - buildings[:, 2]))
-    dy = np.maximum(0.0, np.maximum(buildings[:, 1] - point[1], point[1] - buildings[:, 3]))
-    near: F64 = buildings[dx * dx + dy * dy <= radius_m * radius_m]
-    return near
 
 
 class HorizonProblem:
@@ -245,9 +237,13 @@ class HorizonProblem:
     def _build_kernel_inputs(self) -> None:
         fl, cfg = self.fleet, self.config
         L = self._tgt_flat.shape[0]  # virtual steps: H hypotheses x (L + E) steps
-        reach = fl.reach_m
+        reach = fl.sensor_reach_m(cfg.target_height_m)
         r_max = float(reach.max())
-        near = [near_buildings(self.buildings, self._tgt_flat[j], r_max) for j in range(L)]
+        self._raster_cell = raster_cell_m(cfg, r_max, bool(np.any(fl.pointable > 0.5)))
+        slope = los_slope(fl.alt, reach, fl.has_camera, cfg.target_height_m,
+                          self._raster_cell if cfg.visibility == "raster" else 0.0)
+        near = [near_buildings(self.buildings, self._tgt_flat[j], r_max, slope=slope, target_height_m=cfg.target_height_m)
+                for j in range(L)]
         bmax = max(1, max(len(b) for b in near))
         self._boxes = np.zeros((L, bmax, 5))
         self._nbox = np.zeros(L, dtype=np.int64)
@@ -257,10 +253,13 @@ class HorizonProblem:
         # Rasters: one per distinct (altitude) among the vehicles, only if asked for.
         alt_keys = np.round(fl.alt, 1)
         uniq, inv = np.unique(alt_keys, return_inverse=True)
+        # A commanded row's squared reach stays above the obstacle threshold (a pointable camera
+        # below the target's sight point reaches 0 m, yet is not an obstacle); a nadir row's is.
+        reach2 = np.where(fl.commanded, np.maximum(reach * reach, OBSTACLE_REACH2_M2), reach * reach)
         self._uav = np.column_stack([
-            fl.east, fl.north, fl.yaw, fl.airspeed, fl.alt, reach * reach, fl.roll,
+            fl.east, fl.north, fl.yaw, fl.airspeed, fl.alt, reach2, fl.roll,
             1.0 / fl.roll_limit, fl.roll_limit, inv.astype(np.float64), fl.roll_lag, fl.turn_gain,
-            fl.sep_margin,
+            fl.sep_margin, fl.has_camera.astype(np.float64),
         ]).astype(np.float64)
         if cfg.visibility == "raster":
             self._rasters, self._rorigin = self._build_rasters(uniq, r_max, near)
@@ -269,7 +268,7 @@ class HorizonProblem:
             self._rorigin = np.zeros((L, 2))
         self._consts = np.array([
             self.dt_s, cfg.c_visible, cfg.p_unseen, cfg.sigma_m, cfg.kappa_per_m, cfg.d_safe_m,
-            cfg.target_height_m, 1.0 if cfg.visibility == "raster" else 0.0, cfg.raster_cell_m,
+            cfg.target_height_m, 1.0 if cfg.visibility == "raster" else 0.0, self._raster_cell,
             self.wind[0], self.wind[1], float(self.horizon), cfg.terminal_weight,
             cfg.w_obs, cfg.w_ac, cfg.w_reg, cfg.w_pull,
             float(len(self.target_weights)), *self.target_weights,
@@ -282,7 +281,7 @@ class HorizonProblem:
         Built with the reference slab test (``uavworld.visibility.line_of_sight_clear``) on
         the cells inside the footprint disc (plus one cell) that have a nearby building.
         """
-        cell = self.config.raster_cell_m
+        cell = self._raster_cell
         G = int(math.ceil(2.0 * r_max / cell))
         half = 0.5 * G * cell
         L = self._tgt_flat.shape[0]
@@ -314,7 +313,7 @@ class HorizonProblem:
             raise ValueError("raster_clear needs CostConfig(visibility='raster')")
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         G = self._rasters.shape[2]
-        cell = self.config.raster_cell_m
+        cell = self._raster_cell
         idx = ((xy - self._rorigin[step]) / cell).astype(np.int64)
         idx = np.clip(idx, 0, G - 1)
         k = int(self._uav[uav_index, 9])
@@ -393,7 +392,7 @@ class HorizonProblem:
         fl = self.fleet
         n, N, L, Lt = X.shape[0], self.n_uavs, self.horizon, self.n_steps
         U = np.clip(X.reshape(n, N, L), -fl.roll_limit[None, :, None], fl.roll_limit[None, :, None])
-        obst = ~fl.has_camera
+        obst = ~fl.commanded
         if obst.any():  # obstacle rows hold their current roll, whatever x says
             U[:, obst, :] = fl.roll[None, obst, None]
         e = np.broadcast_to(fl.east, (n, N)).copy()

@@ -34,12 +34,15 @@ __all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_RE
            "arc_kernel", "horizon_cost_cfunc", "los_clear_kernel", "pair_ac_kernel", "rollout_kernel",
            "terms_kernel"]
 
-#: Column layout of the per-UAV parameter array passed to the kernels. The last three (the
-#: vehicle's identified roll lag, turn gain and separation margin,
+#: Column layout of the per-UAV parameter array passed to the kernels. The last four (the
+#: vehicle's identified roll lag, turn gain and separation margin, and whether it has a camera,
 #: :class:`gcs_planner.planning.fleet_state.FleetState`) may be left off: a 10-column array
-#: flies the paper's model (no lag, gain 1, no margin).
+#: flies the paper's model (no lag, gain 1, no margin, a camera on every row). ``reach2`` is
+#: the square of the planning footprint's radius: ``(h tan theta)^2`` for a nadir camera, the
+#: pointable gimbal's reach (:func:`uavworld.camera.pointable_reach_m`) squared for a camera
+#: the planner assumes pointed at the predicted target.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
-              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin")
+              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin", "camera")
 
 #: Arcs per step of a vehicle with a roll lag: the flown roll (a first-order response) is held
 #: over each arc at its exact mean over the arc (see :func:`rollout_kernel`).
@@ -281,6 +284,12 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     for i in range(N):
         if uav[i, 5] < OBSTACLE_REACH2_M2:
             n_obst += 1
+    # [ours] a row without a camera (column camera 0) is flown and pulled like the others
+    # but never sees; without the column every row has one.
+    cam = np.ones(N, dtype=np.bool_)
+    if uav.shape[1] > 13:
+        for i in range(N):
+            cam[i] = uav[i, 13] > 0.5
     xb = np.empty(N * L)
     for k in range(n):
         x = X[k]
@@ -315,6 +324,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         reach = math.sqrt(uav[i, 5])
                         jpull += wq * (math.sqrt(d2) - reach) / reach
                         continue
+                    if not cam[i]:
+                        continue  # no camera: it cannot see the target it is over
                     if use_raster:
                         ix = int((pos[i, j, 0] - rorigin[vj, 0]) / cell)
                         iy = int((pos[i, j, 1] - rorigin[vj, 1]) / cell)
@@ -375,7 +386,7 @@ _f8 = types.float64
 HORIZON_COST_SIGNATURE = types.void(
     _f8[:, ::1],  # X (n, N*L)
     _f8[::1],  # f (n,) out
-    _f8[:, ::1],  # uav (N, 10)
+    _f8[:, ::1],  # uav (N, 10 .. 14)
     _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
     _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
     types.int64[::1],  # nbox (H * L_tot,)

@@ -11,6 +11,8 @@ Slow (Python loops over UAV pairs and hypotheses): for tests and reports, never 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erfc
@@ -18,6 +20,7 @@ from scipy.special import erfc
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_kernel import BARRIER_SCALE_M
 from uavworld.arrays import F64
+from uavworld.camera import clamp_tilt, pointing_to, visible_pointed
 from uavworld.visibility import visible
 
 __all__ = ["cost_reference", "pair_ac", "terms_reference", "visibility_reference"]
@@ -29,14 +32,26 @@ def visibility_reference(problem: HorizonProblem, X: F64, hypothesis: int = 0) -
 
 
 def _visibility(problem: HorizonProblem, P: F64, tgt: F64) -> NDArray[np.bool_]:
-    """Exact visibility of the target track ``tgt`` (L + E, 2) from the roll-out ``P`` (n, N, L + E, 3)."""
-    fl = problem.fleet
+    """Exact visibility of the target track ``tgt`` (L + E, 2) from the roll-out ``P`` (n, N, L + E, 3).
+
+    A nadir row: :func:`uavworld.visibility.visible`. A pointable row: its gimbal pointed at
+    the predicted target (:func:`uavworld.camera.pointing_to`), held within its tilt limit
+    (:func:`uavworld.camera.clamp_tilt`), and the simulator's own cone, range and occlusion
+    test about that pointing (:func:`uavworld.camera.visible_pointed`): the definition the
+    kernel's reach disc (:func:`uavworld.camera.pointable_reach_m`) stands for.
+    """
+    fl, tz = problem.fleet, problem.config.target_height_m
     n, N, L = P.shape[:3]
     vis = np.zeros((n, N, L), dtype=bool)
     for i in range(N):
         xyz = np.concatenate([P[:, i, :, :2], np.full((n, L, 1), fl.alt[i])], axis=-1)
-        vis[:, i, :] = visible(xyz, tgt[None, :, :], problem.buildings, float(fl.tan_fov[i]),
-                               problem.config.target_height_m)
+        if fl.pointable[i] > 0.5:
+            aim = np.concatenate([tgt, np.full((L, 1), tz)], axis=-1)[None, :, :]
+            yaw, pitch = clamp_tilt(*pointing_to(xyz, aim), float(fl.max_tilt[i]))
+            vis[:, i, :] = visible_pointed(xyz, yaw, pitch, tgt[None, :, :], problem.buildings,
+                                           math.atan(float(fl.tan_fov[i])), float(fl.max_range[i]), tz)
+        else:
+            vis[:, i, :] = visible(xyz, tgt[None, :, :], problem.buildings, float(fl.tan_fov[i]), tz)
     return vis
 
 
@@ -59,15 +74,16 @@ def terms_reference(problem: HorizonProblem, X: F64) -> F64:
     n, N, Lt = P.shape[:3]
     L = problem.horizon
     wj = np.where(np.arange(Lt) < L, 1.0, cfg.terminal_weight)
-    reach = fl.reach_m[None, :, None]
-    cam = fl.has_camera  # False: an obstacle row
+    reach = fl.sensor_reach_m(cfg.target_height_m)[None, :, None]
+    cmd = fl.commanded  # False: an obstacle row
+    cam = fl.has_camera  # False: an obstacle row or a row without a camera
     j_s = np.zeros(n)
     j_pull = np.zeros(n)
     for h, q in enumerate(problem.target_weights):
         vis = _visibility(problem, P, problem.target_hyps[h])
         d = P[..., :2] - problem.target_hyps[h][None, None, :, :]
         rho2 = np.sum(d * d, axis=-1)
-        j_pull += q * np.sum(np.where(cam[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)
+        j_pull += q * np.sum(np.where(cmd[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)
                              * wj, axis=(1, 2))
         vis = vis & cam[None, :, None]
         reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
@@ -86,7 +102,7 @@ def terms_reference(problem: HorizonProblem, X: F64) -> F64:
                 j_ac += (pair_ac(cfg, np.sqrt(np.sum(dxy * dxy, axis=-1) + dz * dz), margin) * wj).sum(axis=1)
     U = np.clip(X.reshape(n, N, L), -fl.roll_limit[None, :, None], fl.roll_limit[None, :, None])
     prev = np.concatenate([np.broadcast_to(fl.roll[None, :, None], (n, N, 1)), U[:, :, :-1]], axis=2)
-    du = (U - prev) / fl.roll_limit[None, :, None] * cam[None, :, None]
+    du = (U - prev) / fl.roll_limit[None, :, None] * cmd[None, :, None]
     j_reg = np.sum(du * du, axis=(1, 2))
     return np.column_stack([j_s, j_ac, j_reg, j_pull])
 
