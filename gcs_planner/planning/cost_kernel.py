@@ -65,7 +65,11 @@ _STRAIGHT = STRAIGHT_ROLL_RAD
 @njit(cache=True)
 def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: float,
                      boxes: np.ndarray, nbox: int) -> bool:
-    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5)."""
+    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5).
+
+    A box outside the segment's bounding box is skipped before the slab arithmetic (it cannot
+    be hit, and the slab test says so too: the result is the same, the test cheaper).
+    """
     dx = tx - sx
     dy = ty - sy
     dz = tz - sz
@@ -75,6 +79,9 @@ def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: 
         hi0 = boxes[b, 2]
         hi1 = boxes[b, 3]
         hi2 = boxes[b, 4]
+        # the segment's bounding box misses the closed box: no hit (the slab test's answer too)
+        if max(sx, tx) < lo0 or min(sx, tx) > hi0 or max(sy, ty) < lo1 or min(sy, ty) > hi1:
+            continue
         t_lo = -math.inf
         t_hi = math.inf
         miss = False

@@ -39,6 +39,8 @@ import numpy as np
 from gcs_planner.contract import Decision, TargetFix, UavObs
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.fleet_state import FleetState
+from gcs_planner.planning.gimbal import search_roi, tracking_roi
+from gcs_planner.planning.search.belief import map_reach_m
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, search_mode
 from gcs_planner.tracking.estimator import TargetEstimator
 from uavworld.angles import wrap_pi
@@ -65,6 +67,8 @@ class LgvfConfig:
         standoff_m: r_d, standoff radius in metres; ``None`` (default): it follows the camera,
             see :func:`standoff_radius` (150 m on urban1/urban2: 0.75 of the 200 m footprint).
         standoff_fraction: r_d as a fraction of the map's footprint radius (``standoff_m=None``).
+        pointable_standoff_fraction: [ours] on a map with a pointable gimbal, r_d as a fraction
+            of the pointed gimbal's reach instead (``standoff_m=None``, see :func:`standoff_radius`).
         turn_margin: r_d is at least this multiple of the minimum turn radius v^2 / (g tan phi_max).
         k_psi: heading gain, 1/s.
         clockwise: orbit direction (False: counter-clockwise, as the field above).
@@ -76,6 +80,7 @@ class LgvfConfig:
 
     standoff_m: float | None = None
     standoff_fraction: float = 0.75
+    pointable_standoff_fraction: float = 0.25
     turn_margin: float = 1.1
     k_psi: float = 1.0
     clockwise: bool = False
@@ -89,8 +94,10 @@ class LgvfConfig:
             raise ValueError(f"LgvfConfig.variant must be 'fixed' or 'phase', not {self.variant!r}")
         if self.standoff_m is not None and not self.standoff_m > 0:
             raise ValueError("LgvfConfig: standoff_m must be > 0 (or None: follow the footprint)")
-        if not (0.0 < self.standoff_fraction <= 1.0 and self.turn_margin >= 1.0):
-            raise ValueError("LgvfConfig: standoff_fraction must be in (0, 1] and turn_margin >= 1")
+        if not (0.0 < self.standoff_fraction <= 1.0 and 0.0 < self.pointable_standoff_fraction <= 1.0
+                and self.turn_margin >= 1.0):
+            raise ValueError("LgvfConfig: standoff_fraction and pointable_standoff_fraction must be in (0, 1], "
+                             "turn_margin >= 1")
         if not (self.k_psi > 0 and self.ff_dt_s > 0):
             raise ValueError("LgvfConfig: k_psi and ff_dt_s must be > 0")
 
@@ -108,11 +115,21 @@ def standoff_radius(cfg: LgvfConfig, scenario: CityMap) -> float:
     floor (1.1 x 91.7 m at 30 m/s and 45 deg) binds only below a 135 m footprint, where a
     circle of 0.75 R is tighter than the vehicle turns with margin; the orbit then sits at
     101 m, still inside a 120 m footprint. An explicit ``standoff_m`` is used as it is.
+
+    [ours] With a pointable gimbal (``[sensor] gimbal = "pointable"``), which every method
+    points at the estimated target (:mod:`gcs_planner.planning.gimbal`), the target is seen
+    anywhere within the pointed reach R_p (:func:`gcs_planner.planning.search.belief.map_reach_m`,
+    565 m at 200 m with the default gimbal), so the orbit need not sit over the target: R is
+    R_p and the fraction ``pointable_standoff_fraction`` (0.25: 141 m, close to the nadir
+    baseline's 150 m orbit and its steep view into the street canyons, 35 deg from the
+    vertical; a wider orbit looks more obliquely and is occluded more).
     """
     if cfg.standoff_m is not None:
         return float(cfg.standoff_m)
     v = scenario.vehicle
     turn = v.airspeed_mps ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(v.roll_limit_deg)))
+    if scenario.sensor.pointable:
+        return round(max(cfg.pointable_standoff_fraction * map_reach_m(scenario), cfg.turn_margin * turn), 1)
     return round(max(cfg.standoff_fraction * scenario.footprint_radius_m, cfg.turn_margin * turn), 1)
 
 
@@ -269,9 +286,11 @@ class LgvfPlanner:
                 tp, tc, x, P = xs[:, :2].copy(), Ps[:, :2, :2].copy(), self.estimator.x, self.estimator.P
             else:
                 tp, tc, x, P = np.full((L, 2), np.nan), np.full((L, 2, 2), np.nan), np.full(6, np.nan), np.full((6, 6), np.nan)
+            b = self.searcher.belief
+            roi = None if fleet is None else search_roi(fleet, None if b is None else b.last_aims)
             return Decision(t_s, () if fleet is None else fleet.sysids, roll, plan,
                             np.zeros((n, L, 2)), tp, tc, x, P, cost=math.nan, nfev=0,
-                            solve_s=time.perf_counter() - t0, info=info)
+                            solve_s=time.perf_counter() - t0, info=info, gimbal_roi=roi)
         self.searcher.stop()
         xs, Ps = self.estimator.horizon(L, Ts)
         est = self.estimator.x
@@ -303,4 +322,5 @@ class LgvfPlanner:
             target_pred=xs[:, :2].copy(), target_cov=Ps[:, :2, :2].copy(), target_est=est,
             target_est_cov=self.estimator.P, cost=math.nan, nfev=0,
             solve_s=time.perf_counter() - t0, info=info, airspeed_cmd=airspeed_cmd,
+            gimbal_roi=tracking_roi(fleet, est, Ts, self.cost_config.target_height_m),
         )

@@ -37,6 +37,7 @@ from gcs_planner.optimizers import OPTIMIZERS, Budget, Problem, minimize
 from gcs_planner.planning.cost import CostConfig, CostTerms, HorizonProblem
 from gcs_planner.planning.cost_cfunc import horizon_kernel
 from gcs_planner.planning.fleet_state import FleetState, is_obstacle
+from gcs_planner.planning.gimbal import search_roi, tracking_roi
 from gcs_planner.planning.lgvf import LgvfConfig
 from gcs_planner.planning.search.searcher import SearchConfig, Searcher, belief_grid, search_mode
 from gcs_planner.tracking.estimator import EstimatorConfig, TargetEstimator
@@ -275,6 +276,7 @@ class RhcPlanner:
             predicted_paths=problem.predicted_paths(x), target_pred=target_pred,
             target_cov=target_cov, target_est=est, target_est_cov=est_cov,
             cost=float(res.fun), nfev=int(res.nfev), solve_s=time.perf_counter() - t0, info=info,
+            gimbal_roi=tracking_roi(fleet, est, Ts, cfg.cost.target_height_m),
         )
 
     def _prediction(self, L: int, Ts: float) -> tuple[F64, F64, F64, F64]:
@@ -290,6 +292,8 @@ class RhcPlanner:
         plan = np.repeat(roll[:, None], L, axis=1)
         E = self.config.cost.terminal_hold_steps
         dummy = HorizonProblem(fleet, np.zeros((L + E, 2)), np.zeros((0, 5)), Ts, self.config.cost, wind_mps=wind)
+        b = self.searcher.belief
         return Decision(t_s, fleet.sysids, plan[:, 0].copy(), plan, dummy.predicted_paths(plan.reshape(-1)),
-                        tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info)
+                        tp, tc, x, P, cost=math.nan, nfev=0, solve_s=time.perf_counter() - t0, info=info,
+                        gimbal_roi=search_roi(fleet, None if b is None else b.last_aims))
 

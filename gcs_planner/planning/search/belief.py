@@ -23,7 +23,9 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
   default) makes the walk's reach match a straight mover's over the first few seconds, the
   time scale on which the fleet can act on it (an approximation, not a motion model);
 - **negative information**: every support cell that a UAV's camera has in view now (inside its
-  footprint and with a clear line of sight, :func:`uavworld.visibility.visible`) is multiplied
+  footprint and with a clear line of sight, :func:`uavworld.visibility.visible`; a pointable
+  gimbal's cone about its aim, the richest cell in its reach that it can see,
+  :meth:`TargetBelief.in_view`) is multiplied
   by ``p_miss``, the chance that the target there is not reported within one sample time; then
   the grid is renormalised. A camera fix ends the search (the estimator takes over).
 
@@ -44,9 +46,14 @@ from gcs_planner.planning.cost_kernel import los_clear_kernel
 from gcs_planner.planning.fleet_state import FleetState
 from uavworld.arrays import F64
 from uavworld.map import CityMap
-from uavworld.visibility import TARGET_HEIGHT_M, visible
+from uavworld.camera import NADIR_PITCH, clamp_tilt, pointable_reach_m, pointing_to, visible_pointed
+from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
 
-__all__ = ["TargetBelief", "ViewTable", "cell_centres", "disc_kernel"]
+__all__ = ["AIM_CANDIDATES", "TargetBelief", "ViewTable", "cell_centres", "disc_kernel", "map_reach_m"]
+
+#: A pointable camera's search aim is the richest of this many richest cells in its reach that
+#: it can see (line of sight clear); none clear: no aim (the gimbal's neutral, and no view).
+AIM_CANDIDATES = 64
 
 
 def cell_centres(lo: float, length: float, n: int) -> F64:
@@ -85,6 +92,11 @@ class ViewTable:
     each the support cells inside the footprint radius ``altitude x tan(theta)`` with a clear
     line of sight from the camera at the map's altitude. ``seen`` is a dense (G, M) boolean
     table (a few MB for a 1.5 km map).
+
+    [ours] With a pointable gimbal (``[sensor] gimbal = "pointable"``) the radius is the
+    pointed gimbal's reach at the map's altitude (:func:`uavworld.camera.pointable_reach_m`,
+    about 565 m with the defaults): the cells a camera above the goal can see by pointing at
+    them, one cone at a time, as the search's aim sweeps them (:meth:`TargetBelief.aims`).
     """
 
     def __init__(self, belief: TargetBelief, city: CityMap, goal_step_m: float) -> None:
@@ -98,7 +110,7 @@ class ViewTable:
         boxes = np.ascontiguousarray(belief.buildings, dtype=np.float64).reshape(-1, 5)
         _view_table_kernel(np.ascontiguousarray(self.goals_xy[:, 0]), np.ascontiguousarray(self.goals_xy[:, 1]),
                            np.ascontiguousarray(belief.cells_xy[:, 0]), np.ascontiguousarray(belief.cells_xy[:, 1]),
-                           float(city.vehicle.altitude_m), float(city.footprint_radius_m), TARGET_HEIGHT_M,
+                           float(city.vehicle.altitude_m), map_reach_m(city), TARGET_HEIGHT_M,
                            boxes, self.seen)
         self._seen_f = self.seen.astype(np.float64)
 
@@ -106,6 +118,15 @@ class ViewTable:
         """(G,) the mass (of the support vector ``p_support``) a camera above each goal sees."""
         out: F64 = self._seen_f @ p_support
         return out
+
+
+def map_reach_m(city: CityMap) -> float:
+    """The camera's planning footprint at the map's altitude: the nadir footprint or the pointed gimbal's reach, m."""
+    s = city.sensor
+    if not s.pointable:
+        return float(city.footprint_radius_m)
+    return float(pointable_reach_m(city.vehicle.altitude_m - TARGET_HEIGHT_M, s.half_angle_rad, s.max_tilt_rad,
+                                   s.max_range_m))
 
 
 class TargetBelief:
@@ -154,6 +175,8 @@ class TargetBelief:
         self._kernel_r: float | None = None
         self._kernel = disc_kernel(1.0)
         self._nfree = self._support_f
+        #: (N, 3) where each pointable camera was aimed by the last :meth:`in_view` (NaN: no aim).
+        self.last_aims: F64 = np.zeros((0, 3))
         self.reset_uniform()
 
     # ------------------------------------------------------------------ priors
@@ -205,20 +228,49 @@ class TargetBelief:
         self._set(p)
 
     def in_view(self, fleet: FleetState) -> NDArray[np.bool_]:
-        """(nx, ny) support cells some camera of ``fleet`` has in view now (cone and line of sight)."""
+        """(nx, ny) support cells some camera of ``fleet`` has in view now (cone and line of sight).
+
+        A nadir camera sees its footprint disc (:func:`uavworld.visibility.visible`). A
+        pointable one sees the cone about its aim (:meth:`aims`, the richest cell it can see;
+        kept in :attr:`last_aims` for the gimbal commands): in the cone, in range and with a
+        clear line of sight (:func:`uavworld.camera.visible_pointed`). The aims are chosen
+        camera by camera (sysid order), each from the cells no earlier camera has in view.
+        """
         seen = np.zeros(self.cells_xy.shape[0], dtype=bool)
-        for i in np.flatnonzero(fleet.has_camera):  # obstacle rows have no camera
-            reach = float(fleet.alt[i] * fleet.tan_fov[i])
+        reach_all = fleet.reach_m
+        self.last_aims = np.full((fleet.n, 3), np.nan)
+        for i in sorted(np.flatnonzero(fleet.has_camera), key=lambda k: fleet.sysids[k]):  # obstacle rows: none
+            reach = float(reach_all[i])
             d2 = (self.cells_xy[:, 0] - fleet.east[i]) ** 2 + (self.cells_xy[:, 1] - fleet.north[i]) ** 2
             near = np.flatnonzero((d2 <= reach * reach) & ~seen)
             if near.size == 0:
                 continue
             uav = np.array([fleet.east[i], fleet.north[i], fleet.alt[i]])
-            ok = visible(uav[None, :], self.cells_xy[near], self.buildings, float(fleet.tan_fov[i]))
+            if fleet.pointable[i] > 0.5:
+                ok = self._pointed_view(fleet, int(i), uav, near)
+            else:
+                ok = visible(uav[None, :], self.cells_xy[near], self.buildings, float(fleet.tan_fov[i]))
             seen[near[ok]] = True
         out = np.zeros((self.nx, self.ny), dtype=bool)
         out[self.support] = seen
         return out
+
+    def _pointed_view(self, fleet: FleetState, i: int, uav: F64, near: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """Which of the cells ``near`` pointable camera ``i`` sees, aimed at the richest one it can see."""
+        p = self.p[self.support][near]
+        order = np.argsort(-p, kind="stable")[:AIM_CANDIDATES]
+        cand = self.cells_xy[near[order]]
+        tgt = np.column_stack([cand, np.full(len(cand), TARGET_HEIGHT_M)])
+        clear = line_of_sight_clear(np.broadcast_to(uav, tgt.shape), tgt, self.buildings)
+        if clear.any():
+            aim = tgt[int(np.argmax(clear))]
+            self.last_aims[i] = aim
+            yaw, pitch = clamp_tilt(*pointing_to(uav, aim), float(fleet.max_tilt[i]))
+        else:  # nothing in reach it can see: no aim, the gimbal's neutral (straight down)
+            yaw, pitch = np.zeros(()), np.full((), NADIR_PITCH)
+        seen: NDArray[np.bool_] = visible_pointed(uav[None, :], yaw, pitch, self.cells_xy[near], self.buildings,
+                                                  math.atan(float(fleet.tan_fov[i])), float(fleet.max_range[i]))
+        return seen
 
     def observe(self, fleet: FleetState) -> float:
         """Negative information from every camera now; returns the mass that was in view."""

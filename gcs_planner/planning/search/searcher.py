@@ -251,7 +251,7 @@ class Searcher:
         taken: list[tuple[float, float, float]] = []  # (x, y, exclusion radius)
         goals: dict[int, tuple[float, float]] = {}
         for i in sorted(np.flatnonzero(fleet.has_camera), key=lambda k: fleet.sysids[k]):
-            reach = float(fleet.alt[i] * fleet.tan_fov[i])
+            reach = float(fleet.reach_m[i])  # the nadir footprint, or the pointed gimbal's reach
             if self._view is not None:
                 mass = self._view.mass(remaining)
             else:

@@ -11,7 +11,11 @@ import pytest
 from gcs_planner.contract import UavObs
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_cfunc import horizon_kernel
-from gcs_planner.planning.cost_reference import cost_reference, terms_reference, visibility_reference
+from gcs_planner.planning.cost_reference import (
+    cost_reference,
+    terms_reference,
+    visibility_reference,
+)
 from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.sensor_reach import los_slope, near_buildings
 from sim_vehicle.scenario import load_scenario
