@@ -9,44 +9,37 @@ Fleet state is held as arrays of shape (N,) so one physics tick steps every UAV 
 handful of numpy operations, whatever the fleet size (``docs/results/design-notes.md``).
 Per-vehicle parameters (airspeed, altitude, roll limit, camera field of view) are arrays
 too, because each vehicle's parameters can be changed over MAVLink.
+
+The camera (``[sensor] gimbal``): with the paper's nadir sensor every camera looks straight
+down and :meth:`World.visibility` is the cone of :func:`uavworld.visibility.visible`, as it
+always was; with a pointable one each vehicle's gimbal (:mod:`sim_vehicle.payload.gimbal`)
+steps toward its command every physics tick, and what a camera sees is
+:func:`uavworld.camera.visible_pointed` about its actual pointing (the cone's half angle is
+the vehicle's ``CAM_FOV_HALF_DEG``, the tilt, slew and range limits the scenario's).
+:meth:`World.set_gimbal_roi` / :meth:`World.set_gimbal_angles` command a gimbal,
+:meth:`World.pointing` reads where every camera looks.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_vehicle.detection import Detection
+from sim_vehicle.payload.gimbal import GimbalBank
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.target import TargetRoute
 from sim_vehicle.wind_estimate import WindEstimate
 from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
+from uavworld.camera import NADIR_PITCH, visible_pointed
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 from uavworld.seeding import world_streams
 from uavworld.visibility import visible
 
 __all__ = ["Detection", "World"]
-
-
-@dataclass(frozen=True)
-class Detection:
-    """A geolocated target report from one UAV's camera (local ENU frame).
-
-    ``position`` and ``velocity`` carry the simulated measurement noise; ``h_acc_m`` and
-    ``vel_acc_mps`` are the 1-sigma accuracies the camera claims; ``distance_m`` is the
-    slant range camera -> target.
-    """
-
-    uav_index: int
-    t_s: float
-    position: F64
-    velocity: F64
-    h_acc_m: float
-    vel_acc_mps: float
-    distance_m: float
 
 
 class World:
@@ -111,6 +104,13 @@ class World:
         self._ticks = 0
         self._prev_yaw = self.yaw.copy()
         self.yaw_rate = np.zeros(n)
+        sensor = scenario.sensor
+        #: True when the scenario's camera is on a pointable gimbal (``[sensor] gimbal``).
+        self.pointable: bool = sensor.pointable
+        #: The pointable gimbals (None for the nadir sensor: every camera looks straight down).
+        self.gimbals: GimbalBank | None = (
+            GimbalBank(n, sensor.max_tilt_rad, sensor.slew_rate_rad_s) if sensor.pointable else None)
+        self.max_range_m = float(sensor.max_range_m)
 
     # ---------------------------------------------------------------- state access
 
@@ -131,14 +131,25 @@ class World:
         """True target (position (2,), velocity (2,)) at the current sim time."""
         return self.route.state_at(self.t_s)
 
+    def pointing(self) -> F64:
+        """(N, 2) each camera's actual earth-frame (yaw, pitch), rad; a nadir camera's is (0, -pi/2)."""
+        if self.gimbals is None:
+            return np.column_stack([np.zeros(self.n), np.full(self.n, NADIR_PITCH)])
+        return self.gimbals.pointing()
+
     def visibility(self) -> NDArray[np.bool_]:
-        """(N,) True where UAV i's camera sees the true target now (cone and no occlusion)."""
+        """(N,) True where UAV i's camera sees the true target now (cone, range, no occlusion)."""
         tgt, _ = self.target_state()
         pos = self.positions
         mask = np.zeros(self.n, dtype=bool)
+        g = self.gimbals
         for tf in np.unique(self.tan_fov):  # per-vehicle FOV parameter
             sel = self.tan_fov == tf
-            mask[sel] = visible(pos[sel], tgt[None, :], self.scenario.buildings, float(tf))
+            if g is None:
+                mask[sel] = visible(pos[sel], tgt[None, :], self.scenario.buildings, float(tf))
+            else:
+                mask[sel] = visible_pointed(pos[sel], g.yaw[sel], g.pitch[sel], tgt[None, :],
+                                            self.scenario.buildings, math.atan(float(tf)), self.max_range_m)
         return mask
 
     # ---------------------------------------------------------------- commands and time
@@ -152,8 +163,27 @@ class World:
         """Roll commands for the whole fleet, (N,) radians (clamped)."""
         self.roll_cmd[:] = np.clip(np.asarray(roll_rad, dtype=np.float64), -self.roll_limit, self.roll_limit)
 
+    def set_gimbal_roi(self, index: int, xyz: tuple[float, float, float] | None) -> None:
+        """UAV ``index``'s gimbal looks at the point ``xyz`` (local ENU, z above ground); None: straight down.
+
+        The gimbal turns toward it within its slew rate, tracking it as the aircraft moves,
+        as nearly as its tilt limit allows. Ignored by a nadir camera (a fixed gimbal: its
+        pointing stays straight down). A non-finite point raises :class:`ValueError`.
+        """
+        if self.gimbals is not None:
+            self.gimbals.set_roi(index, xyz)
+
+    def set_gimbal_angles(self, index: int, yaw_rad: float, pitch_rad: float) -> None:
+        """UAV ``index``'s gimbal points at earth-frame (``yaw_rad`` from north, ``pitch_rad``).
+
+        The pitch is clamped to the tilt limit (``-pi/2 .. -pi/2 + max_tilt``); ignored by a
+        nadir camera. Non-finite angles raise :class:`ValueError`.
+        """
+        if self.gimbals is not None:
+            self.gimbals.set_angles(index, yaw_rad, pitch_rad)
+
     def tick(self) -> None:
-        """One physics tick (1/physics_rate_hz): roll autopilot, then exact Dubins ZOH."""
+        """One physics tick (1/physics_rate_hz): roll autopilot, exact Dubins ZOH, then the gimbals."""
         dt = self.dt_phys
         if self.roll_lag_s > 0.0:
             a = math.exp(-dt / self.roll_lag_s)
@@ -169,6 +199,8 @@ class World:
             self.east, self.north, self.yaw, self.roll, self.airspeed, dt, self.wind[0], self.wind[1]
         )
         self.yaw_rate = wrap_pi(self.yaw - self._prev_yaw) / dt
+        if self.gimbals is not None:
+            self.gimbals.step(dt, self.positions, self.yaw)
         self._ticks += 1
         self.t_s = self._ticks * dt
         self.wind_estimate.advance(self.t_s)
@@ -188,6 +220,8 @@ class World:
         self.roll_cmd = np.array(roll_cmd, dtype=np.float64)
         with np.errstate(invalid="ignore"):
             self.yaw_rate = wrap_pi(self.yaw - self._prev_yaw) / self.dt_phys
+        if self.gimbals is not None:  # an unknown state (NaN) leaves the gimbal where it is
+            self.gimbals.step(self.dt_phys, self.positions, self.yaw)
         self._ticks += 1
         self.t_s = self._ticks * self.dt_phys
         self.wind_estimate.advance(self.t_s)

@@ -34,7 +34,8 @@ __all__ = [
 ]
 
 #: Scenario files shipped with the package (``uavworld/scenarios/NAME.toml``).
-BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive")
+BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive",
+                     "downtown-pointable")
 
 
 class MapError(ValueError):

@@ -1,13 +1,8 @@
-"""A vehicle's payload as MAVLink components of its own: the camera (a gimbal joins it later)."""
+"""A vehicle's payload: the camera and the gimbal it sits on, MAVLink components of their own.
 
-from sim_vehicle.payload.camera import (
-    CAMERA_COMPID,
-    CameraComponent,
-    CameraCounters,
-    half_angle_rad,
-    sensor_size_mm,
-    tracking_geo_status,
-)
-
-__all__ = ["CAMERA_COMPID", "CameraComponent", "CameraCounters", "half_angle_rad", "sensor_size_mm",
-           "tracking_geo_status"]
+:mod:`sim_vehicle.payload.camera` is the camera (component 100); :mod:`sim_vehicle.payload.gimbal`
+the pointing the world steps; :mod:`sim_vehicle.payload.gimbal_manager` its MAVLink gimbal
+manager (on the autopilot, component 1) and gimbal device (component 154). Import the modules
+themselves: the package re-exports nothing, so the world (:mod:`sim_vehicle.world`) imports the
+gimbal without importing the camera.
+"""

@@ -37,7 +37,7 @@ from typing import Any
 
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink as ml
-from sim_vehicle.world import Detection
+from sim_vehicle.detection import Detection
 
 __all__ = [
     "CAMERA_COMPID",

@@ -109,6 +109,15 @@ def test_round_trip_builtin(name: str, tmp_path: Path) -> None:
     assert from_file.source == str(path)
 
 
+def test_downtown_pointable_is_downtown_with_the_pointable_camera() -> None:
+    base, sc = load_scenario("downtown"), load_scenario("downtown-pointable")
+    assert sc.sensor.pointable and sc.sensor.fov_half_angle_deg == 20.0
+    assert (sc.sensor.max_tilt_deg, sc.sensor.slew_rate_dps, sc.sensor.max_range_m) == (60.0, 90.0, 600.0)
+    same_sensor = replace(sc.sensor, fov_half_angle_deg=base.sensor.fov_half_angle_deg, gimbal="nadir")
+    again = replace(sc, map=replace(sc.map, name=base.name, sensor=same_sensor))
+    assert_same(base, again)
+
+
 def test_round_trip_escapes_the_name() -> None:
     sc = parse_scenario(MINIMAL)
     odd = replace(sc, map=replace(sc.map, name='Zürich "old town" \\ 2'))

@@ -1,0 +1,176 @@
+"""The simulated gimbals: each vehicle's camera pointing, its command, one physics step (pure).
+
+The pointable sensor of :mod:`uavworld.camera` on every vehicle of the world, held as (N,)
+arrays like the rest of :class:`sim_vehicle.world.World`'s fleet state:
+
+- **State**: each gimbal's actual earth-frame pointing, ``yaw`` (rad, clockwise from north)
+  and ``pitch`` (rad, -pi/2 straight down): :attr:`GimbalBank.yaw`, :attr:`GimbalBank.pitch`.
+  Every gimbal starts straight down with yaw 0.
+- **Command** (one per gimbal, the last one given wins):
+
+  * ``NEUTRAL`` (the start, ``MAV_CMD_DO_SET_ROI_NONE``): straight down, the yaw kept;
+  * ``ANGLES``: a pitch and a yaw, the yaw earth-frame (from north) or vehicle-frame (from the
+    vehicle's heading, so the camera turns with the aircraft: MAVLink's "yaw follow");
+  * ``ROI``: a region of interest, a point ``(x, y, z)`` of the local ENU frame (z above the
+    ground): the boresight toward it from the vehicle's position *now*, every step, so a
+    moving aircraft keeps the point in view.
+
+  The commanded pointing is brought within the tilt limit by :func:`uavworld.camera.clamp_tilt`
+  (an ROI beyond the limit is looked at as nearly as the gimbal can).
+- **Step** (:meth:`GimbalBank.step`, once per physics tick): each boresight turns toward its
+  command along the great circle at most ``slew_rate x dt`` (:func:`slew_many`, the vectorised
+  :func:`uavworld.camera.slew`, tested equal to it).
+
+A nadir world has no gimbal bank: its cameras look straight down, ``(0, -pi/2)``, always.
+The MAVLink side (validation, limits, the gimbal protocol v2 messages) is
+:mod:`sim_vehicle.payload.gimbal_manager`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uavworld.arrays import F64
+from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to
+
+__all__ = ["ANGLES", "NEUTRAL", "ROI", "GimbalBank", "slew_many"]
+
+#: Command kinds (:attr:`GimbalBank.mode`).
+NEUTRAL, ANGLES, ROI = 0, 1, 2
+
+
+def slew_many(yaw: F64, pitch: F64, yaw_cmd: F64, pitch_cmd: F64, max_step: ArrayLike) -> tuple[F64, F64]:
+    """:func:`uavworld.camera.slew` for (N,) arrays of pointings: at most ``max_step`` rad each.
+
+    Same great-circle interpolation, same landing on the command when within the step, same
+    turn through the vertical plane of the current yaw for opposite directions.
+    """
+    a = boresight(yaw, pitch)
+    b = boresight(yaw_cmd, pitch_cmd)
+    step = np.broadcast_to(np.asarray(max_step, dtype=np.float64), yaw.shape)
+    ang = np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
+    land = ang <= step
+    out_yaw = np.where(land, yaw_cmd, yaw).astype(np.float64)
+    out_pitch = np.where(land, pitch_cmd, pitch).astype(np.float64)
+    move = ~land
+    if move.any():
+        am, bm, angm = a[move], b[move], ang[move]
+        s = np.sin(angm)
+        opposite = s < 1e-12
+        if opposite.any():
+            bm[opposite] = boresight(yaw[move][opposite], pitch[move][opposite] + math.pi)
+            s = np.where(opposite, 1.0, s)
+            angm = np.where(opposite, math.pi, angm)
+        f = step[move] / angm
+        v = (np.sin((1.0 - f) * angm)[:, None] * am + np.sin(f * angm)[:, None] * bm) / s[:, None]
+        horiz = np.hypot(v[:, 0], v[:, 1])
+        out_yaw[move] = np.where(horiz > 1e-12, np.arctan2(v[:, 0], v[:, 1]), yaw[move])
+        out_pitch[move] = np.arctan2(v[:, 2], horiz)
+    return out_yaw, out_pitch
+
+
+class GimbalBank:
+    """N earth-stabilised pointable gimbals: state, commands and the physics step.
+
+    Args:
+        n: number of gimbals (one per vehicle).
+        max_tilt: largest tilt of the boresight from straight down, rad.
+        slew_rate: largest angular rate of the boresight, rad/s.
+    """
+
+    def __init__(self, n: int, max_tilt: float, slew_rate: float) -> None:
+        if not (math.isfinite(max_tilt) and 0.0 <= max_tilt < 0.5 * math.pi):
+            raise ValueError(f"max_tilt must be in [0, pi/2), got {max_tilt!r}")
+        if not (math.isfinite(slew_rate) and slew_rate > 0.0):
+            raise ValueError(f"slew_rate must be > 0, got {slew_rate!r}")
+        self.n = n
+        self.max_tilt = float(max_tilt)
+        self.slew_rate = float(slew_rate)
+        #: Actual earth-frame pointing, rad.
+        self.yaw = np.zeros(n)
+        self.pitch = np.full(n, NADIR_PITCH)
+        #: Command kind per gimbal (:data:`NEUTRAL`, :data:`ANGLES`, :data:`ROI`).
+        self.mode = np.full(n, NEUTRAL, dtype=np.int64)
+        #: ANGLES: commanded yaw (earth frame, or from the heading where ``yaw_vehicle_frame``), pitch.
+        self.cmd_yaw = np.zeros(n)
+        self.cmd_pitch = np.full(n, NADIR_PITCH)
+        self.yaw_vehicle_frame = np.zeros(n, dtype=bool)
+        #: ROI: the point looked at, local ENU (z above the ground).
+        self.roi = np.zeros((n, 3))
+
+    # ---------------------------------------------------------------- commands
+
+    def _check(self, index: int) -> int:
+        i = int(index)
+        if not 0 <= i < self.n:
+            raise IndexError(f"gimbal index {index!r} out of range 0..{self.n - 1}")
+        return i
+
+    def set_neutral(self, index: int) -> None:
+        """Gimbal ``index`` looks straight down (keeping its yaw)."""
+        self.mode[self._check(index)] = NEUTRAL
+
+    def set_angles(self, index: int, yaw: float, pitch: float, *, vehicle_frame: bool = False) -> None:
+        """Gimbal ``index`` points at (``yaw``, ``pitch``) rad; pitch clamped to the tilt limit.
+
+        ``vehicle_frame``: the yaw is from the vehicle's heading (it turns with the aircraft),
+        else from north. Non-finite angles raise :class:`ValueError`, the command unchanged.
+        """
+        i = self._check(index)
+        if not (math.isfinite(yaw) and math.isfinite(pitch)):
+            raise ValueError(f"gimbal angles must be finite, got yaw={yaw!r} pitch={pitch!r}")
+        _, p = clamp_tilt(yaw, pitch, self.max_tilt)
+        self.mode[i] = ANGLES
+        self.cmd_yaw[i] = math.remainder(float(yaw), 2.0 * math.pi)
+        self.cmd_pitch[i] = float(p)
+        self.yaw_vehicle_frame[i] = bool(vehicle_frame)
+
+    def set_roi(self, index: int, xyz: tuple[float, float, float] | None) -> None:
+        """Gimbal ``index`` looks at the point ``xyz`` (local ENU, z above ground); None: neutral.
+
+        A non-finite point raises :class:`ValueError`, the command unchanged.
+        """
+        i = self._check(index)
+        if xyz is None:
+            self.mode[i] = NEUTRAL
+            return
+        p = np.asarray(xyz, dtype=np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ValueError(f"a region of interest is 3 finite numbers, got {xyz!r}")
+        self.mode[i] = ROI
+        self.roi[i] = p
+
+    # ---------------------------------------------------------------- stepping
+
+    def commanded(self, positions: F64, headings: F64) -> tuple[F64, F64]:
+        """(N,) commanded earth-frame (yaw, pitch), within the tilt limit, for the vehicles now.
+
+        ``positions`` (N, 3) local ENU, ``headings`` (N,) rad from north. Where the command
+        cannot be evaluated (an unknown position or heading, NaN) it is the current pointing.
+        """
+        yaw = self.yaw.copy()
+        pitch = np.full(self.n, NADIR_PITCH)
+        ang = self.mode == ANGLES
+        if ang.any():
+            yaw[ang] = self.cmd_yaw[ang] + np.where(self.yaw_vehicle_frame[ang], headings[ang], 0.0)
+            pitch[ang] = self.cmd_pitch[ang]
+        roi = self.mode == ROI
+        if roi.any():
+            ry, rp = pointing_to(positions[roi], self.roi[roi])
+            yaw[roi], pitch[roi] = clamp_tilt(ry, rp, self.max_tilt)
+        bad = ~(np.isfinite(yaw) & np.isfinite(pitch))
+        yaw[bad], pitch[bad] = self.yaw[bad], self.pitch[bad]
+        yaw = np.asarray(np.remainder(yaw + math.pi, 2.0 * math.pi) - math.pi, dtype=np.float64)
+        return yaw, pitch
+
+    def step(self, dt: float, positions: F64, headings: F64) -> None:
+        """One physics step of ``dt`` s: every boresight turns toward its command within the slew rate."""
+        yaw_cmd, pitch_cmd = self.commanded(positions, headings)
+        self.yaw, self.pitch = slew_many(self.yaw, self.pitch, yaw_cmd, pitch_cmd, self.slew_rate * dt)
+
+    def pointing(self) -> F64:
+        """(N, 2) actual earth-frame (yaw, pitch), rad (a copy)."""
+        return np.column_stack([self.yaw, self.pitch])

@@ -1,0 +1,164 @@
+"""The simulated gimbals: slew bound, ROI tracking, tilt clamp, frames, and the World's pointing API."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_many
+from sim_vehicle.scenario import load_scenario
+from sim_vehicle.world import World
+from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to, slew, visible_pointed
+from uavworld.visibility import visible
+
+POINTABLE = load_scenario("downtown-pointable")
+NADIR = load_scenario("downtown")
+TILT = math.radians(60.0)
+RATE = math.radians(90.0)
+
+
+def angle_between(y0: float, p0: float, y1: float, p1: float) -> float:
+    return math.acos(float(np.clip(boresight(y0, p0) @ boresight(y1, p1), -1.0, 1.0)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
+                          st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
+                          st.floats(1e-4, 2.0)), min_size=1, max_size=6))
+def test_slew_many_is_camera_slew_elementwise(rows: list[tuple[float, float, float, float, float]]) -> None:
+    y0, p0, y1, p1, step = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True))
+    yaw, pitch = slew_many(y0, p0, y1, p1, step)
+    for k in range(len(rows)):
+        ey, ep = slew(float(y0[k]), float(p0[k]), float(y1[k]), float(p1[k]), float(step[k]))
+        # the same boresight (the yaw is degenerate straight down)
+        assert angle_between(float(yaw[k]), float(pitch[k]), ey, ep) < 1e-7
+        assert float(pitch[k]) == pytest.approx(ep, abs=1e-9)
+
+
+def test_slew_many_turns_through_the_vertical_for_opposite_directions() -> None:
+    yaw, pitch = slew_many(np.array([0.0]), np.array([0.0]), np.array([math.pi]), np.array([0.0]), 0.1)
+    ey, ep = slew(0.0, 0.0, math.pi, 0.0, 0.1)
+    assert float(yaw[0]) == pytest.approx(ey) and float(pitch[0]) == pytest.approx(ep)
+
+
+def test_angles_command_slews_at_most_the_rate_then_lands() -> None:
+    g = GimbalBank(1, TILT, RATE)
+    dt = 0.02
+    g.set_angles(0, math.radians(90.0), math.radians(-40.0))  # 50 deg from straight down
+    pos, hdg = np.array([[0.0, 0.0, 200.0]]), np.zeros(1)
+    prev = (float(g.yaw[0]), float(g.pitch[0]))
+    ticks = 0
+    while not (g.yaw[0] == pytest.approx(math.radians(90.0)) and g.pitch[0] == pytest.approx(math.radians(-40.0))):
+        g.step(dt, pos, hdg)
+        cur = (float(g.yaw[0]), float(g.pitch[0]))
+        assert angle_between(*prev, *cur) <= RATE * dt + 1e-9
+        prev = cur
+        ticks += 1
+        assert ticks < 1000
+    assert ticks == math.ceil(math.radians(50.0) / (RATE * dt))  # 50 deg at 1.8 deg a tick: 28 ticks
+
+
+def test_pitch_beyond_the_tilt_limit_is_clamped_and_nan_refused() -> None:
+    g = GimbalBank(2, TILT, RATE)
+    g.set_angles(0, 0.3, math.radians(-5.0))  # 85 deg tilt
+    assert g.cmd_pitch[0] == pytest.approx(NADIR_PITCH + TILT)
+    g.set_angles(1, 0.0, math.radians(10.0))  # above the horizon
+    assert g.cmd_pitch[1] == pytest.approx(NADIR_PITCH + TILT)
+    before = (g.mode.copy(), g.cmd_yaw.copy(), g.cmd_pitch.copy(), g.roi.copy())
+    with pytest.raises(ValueError):
+        g.set_angles(0, math.nan, -1.0)
+    with pytest.raises(ValueError):
+        g.set_roi(1, (1.0, math.inf, 0.0))
+    with pytest.raises(IndexError):
+        g.set_neutral(2)
+    for a, b in zip(before, (g.mode, g.cmd_yaw, g.cmd_pitch, g.roi), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_roi_beyond_the_tilt_limit_is_looked_at_as_nearly_as_possible() -> None:
+    g = GimbalBank(1, TILT, RATE)
+    g.set_roi(0, (5000.0, 0.0, 0.0))  # 87.7 deg from straight down
+    for _ in range(200):
+        g.step(0.02, np.array([[0.0, 0.0, 200.0]]), np.zeros(1))
+    assert g.yaw[0] == pytest.approx(math.pi / 2)
+    assert g.pitch[0] == pytest.approx(NADIR_PITCH + TILT)
+
+
+def test_vehicle_frame_yaw_turns_with_the_heading_and_neutral_looks_down() -> None:
+    g = GimbalBank(1, TILT, RATE)
+    pos = np.array([[0.0, 0.0, 200.0]])
+    g.set_angles(0, math.radians(30.0), math.radians(-60.0), vehicle_frame=True)
+    assert g.mode[0] == ANGLES
+    for hdg_deg in (0.0, 45.0, 90.0):
+        for _ in range(100):
+            g.step(0.02, pos, np.array([math.radians(hdg_deg)]))
+        assert math.degrees(float(g.yaw[0])) == pytest.approx(hdg_deg + 30.0)
+    g.set_neutral(0)
+    assert g.mode[0] == NEUTRAL
+    for _ in range(100):
+        g.step(0.02, pos, np.zeros(1))
+    assert g.pitch[0] == pytest.approx(NADIR_PITCH)
+
+
+def test_unknown_vehicle_state_leaves_the_gimbal_where_it_is() -> None:
+    g = GimbalBank(1, TILT, RATE)
+    g.set_roi(0, (100.0, 100.0, 0.0))
+    g.step(0.02, np.full((1, 3), np.nan), np.full(1, np.nan))
+    assert g.yaw[0] == 0.0 and g.pitch[0] == NADIR_PITCH
+
+
+def test_world_roi_tracks_a_moving_vehicle_within_the_slew_rate() -> None:
+    w = World(POINTABLE, seed=0)
+    assert w.pointable and w.gimbals is not None
+    roi = (750.0, 750.0, 0.0)
+    w.set_gimbal_roi(0, roi)
+    assert w.gimbals.mode[0] == ROI
+    prev = w.pointing()
+    for k in range(500):  # 10 s
+        w.set_roll_commands(np.radians([25.0, -10.0, 0.0]))
+        w.tick()
+        cur = w.pointing()
+        for i in range(w.n):
+            assert angle_between(*prev[i], *cur[i]) <= w.gimbals.slew_rate * w.dt_phys + 1e-9
+        prev = cur
+        if k >= 100:  # settled: on the region of interest from where the aircraft is now
+            want = clamp_tilt(*pointing_to(w.positions[0], np.array(roi)), w.gimbals.max_tilt)
+            assert angle_between(*cur[0], float(want[0]), float(want[1])) < 1e-6  # acos resolves ~1.5e-8
+    np.testing.assert_allclose(w.pointing()[1:], [[0.0, NADIR_PITCH]] * 2)  # not commanded: straight down
+
+
+def test_world_pointable_visibility_is_the_cone_about_the_actual_pointing() -> None:
+    w = World(POINTABLE, seed=3)
+    tgt, _ = w.target_state()
+    w.east[:] = tgt[0] + np.array([0.0, 250.0, 0.0])
+    w.north[:] = tgt[1] + np.array([0.0, 0.0, -30.0])
+    vis0 = w.visibility()
+    want = visible_pointed(w.positions, *w.pointing().T, tgt[None, :], POINTABLE.buildings,
+                           math.radians(20.0), 600.0)
+    np.testing.assert_array_equal(vis0, want)
+    # uav2 is 250 m off: straight down it cannot see the target; pointed at it, it can (if clear)
+    assert not vis0[1]
+    w.set_gimbal_roi(1, (float(tgt[0]), float(tgt[1]), 0.5))
+    w.gimbals.yaw[1], w.gimbals.pitch[1] = (float(a) for a in pointing_to(w.positions[1], [*tgt, 0.5]))
+    clear = visible_pointed(w.positions[1], w.gimbals.yaw[1], w.gimbals.pitch[1], tgt, POINTABLE.buildings,
+                            math.radians(20.0), 600.0)
+    assert bool(w.visibility()[1]) == bool(clear)
+    w.set_gimbal_angles(1, 0.0, NADIR_PITCH + math.radians(50.0))
+    w.gimbals.yaw[1], w.gimbals.pitch[1] = w.gimbals.cmd_yaw[1], w.gimbals.cmd_pitch[1]
+    assert not w.visibility()[1]  # looking north, 50 deg over, the target is east
+
+
+def test_nadir_world_points_straight_down_and_ignores_gimbal_commands() -> None:
+    w = World(NADIR, seed=0)
+    assert not w.pointable and w.gimbals is None
+    w.set_gimbal_roi(0, (100.0, 100.0, 0.0))
+    w.set_gimbal_angles(1, 1.0, -1.0)
+    w.step(1.0)
+    np.testing.assert_array_equal(w.pointing(), [[0.0, NADIR_PITCH]] * 3)
+    tgt, _ = w.target_state()
+    np.testing.assert_array_equal(w.visibility(), visible(w.positions, tgt[None, :], NADIR.buildings,
+                                                          NADIR.sensor.tan_fov))
