@@ -172,7 +172,7 @@ async def run(cfg: SimConfig, *, emit: Callable[[str], None] = print,
 
     add_stop_handlers(loop, _stop, "signal")
     if cfg.truth_log is not None:
-        fleet.truth = TruthLogWriter(cfg.truth_log, cfg.count)
+        fleet.truth = TruthLogWriter(cfg.truth_log, cfg.count, pointable=fleet.world.pointable)
     for i in range(cfg.count):
         emit(f"vehicle {i + 1} sysid={i + 1} udp:{cfg.bind}:{cfg.base_port + 10 * i}")
     lock = int(cfg.lockstep)

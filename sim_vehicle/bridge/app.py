@@ -284,7 +284,7 @@ async def _run_world(cfg: SimConfig, fleet: BridgeFleet, clock: _WorldClock, sto
         for note in fleet.rerun.notices:
             emit(f"rerun: {note}")
     if cfg.truth_log is not None:
-        fleet.truth = TruthLogWriter(cfg.truth_log, len(fleet.bridges))
+        fleet.truth = TruthLogWriter(cfg.truth_log, len(fleet.bridges), pointable=fleet.world.pointable)
     for i, b in enumerate(fleet.bridges):
         ap, mav = b.autopilot_type or (0, 0)
         emit(f"vehicle {i + 1} sysid={b.sysid} autopilot={b.endpoint} autopilot_type={ap} mav_type={mav} "
