@@ -34,15 +34,17 @@ __all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_RE
            "arc_kernel", "horizon_cost_cfunc", "los_clear_kernel", "pair_ac_kernel", "rollout_kernel",
            "terms_kernel"]
 
-#: Column layout of the per-UAV parameter array passed to the kernels. The last four (the
-#: vehicle's identified roll lag, turn gain and separation margin, and whether it has a camera,
-#: :class:`gcs_planner.planning.fleet_state.FleetState`) may be left off: a 10-column array
-#: flies the paper's model (no lag, gain 1, no margin, a camera on every row). ``reach2`` is
+#: Column layout of the per-UAV parameter array passed to the kernels. The last six (the
+#: vehicle's identified roll lag, turn gain and separation margin, whether it has a camera, its
+#: approach radius squared and its centring reward's 1 / (2 sigma^2),
+#: :class:`gcs_planner.planning.fleet_state.FleetState` and :class:`gcs_planner.planning.cost.CostConfig`)
+#: may be left off: a 10-column array flies the paper's model (no lag, gain 1, no margin, a
+#: camera on every row, the footprint as the approach radius, ``sigma_m``). ``reach2`` is
 #: the square of the planning footprint's radius: ``(h tan theta)^2`` for a nadir camera, the
 #: pointable gimbal's reach (:func:`uavworld.camera.pointable_reach_m`) squared for a camera
 #: the planner assumes pointed at the predicted target.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
-              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin", "camera")
+              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin", "camera", "pull2", "inv2s2")
 
 #: Arcs per step of a vehicle with a roll lag: the flown roll (a first-order response) is held
 #: over each arc at its exact mean over the arc (see :func:`rollout_kernel`).
@@ -297,6 +299,14 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     if uav.shape[1] > 13:
         for i in range(N):
             cam[i] = uav[i, 13] > 0.5
+    # [ours] per-row approach radius (squared) and centring width (as 1 / (2 sigma^2)):
+    # columns pull2 and inv2s2; without them the footprint and the constant sigma (the
+    # nadir camera's, which the planner sets the columns to, bit for bit).
+    pull2 = np.empty(N)
+    iw = np.empty(N)
+    for i in range(N):
+        pull2[i] = uav[i, 14] if uav.shape[1] > 15 else uav[i, 5]
+        iw[i] = uav[i, 15] if uav.shape[1] > 15 else inv2s2
     xb = np.empty(N * L)
     for k in range(n):
         x = X[k]
@@ -326,10 +336,12 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                     ddx = pos[i, j, 0] - txj
                     ddy = pos[i, j, 1] - tyj
                     d2 = ddx * ddx + ddy * ddy
-                    if d2 > uav[i, 5]:
-                        # [ours] approach term: distance beyond the footprint, in footprint radii.
-                        reach = math.sqrt(uav[i, 5])
+                    if d2 > pull2[i]:
+                        # [ours] approach term: distance beyond the approach radius (the
+                        # footprint; a pointable row's pull_radius), in those radii.
+                        reach = math.sqrt(pull2[i])
                         jpull += wq * (math.sqrt(d2) - reach) / reach
+                    if d2 > uav[i, 5]:
                         continue
                     if not cam[i]:
                         continue  # no camera: it cannot see the target it is over
@@ -344,7 +356,7 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                                                  boxes[vj], nbox[vj])
                     if clear:
                         seen = True
-                        acc += math.exp(-d2 * inv2s2)
+                        acc += math.exp(-d2 * iw[i])
                 js += wq * (-C * acc if seen else P)
             # J_AC at the end of step j and (sep_mid) at the chord midpoint of step j, whose
             # start is the end of step j - 1 or, for j = 0, the current position.
@@ -393,7 +405,7 @@ _f8 = types.float64
 HORIZON_COST_SIGNATURE = types.void(
     _f8[:, ::1],  # X (n, N*L)
     _f8[::1],  # f (n,) out
-    _f8[:, ::1],  # uav (N, 10 .. 14)
+    _f8[:, ::1],  # uav (N, 10 .. 16)
     _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
     _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
     types.int64[::1],  # nbox (H * L_tot,)

@@ -74,7 +74,12 @@ def terms_reference(problem: HorizonProblem, X: F64) -> F64:
     n, N, Lt = P.shape[:3]
     L = problem.horizon
     wj = np.where(np.arange(Lt) < L, 1.0, cfg.terminal_weight)
-    reach = fl.sensor_reach_m(cfg.target_height_m)[None, :, None]
+    point = fl.pointable > 0.5
+    reach = fl.sensor_reach_m(cfg.target_height_m)
+    # the approach radius: the footprint (nadir), the reach or pointable_pull_m within it (pointable)
+    pull = np.where(point & (cfg.pointable_pull_m > 0), np.minimum(cfg.pointable_pull_m, reach), reach)[None, :, None]
+    sigma = np.where(point & (cfg.pointable_sigma_m > 0), cfg.pointable_sigma_m, cfg.sigma_m)
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
     cmd = fl.commanded  # False: an obstacle row
     cam = fl.has_camera  # False: an obstacle row or a row without a camera
     j_s = np.zeros(n)
@@ -83,10 +88,10 @@ def terms_reference(problem: HorizonProblem, X: F64) -> F64:
         vis = _visibility(problem, P, problem.target_hyps[h])
         d = P[..., :2] - problem.target_hyps[h][None, None, :, :]
         rho2 = np.sum(d * d, axis=-1)
-        j_pull += q * np.sum(np.where(cmd[None, :, None], np.maximum(np.sqrt(rho2) - reach, 0.0) / reach, 0.0)
+        j_pull += q * np.sum(np.where(cmd[None, :, None], np.maximum(np.sqrt(rho2) - pull, 0.0) / pull, 0.0)
                              * wj, axis=(1, 2))
         vis = vis & cam[None, :, None]
-        reward = np.where(vis, np.exp(-rho2 / (2.0 * cfg.sigma_m**2)), 0.0).sum(axis=1)  # (n, L)
+        reward = np.where(vis, np.exp(-rho2 * inv2s2[None, :, None]), 0.0).sum(axis=1)  # (n, L)
         s = np.where(vis.any(axis=1), -cfg.c_visible * reward, cfg.p_unseen)
         j_s += q * (s * wj).sum(axis=1)
     j_ac = np.zeros(n)

@@ -62,7 +62,8 @@ def near_buildings(buildings: F64, point: F64, radius_m: float, *, slope: float 
 
     A box is kept if its footprint comes within ``radius_m`` of the point and, with a finite
     ``slope`` (:func:`los_slope`), within ``(height - target_height_m) slope + BOX_MARGIN_M``
-    of it (see the module docstring). ``slope = inf``: by distance only.
+    of it (see the module docstring). ``slope = inf``: by distance only. The rows come nearest
+    first (stable: equally near boxes in file order).
     """
     if buildings.shape[0] == 0:
         return buildings.reshape(0, 5)
@@ -71,7 +72,12 @@ def near_buildings(buildings: F64, point: F64, radius_m: float, *, slope: float 
     r = np.full(buildings.shape[0], float(radius_m))
     if math.isfinite(slope):
         r = np.minimum(r, np.maximum(buildings[:, 4] - target_height_m, 0.0) * slope + BOX_MARGIN_M)
-    near: F64 = buildings[dx * dx + dy * dy <= r * r]
+    d2 = dx * dx + dy * dy
+    keep = np.flatnonzero(d2 <= r * r)
+    # nearest first: a line of sight is lowest near the target, where a blocking box is most
+    # likely, and the compiled test stops at the first box that blocks (the answer is the same
+    # in any order)
+    near: F64 = buildings[keep[np.argsort(d2[keep], kind="stable")]]
     return near
 
 

@@ -10,7 +10,11 @@ imported, so BLAS/OpenMP cannot use a second core. Both wall time and the proces
 are reported: on a shared machine the CPU time is the one-core figure. A second table times the cost function
 alone (5000 candidates, in batches of 1, 2 and 100) at the first counted decision state.
 
-Prints Markdown: machine, method, then one row per (N, L).
+``--sensor nadir,pointable`` times both cameras in one run, one after the other for each (N, L)
+(the pointable one on the same city with the pointable gimbal,
+:func:`tools.closed_loop.sensor_variant.with_sensor`), and prints the p95 ratio.
+
+Prints Markdown: machine, method, then one row per (N, L, sensor).
 """
 
 from __future__ import annotations
@@ -30,16 +34,19 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gcs_planner.planning.methods import default_config, make_planner  # noqa: E402
-from sim_vehicle.scenario import load_scenario  # noqa: E402
+from sim_vehicle.scenario import parse_scenario  # noqa: E402
 from sim_vehicle.world import World  # noqa: E402
 from tools import cli  # noqa: E402
 from tools.closed_loop import (  # noqa: E402
+    apply_gimbal_commands,
     apply_roll_commands,
     camera_fixes,
     sample_ticks,
     step_sample,
     uav_observations,
 )
+from tools.closed_loop.run_spec import read_scenario_text  # noqa: E402
+from tools.closed_loop.sensor_variant import SENSORS, with_sensor  # noqa: E402
 
 __all__ = ["bench_cost", "cpu_model", "main", "run_case"]
 
@@ -57,8 +64,8 @@ def cpu_model() -> str:
 
 
 def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int, guard: bool,
-             max_evals: int) -> dict[str, float]:
-    """Time the decisions of one closed loop on ``urban1`` with ``n`` UAVs and horizon ``L``.
+             max_evals: int, scenario: str = "urban1", sensor: str = "nadir") -> dict[str, float]:
+    """Time the decisions of one closed loop on ``scenario`` with ``n`` UAVs and horizon ``L``.
 
     Args:
         method: planner method.
@@ -69,12 +76,17 @@ def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int
         seed: world seed and planner generator seed.
         guard: keep the planner's wall-clock guard.
         max_evals: cost evaluations per decision.
+        scenario: the scenario flown (default urban1).
+        sensor: "nadir" (the scenario's camera) or "pointable" (its city with the pointable
+            gimbal, :func:`tools.closed_loop.sensor_variant.with_sensor`; the gimbals pointed
+            from the decisions, as in the campaigns).
 
     Returns:
         Wall and CPU median / p95 (ms), the wall maximum, evaluations per decision, and the
         cost-only timings of :func:`bench_cost` at the first counted decision.
     """
-    sc = load_scenario("urban1")
+    name, text = read_scenario_text(scenario)
+    sc = parse_scenario(with_sensor(text, sensor, name), name)
     world = World(sc, seed=seed, n_uavs=n)
     cfg = default_config(method, sc.map)
     cfg = dataclasses.replace(cfg, horizon_steps=L, max_evals=max_evals,
@@ -99,6 +111,7 @@ def run_case(method: str, n: int, L: int, decisions: int, warmup: int, seed: int
             if not cost_bench and problem is not None:
                 cost_bench = bench_cost(problem, max_evals, seed)
         apply_roll_commands(world, d, method)
+        apply_gimbal_commands(world, d)
         pending, count = step_sample(world, ticks, per_report, count)
     ms = np.array(times) * 1e3
     cms = np.array(cpu) * 1e3
@@ -133,6 +146,15 @@ def _int_list(text: str) -> list[int]:
     return [cli.positive_int(x.strip()) for x in text.split(",") if x.strip()]
 
 
+def _sensor_list(text: str) -> list[str]:
+    """``"nadir,pointable"`` -> ["nadir", "pointable"] (each one of :data:`SENSORS`)."""
+    out = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in out if x not in SENSORS]
+    if bad or not out:
+        raise ValueError(f"sensors are {', '.join(SENSORS)}, got {text!r}")
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``python -m tools.bench_planner`` with ``argv``; prints the Markdown tables."""
     ap = cli.ToolParser(__name__, __doc__)
@@ -148,27 +170,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max-evals", type=cli.arg_type(cli.positive_int), default=5000,
                     help="cost evaluations per decision (default 5000)")
     ap.add_argument("--guard", action="store_true", help="keep the planner's wall-clock guard")
+    ap.add_argument("--scenario", default="urban1", help="scenario flown (default urban1)")
+    ap.add_argument("--sensor", type=cli.arg_type(_sensor_list), default="nadir", metavar="S[,S...]",
+                    help="cameras timed one after the other in this run: nadir, pointable (default nadir)")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"machine: {platform.platform()}, {cpu_model()}, {os.cpu_count()} logical CPUs, "
           f"load avg {load:.2f}; python {platform.python_version()}, numpy {np.__version__}; threads 1")
     print(f"method: {args.method}, budget {args.max_evals} evaluations per decision, "
-          f"wall-clock guard {'on' if args.guard else 'off'}, urban1 closed loop seed {args.seed}, "
+          f"wall-clock guard {'on' if args.guard else 'off'}, {args.scenario} closed loop seed {args.seed}, "
           f"{args.decisions} decisions after {args.warmup} warm-up")
     print()
-    rows = []
-    print("| N | L | wall median ms | wall p95 ms | wall max ms | CPU median ms | CPU p95 ms | nfev/decision "
+    ratios = []
+    print("| N | L | sensor | wall median ms | wall p95 ms | wall max ms | CPU median ms | CPU p95 ms | nfev/decision "
           "| cost only: 5000 evals b=1 / b=2 / b=100 ms (wall) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for n in args.fleets:
         for L in args.horizons:
-            r = run_case(args.method, n, L, args.decisions, args.warmup, args.seed, args.guard, args.max_evals)
-            rows.append(r)
-            cb = (f"{r.get('cost_b1_ms', float('nan')):.1f} / {r.get('cost_b2_ms', float('nan')):.1f} / "
-                  f"{r.get('cost_b100_ms', float('nan')):.1f}")
-            print(f"| {n} | {L} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} | {r['max_ms']:.1f} | "
-                  f"{r['cpu_median_ms']:.1f} | {r['cpu_p95_ms']:.1f} | {r['nfev']:.0f} | {cb} |", flush=True)
+            by: dict[str, dict[str, float]] = {}
+            for sensor in args.sensor:
+                r = run_case(args.method, n, L, args.decisions, args.warmup, args.seed, args.guard, args.max_evals,
+                             args.scenario, sensor)
+                by[sensor] = r
+                cb = (f"{r.get('cost_b1_ms', float('nan')):.1f} / {r.get('cost_b2_ms', float('nan')):.1f} / "
+                      f"{r.get('cost_b100_ms', float('nan')):.1f}")
+                print(f"| {n} | {L} | {sensor} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} | {r['max_ms']:.1f} | "
+                      f"{r['cpu_median_ms']:.1f} | {r['cpu_p95_ms']:.1f} | {r['nfev']:.0f} | {cb} |", flush=True)
+            if "nadir" in by and "pointable" in by:
+                ratios.append((n, L, by["pointable"]["p95_ms"] / by["nadir"]["p95_ms"],
+                               by["pointable"]["cpu_p95_ms"] / by["nadir"]["cpu_p95_ms"]))
     print()
+    for n, L, wall, cpu in ratios:
+        print(f"N={n} L={L}: p95 pointable / nadir = {wall:.2f} (wall), {cpu:.2f} (CPU)")
+    if ratios:
+        print()
     print("CPU = time.process_time() of this single-threaded process: the one-core figure when the "
           "machine is shared (wall time includes waiting for the CPU).")
     return 0

@@ -37,6 +37,7 @@ from tools.closed_loop.run_spec import (
 from tools.closed_loop.world_adapters import (
     WindReports,
     apply_airspeed_commands,
+    apply_gimbal_commands,
     apply_roll_commands,
     camera_fixes,
     detection_to_fix,
@@ -53,6 +54,7 @@ __all__ = [
     "RunSpec",
     "WindReports",
     "apply_airspeed_commands",
+    "apply_gimbal_commands",
     "apply_overrides",
     "apply_roll_commands",
     "build_config",

@@ -57,6 +57,7 @@ from tools.closed_loop.run_spec import RunResult, RunSpec, seed_streams
 from tools.closed_loop.world_adapters import (
     WindReports,
     apply_airspeed_commands,
+    apply_gimbal_commands,
     apply_roll_commands,
     camera_fixes,
     oracle_fixes,
@@ -225,7 +226,7 @@ def run_closed_loop(
         if w.n > 1:
             tick_min_sep = min(tick_min_sep, float(_pair_distances(w).min()))
 
-    with TruthLogWriter(truth_path, world.n) as log:
+    with TruthLogWriter(truth_path, world.n, pointable=world.pointable) as log:
         for k in range(n_samples):
             t = world.t_s
             uavs = uav_observations(world, wind_reports)
@@ -236,6 +237,7 @@ def run_closed_loop(
             decision = planner.decide(t, uavs, fixes)
             elapsed_ms = (time.perf_counter() - t0) * 1e3
             apply_roll_commands(world, decision, planner.method)
+            apply_gimbal_commands(world, decision)
             if tracker is not None:
                 tracker.on_decision(decision)
                 for sysid, roll in zip(decision.sysids, decision.roll_cmd, strict=True):

@@ -9,7 +9,9 @@ same inputs either way (up to the wire's float32 rounding):
   :func:`camera_fixes` / :func:`detection_to_fix` (the cameras' CAMERA_TRACKING_GEO_STATUS), and
   the DIAGNOSTIC :func:`oracle_fixes`;
 - planner -> world: :func:`apply_roll_commands` (the first roll of each UAV's plan, as
-  SET_ATTITUDE_TARGET carries it) and :func:`apply_airspeed_commands`.
+  SET_ATTITUDE_TARGET carries it), :func:`apply_airspeed_commands` and
+  :func:`apply_gimbal_commands` (each pointable gimbal's region of interest, as
+  MAV_CMD_DO_SET_ROI_LOCATION carries it).
 
 Never the world's truth: the planner gets reported states, the vehicles' own wind estimates and
 camera fixes, not the true wind or the target's state (except through :func:`oracle_fixes`).
@@ -29,6 +31,7 @@ from sim_vehicle.world import Detection, World
 __all__ = [
     "WindReports",
     "apply_airspeed_commands",
+    "apply_gimbal_commands",
     "apply_roll_commands",
     "camera_fixes",
     "detection_to_fix",
@@ -107,6 +110,8 @@ def uav_observations(world: World, wind: WindReports | None = None) -> list[UavO
             true wind.
     """
     wind_en = wind.en() if wind is not None else world.wind_estimate.estimates()
+    s = world.scenario.map.sensor  # the camera as the map describes it (the ground station has the map)
+    gimbal = {"pointable": True, "max_tilt_rad": s.max_tilt_rad, "max_range_m": s.max_range_m} if s.pointable else {}
     return [
         UavObs(
             sysid=i + 1,
@@ -120,9 +125,35 @@ def uav_observations(world: World, wind: WindReports | None = None) -> list[UavO
             tan_fov=float(world.tan_fov[i]),
             wind_east_mps=float(wind_en[i, 0]),
             wind_north_mps=float(wind_en[i, 1]),
+            **gimbal,
         )
         for i in range(world.n)
     ]
+
+
+def apply_gimbal_commands(world: World, decision: Decision) -> int:
+    """Point each pointable gimbal at the decision's region of interest; returns how many were set.
+
+    ``decision.gimbal_roi`` (:mod:`gcs_planner.planning.gimbal`): a finite row is a region of
+    interest (:meth:`sim_vehicle.world.World.set_gimbal_roi`), a row of NaN the gimbal's
+    neutral (straight down). Nothing is sent for a nadir world or a decision without one, so a
+    nadir run is unchanged.
+
+    Raises:
+        ValueError: for a region of interest of the wrong shape or partly NaN.
+    """
+    roi = decision.gimbal_roi
+    if roi is None or not world.pointable:
+        return 0
+    roi = np.asarray(roi, dtype=np.float64)
+    if roi.shape != (len(decision.sysids), 3):
+        raise ValueError(f"gimbal_roi has shape {roi.shape}, expected ({len(decision.sysids)}, 3)")
+    for sysid, row in zip(decision.sysids, roi, strict=True):
+        finite = np.isfinite(row)
+        if finite.any() and not finite.all():
+            raise ValueError(f"gimbal_roi of UAV {sysid} at t={world.t_s} is partly not finite: {row}")
+        world.set_gimbal_roi(int(sysid) - 1, (float(row[0]), float(row[1]), float(row[2])) if finite.all() else None)
+    return len(decision.sysids)
 
 
 def apply_roll_commands(world: World, decision: Decision, method: str = "planner") -> None:
