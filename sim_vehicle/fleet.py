@@ -31,7 +31,6 @@ the links are clean until the world's first tick (the bring-up hold; why: :mod:`
 from __future__ import annotations
 
 import logging
-import socket
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from protocol.frames import GeoOrigin
+from protocol.gimbal import GIMBAL_COMPID
 from protocol.lockstep import HELD_TEXT, parse_release
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
@@ -47,6 +47,8 @@ from sim_vehicle.config import SimConfig
 from sim_vehicle.impairments import FleetLinks, ImpairedChannel
 from sim_vehicle.lockstep_gate import LockstepGate, release_ack
 from sim_vehicle.payload.camera import CAMERA_COMPID, CameraComponent
+from sim_vehicle.payload.gimbal_device import GimbalDevice
+from sim_vehicle.peers import MAX_PEERS, Peers, destinations, note_peer, numeric_host, prune
 from sim_vehicle.separation import SeparationMonitor
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.vehicle.plane import Vehicle
@@ -59,15 +61,6 @@ from uavworld.seeding import world_streams
 __all__ = ["MAX_PEERS", "SimFleet"]
 
 log = logging.getLogger(__name__)
-
-MAX_PEERS = 16
-
-
-def _numeric_host(host: str) -> str:
-    try:
-        return socket.gethostbyname(host)
-    except OSError:
-        return host
 
 
 class SimFleet:
@@ -94,11 +87,16 @@ class SimFleet:
                                         phase=(i * 0.6180339887) % 1.0) for i in range(cfg.count)]
         self.camera_codecs = [MavlinkCodec(i + 1, CAMERA_COMPID, key=cfg.signing_key) for i in range(cfg.count)]
         self.camera_tx_frames = [0] * cfg.count
+        # Each vehicle's gimbal device: component 154, a codec of its own (its manager is the autopilot's).
+        self.gimbals = [GimbalDevice(i + 1, i, self.world.gimbals, v.gimbal.limits, self._vehicle_yaw_of(i),
+                                     phase=v.schedule.phase) for i, v in enumerate(self.vehicles)]
+        self.gimbal_codecs = [MavlinkCodec(i + 1, GIMBAL_COMPID, key=cfg.signing_key) for i in range(cfg.count)]
+        self.gimbal_tx_frames = [0] * cfg.count
         self.transports: list[Any] = [None] * cfg.count
         # peer address -> wall time (monotonic s) of its last valid frame, least recent first
-        self.peers: list[OrderedDict[tuple[str, int], float]] = [OrderedDict() for _ in range(cfg.count)]
+        self.peers: list[Peers] = [OrderedDict() for _ in range(cfg.count)]
         # numeric addresses, so a --out that also talks back is recognised as the same peer
-        self.outs = [(_numeric_host(h), p) for h, p in cfg.outs]
+        self.outs = [(numeric_host(h), p) for h, p in cfg.outs]
         self.nav_every = max(1, int(round(sc.timing.physics_rate_hz / cfg.nav_rate_hz)))
         self._ticks = 0
         self._snap: FleetSnapshot | None = None
@@ -124,6 +122,9 @@ class SimFleet:
     def _tan_fov_of(self, index: int) -> Callable[[], float]:
         return lambda: float(self.world.tan_fov[index])
 
+    def _vehicle_yaw_of(self, index: int) -> Callable[[], tuple[float, float]]:
+        return lambda: (float(self.world.yaw[index]), float(self.world.yaw_rate[index]))
+
     def snapshot(self) -> FleetSnapshot:
         """The fleet snapshot of the current tick (computed at most once per tick)."""
         if self._snap is None or self._snap_tick != self._ticks:
@@ -140,6 +141,10 @@ class SimFleet:
         """SimFleet-level counters of vehicle ``index`` for the ``stats`` line."""
         out = {"tx_frames": self.tx_frames[index], "camera_tx_frames": self.camera_tx_frames[index],
                **self.cameras[index].counters.as_dict(), **self.links.counters(index)}
+        if self.world.pointable:
+            g = self.vehicles[index].gimbal
+            out.update(gimbal_tx_frames=self.gimbal_tx_frames[index], gimbal_commands=g.commands,
+                       gimbal_refused=g.refused, gimbal_rejected=g.messages_rejected)
         if self.cfg.lockstep:
             out.update(releases=self.gate.releases[index], release_acks=self.gate.acks[index])
         else:
@@ -161,13 +166,7 @@ class SimFleet:
         msgs = self.codecs[index].parse(data)
         if not msgs:
             return
-        peers = self.peers[index]
-        new_peer = addr not in peers
-        if not new_peer:
-            peers.move_to_end(addr)
-        elif len(peers) >= MAX_PEERS:
-            peers.popitem(last=False)
-        peers[addr] = time.monotonic()
+        new_peer = note_peer(self.peers[index], addr, time.monotonic())
         up = None if self._bringup_hold() else self.links.up[index]
         batch: list[Any] = []
         for m in msgs:
@@ -205,12 +204,15 @@ class SimFleet:
         mode_before = v.mode
         out: list[Any] = []
         cam_out: list[Any] = []
+        gimbal_out: list[Any] = []
         for m in msgs:
             tc = getattr(m, "target_component", 0)
-            if tc != CAMERA_COMPID:
+            if tc not in (CAMERA_COMPID, GIMBAL_COMPID):
                 out += v.handle(m, t)
             if tc in (0, CAMERA_COMPID):
                 cam_out += cam.handle(m, t)
+            if tc in (0, GIMBAL_COMPID):
+                gimbal_out += self.gimbals[index].handle(m, t)
         # Besides the 1 Hz stream, a HEARTBEAT goes out at once to a newly heard peer and after
         # a mode change, so a ground station identifies the vehicle and sees its new mode
         # without waiting up to a second of sim time (extra heartbeats are harmless to GCSs).
@@ -224,6 +226,8 @@ class SimFleet:
             self.send(index, out)
         if cam_out:
             self.send_camera(index, cam_out)
+        if gimbal_out:
+            self.send_gimbal(index, gimbal_out)
 
     def prune_peers(self, now_wall_s: float) -> None:
         """Forget peers silent for more than ``--peer-timeout`` wall seconds (0: never)."""
@@ -231,19 +235,14 @@ class SimFleet:
         if timeout <= 0:
             return
         for peers in self.peers:
-            while peers and next(iter(peers.values())) < now_wall_s - timeout:
-                peers.popitem(last=False)
+            prune(peers, now_wall_s - timeout)
 
     def has_destinations(self, index: int) -> bool:
         """True when vehicle ``index`` has anyone to send to (a peer heard, or an ``--out``)."""
         return bool(self.peers[index]) or bool(self.outs)
 
     def _destinations(self, index: int) -> list[tuple[str, int]]:
-        dests = list(self.peers[index])
-        for o in self.outs:
-            if o not in self.peers[index]:
-                dests.append(o)
-        return dests
+        return destinations(self.peers[index], self.outs)
 
     def send(self, index: int, msgs: list[Any], *, impaired: bool = True) -> None:
         """Encode ``msgs`` once and send them to every peer and ``--out`` address of ``index``.
@@ -257,6 +256,11 @@ class SimFleet:
         """Send ``msgs`` from vehicle ``index``'s camera component (its codec, its down channel)."""
         self.camera_tx_frames[index] += self._send_from(index, msgs, self.camera_codecs[index],
                                                         self.links.camera_down[index], True)
+
+    def send_gimbal(self, index: int, msgs: list[Any]) -> None:
+        """Send ``msgs`` from vehicle ``index``'s gimbal device (its codec, its down channel)."""
+        self.gimbal_tx_frames[index] += self._send_from(index, msgs, self.gimbal_codecs[index],
+                                                        self.links.gimbal_down[index], True)
 
     def _send_from(self, index: int, msgs: list[Any], codec: MavlinkCodec,
                    channel: ImpairedChannel[bytes] | None, impaired: bool) -> int:
@@ -283,7 +287,7 @@ class SimFleet:
 
     def _flush_down(self, index: int, t: float) -> None:
         """Send the frames of ``index``'s down channels (autopilot, camera) due at ``t``."""
-        for channel in (self.links.down[index], self.links.camera_down[index]):
+        for channel in (self.links.down[index], self.links.camera_down[index], self.links.gimbal_down[index]):
             if channel is not None and channel.pending:
                 self._flush_channel(index, channel, t)
 
@@ -406,8 +410,13 @@ class SimFleet:
                 out = v.telemetry(t)
                 if out:
                     self.send(i, out)
+                out = self.gimbals[i].telemetry(t)
+                if out:
+                    self.send_gimbal(i, out)
             else:
                 v.schedule.due(t)
+                v.gimbal.schedule.due(t)
+                self.gimbals[i].schedule.due(t)
             cam = self.cameras[i]
             if cam.heartbeat_due(t):
                 self.send_camera(i, [cam.heartbeat()])

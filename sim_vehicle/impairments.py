@@ -323,7 +323,8 @@ class FleetLinks:
     ``down[i]`` (vehicle -> peers) and ``up[i]`` (peers -> vehicle) are None for a perfect
     link; ``camera_down[i]`` carries the frames of vehicle ``i``'s camera component with the
     same settings and a generator of its own (spawned after every vehicle's two), so the
-    autopilot's frames meet the same fates whether the camera speaks or not. Vehicle ``i``
+    autopilot's frames meet the same fates whether the camera speaks or not; ``gimbal_down[i]``
+    likewise its gimbal device's (component 154), spawned after the cameras'. Vehicle ``i``
     (0-based) is system id ``i + 1``.
 
     Args:
@@ -337,16 +338,19 @@ class FleetLinks:
                  link_rng: np.random.Generator) -> None:
         gens = link_rng.spawn(2 * count)
         camera_gens = link_rng.spawn(count)  # after the vehicles' children: their fates stay as they were
+        gimbal_gens = link_rng.spawn(count)  # after the cameras': theirs stay as they were too
         self.outages = outages
         self.down: list[ImpairedChannel[bytes] | None] = [None] * count
         self.up: list[ImpairedChannel[Any] | None] = [None] * count
         self.camera_down: list[ImpairedChannel[bytes] | None] = [None] * count
+        self.gimbal_down: list[ImpairedChannel[bytes] | None] = [None] * count
         for i in range(count):
             imp = impairment_for(specs, i + 1)
             if imp is not None:
                 self.down[i] = ImpairedChannel(imp, gens[2 * i])
                 self.up[i] = ImpairedChannel(imp, gens[2 * i + 1])
                 self.camera_down[i] = ImpairedChannel(imp, camera_gens[i])
+                self.gimbal_down[i] = ImpairedChannel(imp, gimbal_gens[i])
 
     @property
     def any(self) -> bool:

@@ -10,7 +10,9 @@ arrays like the rest of :class:`sim_vehicle.world.World`'s fleet state:
 
   * ``NEUTRAL`` (the start, ``MAV_CMD_DO_SET_ROI_NONE``): straight down, the yaw kept;
   * ``ANGLES``: a pitch and a yaw, the yaw earth-frame (from north) or vehicle-frame (from the
-    vehicle's heading, so the camera turns with the aircraft: MAVLink's "yaw follow");
+    vehicle's heading, so the camera turns with the aircraft: MAVLink's "yaw follow"); an
+    axis without an angle turns at its commanded rate instead (elevation and heading rates,
+    0: it holds where it is), as MAVLink's rate commands ask;
   * ``ROI``: a region of interest, a point ``(x, y, z)`` of the local ENU frame (z above the
     ground): the boresight toward it from the vehicle's position *now*, every step, so a
     moving aircraft keeps the point in view.
@@ -98,8 +100,14 @@ class GimbalBank:
         self.cmd_yaw = np.zeros(n)
         self.cmd_pitch = np.full(n, NADIR_PITCH)
         self.yaw_vehicle_frame = np.zeros(n, dtype=bool)
+        #: ANGLES: rates of the axes whose angle is NaN, rad/s (elevation, heading).
+        self.pitch_rate = np.zeros(n)
+        self.yaw_rate = np.zeros(n)
         #: ROI: the point looked at, local ENU (z above the ground).
         self.roi = np.zeros((n, 3))
+        #: Rates of the last step, rad/s: elevation and heading (0 while still).
+        self.pitch_speed = np.zeros(n)
+        self.yaw_speed = np.zeros(n)
 
     # ---------------------------------------------------------------- commands
 
@@ -119,13 +127,27 @@ class GimbalBank:
         ``vehicle_frame``: the yaw is from the vehicle's heading (it turns with the aircraft),
         else from north. Non-finite angles raise :class:`ValueError`, the command unchanged.
         """
-        i = self._check(index)
         if not (math.isfinite(yaw) and math.isfinite(pitch)):
             raise ValueError(f"gimbal angles must be finite, got yaw={yaw!r} pitch={pitch!r}")
-        _, p = clamp_tilt(yaw, pitch, self.max_tilt)
+        self.set_pointing(index, pitch, yaw, vehicle_frame=vehicle_frame)
+
+    def set_pointing(self, index: int, pitch: float | None, yaw: float | None, pitch_rate: float | None = None,
+                     yaw_rate: float | None = None, *, vehicle_frame: bool = False) -> None:
+        """Gimbal ``index``: each axis to its angle (rad) or, without one, at its rate (rad/s, None: 0).
+
+        The MAVLink form of :meth:`set_angles` (``DO_GIMBAL_MANAGER_PITCHYAW``, rates from
+        MAVProxy's ``gimbal rate``). A given pitch is clamped to the tilt limit; an angle or
+        rate that is given must be finite (:class:`ValueError`, the command unchanged).
+        """
+        i = self._check(index)
+        for what, v in (("pitch", pitch), ("yaw", yaw), ("pitch rate", pitch_rate), ("yaw rate", yaw_rate)):
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"gimbal {what} must be finite, got {v!r}")
         self.mode[i] = ANGLES
-        self.cmd_yaw[i] = math.remainder(float(yaw), 2.0 * math.pi)
-        self.cmd_pitch[i] = float(p)
+        self.cmd_yaw[i] = math.nan if yaw is None else math.remainder(float(yaw), 2.0 * math.pi)
+        self.cmd_pitch[i] = math.nan if pitch is None else float(clamp_tilt(0.0, pitch, self.max_tilt)[1])
+        self.pitch_rate[i] = 0.0 if pitch is None and pitch_rate is None else float(pitch_rate or 0.0)
+        self.yaw_rate[i] = 0.0 if yaw is None and yaw_rate is None else float(yaw_rate or 0.0)
         self.yaw_vehicle_frame[i] = bool(vehicle_frame)
 
     def set_roi(self, index: int, xyz: tuple[float, float, float] | None) -> None:
@@ -145,18 +167,23 @@ class GimbalBank:
 
     # ---------------------------------------------------------------- stepping
 
-    def commanded(self, positions: F64, headings: F64) -> tuple[F64, F64]:
+    def commanded(self, positions: F64, headings: F64, dt: float = 0.0) -> tuple[F64, F64]:
         """(N,) commanded earth-frame (yaw, pitch), within the tilt limit, for the vehicles now.
 
-        ``positions`` (N, 3) local ENU, ``headings`` (N,) rad from north. Where the command
-        cannot be evaluated (an unknown position or heading, NaN) it is the current pointing.
+        ``positions`` (N, 3) local ENU, ``headings`` (N,) rad from north; an axis turning at
+        a rate is commanded ``rate x dt`` on from where it is. Where the command cannot be
+        evaluated (an unknown position or heading, NaN) it is the current pointing.
         """
         yaw = self.yaw.copy()
         pitch = np.full(self.n, NADIR_PITCH)
         ang = self.mode == ANGLES
         if ang.any():
-            yaw[ang] = self.cmd_yaw[ang] + np.where(self.yaw_vehicle_frame[ang], headings[ang], 0.0)
-            pitch[ang] = self.cmd_pitch[ang]
+            by_rate = np.isnan(self.cmd_yaw[ang])
+            cy = self.cmd_yaw[ang] + np.where(self.yaw_vehicle_frame[ang], headings[ang], 0.0)
+            yaw[ang] = np.where(by_rate, self.yaw[ang] + self.yaw_rate[ang] * dt, cy)
+            by_rate = np.isnan(self.cmd_pitch[ang])
+            cp = np.where(by_rate, self.pitch[ang] + self.pitch_rate[ang] * dt, self.cmd_pitch[ang])
+            pitch[ang] = clamp_tilt(0.0, cp, self.max_tilt)[1]
         roi = self.mode == ROI
         if roi.any():
             ry, rp = pointing_to(positions[roi], self.roi[roi])
@@ -168,8 +195,11 @@ class GimbalBank:
 
     def step(self, dt: float, positions: F64, headings: F64) -> None:
         """One physics step of ``dt`` s: every boresight turns toward its command within the slew rate."""
-        yaw_cmd, pitch_cmd = self.commanded(positions, headings)
-        self.yaw, self.pitch = slew_many(self.yaw, self.pitch, yaw_cmd, pitch_cmd, self.slew_rate * dt)
+        yaw_cmd, pitch_cmd = self.commanded(positions, headings, dt)
+        yaw, pitch = slew_many(self.yaw, self.pitch, yaw_cmd, pitch_cmd, self.slew_rate * dt)
+        self.pitch_speed = (pitch - self.pitch) / dt
+        self.yaw_speed = (np.remainder(yaw - self.yaw + math.pi, 2.0 * math.pi) - math.pi) / dt
+        self.yaw, self.pitch = yaw, pitch
 
     def pointing(self) -> F64:
         """(N, 2) actual earth-frame (yaw, pitch), rad (a copy)."""

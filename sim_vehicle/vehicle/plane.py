@@ -43,6 +43,7 @@ from sim_vehicle.payload.camera import tracking_geo_status
 from sim_vehicle.vehicle import telemetry as tm
 from sim_vehicle.vehicle.commands import COMMANDS
 from sim_vehicle.vehicle.ftp import FtpServer
+from sim_vehicle.vehicle.gimbal_manager import GimbalManager
 from sim_vehicle.vehicle.messages import BUILDABLE, build_vehicle_message
 from sim_vehicle.vehicle.mission import GLOBAL_FRAMES, MissionItem
 from sim_vehicle.vehicle.modes import MODE_NAMES, Mode
@@ -83,6 +84,8 @@ class Vehicle(VehicleState):
         self._last_reject_text_t = -math.inf
         self._gcs_hb_t: float | None = None
         self.ftp = FtpServer(self.sysid)
+        #: The gimbal manager (gimbal protocol v2) this autopilot is, for its camera's gimbal.
+        self.gimbal = GimbalManager(self.world, self.index, self.origin, phase=self.schedule.phase)
         self._handlers: dict[str, Callable[[Any, float], list[Any]]] = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command,
@@ -100,6 +103,8 @@ class Vehicle(VehicleState):
             "MISSION_ITEM": self._on_mission,
             "RC_CHANNELS_OVERRIDE": self._on_rc_override,
             "MANUAL_CONTROL": self._on_manual_control,
+            "GIMBAL_MANAGER_SET_ATTITUDE": self.gimbal.on_message,
+            "GIMBAL_MANAGER_SET_PITCHYAW": self.gimbal.on_message,
         }
         for kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
                      "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
@@ -152,9 +157,10 @@ class Vehicle(VehicleState):
     def telemetry(self, t_s: float) -> list[Any]:
         """The streamed messages due at ``t_s``."""
         due = self.schedule.due(t_s)
-        if not due:
-            return []
-        return [m for mid in due if (m := self.build_message(mid, t_s)) is not None]
+        out = [m for mid in due if (m := self.build_message(mid, t_s)) is not None] if due else []
+        if t_s + 1e-9 >= self.gimbal.schedule.min_due:
+            out += self.gimbal.telemetry(t_s)
+        return out
 
     def camera_due(self, t_s: float) -> bool:
         """True when the autopilot's (legacy) CAMERA_TRACKING_GEO_STATUS is due (advances the schedule).
@@ -221,7 +227,9 @@ class Vehicle(VehicleState):
 
     def _on_command(self, msg: Any, t_s: float) -> list[Any]:
         self.counters.commands += 1
-        handler = COMMANDS.get(int(msg.command))
+        vehicle_handler = COMMANDS.get(int(msg.command))
+        handler: Callable[[Any, Any, float], tuple[int, list[Any]]] | None = (
+            (lambda _v, m, t: self.gimbal.command(m, t)) if self.gimbal.handles(msg) else vehicle_handler)
         extra: list[Any]
         if handler is None:
             self.counters.commands_unsupported += 1
