@@ -189,11 +189,15 @@ class GimbalManager:
             raise gp.GimbalRequestError(str(exc)) from exc
 
     def location_enu(self, req: gp.PointLocation) -> tuple[float, float, float]:
-        """The location in the local ENU frame (z above the ground), refused beyond reach."""
-        alt = req.alt_m if req.amsl else self.origin.alt_m + req.alt_m
-        e, n, u = self.origin.geodetic_to_enu(req.lat_deg, req.lon_deg, alt)
+        """The location in the local ENU frame (z above the ground), refused beyond reach.
+
+        Heights follow the simulator's flat world (``sim_vehicle.vehicle.telemetry``): its
+        ground lies at the origin's altitude, so z is the altitude above mean sea level less
+        the origin's, or the altitude above home or terrain as given.
+        """
+        up = req.alt_m - self.origin.alt_m if req.amsl else req.alt_m
+        e, n, _ = self.origin.geodetic_to_enu(req.lat_deg, req.lon_deg, self.origin.alt_m + up)
         east, north = float(e), float(n)
-        up = float(u) if req.amsl else req.alt_m
         w = self.world
         d = math.hypot(east - float(w.east[self.index]), north - float(w.north[self.index]))
         if not (np.isfinite([east, north, up]).all() and d <= gp.ROI_MAX_DISTANCE_M):
