@@ -132,6 +132,7 @@ class GroundStation:
         self.duration_s = cfg.duration_s if cfg.duration_s is not None else sc.timing.duration_s
         # No wind from the map: the ground station learns it from the vehicles' WIND messages.
         self.fleet = KnownFleet(self.origin, self.sample_time_s, cfg.silence_s)
+        self.fleet.sensor = sc.sensor  # the map's camera: pointable or nadir, until a vehicle tells its own
         key = signing_key(cfg.signing_key) if cfg.signing_key else None
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
         self.routers = [Router(u, self._resolve) for u in cfg.out]

@@ -367,10 +367,14 @@ class DecisionLoop:
             self.decision_rows.append(TimedDecisionRow(**row, t_done_s=round(float(t), 3),
                                                        solve_ms=timing["solve_ms"]))
         plan = np.asarray(decision.plan, dtype=float).reshape(len(decision.sysids), -1)
+        roi = decision.gimbal_roi  # None: no gimbal to point (a nadir fleet), nothing sent
         for i, sysid in enumerate(decision.sysids):
             lk = by_sysid.get(sysid)
             if lk is not None and lk.plannable:
                 lk.set_plan(t_plan, Ts, plan[i])
+                aim = getattr(lk, "gimbal", None)  # gcs_planner.link.gimbal.GimbalAim
+                if roi is not None and aim is not None:
+                    aim.point(int(sysid), roi[i], t_plan)
                 if clk is not None:  # lockstep: the pacer streams the span's setpoints
                     roll = lk.current_roll()
                     if roll is not None:

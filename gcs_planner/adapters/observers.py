@@ -262,10 +262,21 @@ class RerunObserver(ObserverBase):
                     uavs = self.gs.fleet.observations(t, alive)
                     if uavs:
                         self.rr.log_uavs(t, uavs)
+                        self._log_cameras(t, uavs)
                     last_t, last_clk = t, clk
                 await asyncio.sleep(min(0.2, 1.0 / (self.pose_hz * max(1.0, clk.rate))))
             else:
                 await asyncio.sleep(0.1)
+
+    def _log_cameras(self, t: float, uavs: Sequence[UavObs]) -> None:
+        """The frusta of the cameras whose gimbal reported its pointing (gcs_planner.link.gimbal)."""
+        cams: dict[int, tuple[float, float]] = {}
+        for u in uavs:
+            tr = self.gs.fleet.tracks.get(u.sysid)
+            if tr is not None and tr.cam_yaw_rad is not None and tr.cam_pitch_rad is not None:
+                cams[u.sysid] = (tr.cam_yaw_rad, tr.cam_pitch_rad)
+        if cams:
+            self.rr.log_cameras(t, uavs, cams)
 
     def on_decision(self, decision: Decision, uavs: Sequence[UavObs], fixes: Sequence[TargetFix]) -> None:
         """The plan, estimate and cost; the first decision also as an event."""

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from uavworld.arrays import F64
 
-__all__ = ["attitude_quaternion_xyzw", "covariance_ellipse", "footprint_circle"]
+__all__ = ["attitude_quaternion_xyzw", "camera_frame_enu", "covariance_ellipse", "footprint_circle"]
 
 
 
@@ -50,3 +50,18 @@ def covariance_ellipse(cov2: F64, k_sigma: float = 2.0) -> tuple[F64, tuple[floa
     half = np.array([k_sigma * math.sqrt(w[1]), k_sigma * math.sqrt(w[0])])
     x, y, z, w = Rotation.from_euler("z", ang).as_quat()
     return half, (float(x), float(y), float(z), float(w))
+
+
+def camera_frame_enu(yaw_rad: float, pitch_rad: float) -> F64:
+    """(3, 3) columns: a camera's right, image-down and forward axes in ENU (Rerun's RDF camera).
+
+    ``yaw_rad`` / ``pitch_rad``: the boresight's earth-frame heading (from north, clockwise)
+    and elevation (-pi/2 straight down), as ``GIMBAL_DEVICE_ATTITUDE_STATUS`` reports them.
+    Forward is the boresight; right is horizontal, to the right of the heading; image-down is
+    forward x right, so the top of the image points along the heading (straight down too).
+    """
+    cy, sy, cp, sp = math.cos(yaw_rad), math.sin(yaw_rad), math.cos(pitch_rad), math.sin(pitch_rad)
+    forward = np.array([cp * sy, cp * cy, sp])
+    right = np.array([cy, -sy, 0.0])
+    down = np.cross(forward, right)
+    return np.column_stack([right, down, forward])

@@ -33,6 +33,7 @@ import numpy as np
 from gcs_planner.adapters import rerun_entities as entity
 from gcs_planner.adapters.rerun_geometry import (
     attitude_quaternion_xyzw,
+    camera_frame_enu,
     covariance_ellipse,
     footprint_circle,
 )
@@ -258,6 +259,32 @@ class RerunLogger:
             self._scalar(f"{entity.M_SEP}/limit", self._min_sep_m, "safety distance", _RED)
 
     # -------------------------------------------------------------- per decision
+
+    def log_cameras(self, t_s: float, uavs: Sequence[UavObs], pointing: Mapping[int, tuple[float, float]]) -> None:
+        """Each pointable camera's frustum where it actually looks (``GIMBAL_DEVICE_ATTITUDE_STATUS``).
+
+        ``pointing``: sysid -> earth-frame (yaw, pitch), rad. Entity ``/world/uav/<id>/camera``:
+        a Transform3D at the UAV (earth-stabilised, not under the airframe's pose) whose axes
+        are the camera's (:func:`~gcs_planner.adapters.rerun_geometry.camera_frame_enu`), and
+        ``.../camera/image`` a Pinhole (RDF) of the camera's cone, its image plane where the
+        boresight meets the ground (at most 600 m out), so the frustum ends on the street.
+        """
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        self._time(t_s)
+        for u in uavs:
+            yp = pointing.get(u.sysid)
+            if yp is None or not all(math.isfinite(v) for v in (u.east, u.north, u.alt_m, yp[0], yp[1], u.tan_fov)):
+                continue
+            root = f"{entity.UAV}/{u.sysid}/camera"
+            self._rec.log(root, rr.Transform3D(translation=[u.east, u.north, u.alt_m],
+                                               mat3x3=camera_frame_enu(yp[0], yp[1])))
+            down = max(-math.sin(yp[1]), 1e-3)
+            self._rec.log(f"{root}/image", rr.Pinhole(
+                fov_y=2.0 * math.atan(u.tan_fov), aspect_ratio=1.0, camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=min(u.alt_m / down, 600.0), color=self._color(u.sysid)))
 
     def log_decision(self, decision: Decision, uavs: Sequence[UavObs] = (), *, detected: bool | None = None) -> None:
         """Planned horizons, target estimate + covariance + prediction, cost, times, roll commands.

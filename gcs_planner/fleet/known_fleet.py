@@ -75,6 +75,7 @@ from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.fleet.vehicle_track import MAX_EXTRAPOLATION_S, VehicleTrack
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink
+from uavworld.map import SensorConfig
 
 __all__ = ["KnownFleet", "TRACKING_ACTIVE"]
 
@@ -108,6 +109,9 @@ class KnownFleet:
         #: the vehicles' identified roll models and separation margins
         self.roll_id = RollTracker(sample_time_s=sample_time_s)
         self._cmd_fed_t: dict[int, float] = {}
+        #: the map's camera (``[sensor]``): a new track's gimbal until the vehicle tells its own
+        #: (None: the nadir camera)
+        self.sensor: SensorConfig | None = None
 
     # ------------------------------------------------------------------ tracks and clocks
 
@@ -116,6 +120,9 @@ class KnownFleet:
         if sysid not in self.tracks:
             self.tracks[sysid] = tr = VehicleTrack(sysid)
             tr.clock.pinned = self.pinned_time_s
+            if self.sensor is not None and self.sensor.pointable:
+                tr.pointable, tr.max_tilt_rad = True, self.sensor.max_tilt_rad
+                tr.max_range_m = self.sensor.max_range_m
         return self.tracks[sysid]
 
     def pin_time(self, t_s: float) -> None:

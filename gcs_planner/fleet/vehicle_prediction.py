@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from uavworld.angles import wrap_pi
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 from uavworld.guidance import loiter_roll
 
-__all__ = ["last_heard_sim_s", "lost_path", "lost_positions", "observe", "predict"]
+__all__ = ["last_heard_sim_s", "lost_path", "lost_positions", "observe", "predict", "sensor_fields"]
 
 
 def observe(tr: VehicleTrack, t_s: float) -> UavObs | None:
@@ -41,7 +42,7 @@ def observe(tr: VehicleTrack, t_s: float) -> UavObs | None:
         roll_rad=tr.roll_rad, airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
         roll_limit_rad=float(tr.roll_limit_rad),  # type: ignore[arg-type]
         tan_fov=float(tr.tan_fov),  # type: ignore[arg-type]
-        wind_east_mps=tr.wind.east_mps, wind_north_mps=tr.wind.north_mps,
+        wind_east_mps=tr.wind.east_mps, wind_north_mps=tr.wind.north_mps, **sensor_fields(tr),
     )
 
 
@@ -82,8 +83,18 @@ def predict(tr: VehicleTrack, t_s: float, roll_at: Callable[[float], float | Non
         sysid=tr.sysid, east=e, north=n, alt_m=tr.alt_m, yaw_rad=yaw, roll_rad=roll,
         airspeed_mps=float(tr.airspeed_mps),  # type: ignore[arg-type]
         roll_limit_rad=lim, tan_fov=float(tr.tan_fov),  # type: ignore[arg-type]
-        wind_east_mps=we, wind_north_mps=wn,
+        wind_east_mps=we, wind_north_mps=wn, **sensor_fields(tr),
     )
+
+
+def sensor_fields(tr: VehicleTrack) -> dict[str, Any]:
+    """The track's camera as ``UavObs`` fields: none (the nadir camera's defaults, as before) unless it differs."""
+    out: dict[str, Any] = {}
+    if tr.pointable:
+        out.update(pointable=True, max_tilt_rad=tr.max_tilt_rad, max_range_m=tr.max_range_m)
+    if not tr.has_camera:
+        out["has_camera"] = False
+    return out
 
 
 def last_heard_sim_s(tr: VehicleTrack) -> float | None:

@@ -39,6 +39,16 @@ class VehicleTrack:
     tan_fov: float | None = None
     roll_tau_s: float | None = None  # optional: only for latency compensation
     roll_rate_rps: float | None = None
+    # the camera's gimbal: the map's sensor until GIMBAL_MANAGER_INFORMATION says otherwise
+    # (gcs_planner.link.gimbal); has_camera False: no camera component answered
+    pointable: bool = False
+    max_tilt_rad: float = 0.0
+    max_range_m: float = math.inf
+    has_camera: bool = True
+    # the camera's actual earth-frame pointing (GIMBAL_DEVICE_ATTITUDE_STATUS), rad; wall time
+    cam_yaw_rad: float | None = None
+    cam_pitch_rad: float | None = None
+    cam_t_s: float | None = None
     # ArduPlane's GUIDED fallback (GUID_TIMEOUT, WP_LOITER_RAD): protocol.arduplane's defaults until read
     guided_timeout_s: float = GUIDED_TIMEOUT_S
     loiter_radius_m: float = LOITER_RADIUS_M

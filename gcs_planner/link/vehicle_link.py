@@ -6,7 +6,7 @@
 - :mod:`gcs_planner.link.bringup`: the bring-up steps (read parameters by name, request telemetry
   rates, switch to GUIDED), over :mod:`gcs_planner.link.requester`;
 - :mod:`gcs_planner.link.plan_follower`: the roll to stream between decisions;
-- :mod:`gcs_planner.link.lockstep`: the link's lockstep side (:attr:`VehicleLink.lockstep`).
+- :mod:`gcs_planner.link.lockstep`, :mod:`gcs_planner.link.gimbal`: the link's lockstep side and gimbal.
 
 Here: decoded messages go to the :class:`~gcs_planner.fleet.known_fleet.KnownFleet`, and, in ACTIVE, the link
 streams the planner's latest roll as SET_ATTITUDE_TARGET (roll-only type mask 198) at
@@ -45,6 +45,7 @@ from gcs_planner.link.bringup import FLYING_STATES, bring_up
 from gcs_planner.link.camera import FIX_COMPONENTS, CameraInfo
 from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
+from gcs_planner.link.gimbal import GIMBAL_MESSAGES, ROI_COMMANDS, GimbalAim
 from gcs_planner.link.identity import AUTOPILOT_COMPID, GCS_COMPID, GCS_HEARTBEAT, GCS_SYSID
 from gcs_planner.link.lockstep import LinkLockstep
 from gcs_planner.link.plan_follower import PlanFollower
@@ -111,9 +112,7 @@ class VehicleLink:
         self.sysid: int | None = None
         self.autopilot: int | None = None
         self.mav_type: int | None = None
-        self.setpoints_sent = 0
-        self.frames_rx = 0
-        self.wind_reports = 0
+        self.setpoints_sent = self.frames_rx = self.wind_reports = 0
         self.max_setpoint_gap_s = 0.0
         self._last_setpoint_wall: float | None = None
         #: the largest sim-time gap between two setpoints while ACTIVE (ArduPlane drops a
@@ -121,8 +120,7 @@ class VehicleLink:
         self.max_setpoint_gap_sim_s = 0.0
         self._last_setpoint_sim: float | None = None
         self.history: list[tuple[float, str, LinkState]] = []
-        self._on_event = on_event
-        self._on_fix = on_fix
+        self._on_event, self._on_fix = on_event, on_fix
         self._state_changed = asyncio.Event()
         self._bringup: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
@@ -132,11 +130,12 @@ class VehicleLink:
         self.bringup_error: str | None = None  # why the vehicle cannot be engaged
         self.engaged_up_m: float | None = None  # height when engaged: the fallback's altitude
         self.fallback = FallbackStream()
-        self.fixes_ignored = 0  # CAMERA_TRACKING_GEO_STATUS from another component
         self.seq = SeqTracker()
-        self.duplicates_dropped = 0
+        # CAMERA_TRACKING_GEO_STATUS from another component; duplicated frames dropped
+        self.fixes_ignored = self.duplicates_dropped = 0
         # Late-bound send: a replaced ``send`` (an in-process simulator in the tests) is used too.
         self.lockstep = LinkLockstep(lambda msg: self.send(msg))
+        self.gimbal = GimbalAim(lambda msg: self.send(msg), fleet.origin)
 
     # ------------------------------------------------------------------ state machine
 
@@ -179,8 +178,6 @@ class VehicleLink:
         """Tell the ground station about an event of this link (lost, engaged, pilot, handed_back, ...)."""
         if self._on_event is not None:
             self._on_event(kind, self, detail)
-
-    # ------------------------------------------------------------------ io
 
     def send(self, msg: Any) -> None:
         """Encode (and sign) ``msg`` and send it to the vehicle."""
@@ -256,6 +253,8 @@ class VehicleLink:
             self.lockstep.on_ack(msg)
         elif mtype == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_REPOSITION:
             self.fallback.on_ack(int(msg.result))
+        elif mtype in GIMBAL_MESSAGES or (mtype == "COMMAND_ACK" and msg.command in ROI_COMMANDS):
+            self.gimbal.on_message(self.fleet.track(src), msg, now)
         elif mtype == "STATUSTEXT" and not self.cfg.lockstep:
             self.lockstep.on_statustext(msg, self.name)
         self.requests.feed(msg)

@@ -244,7 +244,7 @@ class HorizonProblem:
         L = self._tgt_flat.shape[0]  # virtual steps: H hypotheses x (L + E) steps
         reach = fl.sensor_reach_m(cfg.target_height_m)
         r_max = float(reach.max())
-        self._raster_cell = raster_cell_m(cfg, r_max, bool(np.any(fl.pointable > 0.5)))
+        self._raster_cell = raster_cell_m(cfg.raster_cell_m, cfg.raster_max_cells, r_max, bool(np.any(fl.pointable > 0.5)))
         slope = los_slope(fl.alt, reach, fl.has_camera, cfg.target_height_m,
                           self._raster_cell if cfg.visibility == "raster" else 0.0)
         near = [near_buildings(self.buildings, self._tgt_flat[j], r_max, slope=slope, target_height_m=cfg.target_height_m)

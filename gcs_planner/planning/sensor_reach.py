@@ -24,16 +24,12 @@ the nadir one's area, so "near" is taken by height as well as by distance:
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavworld.arrays import F64
 from uavworld.visibility import TARGET_HEIGHT_M
-
-if TYPE_CHECKING:
-    from gcs_planner.planning.cost import CostConfig
 
 __all__ = ["BOX_MARGIN_M", "los_slope", "near_buildings", "raster_cell_m"]
 
@@ -81,8 +77,8 @@ def near_buildings(buildings: F64, point: F64, radius_m: float, *, slope: float 
     return near
 
 
-def raster_cell_m(config: CostConfig, r_max: float, pointable: bool) -> float:
-    """The raster's cell, m: ``raster_cell_m``, or (pointable fleet) larger so ``2 r_max`` spans ``raster_max_cells``."""
+def raster_cell_m(cell_m: float, max_cells: int, r_max: float, pointable: bool) -> float:
+    """The raster's cell, m: ``cell_m``, or (a pointable fleet) larger so that ``2 r_max`` spans ``max_cells``."""
     if not pointable:
-        return float(config.raster_cell_m)
-    return max(float(config.raster_cell_m), 2.0 * r_max / config.raster_max_cells)
+        return float(cell_m)
+    return max(float(cell_m), 2.0 * r_max / max_cells)

@@ -20,6 +20,7 @@ camera fixes, not the true wind or the target's state (except through :func:`ora
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,8 @@ def uav_observations(world: World, wind: WindReports | None = None) -> list[UavO
     """
     wind_en = wind.en() if wind is not None else world.wind_estimate.estimates()
     s = world.scenario.map.sensor  # the camera as the map describes it (the ground station has the map)
-    gimbal = {"pointable": True, "max_tilt_rad": s.max_tilt_rad, "max_range_m": s.max_range_m} if s.pointable else {}
+    gimbal: dict[str, Any] = ({"pointable": True, "max_tilt_rad": s.max_tilt_rad, "max_range_m": s.max_range_m}
+                              if s.pointable else {})
     return [
         UavObs(
             sysid=i + 1,

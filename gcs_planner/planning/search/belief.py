@@ -45,8 +45,8 @@ from scipy.signal import fftconvolve
 from gcs_planner.planning.cost_kernel import los_clear_kernel
 from gcs_planner.planning.fleet_state import FleetState
 from uavworld.arrays import F64
-from uavworld.map import CityMap
 from uavworld.camera import NADIR_PITCH, clamp_tilt, pointable_reach_m, pointing_to, visible_pointed
+from uavworld.map import CityMap
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
 
 __all__ = ["AIM_CANDIDATES", "TargetBelief", "ViewTable", "cell_centres", "disc_kernel", "map_reach_m"]
