@@ -80,7 +80,7 @@ from numpy.typing import NDArray
 
 from gcs_planner.planning.cost_kernel import LAG_ARCS, OBSTACLE_REACH2_M2, terms_kernel
 from gcs_planner.planning.fleet_state import FleetState
-from gcs_planner.planning.sensor_reach import los_slope, near_buildings, raster_cell_m
+from gcs_planner.planning.sensor_reach import los_slope, near_buildings, pull_sigma, raster_cell_m
 from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear
@@ -124,8 +124,15 @@ class CostConfig:
             line-of-sight raster over each step's footprint disc).
         raster_cell_m: raster cell size, metres.
         pointable_pull_m: [ours] a pointable row's approach radius, m: J_pull counts its
-            distance beyond this (at most its reach) in these radii; 0: its reach.
-        pointable_sigma_m: [ours] a pointable row's centring width, m (0: ``sigma_m``).
+            distance beyond this (at most its reach) in these radii; 0: its reach. 300 m: with
+            the reach (565 m at 200 m of altitude) as the approach radius the fleet drifts to
+            the edge of the reach, where a camera looks 19 deg above the horizon into the
+            street canyons and is occluded most of the time; within 300 m it looks at least 34
+            deg down. Measured (CRO, 4 seeds of downtown, 3 of dense, pointable): 97.0 / 97.3 s
+            with 200 / 300 m on downtown, 95.0 / 95.3 s (worst 88 / 93 s) on dense, against
+            85 s with the reach (docs/results/design-notes.md, "Pointable gimbal").
+        pointable_sigma_m: [ours] a pointable row's centring width, m (0: ``sigma_m``; 250 m
+            measured worse than 100: 95.0 against 97.0 s on downtown).
         raster_max_cells: [ours] with a pointable camera in the fleet, the raster's side has at
             most this many cells (the cell grows: 8.8 m for the 565 m reach of the default
             pointable gimbal at 200 m); a nadir fleet keeps ``raster_cell_m``
@@ -150,7 +157,7 @@ class CostConfig:
     visibility: Literal["exact", "raster"] = "exact"
     raster_cell_m: float = 5.0
     raster_max_cells: int = 128
-    pointable_pull_m: float = 0.0
+    pointable_pull_m: float = 300.0
     pointable_sigma_m: float = 0.0
     target_height_m: float = TARGET_HEIGHT_M
 
@@ -264,7 +271,7 @@ class HorizonProblem:
         self._uav = np.column_stack([
             fl.east, fl.north, fl.yaw, fl.airspeed, fl.alt, reach2, fl.roll,
             1.0 / fl.roll_limit, fl.roll_limit, inv.astype(np.float64), fl.roll_lag, fl.turn_gain,
-            fl.sep_margin, fl.has_camera.astype(np.float64), *self._pull_sigma(reach),
+            fl.sep_margin, fl.has_camera.astype(np.float64), *pull_sigma(reach, fl.pointable > 0.5, cfg.pointable_pull_m, cfg.sigma_m, cfg.pointable_sigma_m),
         ]).astype(np.float64)
         if cfg.visibility == "raster":
             self._rasters, self._rorigin = self._build_rasters(uniq, r_max, near)
@@ -279,14 +286,6 @@ class HorizonProblem:
             float(len(self.target_weights)), *self.target_weights,
             cfg.barrier_m, cfg.barrier_weight, 1.0 if cfg.sep_midpoints else 0.0,
         ])
-
-    def _pull_sigma(self, reach: F64) -> tuple[F64, F64]:
-        """(N,) squared approach radii and (N,) 1 / (2 sigma^2) of the centring reward (see CostConfig)."""
-        cfg, point = self.config, self.fleet.pointable > 0.5
-        pull = np.where(point & (cfg.pointable_pull_m > 0), np.minimum(cfg.pointable_pull_m, reach), reach)
-        sigma = np.where(point & (cfg.pointable_sigma_m > 0), cfg.pointable_sigma_m, cfg.sigma_m)
-        pull2: F64 = np.where(point, np.maximum(pull * pull, OBSTACLE_REACH2_M2), reach * reach)
-        return pull2, 1.0 / (2.0 * sigma * sigma)
 
     def _build_rasters(self, alts: F64, r_max: float, near: list[F64]) -> tuple[NDArray[np.uint8], F64]:
         """Line-of-sight rasters (K, H*(L+E), G, G) over each virtual step's footprint square.

@@ -28,10 +28,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.planning.cost_kernel import OBSTACLE_REACH2_M2
 from uavworld.arrays import F64
 from uavworld.visibility import TARGET_HEIGHT_M
 
-__all__ = ["BOX_MARGIN_M", "los_slope", "near_buildings", "raster_cell_m"]
+__all__ = ["BOX_MARGIN_M", "los_slope", "near_buildings", "pull_sigma", "raster_cell_m"]
 
 #: Added to each box's blocking radius, m (a margin against rounding, not needed by the geometry).
 BOX_MARGIN_M = 1.0
@@ -82,3 +83,20 @@ def raster_cell_m(cell_m: float, max_cells: int, r_max: float, pointable: bool) 
     if not pointable:
         return float(cell_m)
     return max(float(cell_m), 2.0 * r_max / max_cells)
+
+
+def pull_sigma(reach: F64, pointable: NDArray[np.bool_], pull_m: float, sigma_m: float,
+               pointable_sigma_m: float) -> tuple[F64, F64]:
+    """(N,) squared approach radii and (N,) ``1 / (2 sigma^2)`` of the cost's centring reward.
+
+    A nadir row: its footprint ``reach`` and ``sigma_m`` (the paper's terms, bit for bit). A
+    pointable row: ``pull_m`` within its reach (0: the reach) and ``pointable_sigma_m`` (0:
+    ``sigma_m``); see :class:`gcs_planner.planning.cost.CostConfig`. A pointable row's squared
+    radius is kept above the obstacle threshold (:data:`~gcs_planner.planning.cost_kernel.OBSTACLE_REACH2_M2`).
+    """
+    point = np.asarray(pointable, dtype=bool)
+    pull = np.where(point & (pull_m > 0), np.minimum(pull_m, reach), reach)
+    sigma = np.where(point & (pointable_sigma_m > 0), pointable_sigma_m, sigma_m)
+    pull2: F64 = np.where(point, np.maximum(pull * pull, OBSTACLE_REACH2_M2), reach * reach)
+    inv: F64 = 1.0 / (2.0 * sigma * sigma)
+    return pull2, inv

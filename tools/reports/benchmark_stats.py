@@ -43,7 +43,7 @@ from tools.reports.report_data import (
 )
 
 __all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "leaderboard", "occlusion_gaps",
-           "render_markdown", "write_csv"]
+           "render_markdown", "sensor_of", "write_csv"]
 
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -52,6 +52,12 @@ def family_of(scenario: str) -> str:
     """The family of a benchmark map name ``<family>-m<k>`` (the name itself otherwise)."""
     head, sep, tail = scenario.rpartition("-m")
     return head if sep and tail.isdigit() else scenario
+
+
+def sensor_of(family: str) -> tuple[str, str]:
+    """(family, sensor) of a leaderboard family: ``dense-pointable`` -> ("dense", "pointable"), else nadir."""
+    head, sep, tail = family.rpartition("-")
+    return (head, tail) if sep and tail == "pointable" else (family, "nadir")
 
 
 def bootstrap_ci(values: Sequence[float] | np.ndarray, seed: int = 0, level: float = 0.95,
@@ -195,16 +201,22 @@ def render_markdown(rows: Sequence[LeaderRow], header: Sequence[str], figures: S
                     out_dir: Path, limit_m: float) -> str:
     """leaderboard.md: ``header`` lines, one table per family, then the figures."""
     lines = list(header)
-    cols = ("Method", "Runs", "Visibility mean (s) [95 % CI]", "Min (s)", "Std (s)", "Longest gap (s)",
-            "Re-acquire median (s)", "Losses recovered / open", "Min sep (m)", f"Runs < {limit_m:g} m",
-            "Decision p50 / p95 (ms)", "Evals / decision")
-    for fam in dict.fromkeys(r.family for r in rows):
-        fr = [r for r in rows if r.family == fam]
+    # [ours] the pointable variant of a family (maps <family>-pointable-m<k>, issue 17) is shown
+    # in the family's table with a Sensor column; a leaderboard without one is as before
+    sensors = any(sensor_of(r.family)[1] != "nadir" for r in rows)
+    cols = ("Method", *(("Sensor",) if sensors else ()), "Runs", "Visibility mean (s) [95 % CI]", "Min (s)",
+            "Std (s)", "Longest gap (s)", "Re-acquire median (s)", "Losses recovered / open", "Min sep (m)",
+            f"Runs < {limit_m:g} m", "Decision p50 / p95 (ms)", "Evals / decision")
+    for fam in dict.fromkeys(sensor_of(r.family)[0] for r in rows):
+        fr = [r for r in rows if sensor_of(r.family)[0] == fam]
+        if sensors:
+            order = list(dict.fromkeys(r.method for r in fr))
+            fr.sort(key=lambda r: (order.index(r.method), sensor_of(r.family)[1] != "nadir"))
         lines += [f"## {fam} ({fr[0].maps} map{'s' if fr[0].maps > 1 else ''})", "",
                   "| " + " | ".join(cols) + " |", "|---" * len(cols) + "|"]
         for r in fr:
             lines.append("| " + " | ".join([
-                label(r.method), str(r.runs), f"{_f(r.vis_mean_s)} [{_f(r.vis_ci_lo_s)}, {_f(r.vis_ci_hi_s)}]",
+                label(r.method), *((sensor_of(r.family)[1],) if sensors else ()), str(r.runs), f"{_f(r.vis_mean_s)} [{_f(r.vis_ci_lo_s)}, {_f(r.vis_ci_hi_s)}]",
                 _f(r.vis_min_s), _f(r.vis_std_s), _f(r.longest_gap_s, 0), _f(r.reacquire_median_s),
                 f"{r.losses_recovered} / {r.losses_unrecovered}", _f(r.min_sep_m, 0),
                 f"{r.runs_below_min_sep} / {r.runs}", f"{_f(r.decision_ms_p50)} / {_f(r.decision_ms_p95)}",

@@ -13,8 +13,14 @@ from gcs_planner.planning.lgvf import LgvfConfig, standoff_radius
 from gcs_planner.planning.methods import default_config, make_planner
 from sim_vehicle.scenario import load_scenario, parse_scenario
 from sim_vehicle.world import World
-from tools.closed_loop import apply_gimbal_commands, apply_roll_commands, camera_fixes, sample_ticks, step_sample, \
-    uav_observations
+from tools.closed_loop import (
+    apply_gimbal_commands,
+    apply_roll_commands,
+    camera_fixes,
+    sample_ticks,
+    step_sample,
+    uav_observations,
+)
 from tools.closed_loop.run_spec import read_scenario_text
 from tools.closed_loop.sensor_variant import with_sensor
 from uavworld.camera import boresight, clamp_tilt, pointing_to

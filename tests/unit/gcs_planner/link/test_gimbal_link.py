@@ -12,8 +12,14 @@ from gcs_planner.fleet.vehicle_prediction import sensor_fields
 from gcs_planner.fleet.vehicle_track import VehicleTrack
 from gcs_planner.link.gimbal import GimbalAim, GimbalConfig, roi_location, roi_none
 from protocol.frames import GeoOrigin
-from protocol.gimbal import Neutral, device_attitude_status, limits_for, manager_information, parse_roi_location, \
-    parse_roi_none
+from protocol.gimbal import (
+    Neutral,
+    device_attitude_status,
+    limits_for,
+    manager_information,
+    parse_roi_location,
+    parse_roi_none,
+)
 from protocol.mavlink_codec import mavlink
 from uavworld.map import load_map
 
