@@ -103,3 +103,41 @@ async def test_the_run_ends_duration_after_the_first_decision():
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
+
+
+class _AimingHost(_SlowHost):
+    """A host whose decisions aim the gimbals at a point (as a pointable planner's do)."""
+
+    async def decide(self, t_s, uavs, fixes):
+        d, s = await super().decide(t_s, uavs, fixes)
+        import dataclasses
+
+        return dataclasses.replace(d, gimbal_roi=np.tile([120.0, -40.0, 0.5], (len(d.sysids), 1))), s
+
+
+@pytest.mark.parametrize("aiming", [False, True])
+async def test_a_decision_sends_its_regions_of_interest_and_a_nadir_one_none(aiming):
+    from protocol.gimbal import parse_roi_location
+
+    gs, lk = _station()
+    gs.host = gs.decision_loop.host = _AimingHost() if aiming else _SlowHost()
+    sent: list = []
+    lk.send = sent.append  # type: ignore[method-assign]
+    gs.host.release.set()
+    task = asyncio.create_task(gs.decision_loop.run())
+    try:
+        await asyncio.wait_for(gs.host.returned.wait(), 10)
+        for _ in range(20):
+            await asyncio.sleep(0.01)
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+    rois = [m for m in sent if m.get_type() == "COMMAND_INT"]
+    if not aiming:
+        assert rois == [] and lk.gimbal.roi_sent == 0
+        return
+    assert len(rois) >= 1 and lk.gimbal.roi_sent == len(rois)
+    loc = parse_roi_location(rois[0])
+    e, n, _ = gs.origin.geodetic_to_enu(loc.lat_deg, loc.lon_deg, gs.origin.alt_m)
+    assert math.hypot(float(e) - 120.0, float(n) + 40.0) < 0.05

@@ -115,3 +115,21 @@ def test_oracle_fixes_are_a_labelled_diagnostic_that_always_knows_the_target(tmp
     assert "DIAGNOSTIC (`--oracle-fixes`), not a result" in (out / "leaderboard.md").read_text(encoding="utf-8")
     with pytest.raises(SystemExit):  # the same directory without the flag is another benchmark
         benchmark.main(args + ["--out", str(out)])
+
+
+def test_both_sensors_side_by_side(tmp_path: Path) -> None:
+    argv = ["--families", "narrow", "--methods", "lgvf", "--seeds", "0", "--duration", "3", "--no-progress",
+            "--no-figures", "--sensor", "nadir,pointable", "--out", str(tmp_path)]
+    assert benchmark.main(argv) == 0
+    _, rows = read_rows(tmp_path / "leaderboard.csv")
+    assert [(r["family"], r["method"]) for r in rows] == [("narrow", "lgvf"), ("narrow-pointable", "lgvf")]
+    nadir = (tmp_path / "maps" / "narrow-m0.toml").read_text(encoding="utf-8")
+    point = (tmp_path / "maps" / "narrow-pointable-m0.toml").read_text(encoding="utf-8")
+    assert 'gimbal = "pointable"' in point and "gimbal" not in nadir
+    md = (tmp_path / "leaderboard.md").read_text(encoding="utf-8")
+    assert "## narrow (1 map)" in md and "## narrow-pointable" not in md
+    assert "| Method | Sensor | Runs |" in md and "| LGVF | nadir | 1 |" in md and "| LGVF | pointable | 1 |" in md
+    runs = list((tmp_path / "runs").rglob("*pointable*"))
+    assert runs  # the pointable map's runs, whose truth logs carry the cameras' pointing
+    with pytest.raises(SystemExit):
+        benchmark.main(argv[:-2] + ["--sensor", "fisheye", "--out", str(tmp_path / "x")])
