@@ -271,8 +271,9 @@ class RerunObserver(ObserverBase):
     def _log_cameras(self, t: float, uavs: Sequence[UavObs]) -> None:
         """The frusta of the cameras whose gimbal reported its pointing (gcs_planner.link.gimbal)."""
         cams: dict[int, tuple[float, float]] = {}
+        tracks = getattr(self.gs.fleet, "tracks", {})  # a stand-in fleet (tests) may have none
         for u in uavs:
-            tr = self.gs.fleet.tracks.get(u.sysid)
+            tr = tracks.get(getattr(u, "sysid", None))
             if tr is not None and tr.cam_yaw_rad is not None and tr.cam_pitch_rad is not None:
                 cams[u.sysid] = (tr.cam_yaw_rad, tr.cam_pitch_rad)
         if cams:
