@@ -72,6 +72,8 @@ from sim_vehicle.scenario import (
 )
 from tools import cli
 from uavworld.arrays import F64
+from uavworld.camera import pointable_reach_m
+from uavworld.visibility import TARGET_HEIGHT_M
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
 
@@ -266,13 +268,24 @@ def generate_scenario(
                            fov_half_angle_deg=fov_half_angle_deg)
 
 
+def _reach(sc: Scenario) -> float:
+    """The pointed gimbal's reach at the map's altitude, m (uavworld.camera.pointable_reach_m)."""
+    s = sc.sensor
+    return float(pointable_reach_m(sc.vehicle.altitude_m - TARGET_HEIGHT_M, s.half_angle_rad, s.max_tilt_rad,
+                                   s.max_range_m))
+
+
 def describe(sc: Scenario) -> str:
     """One line: buildings, cover, heights, footprint, wind, target."""
     b = sc.buildings
     wind = math.hypot(sc.wind.east_mps, sc.wind.north_mps)
     hmax = float(b[:, 4].max()) if len(b) else 0.0
+    s = sc.sensor
+    camera = (f"pointable gimbal ({s.fov_half_angle_deg:g} deg cone, tilt {s.max_tilt_deg:g} deg, range "
+              f"{s.max_range_m:g} m: reach {_reach(sc):.0f} m)" if s.pointable
+              else f"footprint radius {sc.footprint_radius_m:.0f} m")
     return (f"{len(b)} buildings, ground cover {100 * ground_cover(b, sc.area):.1f} %, tallest {hmax:.0f} m "
-            f"({hmax / sc.vehicle.altitude_m:.2f} x altitude), footprint radius {sc.footprint_radius_m:.0f} m, "
+            f"({hmax / sc.vehicle.altitude_m:.2f} x altitude), {camera}, "
             f"wind {wind:.1f} m/s, target {sc.target.behaviour} {sc.target.speed_mps:g} m/s, {sc.n_uavs} UAVs")
 
 
