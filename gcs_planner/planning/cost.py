@@ -131,8 +131,11 @@ class CostConfig:
             deg down. Measured (CRO, 4 seeds of downtown, 3 of dense, pointable): 97.0 / 97.3 s
             with 200 / 300 m on downtown, 95.0 / 95.3 s (worst 88 / 93 s) on dense, against
             85 s with the reach (docs/results/design-notes.md, "Pointable gimbal").
-        pointable_sigma_m: [ours] a pointable row's centring width, m (0: ``sigma_m``; 250 m
-            measured worse than 100: 95.0 against 97.0 s on downtown).
+        pointable_sigma_m: [ours] a pointable row's centring width, m (0: ``sigma_m``). 60 m:
+            a narrower reward brings the cameras closer overhead, where they look into the
+            canyons most steeply (measured with the 300 m approach radius: dense 98.0 s against
+            97.2 with 100 m over seeds 0-5, downtown 97.5 against 97.3 over seeds 0-3; 250 m
+            worse, 95.3).
         raster_max_cells: [ours] with a pointable camera in the fleet, the raster's side has at
             most this many cells (the cell grows: 8.8 m for the 565 m reach of the default
             pointable gimbal at 200 m); a nadir fleet keeps ``raster_cell_m``
@@ -158,7 +161,7 @@ class CostConfig:
     raster_cell_m: float = 5.0
     raster_max_cells: int = 128
     pointable_pull_m: float = 300.0
-    pointable_sigma_m: float = 0.0
+    pointable_sigma_m: float = 60.0
     target_height_m: float = TARGET_HEIGHT_M
 
     def __post_init__(self) -> None:
