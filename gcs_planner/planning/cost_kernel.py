@@ -66,15 +66,15 @@ _STRAIGHT = STRAIGHT_ROLL_RAD
 
 @njit(cache=True)
 def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: float,
-                     boxes: np.ndarray, nbox: int, cut2: float = math.inf) -> bool:
+                     boxes: np.ndarray, nbox: int, k: float = -1.0) -> bool:
     """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5).
 
     A box outside the segment's bounding box is skipped before the slab arithmetic (it cannot
-    be hit, and the slab test says so too: the result is the same, the test cheaper). With a
-    finite ``cut2`` the boxes are sorted by their footprint's distance from T (nearest first,
-    :func:`gcs_planner.planning.sensor_reach.near_buildings`) and the test stops at the first
-    box farther than ``sqrt(cut2)`` from T (the caller's bound beyond which no box can reach the
-    segment, see :func:`terms_kernel`).
+    be hit, and the slab test says so too: the result is the same, the test cheaper). With
+    ``k >= 0`` (the segment's horizontal length over its height above T, ``d / (sz - tz)``, S
+    above T) a box is also skipped when its footprint is farther than ``(height - tz) k + 1 m``
+    from T: the segment is above the box's height everywhere over that footprint (at horizontal
+    distance s from T the segment is at ``tz + s / k``), so it cannot be hit either.
     """
     dx = tx - sx
     dy = ty - sy
@@ -85,11 +85,12 @@ def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: 
         hi0 = boxes[b, 2]
         hi1 = boxes[b, 3]
         hi2 = boxes[b, 4]
-        if cut2 < math.inf:
+        if k >= 0.0:
             ex = max(0.0, max(lo0 - tx, tx - hi0))
             ey = max(0.0, max(lo1 - ty, ty - hi1))
-            if ex * ex + ey * ey > cut2:
-                break  # this box and every later one are too far from T to reach the segment
+            r = max(hi2 - tz, 0.0) * k + 1.0
+            if ex * ex + ey * ey > r * r:
+                continue  # the segment passes above this box
         # the segment's bounding box misses the closed box: no hit (the slab test's answer too)
         if max(sx, tx) < lo0 or min(sx, tx) > hi0 or max(sy, ty) < lo1 or min(sy, ty) > hi1:
             continue
@@ -316,17 +317,6 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     for i in range(N):
         pull2[i] = uav[i, 14] if uav.shape[1] > 15 else uav[i, 5]
         iw[i] = uav[i, 15] if uav.shape[1] > 15 else inv2s2
-    # [ours] the tallest box near each virtual step: a line of sight from height a at horizontal
-    # distance d down to the target's sight point tz is above height tz + (a - tz) s / d at
-    # horizontal distance s from the target, so no box farther than (hmax - tz) d / (a - tz)
-    # (+ 1 m against rounding) can block it; the boxes come nearest first, and the test stops
-    # there (the same answers, fewer boxes).
-    VJ = tgt.shape[0]
-    hmax = np.zeros(VJ)
-    for v in range(VJ):
-        for b in range(nbox[v]):
-            if boxes[v, b, 4] > hmax[v]:
-                hmax[v] = boxes[v, b, 4]
     xb = np.empty(N * L)
     for k in range(n):
         x = X[k]
@@ -372,13 +362,11 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         iy = min(max(iy, 0), G - 1)
                         clear = rasters[int(uav[i, 9]), vj, ix, iy] != 0
                     else:
+                        # [ours] boxes the line of sight passes above are skipped (same answers)
                         above = uav[i, 4] - tz
-                        cut2 = math.inf
-                        if above > 0.0:
-                            c = max(hmax[vj] - tz, 0.0) * math.sqrt(d2) / above + 1.0
-                            cut2 = c * c
+                        kk = math.sqrt(d2) / above if above > 0.0 else -1.0
                         clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
-                                                 boxes[vj], nbox[vj], cut2)
+                                                 boxes[vj], nbox[vj], kk)
                     if clear:
                         seen = True
                         acc += math.exp(-d2 * iw[i])
