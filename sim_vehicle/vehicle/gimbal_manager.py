@@ -177,7 +177,10 @@ class GimbalManager:
         if isinstance(req, gp.PointLocation):
             if g is None:
                 raise gp.GimbalRequestError("a fixed (nadir) gimbal cannot point at a location")
-            g.set_roi(self.index, self.location_enu(req))
+            enu = self.location_enu(req)
+            g.set_roi(self.index, enu)
+            log.info("sysid %d: gimbal region of interest (%.1f, %.1f, %.1f) m ENU (altitude %s)",
+                     self.index + 1, *enu, req.alt_ref)
             return
         gp.check_limits(req, self.limits)
         if g is None:
