@@ -321,13 +321,13 @@ def parse_roi_none(msg: Any) -> Neutral:
     return Neutral()
 
 
-def parse_mount_control(msg: Any) -> PointAngles | PointLocation | Neutral | None:
+def parse_mount_control(msg: Any) -> PointAngles | PointLocation | Neutral:
     """MAV_CMD_DO_MOUNT_CONTROL (205), what MAVProxy's ``gimbal angle`` / ``gimbal roi`` send.
 
     Mode param7: MAVLINK_TARGETING -> angles (pitch param1, yaw param3 deg, from the vehicle's
     heading, as ArduPilot's mount reads them; roll param2 must be 0), GPS_POINT -> location
-    (param5/6 degE7, param4 m above home), NEUTRAL / RETRACT -> neutral; other modes None
-    (unsupported).
+    (param5/6 degE7, param4 m above home), NEUTRAL / RETRACT -> neutral; other modes (RC
+    targeting, system tracking, home, waypoints) raise DENIED.
     """
     mode = _int_param(msg.param7, "mount mode")
     if mode in (ml.MAV_MOUNT_MODE_NEUTRAL, ml.MAV_MOUNT_MODE_RETRACT):
@@ -344,7 +344,7 @@ def parse_mount_control(msg: Any) -> PointAngles | PointLocation | Neutral | Non
         if not math.isfinite(alt):
             raise GimbalRequestError(f"altitude {alt} is not finite")
         return PointLocation(lat, lon, alt, _ALT_ABOVE_GROUND)
-    return None
+    raise GimbalRequestError(f"mount mode {mode} is not supported by this gimbal")
 
 
 def parse_mount_configure(msg: Any) -> Neutral | None:

@@ -72,8 +72,8 @@ def test_roi_and_mount_parsing() -> None:
     with pytest.raises(gp.GimbalRequestError):
         gp.parse_mount_control(long(ml.MAV_CMD_DO_MOUNT_CONTROL, -30, 10, 0, 0, 0, 0,
                                     ml.MAV_MOUNT_MODE_MAVLINK_TARGETING))  # roll: the gimbal has no roll axis
-    assert gp.parse_mount_control(long(ml.MAV_CMD_DO_MOUNT_CONTROL, 0, 0, 0, 0, 0, 0,
-                                       ml.MAV_MOUNT_MODE_SYSID_TARGET)) is None
+    with pytest.raises(gp.GimbalRequestError):  # a mode this gimbal does not have
+        gp.parse_mount_control(long(ml.MAV_CMD_DO_MOUNT_CONTROL, 0, 0, 0, 0, 0, 0, ml.MAV_MOUNT_MODE_SYSID_TARGET))
 
 
 def test_set_pitchyaw_message_and_bad_quaternions() -> None:
