@@ -84,7 +84,9 @@ class SimFleet:
         # Each vehicle's camera: component 100 of its system, with a codec (sequence numbers,
         # signing stream) of its own, as a separate MAVLink component has.
         self.cameras = [CameraComponent(i + 1, self._tan_fov_of(i), sc.sensor.report_rate_hz,
-                                        phase=(i * 0.6180339887) % 1.0) for i in range(cfg.count)]
+                                        phase=(i * 0.6180339887) % 1.0,
+                                        gimbal_device_id=GIMBAL_COMPID if sc.sensor.pointable else 0)
+                        for i in range(cfg.count)]
         self.camera_codecs = [MavlinkCodec(i + 1, CAMERA_COMPID, key=cfg.signing_key) for i in range(cfg.count)]
         self.camera_tx_frames = [0] * cfg.count
         # Each vehicle's gimbal device: component 154, a codec of its own (its manager is the autopilot's).

@@ -25,7 +25,9 @@ camera sees and draws the measurement noise; this component only speaks for it
 - ``CAMERA_INFORMATION`` carries the cone's half angle θ in the standard fields: a square
   sensor of side ``2 f tan θ`` behind a lens of focal length ``f`` = :data:`FOCAL_LENGTH_MM`,
   so ``θ = atan(sensor_size_h / (2 focal_length))`` (:func:`half_angle_rad`), horizontally and
-  vertically; the cone is the circle inscribed in the square image.
+  vertically; the cone is the circle inscribed in the square image. On a pointable gimbal its
+  ``gimbal_device_id`` is the gimbal device's component id (154) and its model "sim pointable
+  cone"; on the nadir camera 0 and "sim nadir cone", as before.
 """
 
 from __future__ import annotations
@@ -123,13 +125,16 @@ class CameraComponent:
         phase: fraction (0..1) of the heartbeat period before the first heartbeat and of the
             report interval before the first report, so a fleet's cameras do not all speak in
             the same tick.
+        gimbal_device_id: the component id of the pointable gimbal the camera sits on (0: none,
+            the nadir camera).
     """
 
     def __init__(self, sysid: int, tan_half_angle: Callable[[], float], default_rate_hz: float,
-                 *, phase: float = 0.0) -> None:
+                 *, phase: float = 0.0, gimbal_device_id: int = 0) -> None:
         if not default_rate_hz > 0:
             raise ValueError(f"default_rate_hz must be > 0, got {default_rate_hz!r}")
         self.sysid = sysid
+        self.gimbal_device_id = int(gimbal_device_id)
         self._tan_half_angle = tan_half_angle
         self.default_interval_s = 1.0 / default_rate_hz
         #: Seconds between tracking reports; 0 = not streaming.
@@ -154,12 +159,14 @@ class CameraComponent:
     def information(self, t_s: float) -> Any:
         """CAMERA_INFORMATION with the cone's half angle in focal length and sensor size."""
         sensor = sensor_size_mm(math.atan(self._tan_half_angle()))
+        model = b"sim pointable cone" if self.gimbal_device_id else b"sim nadir cone"
         return ml.MAVLink_camera_information_message(
             time_boot_ms=int(round(t_s * 1000.0)), vendor_name=list(b"cotrack".ljust(32, b"\x00")),
-            model_name=list(b"sim nadir cone".ljust(32, b"\x00")), firmware_version=0,
+            model_name=list(model.ljust(32, b"\x00")), firmware_version=0,
             focal_length=FOCAL_LENGTH_MM, sensor_size_h=sensor, sensor_size_v=sensor,
             resolution_h=RESOLUTION_PX, resolution_v=RESOLUTION_PX, lens_id=0, flags=_FLAGS,
-            cam_definition_version=0, cam_definition_uri=b"", gimbal_device_id=0, camera_device_id=0)
+            cam_definition_version=0, cam_definition_uri=b"", gimbal_device_id=self.gimbal_device_id,
+            camera_device_id=0)
 
     def report(self, det: Detection, origin: GeoOrigin) -> Any:
         """CAMERA_TRACKING_GEO_STATUS for one detection, as this component sends it."""

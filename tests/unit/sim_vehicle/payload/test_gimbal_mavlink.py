@@ -121,6 +121,9 @@ def test_information_on_request_from_manager_and_device() -> None:
     assert info.cap_flags & ml.GIMBAL_MANAGER_CAP_FLAGS_CAN_POINT_LOCATION_GLOBAL
     assert info.cap_flags & ml.GIMBAL_MANAGER_CAP_FLAGS_SUPPORTS_YAW_IN_EARTH_FRAME
     dev = of(msgs, "GIMBAL_DEVICE_INFORMATION", GIMBAL_COMPID)[0]
+    command(fleet, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_CAMERA_INFORMATION, component=100)
+    cam = of(received(trs[0]), "CAMERA_INFORMATION", 100)[0]
+    assert cam.gimbal_device_id == GIMBAL_COMPID  # the camera names the gimbal it sits on
     assert dev.gimbal_device_id == 0 and math.degrees(dev.pitch_max) == pytest.approx(-30.0)
 
 
