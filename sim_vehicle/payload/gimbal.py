@@ -20,8 +20,8 @@ arrays like the rest of :class:`sim_vehicle.world.World`'s fleet state:
   The commanded pointing is brought within the tilt limit by :func:`uavworld.camera.clamp_tilt`
   (an ROI beyond the limit is looked at as nearly as the gimbal can).
 - **Step** (:meth:`GimbalBank.step`, once per physics tick): each boresight turns toward its
-  command along the great circle at most ``slew_rate x dt`` (:func:`slew_many`, the vectorised
-  :func:`uavworld.camera.slew`, tested equal to it).
+  command along the great circle at most ``slew_rate x dt`` (:func:`slew_one`,
+  :func:`uavworld.camera.slew` in plain floats, tested equal to it).
 
 A nadir world has no gimbal bank: its cameras look straight down, ``(0, -pi/2)``, always.
 The MAVLink side (validation, limits, the gimbal protocol v2 messages) is
@@ -33,49 +33,53 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from uavworld.arrays import F64
-from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to
+from uavworld.camera import NADIR_PITCH, clamp_tilt
 
-__all__ = ["ANGLES", "NEUTRAL", "ROI", "GimbalBank", "slew_many"]
+__all__ = ["ANGLES", "NEUTRAL", "ROI", "GimbalBank", "slew_one"]
 
 #: Command kinds (:attr:`GimbalBank.mode`).
 NEUTRAL, ANGLES, ROI = 0, 1, 2
 
 
-def slew_many(yaw: F64, pitch: F64, yaw_cmd: F64, pitch_cmd: F64, max_step: ArrayLike) -> tuple[F64, F64]:
-    """:func:`uavworld.camera.slew` for (N,) arrays of pointings: at most ``max_step`` rad each.
+def slew_one(yaw: float, pitch: float, yaw_cmd: float, pitch_cmd: float, max_step: float) -> tuple[float, float]:
+    """:func:`uavworld.camera.slew` in plain floats: at most ``max_step`` rad toward the command.
 
-    Same great-circle interpolation, same landing on the command when within the step, same
-    turn through the vertical plane of the current yaw for opposite directions.
+    The same great-circle interpolation, the same landing on the command when within the step,
+    the same turn through the vertical plane of the current yaw for opposite directions; the
+    world's per-tick step for a few gimbals costs microseconds this way, not numpy's per-call
+    overhead (tested equal to :func:`uavworld.camera.slew`).
     """
-    a = boresight(yaw, pitch)
-    b = boresight(yaw_cmd, pitch_cmd)
-    step = np.broadcast_to(np.asarray(max_step, dtype=np.float64), yaw.shape)
-    ang = np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
-    land = ang <= step
-    out_yaw = np.where(land, yaw_cmd, yaw).astype(np.float64)
-    out_pitch = np.where(land, pitch_cmd, pitch).astype(np.float64)
-    move = ~land
-    if move.any():
-        am, bm, angm = a[move], b[move], ang[move]
-        s = np.sin(angm)
-        opposite = s < 1e-12
-        if opposite.any():
-            bm[opposite] = boresight(yaw[move][opposite], pitch[move][opposite] + math.pi)
-            s = np.where(opposite, 1.0, s)
-            angm = np.where(opposite, math.pi, angm)
-        f = step[move] / angm
-        v = (np.sin((1.0 - f) * angm)[:, None] * am + np.sin(f * angm)[:, None] * bm) / s[:, None]
-        horiz = np.hypot(v[:, 0], v[:, 1])
-        out_yaw[move] = np.where(horiz > 1e-12, np.arctan2(v[:, 0], v[:, 1]), yaw[move])
-        out_pitch[move] = np.arctan2(v[:, 2], horiz)
-    return out_yaw, out_pitch
+    c0, c1 = math.cos(pitch), math.cos(pitch_cmd)
+    a = (c0 * math.sin(yaw), c0 * math.cos(yaw), math.sin(pitch))
+    b = (c1 * math.sin(yaw_cmd), c1 * math.cos(yaw_cmd), math.sin(pitch_cmd))
+    ang = math.acos(min(1.0, max(-1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])))
+    if ang <= max_step:
+        return float(yaw_cmd), float(pitch_cmd)
+    s = math.sin(ang)
+    if s < 1e-12:  # opposite directions: turn through the vertical plane of the current yaw
+        cb = math.cos(pitch + math.pi)
+        b = (cb * math.sin(yaw), cb * math.cos(yaw), math.sin(pitch + math.pi))
+        s, ang = 1.0, math.pi
+    f = max_step / ang
+    k0, k1 = math.sin((1.0 - f) * ang) / s, math.sin(f * ang) / s
+    v = (k0 * a[0] + k1 * b[0], k0 * a[1] + k1 * b[1], k0 * a[2] + k1 * b[2])
+    horiz = math.hypot(v[0], v[1])
+    new_yaw = math.atan2(v[0], v[1]) if horiz > 1e-12 else float(yaw)
+    return new_yaw, math.atan2(v[2], horiz)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class GimbalBank:
     """N earth-stabilised pointable gimbals: state, commands and the physics step.
+
+    Command through :meth:`set_neutral`, :meth:`set_pointing` / :meth:`set_angles` and
+    :meth:`set_roi` (the step reads a plain-float copy of the commands they refresh); the
+    state arrays (:attr:`yaw`, :attr:`pitch`) are the gimbals' and may be read or set.
 
     Args:
         n: number of gimbals (one per vehicle).
@@ -108,6 +112,7 @@ class GimbalBank:
         #: Rates of the last step, rad/s: elevation and heading (0 while still).
         self.pitch_speed = np.zeros(n)
         self.yaw_speed = np.zeros(n)
+        self._dirty = True  # the commands changed since the step last read them
 
     # ---------------------------------------------------------------- commands
 
@@ -120,6 +125,7 @@ class GimbalBank:
     def set_neutral(self, index: int) -> None:
         """Gimbal ``index`` looks straight down (keeping its yaw)."""
         self.mode[self._check(index)] = NEUTRAL
+        self._dirty = True
 
     def set_angles(self, index: int, yaw: float, pitch: float, *, vehicle_frame: bool = False) -> None:
         """Gimbal ``index`` points at (``yaw``, ``pitch``) rad; pitch clamped to the tilt limit.
@@ -144,6 +150,7 @@ class GimbalBank:
             if v is not None and not math.isfinite(v):
                 raise ValueError(f"gimbal {what} must be finite, got {v!r}")
         self.mode[i] = ANGLES
+        self._dirty = True
         self.cmd_yaw[i] = math.nan if yaw is None else math.remainder(float(yaw), 2.0 * math.pi)
         self.cmd_pitch[i] = math.nan if pitch is None else float(clamp_tilt(0.0, pitch, self.max_tilt)[1])
         self.pitch_rate[i] = 0.0 if pitch is None and pitch_rate is None else float(pitch_rate or 0.0)
@@ -157,15 +164,44 @@ class GimbalBank:
         """
         i = self._check(index)
         if xyz is None:
-            self.mode[i] = NEUTRAL
+            self.set_neutral(i)
             return
         p = np.asarray(xyz, dtype=np.float64)
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f"a region of interest is 3 finite numbers, got {xyz!r}")
         self.mode[i] = ROI
+        self._dirty = True
         self.roi[i] = p
 
     # ---------------------------------------------------------------- stepping
+
+    def _commanded_one(self, i: int, pos: list[float], heading: float, dt: float,
+                       yaw: float, pitch: float) -> tuple[float, float]:
+        mode = self._modes[i]
+        if mode == NEUTRAL:
+            return yaw, NADIR_PITCH
+        if mode == ANGLES:
+            cy, cp = self._cmd[i]
+            ty = yaw + self._rates[i][1] * dt if math.isnan(cy) else cy + (heading if self._follow[i] else 0.0)
+            tp = pitch + self._rates[i][0] * dt if math.isnan(cp) else cp
+        else:
+            rx, ry, rz = self._roi[i]
+            dx, dy, dz = rx - pos[0], ry - pos[1], rz - pos[2]
+            horiz = math.hypot(dx, dy)
+            ty = math.atan2(dx, dy) if horiz > 0.0 else 0.0
+            tp = math.atan2(dz, horiz) if (horiz > 0.0 or dz > 0.0) else NADIR_PITCH
+        tp = min(NADIR_PITCH + self.max_tilt, max(NADIR_PITCH, tp))
+        if not (math.isfinite(ty) and math.isfinite(tp)):
+            return yaw, pitch
+        return _wrap(ty), tp
+
+    def _snapshot(self) -> None:
+        """The commands as plain Python values, refreshed after each command (the step reads these)."""
+        self._modes = self.mode.tolist()
+        self._cmd = list(zip(self.cmd_yaw.tolist(), self.cmd_pitch.tolist(), strict=True))
+        self._rates = list(zip(self.pitch_rate.tolist(), self.yaw_rate.tolist(), strict=True))
+        self._follow = self.yaw_vehicle_frame.tolist()
+        self._roi = self.roi.tolist()
 
     def commanded(self, positions: F64, headings: F64, dt: float = 0.0) -> tuple[F64, F64]:
         """(N,) commanded earth-frame (yaw, pitch), within the tilt limit, for the vehicles now.
@@ -174,32 +210,31 @@ class GimbalBank:
         a rate is commanded ``rate x dt`` on from where it is. Where the command cannot be
         evaluated (an unknown position or heading, NaN) it is the current pointing.
         """
-        yaw = self.yaw.copy()
-        pitch = np.full(self.n, NADIR_PITCH)
-        ang = self.mode == ANGLES
-        if ang.any():
-            by_rate = np.isnan(self.cmd_yaw[ang])
-            cy = self.cmd_yaw[ang] + np.where(self.yaw_vehicle_frame[ang], headings[ang], 0.0)
-            yaw[ang] = np.where(by_rate, self.yaw[ang] + self.yaw_rate[ang] * dt, cy)
-            by_rate = np.isnan(self.cmd_pitch[ang])
-            cp = np.where(by_rate, self.pitch[ang] + self.pitch_rate[ang] * dt, self.cmd_pitch[ang])
-            pitch[ang] = clamp_tilt(0.0, cp, self.max_tilt)[1]
-        roi = self.mode == ROI
-        if roi.any():
-            ry, rp = pointing_to(positions[roi], self.roi[roi])
-            yaw[roi], pitch[roi] = clamp_tilt(ry, rp, self.max_tilt)
-        bad = ~(np.isfinite(yaw) & np.isfinite(pitch))
-        yaw[bad], pitch[bad] = self.yaw[bad], self.pitch[bad]
-        yaw = np.asarray(np.remainder(yaw + math.pi, 2.0 * math.pi) - math.pi, dtype=np.float64)
-        return yaw, pitch
+        self._snapshot()
+        pos, hdg = np.asarray(positions, dtype=np.float64).tolist(), np.asarray(headings, dtype=np.float64).tolist()
+        out = [self._commanded_one(i, pos[i], hdg[i], dt, y, p)
+               for i, (y, p) in enumerate(zip(self.yaw.tolist(), self.pitch.tolist(), strict=True))]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
     def step(self, dt: float, positions: F64, headings: F64) -> None:
         """One physics step of ``dt`` s: every boresight turns toward its command within the slew rate."""
-        yaw_cmd, pitch_cmd = self.commanded(positions, headings, dt)
-        yaw, pitch = slew_many(self.yaw, self.pitch, yaw_cmd, pitch_cmd, self.slew_rate * dt)
-        self.pitch_speed = (pitch - self.pitch) / dt
-        self.yaw_speed = (np.remainder(yaw - self.yaw + math.pi, 2.0 * math.pi) - math.pi) / dt
-        self.yaw, self.pitch = yaw, pitch
+        if self._dirty:
+            self._snapshot()
+            self._dirty = False
+        pos, hdg = positions.tolist(), headings.tolist()
+        yaws, pitches = self.yaw.tolist(), self.pitch.tolist()
+        max_step = self.slew_rate * dt
+        ny, np_, ys, ps = [], [], [], []
+        for i in range(self.n):
+            y0, p0 = yaws[i], pitches[i]
+            ty, tp = self._commanded_one(i, pos[i], hdg[i], dt, y0, p0)
+            y1, p1 = slew_one(y0, p0, ty, tp, max_step)
+            ny.append(y1)
+            np_.append(p1)
+            ys.append(_wrap(y1 - y0) / dt)
+            ps.append((p1 - p0) / dt)
+        self.yaw, self.pitch = np.array(ny), np.array(np_)
+        self.yaw_speed, self.pitch_speed = np.array(ys), np.array(ps)
 
     def pointing(self) -> F64:
         """(N, 2) actual earth-frame (yaw, pitch), rad (a copy)."""

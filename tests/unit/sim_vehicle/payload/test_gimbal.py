@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_many
+from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_one
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to, slew, visible_pointed
@@ -25,24 +25,32 @@ def angle_between(y0: float, p0: float, y1: float, p1: float) -> float:
     return math.acos(float(np.clip(boresight(y0, p0) @ boresight(y1, p1), -1.0, 1.0)))
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.tuples(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
-                          st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
-                          st.floats(1e-4, 2.0)), min_size=1, max_size=6))
-def test_slew_many_is_camera_slew_elementwise(rows: list[tuple[float, float, float, float, float]]) -> None:
-    y0, p0, y1, p1, step = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True))
-    yaw, pitch = slew_many(y0, p0, y1, p1, step)
-    for k in range(len(rows)):
-        ey, ep = slew(float(y0[k]), float(p0[k]), float(y1[k]), float(p1[k]), float(step[k]))
-        # the same boresight (the yaw is degenerate straight down)
-        assert angle_between(float(yaw[k]), float(pitch[k]), ey, ep) < 1e-7
-        assert float(pitch[k]) == pytest.approx(ep, abs=1e-9)
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05), st.floats(-math.pi, math.pi),
+       st.floats(-math.pi / 2, -0.05), st.floats(1e-4, 2.0))
+def test_slew_one_is_camera_slew(y0: float, p0: float, y1: float, p1: float, step: float) -> None:
+    yaw, pitch = slew_one(y0, p0, y1, p1, step)
+    ey, ep = slew(y0, p0, y1, p1, step)
+    assert angle_between(yaw, pitch, ey, ep) < 1e-7  # the same boresight (the yaw is degenerate straight down)
+    assert pitch == pytest.approx(ep, abs=1e-9)
 
 
-def test_slew_many_turns_through_the_vertical_for_opposite_directions() -> None:
-    yaw, pitch = slew_many(np.array([0.0]), np.array([0.0]), np.array([math.pi]), np.array([0.0]), 0.1)
-    ey, ep = slew(0.0, 0.0, math.pi, 0.0, 0.1)
-    assert float(yaw[0]) == pytest.approx(ey) and float(pitch[0]) == pytest.approx(ep)
+def test_slew_one_turns_through_the_vertical_for_opposite_directions() -> None:
+    assert slew_one(0.0, 0.0, math.pi, 0.0, 0.1) == pytest.approx(slew(0.0, 0.0, math.pi, 0.0, 0.1))
+    assert slew_one(0.3, -1.0, 0.3, -1.0, 0.0) == (0.3, -1.0)
+
+
+def test_commanded_matches_the_camera_models_pointing_and_clamp() -> None:
+    g = GimbalBank(3, TILT, RATE)
+    pos = np.array([[0.0, 0.0, 200.0], [100.0, -50.0, 180.0], [0.0, 0.0, 200.0]])
+    g.set_roi(0, (120.0, 90.0, 0.5))
+    g.set_roi(1, (2000.0, -50.0, 0.0))  # beyond the tilt limit
+    g.set_angles(2, 0.5, -1.0, vehicle_frame=True)
+    yaw, pitch = g.commanded(pos, np.array([0.0, 0.0, 0.4]))
+    for i in (0, 1):
+        wy, wp = clamp_tilt(*pointing_to(pos[i], g.roi[i]), TILT)
+        assert (yaw[i], pitch[i]) == pytest.approx((float(wy), float(wp)), abs=1e-12)
+    assert (yaw[2], pitch[2]) == pytest.approx((0.9, -1.0))
 
 
 def test_angles_command_slews_at_most_the_rate_then_lands() -> None:
