@@ -276,3 +276,36 @@ def test_a_cancelled_golden_upload_takes_no_more_items() -> None:
     assert side.receive("mission_ack_cancel") == []
     ack = one(side.receive("mission_item_int_0"), "MISSION_ACK")
     assert ack.type == ml.MAV_MISSION_ERROR and side.vehicle.mission.mission == []
+
+
+# ---------------------------------------------------------------------- (c) the gimbal (docs/interop.md §10)
+
+
+def pointable_fleet() -> SimFleet:
+    return SimFleet(SimConfig(scenario=load_scenario("downtown-pointable"), count=1, seed=0), boot_unix_s=BOOT_UNIX_S)
+
+
+def test_the_gimbal_device_and_manager_build_the_golden_frames() -> None:
+    fleet = pointable_fleet()
+    g = fleet.world.gimbals
+    assert g is not None
+    g.set_angles(0, 1.0, -0.5)  # earth frame: YAW_LOCK
+    g.yaw[0], g.pitch[0], g.pitch_speed[0], g.yaw_speed[0] = 1.0, -0.5, 0.25, -0.5
+    fleet.world.yaw[0], fleet.world.yaw_rate[0] = 2.0, 0.125
+    att = fleet.gimbals[0].attitude(T_S)
+    gf = frame("gimbal_device_attitude_status")
+    assert encode_as(SimFleet(fleet.cfg, boot_unix_s=BOOT_UNIX_S).gimbal_codecs[0], att, gf).hex() == gf.data.hex()
+    info = fleet.vehicles[0].gimbal.build(ml.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION, T_S)
+    gf = frame("gimbal_manager_information")
+    assert encode_as(SimFleet(fleet.cfg, boot_unix_s=BOOT_UNIX_S).codecs[0], info, gf).hex() == gf.data.hex()
+
+
+def test_other_ground_stations_gimbal_messages_point_the_gimbal() -> None:
+    fleet = pointable_fleet()
+    g = fleet.world.gimbals
+    assert g is not None
+    fleet.on_datagram(0, frame("gimbal_manager_set_pitchyaw").data, PEER)
+    assert (g.mode[0], g.cmd_yaw[0], g.cmd_pitch[0], g.yaw_vehicle_frame[0]) == (1, 2.0, -0.75, False)
+    fleet.on_datagram(0, frame("gimbal_manager_set_attitude_rates").data, PEER)  # MAVProxy's `gimbal rate`
+    assert math.isnan(g.cmd_pitch[0]) and g.pitch_rate[0] == 0.25 and g.yaw_rate[0] == 0.0
+    assert fleet.vehicles[0].gimbal.messages_rejected == 0
