@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from protocol.frames import GeoOrigin
-from protocol.gimbal import GIMBAL_COMPID
+from protocol.gimbal import GIMBAL_COMPID, device_heartbeat
 from protocol.lockstep import HELD_TEXT, parse_release
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
@@ -144,9 +144,7 @@ class SimFleet:
         out = {"tx_frames": self.tx_frames[index], "camera_tx_frames": self.camera_tx_frames[index],
                **self.cameras[index].counters.as_dict(), **self.links.counters(index)}
         if self.world.pointable:
-            g = self.vehicles[index].gimbal
-            out.update(gimbal_tx_frames=self.gimbal_tx_frames[index], gimbal_commands=g.commands,
-                       gimbal_refused=g.refused, gimbal_rejected=g.messages_rejected)
+            out.update(self.vehicles[index].gimbal.stats(self.gimbal_tx_frames[index], self.links.gimbal_down[index]))
         if self.cfg.lockstep:
             out.update(releases=self.gate.releases[index], release_acks=self.gate.acks[index])
         else:
@@ -335,7 +333,7 @@ class SimFleet:
                                           p.target_component)], impaired=False)
 
     def send_held(self, notice: bool) -> None:
-        """Send the held notices: every vehicle's and camera's HEARTBEAT, with ``notice`` a STATUSTEXT.
+        """Send the held notices: every vehicle's, camera's (and pointable gimbal's) HEARTBEAT, ``notice`` a STATUSTEXT.
 
         Called while the lockstep clock is held, timed by the loop's wall clock. The
         STATUSTEXT (NOTICE) starts with ``HELD_TEXT``. Both bypass the impairments (module
@@ -349,6 +347,8 @@ class SimFleet:
             self.send(i, msgs, impaired=False)
             self.camera_tx_frames[i] += self._send_from(i, [self.cameras[i].heartbeat()], self.camera_codecs[i],
                                                         None, False)
+            if self.world.pointable:
+                self.gimbal_tx_frames[i] += self._send_from(i, [device_heartbeat()], self.gimbal_codecs[i], None, False)
 
     # ---------------------------------------------------------------- time
 

@@ -123,6 +123,14 @@ class GimbalManager:
         due = self.schedule.due(t_s)
         return [m for mid in due if (m := self.build(mid, t_s)) is not None]
 
+    def stats(self, tx_frames: int, channel: Any) -> dict[str, int]:
+        """The ``stats`` line's gimbal keys: the device's frames sent and their link fates, commands, refusals."""
+        return {"gimbal_tx_frames": tx_frames, "gimbal_commands": self.commands, "gimbal_refused": self.refused,
+                "gimbal_rejected": self.messages_rejected,
+                "gimbal_link_dropped": 0 if channel is None else channel.dropped,
+                "gimbal_link_duplicated": 0 if channel is None else channel.duplicated,
+                "gimbal_link_delayed": 0 if channel is None else channel.delayed}
+
     # ---------------------------------------------------------------- commands
 
     def handles(self, msg: Any) -> bool:

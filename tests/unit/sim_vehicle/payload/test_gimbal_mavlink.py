@@ -263,3 +263,21 @@ def test_intervals_control_and_the_pitchyaw_command_int_rate_form() -> None:
     assert not [m for m in of(msgs, "HEARTBEAT", GIMBAL_COMPID)][5:]  # still 1 Hz
     y, p = fleet.world.pointing()[0]
     assert math.degrees(p) == pytest.approx(-30.0)  # 20 deg/s up from straight down, stopped at the tilt limit
+
+
+def test_the_gimbal_device_has_a_link_channel_of_its_own_and_speaks_while_held() -> None:
+    from sim_vehicle.impairments import parse_link_spec
+
+    sc = load_scenario("downtown-pointable")
+    fleet, trs = wired_fleet(SimConfig(scenario=sc, count=1, links=(parse_link_spec("1:loss=0.3"),)))
+    run(fleet, 5.0)
+    c = fleet.counters(0)
+    got = len(of(received(trs[0]), "GIMBAL_DEVICE_ATTITUDE_STATUS", GIMBAL_COMPID))
+    assert c["gimbal_link_dropped"] > 0 and got == c["gimbal_tx_frames"] - c["gimbal_link_dropped"] - len(
+        of(received(trs[0]), "HEARTBEAT", GIMBAL_COMPID))
+    nadir, _ = wired_fleet(SimConfig(scenario=load_scenario("downtown"), count=1, links=(parse_link_spec("1:loss=0.3"),)))
+    assert "gimbal_link_dropped" not in nadir.counters(0)  # a nadir run's stats line as it was
+    held, htrs = wired_fleet(SimConfig(scenario=sc, count=1, lockstep=True, speedup=0.0))
+    before = len(htrs[0].sent)
+    held.send_held(notice=False)
+    assert [m.get_srcComponent() for m in received(htrs[0], before)] == [1, 100, GIMBAL_COMPID]
