@@ -265,10 +265,11 @@ def _int_param(value: float, what: str) -> int:
     return int(v)
 
 
-def parse_pitchyaw(msg: Any) -> PointAngles | Neutral:
+def parse_pitchyaw(msg: Any) -> PointAngles | Neutral | None:
     """MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW (1000), COMMAND_LONG (flags param5, device param7) or COMMAND_INT (x, z).
 
-    With ``GIMBAL_MANAGER_FLAGS_NEUTRAL`` (or RETRACT) set: :class:`Neutral`.
+    With ``GIMBAL_MANAGER_FLAGS_NEUTRAL`` (or RETRACT) set: :class:`Neutral`. Every angle and
+    rate NaN (nothing to do): None.
     """
     if msg.get_type() == "COMMAND_INT":
         flags, device = int(msg.x), float(msg.z)
@@ -279,9 +280,11 @@ def parse_pitchyaw(msg: Any) -> PointAngles | Neutral:
         return Neutral()
     pitch = _finite_or_none(msg.param1, "pitch")
     yaw = _finite_or_none(msg.param2, "yaw")
+    rates = _rad_or_none(msg.param3, "pitch rate"), _rad_or_none(msg.param4, "yaw rate")
+    if pitch is None and yaw is None and rates == (None, None):
+        return None
     return PointAngles(None if pitch is None else math.radians(pitch), None if yaw is None else math.radians(yaw),
-                       _rad_or_none(msg.param3, "pitch rate"), _rad_or_none(msg.param4, "yaw rate"),
-                       _yaw_earth(flags))
+                       rates[0], rates[1], _yaw_earth(flags))
 
 
 def _rad_or_none(value: float, what: str) -> float | None:

@@ -187,7 +187,7 @@ class GimbalManager:
                 raise gp.GimbalRequestError("a fixed (nadir) gimbal cannot point at a location")
             enu = self.location_enu(req)
             g.set_roi(self.index, enu)
-            log.info("sysid %d: gimbal region of interest (%.1f, %.1f, %.1f) m ENU (altitude %s)",
+            log.debug("sysid %d: gimbal region of interest (%.1f, %.1f, %.1f) m ENU (altitude %s)",
                      self.index + 1, *enu, req.alt_ref)
             return
         gp.check_limits(req, self.limits)

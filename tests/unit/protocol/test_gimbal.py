@@ -32,6 +32,8 @@ def test_pitchyaw_frames_rates_and_neutral() -> None:
     assert rates == gp.PointAngles(None, None, math.radians(5.0), math.radians(-10.0), False)
     assert gp.parse_pitchyaw(long(ml.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -45.0, 0.0, 0, 0,
                                   ml.GIMBAL_MANAGER_FLAGS_NEUTRAL)) == gp.Neutral()
+    nothing = long(ml.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, math.nan, math.nan, math.nan, math.nan, 0)
+    assert gp.parse_pitchyaw(nothing) is None  # every value NaN: no change (a region of interest stays)
     with pytest.raises(gp.GimbalRequestError) as err:
         gp.parse_pitchyaw(long(ml.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -45.0, 0.0, 0, 0, 0, 0, 1.0))
     assert err.value.result == ml.MAV_RESULT_DENIED  # device 1: not ours (154)
