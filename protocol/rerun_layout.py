@@ -34,6 +34,7 @@ __all__ = [
     "SIM_TIME",
     "TARGET_TRUTH",
     "TARGET_TRUTH_TRAIL",
+    "TRUTH_BORESIGHT",
     "TRUTH_UAV",
     "VIS_TRUTH",
     "WORLD",
@@ -48,6 +49,7 @@ AREA = "/world/area"
 TARGET_TRUTH = "/world/target/truth"
 TARGET_TRUTH_TRAIL = "/world/target/truth_trail"
 TRUTH_UAV = "/world/truth/uav"
+TRUTH_BORESIGHT = "/world/truth/boresight"
 VIS_TRUTH = "/metrics/visibility/truth"
 SEP_TRUTH_MIN = "/metrics/separation/truth_min"
 EVENTS = "/events"

@@ -12,6 +12,10 @@ Entities written here (all on the ``sim_time`` timeline, duration seconds of sim
 - ``/world/target/truth_trail``: LineStrips3D, the true target's recent path.
 - ``/world/truth/uav/<sysid>``: Points3D, each UAV's true position (small, grey), so a
   lagging or lost telemetry link shows as a gap between truth and the reported pose.
+- ``/world/truth/boresight/<sysid>`` (pointable gimbal only): LineStrips3D, where each camera
+  truly looks: its boresight from the UAV to the target's sight height (``TARGET_HEIGHT_M``),
+  cut at the recognition range ``max_range_m`` (green while that camera sees the target, grey
+  otherwise), beside the frustum the ground station draws from the reported attitude.
 - ``/metrics/visibility/truth``: Scalars 0/1, some UAV's camera sees the true target.
 - ``/metrics/separation/truth_min``: Scalars, smallest true inter-UAV distance, metres.
 - ``/events/sim``: TextLog.
@@ -35,6 +39,7 @@ from protocol.rerun_layout import (
     SIM_TIME,
     TARGET_TRUTH,
     TARGET_TRUTH_TRAIL,
+    TRUTH_BORESIGHT,
     TRUTH_UAV,
     VIS_TRUTH,
     log_map_static,
@@ -42,11 +47,26 @@ from protocol.rerun_layout import (
 )
 from protocol.rerun_sinks import OpenedStream, SinkSpec, close_stream, open_stream
 from sim_vehicle.world import World
+from uavworld.camera import boresight
 from uavworld.map import CityMap
+from uavworld.visibility import TARGET_HEIGHT_M
 
-__all__ = ["TruthRecorder"]
+__all__ = ["TruthRecorder", "boresight_segments"]
 
 log = logging.getLogger(__name__)
+
+def boresight_segments(world: World) -> list[np.ndarray]:
+    """Each camera's true boresight as a (2, 3) segment: the UAV to the target's sight height or the range."""
+    pos, look = world.positions, boresight(world.pointing()[:, 0], world.pointing()[:, 1])
+    out = []
+    for i in range(world.n):
+        down = -float(look[i, 2])
+        length = world.max_range_m
+        if down > 1e-9:
+            length = min(length, max(0.0, float(pos[i, 2]) - TARGET_HEIGHT_M) / down)
+        out.append(np.stack([pos[i], pos[i] + length * look[i]]))
+    return out
+
 
 class TruthRecorder:
     """Logs a :class:`World`'s ground truth into the run's recording.
@@ -138,6 +158,11 @@ class TruthRecorder:
             sid = self._sysids[i] if self._sysids is not None and i < len(self._sysids) else i + 1
             rec.log(f"{TRUTH_UAV}/{sid}", rr.Points3D([pos[i]], radii=2.0, colors=[120, 120, 120]))
         sees = world.visibility()
+        if world.pointable:
+            for i, seg in enumerate(boresight_segments(world)):
+                sid = self._sysids[i] if self._sysids is not None and i < len(self._sysids) else i + 1
+                rec.log(f"{TRUTH_BORESIGHT}/{sid}", rr.LineStrips3D([seg], radii=0.6,
+                                                                    colors=[40, 170, 60] if sees[i] else [150, 150, 150]))
         rec.log(VIS_TRUTH, rr.Scalars(float(sees.any())))
         if world.n >= 2:
             d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)

@@ -170,3 +170,28 @@ def test_nadir_world_points_straight_down_and_ignores_gimbal_commands() -> None:
     tgt, _ = w.target_state()
     np.testing.assert_array_equal(w.visibility(), visible(w.positions, tgt[None, :], NADIR.buildings,
                                                           NADIR.sensor.tan_fov))
+
+
+def test_the_truth_recording_draws_where_each_pointable_camera_looks(tmp_path) -> None:
+    from sim_vehicle.rerun_truth import TruthRecorder, boresight_segments
+    from tests.helpers.rerun import read_rrd
+
+    w = World(POINTABLE, seed=0)
+    w.set_gimbal_angles(0, 0.0, NADIR_PITCH + math.radians(45.0))
+    w.step(2.0)
+    segs = boresight_segments(w)
+    # 45 deg north: from 200 m it meets the target's sight height 199.5 m north, within the 600 m range
+    np.testing.assert_allclose(segs[0][1] - segs[0][0], [0.0, 200.0 - 0.5, -(200.0 - 0.5)], atol=1e-6)
+    np.testing.assert_allclose(segs[1][1] - segs[1][0], [0.0, 0.0, -199.5], atol=1e-9)  # straight down
+    path = tmp_path / "truth.rrd"
+    rec = TruthRecorder.from_specs([f"save={path}"], "test-boresight", strict=True)
+    rec.log_truth(w)
+    rec.close()
+    ents = read_rrd(path)
+    assert {"/world/truth/boresight/1", "/world/truth/boresight/2", "/world/truth/boresight/3"} <= set(ents)
+    nadir = World(NADIR, seed=0)
+    path2 = tmp_path / "nadir.rrd"
+    rec = TruthRecorder.from_specs([f"save={path2}"], "test-nadir", strict=True)
+    rec.log_truth(nadir)
+    rec.close()
+    assert not [e for e in read_rrd(path2) if "boresight" in e]  # a nadir recording as it was
