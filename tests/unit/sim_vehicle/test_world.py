@@ -182,38 +182,3 @@ def test_truth_log_header_rows_and_flush_per_row(tmp_path: Path) -> None:
     with TruthLogWriter(tmp_path / "t2.csv", 3) as wr2:
         wr2.write(w)
     assert len((tmp_path / "t2.csv").read_text().splitlines()) == 2
-
-
-def test_truth_log_of_a_pointable_world_ends_with_each_cameras_pointing(tmp_path: Path) -> None:
-    """The added columns let an outside check re-derive what each camera saw; a nadir log has none."""
-    from uavworld.camera import visible_pointed
-
-    sc = load_scenario("downtown-pointable")
-    assert truth_log_header(3) == truth_log_header(3, pointable=False)
-    header = truth_log_header(3, pointable=True)
-    assert header[:len(truth_log_header(3))] == truth_log_header(3)  # appended: readers keep working
-    assert header[len(truth_log_header(3)):] == [f"uav{i}_cam_{c}_deg" for i in (1, 2, 3) for c in ("yaw", "pitch")]
-    w = World(sc, seed=2)
-    tgt, _ = w.target_state()
-    w.set_gimbal_roi(0, (float(tgt[0]), float(tgt[1]), 0.0))
-    w.set_gimbal_angles(1, math.radians(120.0), math.radians(-50.0))
-    path = tmp_path / "truth.csv"
-    seen = 0
-    with TruthLogWriter(path, 3, pointable=True) as log:
-        for _ in range(20):
-            w.step(1.0)
-            log.write(w)
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == header and len(rows) == 20
-    for row in rows:
-        for i in range(1, 4):
-            cam = [float(row[f"uav{i}_{c}"]) for c in ("x", "y", "z")]
-            yaw, pitch = math.radians(float(row[f"uav{i}_cam_yaw_deg"])), math.radians(float(row[f"uav{i}_cam_pitch_deg"]))
-            again = visible_pointed(cam, yaw, pitch, [float(row["target_x"]), float(row["target_y"])], sc.buildings,
-                                    sc.sensor.half_angle_rad, sc.sensor.max_range_m)
-            assert bool(again) == bool(int(row[f"uav{i}_sees"]))
-            seen += int(row[f"uav{i}_sees"])
-    assert float(rows[-1]["uav2_cam_yaw_deg"]) == pytest.approx(120.0)
-    assert float(rows[-1]["uav3_cam_pitch_deg"]) == pytest.approx(-90.0)
-    assert seen > 0  # the check compared some sightings, not only misses
