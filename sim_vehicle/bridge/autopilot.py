@@ -23,6 +23,11 @@ wall time).
   ``GLOBAL_POSITION_INT`` changes them for both (the truth comes from ``SIM_STATE`` then).
 - **Truth** (``sim_vehicle.bridge.truth``): the autopilot's messages (component 1) become
   samples; :meth:`AutopilotBridge.state_at` gives the state the world shows at a world time.
+- **Mount** (a pointable scenario): ArduPilot's own mount is the gimbal manager. The newest
+  ``GIMBAL_DEVICE_ATTITUDE_STATUS`` of component 1 (ArduPlane sends one for its mount,
+  ``gimbal_device_id`` 1, yaw in the vehicle frame) is :attr:`AutopilotBridge.mount`:
+  (pitch, yaw, yaw in the vehicle frame), rad, where the camera is to look; the fleet turns
+  the world's gimbal toward it within the scenario's slew rate and tilt limit.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from typing import Any
 
 from protocol.endpoints import Endpoint, EndpointKind
 from protocol.frames import GeoOrigin
+from protocol.gimbal import GimbalRequestError, quaternion_pointing
 from protocol.mavlink_codec import MavlinkCodec
 from protocol.mavlink_codec import mavlink as ml
 from sim_vehicle.bridge.router import AUTOPILOT, CAMERA, LinkId, Router
@@ -102,6 +108,10 @@ class AutopilotBridge:
         self._cam_rx: MavlinkCodec | None = None
         self.mapper = TruthMapper(origin, 1.0 / TRUTH_STREAMS[0][1])
         self.track = TruthTrack()
+        #: The mount's newest pointing (pitch, yaw, yaw in the vehicle frame), rad; None: none heard.
+        self.mount: tuple[float, float, bool] | None = None
+        self.mount_updates = 0
+        self.mount_rejected = 0
         self.clock = BootClock(TRUTH_DELAY_S)
         self.peers: OrderedDict[tuple[str, int], float] = OrderedDict()
         self.ap_write: Callable[[bytes], bool] | None = None  # False/None: not connected, frame lost
@@ -200,6 +210,9 @@ class AutopilotBridge:
         self.send_from_camera([self.camera.heartbeat()])  # introduces itself (and its route) at once
 
     def _truth(self, msg: Any, world_s: float) -> None:
+        if msg.get_type() == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            self._mount(msg)
+            return
         sample = self.mapper.feed(msg)
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and self.clock.observe(int(tb) * 1e-3, world_s):
@@ -207,6 +220,19 @@ class AutopilotBridge:
             self.stats["reboots"] += 1
         if sample is not None:
             self.track.add(sample)
+
+    def _mount(self, msg: Any) -> None:
+        """The autopilot's mount attitude (earth-stabilised; yaw from north or from the heading)."""
+        try:
+            yaw, pitch = quaternion_pointing(msg.q)
+        except GimbalRequestError:
+            self.mount_rejected += 1
+            return
+        flags = int(msg.flags)
+        vehicle_frame = bool(flags & ml.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME) or not (
+            flags & (ml.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME | ml.GIMBAL_DEVICE_FLAGS_YAW_LOCK))
+        self.mount = (pitch, yaw, vehicle_frame)
+        self.mount_updates += 1
 
     # ---------------------------------------------------------------- camera
 

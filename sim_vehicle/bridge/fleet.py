@@ -7,7 +7,9 @@ sample: such a UAV sees nothing and takes no part in the separation), advances t
 (:meth:`World.advance_external`; the target drives on as always), measures the true
 separation, lets each camera component report what its cone sees (one detection, one noise
 draw, per camera that is due and sees the target), and writes the truth log and the Rerun
-truth at the sample times. ``roll_cmd`` in the truth log is the autopilot's own demanded roll
+truth at the sample times. With a pointable scenario each camera's gimbal turns toward its
+autopilot's own mount (:attr:`AutopilotBridge.mount`, ArduPilot's ``MNT1_*``), within the
+scenario's slew rate and tilt limit. ``roll_cmd`` in the truth log is the autopilot's own demanded roll
 (``NAV_CONTROLLER_OUTPUT.nav_roll``), NaN until it is heard.
 
 No vehicle is simulated: no physics, no parameters, no MAVLink vehicle of its own; the
@@ -62,6 +64,7 @@ class BridgeFleet:
         self.separation = SeparationMonitor(list(range(1, n + 1)))
         #: Times the world waited for an autopilot's truth (:meth:`horizon`).
         self.waits = 0
+        self._mount_seen = [0] * n  # each autopilot's mount_updates the world's gimbal has taken
 
     def _tan_fov_of(self, index: int) -> Any:
         return lambda: float(self.world.tan_fov[index])
@@ -124,10 +127,22 @@ class BridgeFleet:
         for b in self.bridges:
             b.prune_peers(now_wall_s, self.cfg.peer_timeout_s)
 
+    def _point_gimbals(self) -> None:
+        """A pointable scenario: each camera's gimbal turns toward its autopilot's newest mount attitude."""
+        g = self.world.gimbals
+        if g is None:
+            return
+        for i, b in enumerate(self.bridges):
+            if b.mount is not None and b.mount_updates != self._mount_seen[i]:
+                self._mount_seen[i] = b.mount_updates
+                pitch, yaw, vehicle_frame = b.mount
+                g.set_pointing(i, pitch, yaw, vehicle_frame=vehicle_frame)
+
     def tick(self) -> None:
         """One physics tick: truth -> world -> separation -> cameras -> truth log / Rerun."""
         w = self.world
         t = (self._ticks + 1) * w.dt_phys
+        self._point_gimbals()
         w.advance_external(*self._states(t))
         self._ticks += 1
         limit = self.cfg.truth_duration_s

@@ -29,6 +29,18 @@ this overlay after it, so the overlay sets what a scenario says and nothing else
   them, ``docs/ardupilot.md``).
 - ``FS_GCS_ENABL``: 0, or 1 with ``gcs_failsafe``; ArduPlane's GCS failsafe then counts
   heartbeats from system 255 in sim time (``ArduPlane/events.cpp``).
+- A pointable scenario only (``[sensor] gimbal = "pointable"``; :attr:`PlaneSetup.mount_max_tilt_deg`):
+  ArduPilot's own mount as the camera's gimbal, so its gimbal manager (component 1) takes the
+  ground station's pointing commands and reports ``GIMBAL_DEVICE_ATTITUDE_STATUS``, which the
+  bridge turns the world's camera toward (``sim_vehicle.bridge``): ``MNT1_TYPE`` 1 (servo),
+  tilt and pan on ``SERVO9`` / ``SERVO10`` (functions 7 and 6), pitch limits -90 .. -90 + the
+  scenario's ``max_tilt_deg`` and any yaw (``MNT1_PITCH_MIN/MAX``, ``MNT1_YAW_MIN/MAX``), straight
+  down at start (``MNT1_DEFLT_MODE`` 0, retract, ``MNT1_RETRACT_Y`` and ``MNT1_NEUTRAL_Y`` -90).
+  Seen on ArduPlane SITL 4.7.0-dev with these: flags ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME
+  (+ RETRACT at start, + YAW_LOCK after an earth-frame command), ``gimbal_device_id`` 1,
+  ``GIMBAL_MANAGER_INFORMATION`` with these pitch limits; a pitch beyond them is clamped there
+  and ACCEPTED (cotrack's simulated manager DENIES it), ``DO_SET_ROI_NONE`` after an angle
+  command leaves the angles. A nadir scenario's overlay has none of these.
 
 ArduPilot's SITL wind is weaker near the ground (``SIM_WIND_T`` 0: the speed scales with the
 square root of the height up to ``SIM_WIND_T_ALT``, 60 m, ``libraries/AP_HAL_SITL/SITL_State.cpp``);
@@ -94,6 +106,8 @@ class PlaneSetup:
         wind_east_mps: the air mass's velocity east, m/s.
         wind_north_mps: the air mass's velocity north, m/s.
         gcs_failsafe: set ``FS_GCS_ENABL`` 1 (ArduPlane's GCS heartbeat failsafe).
+        mount_max_tilt_deg: a pointable camera's largest tilt from straight down: ArduPilot's
+            mount is configured as its gimbal (module docstring); None (nadir): no mount.
     """
 
     airspeed_mps: float
@@ -102,6 +116,7 @@ class PlaneSetup:
     wind_east_mps: float = 0.0
     wind_north_mps: float = 0.0
     gcs_failsafe: bool = False
+    mount_max_tilt_deg: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("airspeed_mps", "roll_limit_deg", "altitude_m", "wind_east_mps", "wind_north_mps"):
@@ -113,6 +128,9 @@ class PlaneSetup:
             raise ValueError(f"roll_limit_deg must be in (0, 90), got {self.roll_limit_deg:g}")
         if self.altitude_m <= 0:
             raise ValueError(f"altitude_m must be > 0, got {self.altitude_m:g}")
+        tilt = self.mount_max_tilt_deg
+        if tilt is not None and not (math.isfinite(tilt) and 0.0 <= tilt < 90.0):
+            raise ValueError(f"mount_max_tilt_deg must be in [0, 90), got {tilt!r}")
         if self.wind_speed_mps >= self.airspeed_mps:
             raise ValueError(f"wind {self.wind_speed_mps:g} m/s must be below the airspeed {self.airspeed_mps:g} m/s")
 
@@ -167,20 +185,29 @@ class PlaneSetup:
             "SIM_WIND_DIR": round(self.wind_from_deg, 2),
             "LOG_BITMASK": 0,
             "FS_GCS_ENABL": 1 if self.gcs_failsafe else 0,
+            **self.mount_parameters(),
         }
+
+    def mount_parameters(self) -> dict[str, float]:
+        """ArduPilot's mount as the pointable camera's gimbal (module docstring); {} without one."""
+        if self.mount_max_tilt_deg is None:
+            return {}
+        return {"MNT1_TYPE": 1, "MNT1_DEFLT_MODE": 0, "MNT1_RETRACT_Y": -90, "MNT1_NEUTRAL_Y": -90,
+                "MNT1_PITCH_MIN": -90, "MNT1_PITCH_MAX": round(-90.0 + self.mount_max_tilt_deg, 3),
+                "MNT1_YAW_MIN": -180, "MNT1_YAW_MAX": 180, "SERVO9_FUNCTION": 7, "SERVO10_FUNCTION": 6}
 
 
 def setup_from_scenario(scenario: Scenario, *, gcs_failsafe: bool = False) -> PlaneSetup:
-    """The :class:`PlaneSetup` of a scenario (``[vehicle]`` and ``[wind]``).
+    """The :class:`PlaneSetup` of a scenario (``[vehicle]``, ``[wind]``, a pointable ``[sensor]``'s tilt).
 
     Args:
         scenario: a scenario from :func:`sim_vehicle.scenario.load_scenario`.
         gcs_failsafe: set ``FS_GCS_ENABL`` 1.
     """
-    v, w = scenario.vehicle, scenario.wind
+    v, w, s = scenario.vehicle, scenario.wind, scenario.sensor
     return PlaneSetup(airspeed_mps=v.airspeed_mps, roll_limit_deg=v.roll_limit_deg,
                       altitude_m=v.altitude_m, wind_east_mps=w.east_mps, wind_north_mps=w.north_mps,
-                      gcs_failsafe=gcs_failsafe)
+                      gcs_failsafe=gcs_failsafe, mount_max_tilt_deg=s.max_tilt_deg if s.pointable else None)
 
 
 def _format_value(value: float) -> str:
