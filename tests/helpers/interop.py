@@ -189,7 +189,8 @@ class MavsdkProbe:
             except TimeoutError:
                 continue
             since = self.out.after_match
-            ev = json.loads(self.out.lines[since - 1])
+            # the JSON object, without what MAVSDK's C++ log (same pipe) may have written right after it
+            ev, _ = json.JSONDecoder().raw_decode(self.out.lines[since - 1])
             if all((v(ev.get(k)) if callable(v) else ev.get(k) == v) for k, v in match.items()):
                 return ev
 

@@ -239,7 +239,8 @@ def test_mavsdk_gimbal_plugin(sim: SimProcess) -> None:
     proc = subprocess.run([sys.executable, "-m", "tests.helpers.mavsdk_gimbal", f"udpout://127.0.0.1:{sim.vehicles[0].port}",
                            f"{lat:.7f}", f"{lon:.7f}"], cwd=REPO, capture_output=True, text=True, timeout=200,
                           env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    events = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    # each JSON object without anything MAVSDK's C++ log might write after it
+    events = [json.JSONDecoder().raw_decode(line)[0] for line in proc.stdout.splitlines() if line.startswith("{")]
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     by = {(e["event"], e.get("call") or e.get("after")): e for e in events}
     gimbals = next(e for e in events if e["event"] == "gimbals")["list"]
