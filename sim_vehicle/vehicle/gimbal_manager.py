@@ -123,6 +123,14 @@ class GimbalManager:
         due = self.schedule.due(t_s)
         return [m for mid in due if (m := self.build(mid, t_s)) is not None]
 
+    def stats(self, tx_frames: int, channel: Any) -> dict[str, int]:
+        """The ``stats`` line's gimbal keys: the device's frames sent and their link fates, commands, refusals."""
+        return {"gimbal_tx_frames": tx_frames, "gimbal_commands": self.commands, "gimbal_refused": self.refused,
+                "gimbal_rejected": self.messages_rejected,
+                "gimbal_link_dropped": 0 if channel is None else channel.dropped,
+                "gimbal_link_duplicated": 0 if channel is None else channel.duplicated,
+                "gimbal_link_delayed": 0 if channel is None else channel.delayed}
+
     # ---------------------------------------------------------------- commands
 
     def handles(self, msg: Any) -> bool:
@@ -177,7 +185,10 @@ class GimbalManager:
         if isinstance(req, gp.PointLocation):
             if g is None:
                 raise gp.GimbalRequestError("a fixed (nadir) gimbal cannot point at a location")
-            g.set_roi(self.index, self.location_enu(req))
+            enu = self.location_enu(req)
+            g.set_roi(self.index, enu)
+            log.debug("sysid %d: gimbal region of interest (%.1f, %.1f, %.1f) m ENU (altitude %s)",
+                     self.index + 1, *enu, req.alt_ref)
             return
         gp.check_limits(req, self.limits)
         if g is None:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_many
+from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_one
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to, slew, visible_pointed
@@ -25,24 +25,32 @@ def angle_between(y0: float, p0: float, y1: float, p1: float) -> float:
     return math.acos(float(np.clip(boresight(y0, p0) @ boresight(y1, p1), -1.0, 1.0)))
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.tuples(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
-                          st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05),
-                          st.floats(1e-4, 2.0)), min_size=1, max_size=6))
-def test_slew_many_is_camera_slew_elementwise(rows: list[tuple[float, float, float, float, float]]) -> None:
-    y0, p0, y1, p1, step = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True))
-    yaw, pitch = slew_many(y0, p0, y1, p1, step)
-    for k in range(len(rows)):
-        ey, ep = slew(float(y0[k]), float(p0[k]), float(y1[k]), float(p1[k]), float(step[k]))
-        # the same boresight (the yaw is degenerate straight down)
-        assert angle_between(float(yaw[k]), float(pitch[k]), ey, ep) < 1e-7
-        assert float(pitch[k]) == pytest.approx(ep, abs=1e-9)
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05), st.floats(-math.pi, math.pi),
+       st.floats(-math.pi / 2, -0.05), st.floats(1e-4, 2.0))
+def test_slew_one_is_camera_slew(y0: float, p0: float, y1: float, p1: float, step: float) -> None:
+    yaw, pitch = slew_one(y0, p0, y1, p1, step)
+    ey, ep = slew(y0, p0, y1, p1, step)
+    assert angle_between(yaw, pitch, ey, ep) < 1e-7  # the same boresight (the yaw is degenerate straight down)
+    assert pitch == pytest.approx(ep, abs=1e-9)
 
 
-def test_slew_many_turns_through_the_vertical_for_opposite_directions() -> None:
-    yaw, pitch = slew_many(np.array([0.0]), np.array([0.0]), np.array([math.pi]), np.array([0.0]), 0.1)
-    ey, ep = slew(0.0, 0.0, math.pi, 0.0, 0.1)
-    assert float(yaw[0]) == pytest.approx(ey) and float(pitch[0]) == pytest.approx(ep)
+def test_slew_one_turns_through_the_vertical_for_opposite_directions() -> None:
+    assert slew_one(0.0, 0.0, math.pi, 0.0, 0.1) == pytest.approx(slew(0.0, 0.0, math.pi, 0.0, 0.1))
+    assert slew_one(0.3, -1.0, 0.3, -1.0, 0.0) == (0.3, -1.0)
+
+
+def test_commanded_matches_the_camera_models_pointing_and_clamp() -> None:
+    g = GimbalBank(3, TILT, RATE)
+    pos = np.array([[0.0, 0.0, 200.0], [100.0, -50.0, 180.0], [0.0, 0.0, 200.0]])
+    g.set_roi(0, (120.0, 90.0, 0.5))
+    g.set_roi(1, (2000.0, -50.0, 0.0))  # beyond the tilt limit
+    g.set_angles(2, 0.5, -1.0, vehicle_frame=True)
+    yaw, pitch = g.commanded(pos, np.array([0.0, 0.0, 0.4]))
+    for i in (0, 1):
+        wy, wp = clamp_tilt(*pointing_to(pos[i], g.roi[i]), TILT)
+        assert (yaw[i], pitch[i]) == pytest.approx((float(wy), float(wp)), abs=1e-12)
+    assert (yaw[2], pitch[2]) == pytest.approx((0.9, -1.0))
 
 
 def test_angles_command_slews_at_most_the_rate_then_lands() -> None:
@@ -162,3 +170,65 @@ def test_nadir_world_points_straight_down_and_ignores_gimbal_commands() -> None:
     tgt, _ = w.target_state()
     np.testing.assert_array_equal(w.visibility(), visible(w.positions, tgt[None, :], NADIR.buildings,
                                                           NADIR.sensor.tan_fov))
+
+
+def test_the_truth_recording_draws_where_each_pointable_camera_looks(tmp_path) -> None:
+    from sim_vehicle.rerun_truth import TruthRecorder, boresight_segments
+    from tests.helpers.rerun import read_rrd
+
+    w = World(POINTABLE, seed=0)
+    w.set_gimbal_angles(0, 0.0, NADIR_PITCH + math.radians(45.0))
+    w.step(2.0)
+    segs = boresight_segments(w)
+    # 45 deg north: from 200 m it meets the target's sight height 199.5 m north, within the 600 m range
+    np.testing.assert_allclose(segs[0][1] - segs[0][0], [0.0, 200.0 - 0.5, -(200.0 - 0.5)], atol=1e-6)
+    np.testing.assert_allclose(segs[1][1] - segs[1][0], [0.0, 0.0, -199.5], atol=1e-9)  # straight down
+    path = tmp_path / "truth.rrd"
+    rec = TruthRecorder.from_specs([f"save={path}"], "test-boresight", strict=True)
+    rec.log_truth(w)
+    rec.close()
+    ents = read_rrd(path)
+    assert {"/world/truth/boresight/1", "/world/truth/boresight/2", "/world/truth/boresight/3"} <= set(ents)
+    nadir = World(NADIR, seed=0)
+    path2 = tmp_path / "nadir.rrd"
+    rec = TruthRecorder.from_specs([f"save={path2}"], "test-nadir", strict=True)
+    rec.log_truth(nadir)
+    rec.close()
+    assert not [e for e in read_rrd(path2) if "boresight" in e]  # a nadir recording as it was
+
+
+def test_truth_log_of_a_pointable_world_ends_with_each_cameras_pointing(tmp_path) -> None:
+    """The added columns let an outside check re-derive what each camera saw; a nadir log has none."""
+    import csv
+
+    from sim_vehicle.truth_log import TruthLogWriter, truth_log_header
+
+    sc = POINTABLE
+    assert truth_log_header(3) == truth_log_header(3, pointable=False)
+    header = truth_log_header(3, pointable=True)
+    assert header[:len(truth_log_header(3))] == truth_log_header(3)  # appended: readers keep working
+    assert header[len(truth_log_header(3)):] == [f"uav{i}_cam_{c}_deg" for i in (1, 2, 3) for c in ("yaw", "pitch")]
+    w = World(sc, seed=2)
+    tgt, _ = w.target_state()
+    w.set_gimbal_roi(0, (float(tgt[0]), float(tgt[1]), 0.0))
+    w.set_gimbal_angles(1, math.radians(120.0), math.radians(-50.0))
+    path = tmp_path / "truth.csv"
+    seen = 0
+    with TruthLogWriter(path, 3, pointable=True) as log:
+        for _ in range(20):
+            w.step(1.0)
+            log.write(w)
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == header and len(rows) == 20
+    for row in rows:
+        for i in range(1, 4):
+            cam = [float(row[f"uav{i}_{c}"]) for c in ("x", "y", "z")]
+            yaw, pitch = math.radians(float(row[f"uav{i}_cam_yaw_deg"])), math.radians(float(row[f"uav{i}_cam_pitch_deg"]))
+            again = visible_pointed(cam, yaw, pitch, [float(row["target_x"]), float(row["target_y"])], sc.buildings,
+                                    sc.sensor.half_angle_rad, sc.sensor.max_range_m)
+            assert bool(again) == bool(int(row[f"uav{i}_sees"]))
+            seen += int(row[f"uav{i}_sees"])
+    assert float(rows[-1]["uav2_cam_yaw_deg"]) == pytest.approx(120.0)
+    assert float(rows[-1]["uav3_cam_pitch_deg"]) == pytest.approx(-90.0)
+    assert seen > 0  # the check compared some sightings, not only misses

@@ -121,6 +121,9 @@ def test_information_on_request_from_manager_and_device() -> None:
     assert info.cap_flags & ml.GIMBAL_MANAGER_CAP_FLAGS_CAN_POINT_LOCATION_GLOBAL
     assert info.cap_flags & ml.GIMBAL_MANAGER_CAP_FLAGS_SUPPORTS_YAW_IN_EARTH_FRAME
     dev = of(msgs, "GIMBAL_DEVICE_INFORMATION", GIMBAL_COMPID)[0]
+    command(fleet, ml.MAV_CMD_REQUEST_MESSAGE, ml.MAVLINK_MSG_ID_CAMERA_INFORMATION, component=100)
+    cam = of(received(trs[0]), "CAMERA_INFORMATION", 100)[0]
+    assert cam.gimbal_device_id == GIMBAL_COMPID  # the camera names the gimbal it sits on
     assert dev.gimbal_device_id == 0 and math.degrees(dev.pitch_max) == pytest.approx(-30.0)
 
 
@@ -260,3 +263,21 @@ def test_intervals_control_and_the_pitchyaw_command_int_rate_form() -> None:
     assert not [m for m in of(msgs, "HEARTBEAT", GIMBAL_COMPID)][5:]  # still 1 Hz
     y, p = fleet.world.pointing()[0]
     assert math.degrees(p) == pytest.approx(-30.0)  # 20 deg/s up from straight down, stopped at the tilt limit
+
+
+def test_the_gimbal_device_has_a_link_channel_of_its_own_and_speaks_while_held() -> None:
+    from sim_vehicle.impairments import parse_link_spec
+
+    sc = load_scenario("downtown-pointable")
+    fleet, trs = wired_fleet(SimConfig(scenario=sc, count=1, links=(parse_link_spec("1:loss=0.3"),)))
+    run(fleet, 5.0)
+    c = fleet.counters(0)
+    got = len(of(received(trs[0]), "GIMBAL_DEVICE_ATTITUDE_STATUS", GIMBAL_COMPID))
+    assert c["gimbal_link_dropped"] > 0 and got == c["gimbal_tx_frames"] - c["gimbal_link_dropped"] - len(
+        of(received(trs[0]), "HEARTBEAT", GIMBAL_COMPID))
+    nadir, _ = wired_fleet(SimConfig(scenario=load_scenario("downtown"), count=1, links=(parse_link_spec("1:loss=0.3"),)))
+    assert "gimbal_link_dropped" not in nadir.counters(0)  # a nadir run's stats line as it was
+    held, htrs = wired_fleet(SimConfig(scenario=sc, count=1, lockstep=True, speedup=0.0))
+    before = len(htrs[0].sent)
+    held.send_held(notice=False)
+    assert [m.get_srcComponent() for m in received(htrs[0], before)] == [1, 100, GIMBAL_COMPID]
