@@ -31,7 +31,7 @@ from protocol.endpoints import Endpoint, parse_endpoint
 from protocol.mavlink_codec import signing_key
 from protocol.udp_url import parse_udp_url
 from sim_vehicle.app import run
-from sim_vehicle.config import SimConfig
+from sim_vehicle.config import TARGET_STARTS, SimConfig
 from sim_vehicle.impairments import LinkOutage, LinkSpecError, parse_link_outage, parse_link_spec
 from sim_vehicle.scenario import ScenarioError, load_scenario
 from uavworld.map import BUILTIN_SCENARIOS
@@ -148,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "tcp:127.0.0.1:5762), udpin:HOST:PORT or udp:HOST:PORT")
     p.add_argument("--autopilot-timeout", type=float, default=60.0, metavar="S",
                    help="wall seconds to wait for every autopilot's first HEARTBEAT (default 60)")
+    p.add_argument("--target-start", choices=TARGET_STARTS, default="ready",
+                   help="with --autopilot: 'ready' (default) the target drives from the world's start; "
+                        "'engaged' it stands at its start until a ground station has sent every vehicle "
+                        "an attitude setpoint (the hand-over done, as cotrack's own vehicles are at t = 0)")
     p.add_argument("--log-level", default="WARNING", help="logging level on stderr")
     return p
 
@@ -179,7 +183,7 @@ def parse_args(argv: list[str] | None = None) -> SimConfig:
             rerun_recording_id=a.rerun_recording_id, params=dict(a.param), nav_rate_hz=a.nav_rate_hz,
             peer_timeout_s=a.peer_timeout, roll_lag_s=a.roll_lag, truth_duration_s=a.truth_duration,
             lockstep=a.lockstep, links=tuple(links), legacy_camera_report=a.legacy_camera_report == "on",
-            autopilots=tuple(a.autopilot), autopilot_timeout_s=a.autopilot_timeout,
+            autopilots=tuple(a.autopilot), autopilot_timeout_s=a.autopilot_timeout, target_start=a.target_start,
         )
     except LinkSpecError as exc:  # e.g. a vehicle the fleet does not have
         parser.exit(2, f"sim-vehicle: error: {exc}\n")

@@ -16,7 +16,10 @@ from protocol.endpoints import Endpoint
 from sim_vehicle.impairments import LinkOutage, LinkSpec, check_link_specs
 from sim_vehicle.scenario import Scenario
 
-__all__ = ["SimConfig"]
+__all__ = ["TARGET_STARTS", "SimConfig"]
+
+#: ``--target-start`` choices (:attr:`SimConfig.target_start`).
+TARGET_STARTS = ("ready", "engaged")
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,10 @@ class SimConfig:
             their number.
         autopilot_timeout_s: wall seconds to wait for every autopilot's first HEARTBEAT
             (``--autopilot-timeout``).
+        target_start: with ``autopilots``: ``"ready"`` (default) the target drives from the
+            world's start (the ``ready`` line); ``"engaged"`` it stands at its start until a
+            ground station has sent every vehicle its first attitude setpoint
+            (``--target-start``, ``sim_vehicle.bridge.fleet``).
     """
 
     scenario: Scenario
@@ -83,6 +90,7 @@ class SimConfig:
     legacy_camera_report: bool = False
     autopilots: tuple[Endpoint, ...] = ()
     autopilot_timeout_s: float = 60.0
+    target_start: str = "ready"
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -108,6 +116,11 @@ class SimConfig:
         if self.count > 254:
             raise ValueError("--count must be <= 254 (system ids 1..254)")
         check_link_specs(self.links, self.count)
+        if self.target_start not in TARGET_STARTS:
+            raise ValueError(f"--target-start must be one of {', '.join(TARGET_STARTS)}, got {self.target_start!r}")
+        if self.target_start != "ready" and not self.autopilots:
+            raise ValueError("--target-start engaged needs --autopilot: cotrack's own vehicles are handed over "
+                             "at the world's start")
         if self.autopilots:
             self._check_bridge()
 

@@ -108,6 +108,8 @@ class World:
         self._roll_cmd_lagged = np.zeros(n)
         self.dt_phys = 1.0 / scenario.timing.physics_rate_hz
         self.t_s = 0.0
+        #: Sim time at which the target's route started (None: held at its start, :meth:`hold_target`).
+        self.target_started_s: float | None = 0.0
         self._ticks = 0
         self._prev_yaw = self.yaw.copy()
         self.yaw_rate = np.zeros(n)
@@ -128,8 +130,25 @@ class World:
         ])
 
     def target_state(self) -> tuple[F64, F64]:
-        """True target (position (2,), velocity (2,)) at the current sim time."""
-        return self.route.state_at(self.t_s)
+        """True target (position (2,), velocity (2,)) at the current sim time.
+
+        While held (:meth:`hold_target`) the target stands at its route's start, velocity 0;
+        released, it drives its route from the start, ``t_s - target_started_s`` along it.
+        """
+        t0 = self.target_started_s
+        if t0 is None:
+            pos, _ = self.route.state_at(0.0)
+            return pos, np.zeros(2)
+        return self.route.state_at(self.t_s - t0)
+
+    def hold_target(self) -> None:
+        """Keep the target standing at its start until :meth:`release_target`."""
+        self.target_started_s = None
+
+    def release_target(self) -> None:
+        """The target starts its route now (no-op when it is not held)."""
+        if self.target_started_s is None:
+            self.target_started_s = self.t_s
 
     def visibility(self) -> NDArray[np.bool_]:
         """(N,) True where UAV i's camera sees the true target now (cone and no occlusion)."""

@@ -41,7 +41,13 @@ ArduPlane (``--autopilot arduplane [--arduplane PATH]``; the binary from ``--ard
 instance numbers (:mod:`tools.ardupilot`), with the scenario's vehicle parameters, wind and
 homes, taken off and handed over loitering in GUIDED at the start points; then the simulator
 as their world and camera (``sim-vehicle --autopilot tcp:127.0.0.1:<SERIAL1 port>``, one per
-UAV) and the ground station on the simulator's per-UAV UDP endpoints as usual. ``--speedup`` is
+UAV) and the ground station on the simulator's per-UAV UDP endpoints as usual. The target
+stands at its start until the ground station has sent every vehicle its first setpoint
+(``sim-vehicle --target-start engaged``; ``--target-start ready`` lets it drive from the
+simulator's start instead): the hand-over then ends where cotrack's own vehicles begin, in
+straight flight under the ground station at t = 0, and the ground station's bring-up through the
+autopilots (about 2 s of wall time, 8 s of sim time at speed-up 4) does not run against the
+target's clock. ``--speedup`` is
 ArduPilot's own, free-running: ``--lockstep`` (and ``--roll-lag``, a property of cotrack's own
 vehicle) are refused with it.
 
@@ -195,6 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arduplane-defaults", default=None, metavar="PATH",
                    help="with --autopilot arduplane: its default parameter file (default plane.parm "
                         "next to it or in its ArduPilot tree)")
+    p.add_argument("--target-start", choices=("engaged", "ready"), default="engaged",
+                   help="with --autopilot arduplane: the target stands at its start until the ground station "
+                        "has sent every vehicle a setpoint (engaged, default), or drives from the simulator's "
+                        "start (ready)")
     return p
 
 
@@ -354,6 +364,7 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
             raise ValueError(f"{len(autopilots)} autopilot URLs for {count} vehicles")
         for url in autopilots:
             sim_args += ["--autopilot", url]
+        sim_args += ["--target-start", args.target_start]
     else:
         sim_args += ["--truth-duration", str(duration)]
     for o in args.link_outage:

@@ -305,7 +305,8 @@ def _report(cfg: SimConfig, fleet: BridgeFleet, wall: float, reason: str, emit: 
     if cfg.truth_log is not None:
         write_summary(summary_path(cfg.truth_log), fleet.separation,
                       {"source": "autopilots", "scenario": cfg.scenario.name, "seed": cfg.seed, "sim_time_s": round(t, 3),
-                       "truth_duration_s": cfg.truth_duration_s,
+                       "truth_duration_s": cfg.truth_duration_s, "target_start": cfg.target_start,
+                       "target_started_s": fleet.world.target_started_s,
                        "autopilots": [{"url": str(b.endpoint), "sysid": b.sysid, "truth_source": b.track.source}
                                       for b in fleet.bridges]})
     rtf = t / (wall * cfg.speedup) if wall > 0 else math.nan

@@ -108,6 +108,8 @@ class AutopilotBridge:
         self.udp: Any = None
         self.unix_clock: Callable[[], float] | None = None  # wall clock for signing timestamps
         self.world_s = 0.0
+        #: A ground station has sent this vehicle an attitude setpoint (SET_ATTITUDE_TARGET to its system).
+        self.gcs_setpoint_seen = False
         self.truth_wall_s = -math.inf  # wall time of the newest truth sample's arrival
         self._requests_left = REQUEST_ATTEMPTS
         self._next_request_wall = -math.inf
@@ -181,6 +183,9 @@ class AutopilotBridge:
             self.router.forget(old)
         self.peers[addr] = now_wall_s
         for msg in msgs:
+            if (not self.gcs_setpoint_seen and msg.get_type() == "SET_ATTITUDE_TARGET"
+                    and self.sysid is not None and msg.target_system == self.sysid):
+                self.gcs_setpoint_seen = True
             self._forward(msg, addr)
         if new_peer and self.camera is not None:  # the camera introduces itself to a new ground station
             self.send_from_camera([self.camera.heartbeat()])

@@ -4,7 +4,9 @@
 :class:`sim_vehicle.fleet.SimFleet`: per physics tick it sets every UAV's state from its
 autopilot's truth at that world time (:meth:`AutopilotBridge.state_at`; NaN until the first
 sample: such a UAV sees nothing and takes no part in the separation), advances the clock
-(:meth:`World.advance_external`; the target drives on as always), measures the true
+(:meth:`World.advance_external`; the target drives on as always, or with ``--target-start
+engaged`` stands at its start until every vehicle has had a ground station's first attitude
+setpoint: :attr:`AutopilotBridge.gcs_setpoint_seen`), measures the true
 separation, lets each camera component report what its cone sees (one detection, one noise
 draw, per camera that is due and sees the target), and writes the truth log and the Rerun
 truth at the sample times. ``roll_cmd`` in the truth log is the autopilot's own demanded roll
@@ -83,6 +85,8 @@ class BridgeFleet:
             b.start_clock()
         self._set_states(0.0)
         self.separation.update(0.0, self.world.positions)
+        if self.cfg.target_start == "engaged":
+            self.world.hold_target()
         if self.rerun is not None:
             self.rerun.log_truth(self.world)
             urls = ", ".join(str(b.endpoint) for b in self.bridges)
@@ -130,6 +134,11 @@ class BridgeFleet:
         t = (self._ticks + 1) * w.dt_phys
         w.advance_external(*self._states(t))
         self._ticks += 1
+        if w.target_started_s is None and all(b.gcs_setpoint_seen for b in self.bridges):
+            w.release_target()
+            log.info("every vehicle has its first setpoint from a ground station: the target starts at t=%.2f s", t)
+            if self.rerun is not None:
+                self.rerun.log_event(t, "ground station engaged every vehicle: the target starts")
         limit = self.cfg.truth_duration_s
         if limit is None or t <= limit + 1e-9:
             self.separation.update(t, w.positions)

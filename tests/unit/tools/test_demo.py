@@ -180,6 +180,12 @@ def test_arduplane_command_lines_give_the_simulator_one_autopilot_per_uav(tmp_pa
     # the autopilots' clock counts from their boot: the simulator runs until the demo stops it
     assert "--duration" not in sim and "--truth-duration" not in sim  # the world's clock starts late
     assert gcs[gcs.index("--fleet") + 1] == "2" and gcs[gcs.index("--duration") + 1] == "30.0"
+    # the target waits for the hand-over by default; --target-start ready lets it drive from the start
+    assert sim[sim.index("--target-start") + 1] == "engaged"
+    ready = demo.build_parser().parse_args(["--autopilot", "arduplane", "--arduplane", str(binary), "--count", "2",
+                                            "--target-start", "ready", "--no-rerun"])
+    _, sim_ready = demo.build_commands(ready, demo.validate(ready), tmp_path, 15000, "rid", False, urls)
+    assert sim_ready[sim_ready.index("--target-start") + 1] == "ready"
     with pytest.raises(ValueError, match="1 autopilot URLs for 2 vehicles"):
         demo.build_commands(args, plan, tmp_path, 15000, "rid", False, urls[:1])
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from protocol.endpoints import parse_endpoint
@@ -193,3 +194,45 @@ def test_a_slower_autopilot_slows_the_world_instead_of_freezing_in_it() -> None:
     assert b.how["held"] <= 5 and b.how["extrapolated"] <= 0.05 * fleet.ticks  # never frozen
     # silent autopilots hold nothing back
     assert fleet.horizon(20.0 + 5.0) == math.inf
+
+
+def test_target_start_engaged_holds_the_target_until_every_vehicle_has_a_setpoint() -> None:
+    eps = tuple(parse_endpoint(f"tcp:127.0.0.1:{5762 + 10 * i}") for i in range(2))
+    fleet = BridgeFleet(SimConfig(scenario=SC, count=2, autopilots=eps, target_start="engaged"))
+    gcs = MavlinkCodec(255, 190)
+    for i, b in enumerate(fleet.bridges):
+        tx = MavlinkCodec(SYSID + i, 1)
+        b.ap_write, b.udp, b.unix_clock = (lambda d: True), FakeTransport(), (lambda: 1.8e9)
+        b.connected(0.0)
+        b.on_autopilot_bytes(tx.encode(heartbeat(), 1.8e9), 0.0)
+    fleet.start()
+    start, _ = fleet.world.target_state()
+
+    def setpoint(sysid: int) -> bytes:
+        return gcs.encode(mavlink.MAVLink_set_attitude_target_message(0, sysid, 1, 0b0100_0111,
+                                                                      [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5))
+
+    for _ in range(50):
+        fleet.tick()
+    fleet.bridges[0].on_gcs_datagram(setpoint(SYSID), GCS, 1.0)
+    fleet.bridges[1].on_gcs_datagram(setpoint(SYSID + 5), GCS, 1.0)  # another system's: not this vehicle's
+    for _ in range(50):
+        fleet.tick()
+    pos, vel = fleet.world.target_state()
+    assert fleet.world.target_started_s is None and pos.tolist() == start.tolist() and not vel.any()
+    fleet.bridges[1].on_gcs_datagram(setpoint(SYSID + 1), GCS, 2.0)
+    fleet.tick()
+    t0 = fleet.world.target_started_s
+    assert t0 == pytest.approx(101 * fleet.world.dt_phys)
+    for _ in range(50):
+        fleet.tick()
+    pos, vel = fleet.world.target_state()
+    np.testing.assert_allclose(pos, fleet.world.route.state_at(50 * fleet.world.dt_phys)[0], atol=1e-9)
+    assert np.hypot(*(pos - start)) > 5.0
+
+
+def test_target_start_engaged_needs_autopilots() -> None:
+    with pytest.raises(ValueError, match="needs --autopilot"):
+        SimConfig(scenario=SC, count=1, target_start="engaged")
+    with pytest.raises(ValueError, match="must be one of"):
+        SimConfig(scenario=SC, count=1, target_start="later")
