@@ -127,10 +127,21 @@ class RollModelEstimator:
         self._turn_gain = 1.0
 
     def add_command(self, t_s: float, roll_rad: float) -> None:
-        """A roll setpoint sent at sim time ``t_s`` (held until the next one)."""
+        """A roll setpoint sent at sim time ``t_s`` (held until the next one).
+
+        A time more than 1 s before the last one is a restarted clock: the history starts over.
+        A time a little before (or at) the last one is the ground station's extrapolated clock
+        stepping back as a report corrects it (live, free-running autopilots: a few ms, often
+        under load): the setpoint replaces the last one at the last one's time, so the history
+        stays ordered. (Clearing the history at every such step kept two of three ArduPlane
+        fits below the trusted sample count for a whole run.)
+        """
         if math.isfinite(t_s) and math.isfinite(roll_rad):
-            if self._cmd and t_s < self._cmd[-1][0]:
+            if self._cmd and t_s < self._cmd[-1][0] - 1.0:
                 self._cmd.clear()  # a restarted clock: start over
+            elif self._cmd and t_s <= self._cmd[-1][0]:
+                self._cmd[-1] = (self._cmd[-1][0], float(roll_rad))
+                return
             self._cmd.append((float(t_s), float(roll_rad)))
 
     def add_attitude(self, t_s: float, roll_rad: float, yaw_rad: float, airspeed_mps: float) -> None:

@@ -72,6 +72,17 @@ def test_a_restarted_clock_starts_the_window_over() -> None:
     assert est.fit() == before  # one sample fits nothing: the last model stands
 
 
+def test_a_clock_stepping_back_a_little_keeps_the_history() -> None:
+    """The ground station's extrapolated clock steps back a few ms when a report corrects it
+    (free-running autopilots under load): the setpoint replaces the last one, nothing is lost."""
+    est = _fly(tau=0.25, seconds=20.0)
+    n, (t_last, _) = len(est._cmd), est._cmd[-1]
+    est.add_command(t_last - 0.004, 0.3)
+    assert len(est._cmd) == n and est._cmd[-1] == (t_last, 0.3)
+    est.add_command(t_last + 0.1, -0.2)
+    assert len(est._cmd) == n + 1 and [t for t, _ in est._cmd] == sorted(t for t, _ in est._cmd)
+
+
 def test_bad_reports_are_ignored() -> None:
     est = RollModelEstimator()
     est.add_attitude(1.0, math.nan, 0.0, AIRSPEED)
