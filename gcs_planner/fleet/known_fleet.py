@@ -96,6 +96,8 @@ class KnownFleet:
         self.sample_time_s = sample_time_s
         self.silence_s = silence_s
         self.tracks: dict[int, VehicleTrack] = {}
+        #: The last fallback point sent to each vehicle (east, north, up; gcs_planner.link.fallback).
+        self.fallback_points: dict[int, tuple[float, float, float]] = {}
         self._fixes: list[TargetFix] = []
         self.detected_bins: set[int] = set()
         self.fix_times: list[float] = []  # sim time of every fix (time in view, from the first decision)

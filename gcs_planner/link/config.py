@@ -47,6 +47,9 @@ class LinkConfig:
         handback_layer_m: at the end of a run, the k-th ACTIVE vehicle (by system id) is sent
             its last fallback point at its engaged height + k times this (0: no hand-back),
             so that the planes the ground station lets go do not loiter in one layer.
+        fallback_margin_m: the fallback points of vehicles flying within this height of each
+            other are kept ``2 x loiter radius + this`` apart (:func:`gcs_planner.link.fallback.apart`),
+            so that if the ground station dies their loiter circles keep this distance.
     """
 
     lockstep: bool = False
@@ -78,3 +81,4 @@ class LinkConfig:
     reposition_period_s: float = 2.0
     reposition_lead_s: float = GUIDED_TIMEOUT_S
     handback_layer_m: float = 50.0
+    fallback_margin_m: float = 50.0

@@ -19,7 +19,10 @@ loiter radius set at the hand-over stays. cotrack's simulator does the same
 
 :func:`fallback_point` integrates the Dubins model (:func:`uavworld.dynamics.dubins_step`, in
 the vehicle's filtered wind) from the last reported state, the roll following the plan through
-the vehicle's roll response when known; :func:`reposition_command` builds the command;
+the vehicle's roll response when known; :func:`apart` moves a point away from the other
+vehicles' (so that, should the ground station die, no two loiter circles at one height come
+within the margin of each other: the points only matter then, the forced roll flies the plane
+until the setpoints stop); :func:`reposition_command` builds the command;
 :class:`FallbackStream` schedules them in sim time and counts them and their acknowledgements.
 """
 
@@ -35,7 +38,7 @@ from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink
 from uavworld.dynamics import dubins_step, roll_autopilot_step
 
-__all__ = ["FallbackStream", "fallback_point", "reposition_command"]
+__all__ = ["FallbackStream", "apart", "fallback_point", "reposition_command"]
 
 
 def fallback_point(tr: VehicleTrack, t_s: float, lead_s: float,
@@ -69,6 +72,34 @@ def fallback_point(tr: VehicleTrack, t_s: float, lead_s: float,
     return e, n
 
 
+def apart(point: tuple[float, float], up_m: float, others: list[tuple[float, float, float]], radius_m: float,
+          margin_m: float, passes: int = 3) -> tuple[float, float]:
+    """``point`` moved so that its loiter circle keeps ``margin_m`` from every other one at its height.
+
+    ``others`` are the other vehicles' fallback points (east, north, up). Two circles of
+    ``radius_m`` whose heights differ by less than ``margin_m`` need their centres
+    ``2 radius_m + margin_m`` apart; a point closer than that to one is pushed straight away
+    from it to that distance (from a coincident one: due east). A few passes over ``others``
+    settle three or four vehicles; a point left in conflict is returned as the last pass left it.
+    """
+    need = 2.0 * radius_m + margin_m
+    e, n = point
+    for _ in range(passes):
+        moved = False
+        for oe, on, ou in others:
+            if abs(ou - up_m) >= margin_m:
+                continue  # another layer
+            d = math.hypot(e - oe, n - on)
+            if d >= need - 1e-6:
+                continue
+            ue, un = ((e - oe) / d, (n - on) / d) if d > 1e-9 else (1.0, 0.0)
+            e, n = oe + need * ue, on + need * un
+            moved = True
+        if not moved:
+            break
+    return e, n
+
+
 def reposition_command(sysid: int, compid: int, origin: GeoOrigin, east: float, north: float,
                        up_m: float) -> Any:
     """MAV_CMD_DO_REPOSITION as COMMAND_INT to ``(sysid, compid)``: loiter at (east, north, up).
@@ -92,9 +123,11 @@ class FallbackStream:
         acks: COMMAND_ACK results received for them, by MAV_RESULT name.
         last_point: the last fallback point sent (east, north), None before one.
         last_t_s: the sim time it was sent.
+        moved_apart: points moved away from another vehicle's (:func:`apart`).
     """
 
     sent_count: int = 0
+    moved_apart: int = 0
     acks: dict[str, int] = field(default_factory=dict)
     last_point: tuple[float, float] | None = None
     last_t_s: float | None = None
@@ -120,6 +153,6 @@ class FallbackStream:
 
     def as_dict(self) -> dict[str, object]:
         """The summary's ``fallback`` entry."""
-        return {"repositions_sent": self.sent_count, "acks": dict(self.acks),
+        return {"repositions_sent": self.sent_count, "moved_apart": self.moved_apart, "acks": dict(self.acks),
                 "last_point_m": list(self.last_point) if self.last_point is not None else None,
                 "last_t_s": self.last_t_s}

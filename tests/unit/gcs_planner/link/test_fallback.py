@@ -8,7 +8,7 @@ import pytest
 
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.link.config import LinkConfig
-from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
+from gcs_planner.link.fallback import FallbackStream, apart, fallback_point, reposition_command
 from gcs_planner.link.state import LinkState
 from gcs_planner.link.vehicle_link import VehicleLink
 from protocol.arduplane import GUIDED_TIMEOUT_S
@@ -92,6 +92,41 @@ def test_the_link_sends_it_periodically():
     lk.cfg = LinkConfig(lockstep=True)
     tr.clock.pinned = 20.0
     assert not lk._send_fallback()  # never in lockstep (cotrack's own simulator, paced)
+
+
+def test_fallback_points_at_one_height_are_kept_two_radii_and_the_margin_apart():
+    need = 2 * 150.0 + 50.0
+    assert apart((0.0, 0.0), 200.0, [], 150.0, 50.0) == (0.0, 0.0)
+    e, n = apart((100.0, 0.0), 200.0, [(0.0, 0.0, 200.0)], 150.0, 50.0)
+    assert (e, n) == pytest.approx((need, 0.0))  # pushed straight away from the other
+    assert apart((100.0, 0.0), 200.0, [(0.0, 0.0, 250.0)], 150.0, 50.0) == (100.0, 0.0)  # another layer
+    assert apart((0.0, 0.0), 200.0, [(0.0, 0.0, 200.0)], 150.0, 50.0) == pytest.approx((need, 0.0))  # coincident
+    # three vehicles: the third is moved clear of both others
+    others = [(0.0, 0.0, 200.0), (need, 0.0, 200.0)]
+    p = apart((need / 2, 10.0), 200.0, others, 150.0, 50.0)
+    assert all(math.dist(p, o[:2]) >= need - 1e-6 for o in others)
+
+
+def test_the_links_keep_their_fallback_points_apart():
+    fleet, tr = _track()
+    tr2 = fleet.track(2)
+    for attr in ("airspeed_mps", "roll_limit_rad", "tan_fov", "pos_t_s", "att_t_s", "east", "north", "alt_m",
+                 "yaw_rad", "roll_rad"):
+        setattr(tr2, attr, getattr(tr, attr))
+    tr2.east += 40.0  # 40 m beside vehicle 1, flying the same way
+    links = []
+    for sysid, t in ((1, tr), (2, tr2)):
+        lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig(reposition_period_s=2.0))
+        lk.send = lambda m: None  # type: ignore[method-assign]
+        lk.sysid, lk.state, lk.engaged_up_m = sysid, LinkState.ACTIVE, 150.0
+        t.clock.update(10.0, 0.0)
+        t.clock.pinned = 10.0
+        lk.set_plan(10.0, 1.0, [0.0] * 5)
+        links.append(lk)
+    assert links[0]._send_fallback() and links[1]._send_fallback()
+    p1, p2 = fleet.fallback_points[1], fleet.fallback_points[2]
+    assert math.dist(p1[:2], p2[:2]) == pytest.approx(2 * tr.loiter_radius_m + 50.0)
+    assert links[1].fallback.moved_apart == 1 and links[0].fallback.moved_apart == 0
 
 
 def test_the_hand_back_sends_the_plan_point_one_layer_up_and_only_to_an_active_planned_vehicle():
