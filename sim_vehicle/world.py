@@ -60,7 +60,7 @@ class World:
     """
 
     def __init__(self, scenario: Scenario, seed: int = 0, n_uavs: int | None = None,
-                 roll_lag_s: float = 0.0) -> None:
+                 roll_lag_s: float = 0.0, turn_gain: float = 1.0) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"world seed must be a non-negative integer, got {seed!r}")
         self.scenario = scenario
@@ -105,6 +105,12 @@ class World:
         #: loop through a further first-order stage of this time constant, which the vehicle
         #: does not report (its RLL2SRV_TCONST stays the advertised one).
         self.roll_lag_s = float(roll_lag_s)
+        if not (math.isfinite(turn_gain) and 0.0 < turn_gain <= 2.0):
+            raise ValueError(f"turn_gain must be in (0, 2], got {turn_gain!r}")
+        #: Hidden turn gain (model mismatch): the vehicles turn at ``turn_gain x g tan(roll) / v``
+        #: (ArduPlane SITL's airframe turns at 0.69-0.75 of the coordinated rate, measured), which
+        #: they do not report. 1: the paper's coordinated turn.
+        self.turn_gain = float(turn_gain)
         self._roll_cmd_lagged = np.zeros(n)
         self.dt_phys = 1.0 / scenario.timing.physics_rate_hz
         self.t_s = 0.0
@@ -184,8 +190,10 @@ class World:
             self.roll, cmd, dt, self.roll_tau, self.roll_rate_limit, self.roll_limit
         )
         self._prev_yaw = self.yaw
+        # the turn gain as the roll whose coordinated turn it is (1: the roll itself, bit for bit)
+        turning = self.roll if self.turn_gain == 1.0 else np.arctan(self.turn_gain * np.tan(self.roll))
         self.east, self.north, self.yaw = dubins_step(
-            self.east, self.north, self.yaw, self.roll, self.airspeed, dt, self.wind[0], self.wind[1]
+            self.east, self.north, self.yaw, turning, self.airspeed, dt, self.wind[0], self.wind[1]
         )
         self.yaw_rate = wrap_pi(self.yaw - self._prev_yaw) / dt
         self._ticks += 1

@@ -6,7 +6,7 @@ Usage::
         --method cro,lgvf [--method ga ...] --seeds 0-9 --out DIR
         [--duration S] [--workers N | --dask tcp://HOST:8786]
         [--max-evals N] [--set KEY=VALUE ...] [--variant LABEL=METHOD:KEY=VALUE,...] [--time-guard]
-        [--roll-lag S] [--identify [--identify-set KEY=VALUE ...]]
+        [--roll-lag S] [--turn-gain K] [--identify [--identify-set KEY=VALUE ...]]
         [--convergence-at T[,T...] [--convergence-seeds 0,1] [--convergence-reps R]
          [--convergence-methods cro,ga,pso,cmaes]]
 
@@ -19,7 +19,9 @@ Model mismatch, measured in-process as the live stack would meet it: a scenario 
 ``[wind]`` section (``east_mps``, ``north_mps``, ``estimate_noise_mps``, ...) flies the world
 in that wind while the planner rolls out in the vehicles' noisy, settling estimate of it;
 ``--roll-lag S`` gives the vehicles a hidden first-order roll lag of S seconds
-(``World(..., roll_lag_s=S)``) that the planner's model does not have. ``--identify`` runs
+(``World(..., roll_lag_s=S)``) that the planner's model does not have, ``--turn-gain K`` makes
+them turn at K times the coordinated rate (``World(..., turn_gain=K)``; ArduPlane SITL's
+airframe turns at ~0.7). ``--identify`` runs
 the ground station's online roll identification and separation margins in the loop
 (:class:`gcs_planner.fleet.roll_tracker.RollTracker`; ``--identify-set`` overrides a field of
 its :class:`~gcs_planner.fleet.roll_tracker.RollTrackConfig`, e.g. ``margin_percentile=95``);
@@ -134,6 +136,7 @@ def build_specs(
     oracle_fixes: bool = False,
     identify: bool = False,
     identify_config: Sequence[tuple[str, float]] = (),
+    turn_gain: float = 1.0,
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -155,7 +158,7 @@ def build_specs(
                     duration_s=duration_s, planner_factory=planner_factory,
                     config=tuple(overrides) + tuple(extra), convergence_at=conv,
                     convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
-                    time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s,
+                    time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s, turn_gain=turn_gain,
                     oracle_fixes=oracle_fixes, identify=identify, identify_config=tuple(identify_config),
                 ))
     names = [s.run_name for s in specs]
@@ -400,6 +403,9 @@ def make_parser() -> cli.ToolParser:
                          "so results do not depend on machine load or --workers)")
     ap.add_argument("--roll-lag", type=float, default=0.0, metavar="S",
                     help="hidden roll lag of the simulated vehicles, seconds (model mismatch; default 0)")
+    ap.add_argument("--turn-gain", type=float, default=1.0, metavar="K",
+                    help="hidden turn gain of the simulated vehicles: they turn at K x g tan(roll) / v "
+                         "(model mismatch; default 1; ArduPlane SITL's airframe: ~0.7)")
     ap.add_argument("--identify", action="store_true",
                     help="identify each vehicle's roll response online and widen the separation by its "
                          "measured prediction error (the ground station's RollTracker)")
@@ -433,6 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             convergence_seeds=args.convergence_seeds, convergence_reps=args.convergence_reps,
             convergence_methods=conv_methods, time_guard=args.time_guard, roll_lag_s=args.roll_lag,
             identify=args.identify, identify_config=[_identify_pair(kv) for kv in args.identify_set],
+            turn_gain=args.turn_gain,
         )
     except ValueError as exc:  # includes ScenarioError
         ap.error(str(exc))
@@ -440,7 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "seeds": seeds, "duration_s": args.duration, "overrides": [list(o) for o in overrides],
                 "variants": [[lab, base, [list(x) for x in sets]] for lab, base, sets in variants],
                 "time_guard": args.time_guard, "roll_lag_s": args.roll_lag, "identify": args.identify,
-                "identify_set": list(args.identify_set), **git_provenance()}
+                "identify_set": list(args.identify_set),
+                **({"turn_gain": args.turn_gain} if args.turn_gain != 1.0 else {}), **git_provenance()}
     print(f"{len(specs)} runs -> {args.out}" + (" (resume)" if args.resume else ""), flush=True)
     summaries, failures = run_campaign(specs, args.out, workers=args.workers, dask=args.dask,
                                        progress=not args.no_progress, manifest=manifest,

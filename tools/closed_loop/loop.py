@@ -160,6 +160,7 @@ def run_closed_loop(
     hook: DecisionHook | None = None,
     roll_lag_s: float = 0.0,
     oracle: bool = False,
+    turn_gain: float = 1.0,
     identify: bool = False,
     identify_config: RollTrackConfig | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
@@ -173,6 +174,7 @@ def run_closed_loop(
         duration_s: sim duration (default: the scenario's).
         hook: optional per-decision hook (the convergence study).
         roll_lag_s: hidden roll lag of the world's vehicles, seconds (0: none).
+        turn_gain: hidden turn gain of the world's vehicles (1: none).
         oracle: DIAGNOSTIC: :func:`~tools.closed_loop.world_adapters.oracle_fixes` instead of
             the cameras' (``RunSpec.oracle_fixes``).
         identify: run the online roll identification and separation margins (module docstring).
@@ -186,7 +188,7 @@ def run_closed_loop(
         ValueError: a duration shorter than one sample time, or a planner command that is
             not finite.
     """
-    world = World(scenario, seed=world_seed, roll_lag_s=roll_lag_s)
+    world = World(scenario, seed=world_seed, roll_lag_s=roll_lag_s, turn_gain=turn_gain)
     ts = scenario.timing.sample_time_s
     duration = scenario.timing.duration_s if duration_s is None else float(duration_s)
     n_samples = int(round(duration / ts))
@@ -280,6 +282,7 @@ def run_closed_loop(
         "n_uavs": world.n,
         "world_seed": world_seed,
         "roll_lag_s": world.roll_lag_s,
+        **({"turn_gain": world.turn_gain} if world.turn_gain != 1.0 else {}),
     }
     if tracker is not None:
         models = tracker.summary()
@@ -312,7 +315,7 @@ def run_one(spec: RunSpec) -> RunResult:
     with tempfile.TemporaryDirectory(prefix="cotrack-run-") as tmp:
         path = Path(tmp) / "truth.csv"
         metrics, decisions, conv = run_closed_loop(scenario, planner, world_seed, path,
-                                                   spec.duration_s, hook, roll_lag_s=spec.roll_lag_s,
+                                                   spec.duration_s, hook, roll_lag_s=spec.roll_lag_s, turn_gain=spec.turn_gain,
                                                    oracle=spec.oracle_fixes, identify=spec.identify,
                                                    identify_config=_track_config(spec))
         truth_csv = path.read_text(encoding="utf-8")

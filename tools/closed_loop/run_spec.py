@@ -67,6 +67,8 @@ class RunSpec:
             ``method`` is then the label used in outputs.
         roll_lag_s: hidden first-order lag of the vehicles' roll response, seconds (0: the
             planner's model exactly); ``World(..., roll_lag_s=...)``.
+        turn_gain: hidden turn gain of the vehicles (1: the paper's coordinated turn; ArduPlane
+            SITL's airframe turns at ~0.7); ``World(..., turn_gain=...)``.
         oracle_fixes: a DIAGNOSTIC, never a result: the planner gets a noise-free fix of the true
             target at every report instant, seen or not
             (:func:`tools.closed_loop.world_adapters.oracle_fixes`), so it always knows where the
@@ -90,6 +92,7 @@ class RunSpec:
     time_guard: bool = False
     planner_method: str | None = None
     roll_lag_s: float = 0.0
+    turn_gain: float = 1.0
     oracle_fixes: bool = False
     identify: bool = False
     identify_config: tuple[tuple[str, float], ...] = ()
@@ -97,6 +100,8 @@ class RunSpec:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0.0):
             raise ValueError(f"roll_lag_s must be a finite number >= 0, got {self.roll_lag_s!r}")
+        if not (math.isfinite(self.turn_gain) and 0.0 < self.turn_gain <= 2.0):
+            raise ValueError(f"turn_gain must be in (0, 2], got {self.turn_gain!r}")
 
     @property
     def base_method(self) -> str:

@@ -182,3 +182,22 @@ def test_truth_log_header_rows_and_flush_per_row(tmp_path: Path) -> None:
     with TruthLogWriter(tmp_path / "t2.csv", 3) as wr2:
         wr2.write(w)
     assert len((tmp_path / "t2.csv").read_text().splitlines()) == 2
+
+
+def test_a_hidden_turn_gain_slows_the_turn_and_1_changes_nothing() -> None:
+    roll = math.radians(30.0)
+
+    def yaw_rate(gain: float | None) -> float:
+        w = World(SC, seed=0) if gain is None else World(SC, seed=0, turn_gain=gain)
+        w.roll_cmd[:] = roll
+        w.step(5.0)  # the roll has settled (tau 0.25 s)
+        y0 = w.yaw.copy()
+        w.step(1.0)
+        return float(((w.yaw - y0 + math.pi) % (2 * math.pi) - math.pi)[0])
+
+    coordinated = GRAVITY_MPS2 * math.tan(roll) / SC.vehicle.airspeed_mps
+    assert yaw_rate(None) == pytest.approx(coordinated, rel=1e-3)
+    assert yaw_rate(1.0) == yaw_rate(None)  # bit for bit
+    assert yaw_rate(0.7) == pytest.approx(0.7 * coordinated, rel=1e-3)
+    with pytest.raises(ValueError, match="turn_gain"):
+        World(SC, seed=0, turn_gain=0.0)
