@@ -136,6 +136,16 @@ class FallbackStream:
         """True when a reposition is due at sim time ``now_s`` (first one at once; a clock that went back restarts)."""
         return self.last_t_s is None or now_s >= self.last_t_s + period_s or now_s < self.last_t_s - 1.0
 
+    def place(self, sysid: int, point: tuple[float, float], up_m: float,
+              points: dict[int, tuple[float, float, float]], radius_m: float, margin_m: float) -> tuple[float, float]:
+        """``point`` kept :func:`apart` from the other vehicles' ``points`` (counted), recorded there as this one's."""
+        others = [p for s, p in sorted(points.items()) if s != sysid]
+        kept = apart(point, up_m, others, radius_m, margin_m)
+        if kept != point:
+            self.moved_apart += 1
+        points[sysid] = (kept[0], kept[1], up_m)
+        return kept
+
     def sent(self, now_s: float, point: tuple[float, float]) -> None:
         """Record a reposition sent at sim time ``now_s`` to ``point``."""
         self.sent_count += 1

@@ -16,10 +16,8 @@ vehicle's sim-time GCS failsafe never fires at speed-up. A watchdog declares the
 when it is silent (see :mod:`gcs_planner.fleet.known_fleet`). A :class:`VehicleLink` is an async context
 manager (entering opens its socket) whose :meth:`VehicleLink.run` runs its tasks.
 
-Link quality: every received frame's (sysid, compid, seq) goes to a
-:class:`~gcs_planner.link.quality.SeqTracker`; a frame it reports as a duplicate is dropped
-before it is acted on (a duplicated camera fix is not fused twice). Its counts
-(:attr:`VehicleLink.quality`) go to the summary, MQTT and Rerun.
+Link quality: every received frame's (sysid, compid, seq) goes to a :class:`~gcs_planner.link.quality.SeqTracker`;
+a duplicate is dropped before it is acted on; the counts (:attr:`VehicleLink.quality`) go to the summary, MQTT, Rerun.
 
 Lockstep (``LinkConfig.lockstep``, :mod:`gcs_planner.link.lockstep`): nothing on this link is
 timed by the wall clock once the vehicle is identified. The pacer sends, per sub-step, the
@@ -44,7 +42,7 @@ from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.link.bringup import FLYING_STATES, bring_up
 from gcs_planner.link.camera import FIX_COMPONENTS, CameraInfo
 from gcs_planner.link.config import LinkConfig
-from gcs_planner.link.fallback import FallbackStream, apart, fallback_point, reposition_command
+from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
 from gcs_planner.link.identity import AUTOPILOT_COMPID, GCS_COMPID, GCS_HEARTBEAT, GCS_SYSID
 from gcs_planner.link.lockstep import LinkLockstep
 from gcs_planner.link.plan_follower import PlanFollower
@@ -401,12 +399,8 @@ class VehicleLink:
         point = fallback_point(tr, now, self.cfg.reposition_lead_s, self.follower.roll_at)
         if point is not None:
             up = (self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m) + layer_up_m
-            others = [p for s, p in sorted(self.fleet.fallback_points.items()) if s != self.sysid]
-            kept = apart(point, up, others, tr.loiter_radius_m, self.cfg.fallback_margin_m)
-            if kept != point:
-                self.fallback.moved_apart += 1
-                point = kept
-            self.fleet.fallback_points[self.sysid] = (point[0], point[1], up)
+            point = self.fallback.place(self.sysid, point, up, self.fleet.fallback_points, tr.loiter_radius_m,
+                                        self.cfg.fallback_margin_m)
             self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], up))
             self.fallback.sent(now, point)
         return point
