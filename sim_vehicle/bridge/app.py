@@ -284,7 +284,7 @@ async def _run_world(cfg: SimConfig, fleet: BridgeFleet, clock: _WorldClock, sto
         for note in fleet.rerun.notices:
             emit(f"rerun: {note}")
     if cfg.truth_log is not None:
-        fleet.truth = TruthLogWriter(cfg.truth_log, len(fleet.bridges))
+        fleet.truth = TruthLogWriter(cfg.truth_log, len(fleet.bridges), pointable=fleet.world.pointable)
     for i, b in enumerate(fleet.bridges):
         ap, mav = b.autopilot_type or (0, 0)
         emit(f"vehicle {i + 1} sysid={b.sysid} autopilot={b.endpoint} autopilot_type={ap} mav_type={mav} "
@@ -305,7 +305,8 @@ def _report(cfg: SimConfig, fleet: BridgeFleet, wall: float, reason: str, emit: 
     if cfg.truth_log is not None:
         write_summary(summary_path(cfg.truth_log), fleet.separation,
                       {"source": "autopilots", "scenario": cfg.scenario.name, "seed": cfg.seed, "sim_time_s": round(t, 3),
-                       "truth_duration_s": cfg.truth_duration_s,
+                       "truth_duration_s": cfg.truth_duration_s, "target_start": cfg.target_start,
+                       "target_started_s": fleet.world.target_started_s,
                        "autopilots": [{"url": str(b.endpoint), "sysid": b.sysid, "truth_source": b.track.source}
                                       for b in fleet.bridges]})
     rtf = t / (wall * cfg.speedup) if wall > 0 else math.nan

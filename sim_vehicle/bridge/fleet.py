@@ -4,10 +4,14 @@
 :class:`sim_vehicle.fleet.SimFleet`: per physics tick it sets every UAV's state from its
 autopilot's truth at that world time (:meth:`AutopilotBridge.state_at`; NaN until the first
 sample: such a UAV sees nothing and takes no part in the separation), advances the clock
-(:meth:`World.advance_external`; the target drives on as always), measures the true
+(:meth:`World.advance_external`; the target drives on as always, or with ``--target-start
+engaged`` stands at its start until every vehicle has had a ground station's first attitude
+setpoint: :attr:`AutopilotBridge.gcs_setpoint_seen`), measures the true
 separation, lets each camera component report what its cone sees (one detection, one noise
 draw, per camera that is due and sees the target), and writes the truth log and the Rerun
-truth at the sample times. ``roll_cmd`` in the truth log is the autopilot's own demanded roll
+truth at the sample times. With a pointable scenario each camera's gimbal turns toward its
+autopilot's own mount (:attr:`AutopilotBridge.mount`, ArduPilot's ``MNT1_*``), within the
+scenario's slew rate and tilt limit. ``roll_cmd`` in the truth log is the autopilot's own demanded roll
 (``NAV_CONTROLLER_OUTPUT.nav_roll``), NaN until it is heard.
 
 No vehicle is simulated: no physics, no parameters, no MAVLink vehicle of its own; the
@@ -62,6 +66,7 @@ class BridgeFleet:
         self.separation = SeparationMonitor(list(range(1, n + 1)))
         #: Times the world waited for an autopilot's truth (:meth:`horizon`).
         self.waits = 0
+        self._mount_seen = [0] * n  # each autopilot's mount_updates the world's gimbal has taken
 
     def _tan_fov_of(self, index: int) -> Any:
         return lambda: float(self.world.tan_fov[index])
@@ -83,6 +88,8 @@ class BridgeFleet:
             b.start_clock()
         self._set_states(0.0)
         self.separation.update(0.0, self.world.positions)
+        if self.cfg.target_start == "engaged":
+            self.world.hold_target()
         if self.rerun is not None:
             self.rerun.log_truth(self.world)
             urls = ", ".join(str(b.endpoint) for b in self.bridges)
@@ -124,12 +131,29 @@ class BridgeFleet:
         for b in self.bridges:
             b.prune_peers(now_wall_s, self.cfg.peer_timeout_s)
 
+    def _point_gimbals(self) -> None:
+        """A pointable scenario: each camera's gimbal turns toward its autopilot's newest mount attitude."""
+        g = self.world.gimbals
+        if g is None:
+            return
+        for i, b in enumerate(self.bridges):
+            if b.mount is not None and b.mount_updates != self._mount_seen[i]:
+                self._mount_seen[i] = b.mount_updates
+                pitch, yaw, vehicle_frame = b.mount
+                g.set_pointing(i, pitch, yaw, vehicle_frame=vehicle_frame)
+
     def tick(self) -> None:
         """One physics tick: truth -> world -> separation -> cameras -> truth log / Rerun."""
         w = self.world
         t = (self._ticks + 1) * w.dt_phys
+        self._point_gimbals()
         w.advance_external(*self._states(t))
         self._ticks += 1
+        if w.target_started_s is None and all(b.gcs_setpoint_seen for b in self.bridges):
+            w.release_target()
+            log.info("every vehicle has its first setpoint from a ground station: the target starts at t=%.2f s", t)
+            if self.rerun is not None:
+                self.rerun.log_event(t, "ground station engaged every vehicle: the target starts")
         limit = self.cfg.truth_duration_s
         if limit is None or t <= limit + 1e-9:
             self.separation.update(t, w.positions)
