@@ -7,6 +7,18 @@ clears the inflated boxes). Moves are 8-connected without corner cutting, which 
 exactly the 4-connected components of the free cells; :meth:`FreeGround.astar` searches
 them. The target's route (:mod:`sim_vehicle.target`) stays on the component of its start,
 and the scenario generator (``tools.scenario_gen``) places starts with the same grid.
+
+**Narrow streets** (:func:`free_ground`, what the route and the generator use): on the 10 m
+grid a street is drivable only when it is about ``2 street_margin_m + 15`` m wide (the two
+pads of 0.75 cell and a cell centre between them). When that grid splits a map's free ground
+(its largest component holds less than :data:`CONNECTED_SHARE` of the free cells, or there is
+none), the map gets the fine grid instead: cells of :data:`FINE_CELL_M` = 2.5 m padded by a
+quarter cell, on which every street at least ``2 street_margin_m + 5`` m wide is drivable (its
+free band, 5 m, holds a cell centre 0.625 m clear of both inflated walls in every cross
+section, so the cells along it are 4-connected; an edge between two free cells of a grid finer
+than the buildings, moved without corner cutting, clears the inflated boxes). Every map whose
+10 m grid is connected (every built-in and generated map before the narrow-street family)
+keeps the 10 m grid, so its routes are unchanged.
 """
 
 from __future__ import annotations
@@ -17,15 +29,22 @@ from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from sim_vehicle.scenario import Area
 from uavworld.arrays import F64
 from uavworld.visibility import line_of_sight_clear
 
-__all__ = ["CELL_M", "SEGMENT_Z_M", "FreeGround"]
+__all__ = ["CELL_M", "CONNECTED_SHARE", "FINE_CELL_M", "SEGMENT_Z_M", "FreeGround", "free_ground"]
 
 #: Side of a grid cell, metres.
 CELL_M = 10.0
+#: Side of a cell of the fine grid (maps whose 10 m grid is split), metres.
+FINE_CELL_M = 2.5
+#: Pads of the two grids, in cells (see the module docstring).
+_PAD_CELLS = {CELL_M: 0.75, FINE_CELL_M: 0.25}
+#: Least share of the free cells in the largest component for the 10 m grid to be kept.
+CONNECTED_SHARE = 0.9
 #: Height (m) at which ground segments are tested against the (inflated) boxes.
 SEGMENT_Z_M = 0.5
 _STEPS = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, math.sqrt(2)),
@@ -39,10 +58,14 @@ class FreeGround:
         area: the map's area.
         buildings: (B, 5) boxes.
         street_margin_m: clearance the target keeps from walls and the area edge.
+        cell_m: side of a cell, :data:`CELL_M` or :data:`FINE_CELL_M`.
     """
 
-    def __init__(self, area: Area, buildings: F64, street_margin_m: float) -> None:
+    def __init__(self, area: Area, buildings: F64, street_margin_m: float, cell_m: float = CELL_M) -> None:
+        if cell_m not in _PAD_CELLS:
+            raise ValueError(f"FreeGround: cell_m must be one of {sorted(_PAD_CELLS)}, not {cell_m!r}")
         self.area = area
+        self.cell_m = float(cell_m)
         m = street_margin_m
         b = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
         self.buildings = b
@@ -50,21 +73,37 @@ class FreeGround:
             [b[:, 0] - m, b[:, 1] - m, b[:, 2] + m, b[:, 3] + m, np.full(len(b), 10.0)]
         ).reshape(-1, 5)
         self.edge = max(m, 1.0)
-        self.nx = max(2, int(math.floor(area.width_m / CELL_M)))
-        self.ny = max(2, int(math.floor(area.height_m / CELL_M)))
+        self.nx = max(2, int(math.floor(area.width_m / cell_m)))
+        self.ny = max(2, int(math.floor(area.height_m / cell_m)))
         self.xs = area.x_min + (np.arange(self.nx) + 0.5) * (area.width_m / self.nx)
         self.ys = area.y_min + (np.arange(self.ny) + 0.5) * (area.height_m / self.ny)
         X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
         free = (X >= area.x_min + self.edge) & (X <= area.x_max - self.edge)
         free &= (Y >= area.y_min + self.edge) & (Y <= area.y_max - self.edge)
-        pad = 0.75 * CELL_M
+        pad = _PAD_CELLS[cell_m] * cell_m
+        #: Clearance of a free cell's centre from the inflated boxes, m.
+        self.pad_m = pad
         for x0, y0, x1, y1, _h in self.inflated:
             free &= ~((X >= x0 - pad) & (X <= x1 + pad) & (Y >= y0 - pad) & (Y <= y1 + pad))
         self.free = free
         #: Component label per cell (0 = not free); 4-connectivity (see module docstring).
-        self.labels, self.n_components = _label_components(free)
+        if cell_m == CELL_M:
+            self.labels, self.n_components = _label_components(free)
+        else:  # the same scan-order labels, compiled (a fine grid has 16 times the cells)
+            labels, n = ndimage.label(free)
+            self.labels, self.n_components = labels.astype(np.intp), int(n)
         self.sizes = np.bincount(self.labels.ravel(), minlength=self.n_components + 1)
         self.sizes[0] = 0
+
+    @property
+    def street_extra_m(self) -> float:
+        """Streets narrower than ``2 street_margin_m`` plus this are not (all) drivable on this grid."""
+        return 1.5 * CELL_M if self.cell_m == CELL_M else 5.0
+
+    @property
+    def connected_share(self) -> float:
+        """Share of the free cells in the largest component (0 without free ground)."""
+        return float(self.sizes[self.largest_component] / self.n_free) if self.n_free else 0.0
 
     @property
     def n_free(self) -> int:
@@ -144,6 +183,14 @@ class FreeGround:
                     parent[nb] = cur
                     heapq.heappush(openq, (ng + math.dist(nb, b), ng, nb))
         return None
+
+
+def free_ground(area: Area, buildings: F64, street_margin_m: float) -> FreeGround:
+    """The map's free ground: the 10 m grid, or the fine one where that splits it (module docstring)."""
+    coarse = FreeGround(area, buildings, street_margin_m, CELL_M)
+    if coarse.connected_share >= CONNECTED_SHARE:
+        return coarse
+    return FreeGround(area, buildings, street_margin_m, FINE_CELL_M)
 
 
 def _label_components(free: NDArray[np.bool_]) -> tuple[NDArray[np.intp], int]:

@@ -2,16 +2,17 @@
 
 Route construction ([ours], ``docs/method.md`` §6):
 
-* **Free ground** (:class:`~sim_vehicle.free_ground.FreeGround`) is an occupancy grid of
-  10 m cells outside the buildings inflated by ``street_margin_m``, with its connected
+* **Free ground** (:func:`~sim_vehicle.free_ground.free_ground`) is an occupancy grid of
+  10 m cells (2.5 m cells on a map whose 10 m grid splits its streets) outside the buildings
+  inflated by ``street_margin_m``, with its connected
   components. The target's **reachable ground** is the component of its start (of the start's
   entry cell, the nearest free cell it reaches in a straight line when the start lies inside
   the street margin).
 * **Map check** (when the route is built, i.e. at ``World`` construction): a scenario raises
   :class:`~sim_vehicle.scenario.ScenarioError` naming its file if it has no free ground, if
   the reachable ground is less than half of the free ground (a disconnected map: the target
-  would be shut in a pocket; streets narrower than ``2 street_margin_m + 15`` m are not
-  drivable) or if no reachable cell is ``min_leg_m`` from the start (too small).
+  would be shut in a pocket; on the fine grid streets narrower than ``2 street_margin_m + 5`` m
+  may not be drivable) or if no reachable cell is ``min_leg_m`` from the start (too small).
 * **Waypoints**: each leg first proposes a goal at a U(-pi, pi) bearing and U[min_leg_m,
   max_leg_m] range from the current point (the first generator's rule, kept so that the
   routes of the existing scenarios stay the same); a proposal whose cell is reachable is
@@ -48,7 +49,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_vehicle.free_ground import CELL_M, SEGMENT_Z_M, FreeGround
+from sim_vehicle.free_ground import SEGMENT_Z_M, free_ground
 from sim_vehicle.scenario import Scenario, ScenarioError
 from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
@@ -84,15 +85,16 @@ class TargetRoute:
         self._min_leg = cfg.min_leg_m
         self._max_leg = cfg.max_leg_m
         self._area = scenario.area
-        ground = FreeGround(scenario.area, scenario.buildings, cfg.street_margin_m)
+        ground = free_ground(scenario.area, scenario.buildings, cfg.street_margin_m)
         self.ground = ground
         self._inflated = ground.inflated
         self._buildings = ground.buildings
         self._edge = ground.edge
         src = scenario.source
         if ground.n_free == 0:
-            raise ScenarioError(f"{src}: the map has no free ground for the target (every 10 m cell "
-                                f"is within street_margin_m + 7.5 m of a building or the area edge)")
+            raise ScenarioError(f"{src}: the map has no free ground for the target (every "
+                                f"{ground.cell_m:g} m cell is within street_margin_m + "
+                                f"{ground.pad_m:g} m of a building or the area edge)")
         if self.behaviour == "evasive":
             self._rng, speed_rng = rng.spawn(2)
             self._speed: _SpeedProfile | None = _SpeedProfile(cfg, speed_rng)
@@ -116,8 +118,8 @@ class TargetRoute:
             raise ScenarioError(
                 f"{src}: {where}: the free ground reachable from the target's start is "
                 f"{100 * share:.0f} % of the map's free ground ({ci.size} of {ground.n_free} cells of "
-                f"{CELL_M:g} m; {ground.n_components} separate pieces): the map is disconnected "
-                f"(streets narrower than 2 x street_margin_m + {1.5 * CELL_M:g} m are not drivable)")
+                f"{ground.cell_m:g} m; {ground.n_components} separate pieces): the map is disconnected "
+                f"(streets narrower than 2 x street_margin_m + {ground.street_extra_m:g} m are not drivable)")
         far = float(np.hypot(*(self._comp_xy - start).T).max())
         if far < self._min_leg:
             raise ScenarioError(

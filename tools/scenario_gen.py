@@ -8,7 +8,7 @@ Usage::
 Every family shares the base layout of ``docs/method.md`` §6 ([ours] where the paper is
 silent): a square area (``--size``, 1.5 km), flight altitude 200 m, airspeed 30 m/s, a target
 start on the free ground the target can drive (the centre third of the area, in the main
-connected part of the street network, :class:`sim_vehicle.free_ground.FreeGround`), and
+connected part of the street network, :func:`sim_vehicle.free_ground.free_ground`), and
 ``--uavs`` UAVs within 300 m of it, at least 100 m apart, random headings. Ground cover is
 the share of the area under buildings (exact union of the boxes); it is measured and
 printed for every file and written in its header.
@@ -27,6 +27,11 @@ Families (``--family``, default ``sparse``):
     U[85, 125] m per side, 5 % of blocks left open (squares); a block is split into 1-4
     buildings by alleys of U[6, 12] m (too narrow to drive); heights U[25, 90] m, towers
     (probability 0.25) U[120, 180] m, i.e. up to 0.9 x altitude. ``--buildings`` does not apply.
+``oldtown``
+    A ``downtown`` street grid as narrow as real city centres: every street U[20, 30] m wide,
+    blocks U[60, 100] m, otherwise (squares, alleys, heights, towers) as ``downtown``; the
+    target keeps a ``street_margin_m`` of 7.5 m (its narrowest streets are 2 x 7.5 + 5 m wide,
+    the narrowest the route generator drives, :func:`sim_vehicle.free_ground.free_ground`).
 ``narrow``
     The ``sparse`` city of the same seed with a camera half angle U[31, 35] deg (footprint
     radius 120-140 m at 200 m).
@@ -41,21 +46,21 @@ Families (``--family``, default ``sparse``):
 The map, target start and UAV starts of ``sparse`` and of the three families derived from it
 come from ``default_rng(seed)``; a family's own draws (camera, wind) come from
 ``default_rng([seed, 1])``, so for one seed the four files share the city and differ only in
-what the family changes. ``dense`` and ``downtown`` use ``default_rng(seed)`` for their own
-city. The same arguments always give the same file.
+what the family changes. ``dense``, ``downtown`` and ``oldtown`` use ``default_rng(seed)`` for
+their own city. The same arguments always give the same file.
 """
 
 from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from sim_vehicle.free_ground import FreeGround
+from sim_vehicle.free_ground import free_ground
 from sim_vehicle.scenario import (
     Area,
     CityMap,
@@ -75,9 +80,11 @@ from uavworld.arrays import F64
 
 __all__ = ["FAMILIES", "generate_family", "generate_scenario", "ground_cover", "main"]
 
-FAMILIES = ("sparse", "dense", "downtown", "narrow", "windy", "evasive")
+FAMILIES = ("sparse", "dense", "downtown", "narrow", "windy", "evasive", "oldtown")
 _SPARSE_BASED = ("sparse", "narrow", "windy", "evasive")
 _STREET_M = 10.0  # the target's default street margin
+_OLDTOWN_STREET_M = 7.5  # the old town's: its 20 m streets are 2 x 7.5 + 5 m wide
+_OLDTOWN_BLOCK_M = (60.0, 100.0)
 
 def ground_cover(buildings: F64, area: Area) -> float:
     """Share of ``area`` covered by the union of the boxes (exact, overlaps counted once)."""
@@ -119,17 +126,28 @@ def _boxes(rng: np.random.Generator, area: Area, count: int, margin: float,
     return np.round(np.array(boxes), 1).reshape(-1, 5)
 
 
-def _street_lines(rng: np.random.Generator, lo: float, hi: float) -> list[tuple[float, float]]:
+def _downtown_street(rng: np.random.Generator) -> float:
+    """Width of a downtown street: 46 m, an avenue of 60 m with probability 0.3."""
+    return 60.0 if rng.uniform() < 0.3 else 46.0
+
+
+def _oldtown_street(rng: np.random.Generator) -> float:
+    """Width of an old-town street: U[20, 30] m."""
+    return round(float(rng.uniform(20.0, 30.0)), 1)
+
+
+def _street_lines(rng: np.random.Generator, lo: float, hi: float, street: Callable[[np.random.Generator], float]
+                  = _downtown_street, block: tuple[float, float] = (85.0, 125.0)) -> list[tuple[float, float]]:
     """(start, end) of the blocks along one axis: streets and blocks alternate from the edge."""
     blocks: list[tuple[float, float]] = []
-    x = lo + (60.0 if rng.uniform() < 0.3 else 46.0)
+    x = lo + street(rng)
     while True:
-        size = float(rng.uniform(85.0, 125.0))
-        street = 60.0 if rng.uniform() < 0.3 else 46.0
+        size = float(rng.uniform(*block))
+        width = street(rng)
         if x + size + 46.0 > hi:
             break
         blocks.append((x, x + size))
-        x += size + street
+        x += size + width
     return blocks
 
 
@@ -150,10 +168,11 @@ def _split_block(rng: np.random.Generator, box: list[float], parts: int) -> list
     return out
 
 
-def _downtown(rng: np.random.Generator, area: Area, altitude_m: float) -> F64:
+def _downtown(rng: np.random.Generator, area: Area, altitude_m: float, oldtown: bool = False) -> F64:
     rows = []
-    for x0, x1 in _street_lines(rng, area.x_min, area.x_max):
-        for y0, y1 in _street_lines(rng, area.y_min, area.y_max):
+    street, block = (_oldtown_street, _OLDTOWN_BLOCK_M) if oldtown else (_downtown_street, (85.0, 125.0))
+    for x0, x1 in _street_lines(rng, area.x_min, area.x_max, street, block):
+        for y0, y1 in _street_lines(rng, area.y_min, area.y_max, street, block):
             if rng.uniform() < 0.05:
                 continue  # an open square
             for b in _split_block(rng, [x0, y0, x1, y1], int(rng.integers(1, 5))):
@@ -163,14 +182,15 @@ def _downtown(rng: np.random.Generator, area: Area, altitude_m: float) -> F64:
     return np.round(np.array(rows), 1).reshape(-1, 5)
 
 
-def _starts(rng: np.random.Generator, area: Area, boxes: F64, n_uavs: int) -> tuple[F64, list[UavStart]]:
+def _starts(rng: np.random.Generator, area: Area, boxes: F64, n_uavs: int,
+            margin: float = _STREET_M) -> tuple[F64, list[UavStart]]:
     """Target start (centre third, free, on the main street network) and UAV starts."""
-    ground = FreeGround(area, boxes, _STREET_M)
+    ground = free_ground(area, boxes, margin)
     main = ground.largest_component
     share = ground.sizes[main] / max(ground.n_free, 1)
 
     def free(p: F64) -> bool:
-        s = _STREET_M
+        s = margin
         return not any(b[0] - s <= p[0] <= b[2] + s and b[1] - s <= p[1] <= b[3] + s for b in boxes)
 
     lo = np.array([area.x_min + area.width_m / 3, area.y_min + area.height_m / 3])
@@ -211,19 +231,20 @@ def generate_family(
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown scenario family {family!r}; known: {', '.join(FAMILIES)}")
-    if family == "downtown" and n_buildings is not None:
-        raise ValueError("--buildings does not apply to the downtown family (its blocks set the count)")
+    if family in ("downtown", "oldtown") and n_buildings is not None:
+        raise ValueError(f"--buildings does not apply to the {family} family (its blocks set the count)")
     rng = np.random.default_rng(seed)
     extra = np.random.default_rng([seed, 1])
     area = Area(0.0, 0.0, size_m, size_m)
     vehicle = VehicleConfig()
-    if family == "downtown":
-        boxes = _downtown(rng, area, vehicle.altitude_m)
+    margin = _OLDTOWN_STREET_M if family == "oldtown" else _STREET_M
+    if family in ("downtown", "oldtown"):
+        boxes = _downtown(rng, area, vehicle.altitude_m, oldtown=family == "oldtown")
     elif family == "dense":
         boxes = _boxes(rng, area, 60 if n_buildings is None else n_buildings, 20.0, (110.0, 180.0))
     else:
         boxes = _boxes(rng, area, 30 if n_buildings is None else n_buildings, 20.0)
-    t0, uavs = _starts(rng, area, boxes, n_uavs)
+    t0, uavs = _starts(rng, area, boxes, n_uavs, margin)
     fov = 45.0
     if family == "narrow":
         fov = round(float(extra.uniform(31.0, 35.0)), 1)
@@ -231,6 +252,8 @@ def generate_family(
         fov = fov_half_angle_deg
     wind = WindConfig()
     target = TargetConfig(route_seed=int(seed), start_x=float(t0[0]), start_y=float(t0[1]))
+    if family == "oldtown":
+        target = replace(target, street_margin_m=margin)
     if family == "windy":
         speed, heading = float(extra.uniform(8.0, 10.0)), float(extra.uniform(0.0, 2 * math.pi))
         wind = WindConfig(east_mps=round(speed * math.sin(heading), 2), north_mps=round(speed * math.cos(heading), 2))

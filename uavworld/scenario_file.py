@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 #: Scenario files shipped with the package (``uavworld/scenarios/NAME.toml``).
-BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive")
+BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive", "oldtown")
 
 
 class MapError(ValueError):

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sim_vehicle.free_ground import CELL_M, FINE_CELL_M, free_ground
 from sim_vehicle.scenario import (
     Scenario,
     ScenarioError,
@@ -177,18 +178,42 @@ def grid_blocks(nx: int, ny: int, gap_x: float, gap_y: float, size: float = 1500
 
 
 def test_disconnected_or_closed_map_is_a_clear_error_naming_the_file(tmp_path) -> None:
-    u1 = load_scenario("urban1")
-    # 105 blocks; the 30 m north-south streets are too narrow to drive: 7 separate streets.
-    sc = with_buildings(u1, grid_blocks(15, 7, 30.0, 50.0), tmp_path, "grid105")
+    u1 = load_scenario("urban1")  # street_margin_m = 10: streets of 2 x 10 + 5 = 25 m are drivable
+    # 105 blocks; the 20 m north-south streets are too narrow to drive: 7 separate streets.
+    sc = with_buildings(u1, grid_blocks(15, 7, 20.0, 50.0), tmp_path, "grid105")
     assert len(sc.buildings) == 105
-    with pytest.raises(ScenarioError, match=r"grid105\.toml.*disconnected"):
+    with pytest.raises(ScenarioError, match=r"grid105\.toml.*disconnected.*2 x street_margin_m \+ 5 m"):
         World(sc, seed=0)
-    sc = with_buildings(u1, grid_blocks(15, 7, 30.0, 30.0), tmp_path, "closed")
+    sc = with_buildings(u1, grid_blocks(15, 7, 20.0, 20.0), tmp_path, "closed")
     with pytest.raises(ScenarioError, match=r"closed\.toml.*no free ground"):
         World(sc, seed=0)
     # The same grid with drivable streets both ways is fine.
     sc = with_buildings(u1, grid_blocks(15, 7, 50.0, 50.0), tmp_path, "open")
     on_free_ground(World(sc, seed=3).route, sc, 300.0)
+
+
+def test_streets_exactly_twice_the_margin_plus_5_m_are_drivable(tmp_path) -> None:
+    u1 = load_scenario("urban1")
+    margin = u1.target.street_margin_m
+    # Every street 2 x margin + 5 = 25 m wide (the 10 m grid splits this city into pieces).
+    sc = with_buildings(u1, grid_blocks(15, 7, 2 * margin + 5.0, 2 * margin + 5.0), tmp_path, "tight")
+    route = World(sc, seed=3).route
+    assert route.ground.cell_m == FINE_CELL_M and route.ground.connected_share == 1.0
+    pos = on_free_ground(route, sc, 300.0)
+    # It drives both ways through the grid, not up and down one street.
+    assert np.ptp(pos[:, 0]) > 200.0 and np.ptp(pos[:, 1]) > 200.0
+    # The route keeps the margin from every wall (the segments are checked on the inflated boxes).
+    b = sc.buildings
+    dx = np.maximum(np.maximum(b[None, :, 0] - pos[:, None, 0], pos[:, None, 0] - b[None, :, 2]), 0.0)
+    dy = np.maximum(np.maximum(b[None, :, 1] - pos[:, None, 1], pos[:, None, 1] - b[None, :, 3]), 0.0)
+    assert np.hypot(dx, dy).min() >= margin - 1e-6
+
+
+def test_maps_connected_on_the_10_m_grid_keep_it() -> None:
+    for name in ("urban1", "urban2", "dense", "downtown", "sparse"):
+        sc = load_scenario(name)
+        g = free_ground(sc.area, sc.buildings, sc.target.street_margin_m)
+        assert g.cell_m == CELL_M, name
 
 
 def test_generated_hard_maps_always_give_a_route() -> None:
