@@ -44,6 +44,7 @@ COMMANDS: dict[str, str] = {
     "tools.bench_live": "tools.bench.live",
     "tools.bench_sim": "tools.bench.sim",
     "tools.bench_estimator": "tools.bench.estimator",
+    "tools.bench_belief": "tools.bench.belief",
 }
 
 

@@ -8,7 +8,14 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
 
 - **support**: cells of ``cell_m`` whose centre lies on the ground outside every building grown
   by ``street_margin_m`` (the target drives on free ground), restricted to the largest
-  4-connected component (the streets a ground vehicle can reach);
+  4-connected component (the streets a ground vehicle can reach). On a map whose streets are
+  narrower than that test resolves (the largest component holds less than
+  :data:`CONNECTED_SHARE` of the free cells, or more than :data:`MISSED_SHARE` of them lie on
+  streets that only the finer samples below find), a cell is free when its centre or one of a
+  lattice of samples every :data:`SUBSAMPLE_M` or less in it is, and stands at the free sample
+  nearest its centre: every street at least ``2 street_margin_m + 5`` m wide is then support,
+  on the same grid (the same memory and time); maps whose centre grid is connected (every
+  built-in map) keep it exactly;
 - **prior**: before the first fix, a Gaussian of std ``prior_std_m`` about a datum (the search's
   "fleet" prior: the fleet's centroid when the search starts, i.e. the fleet was sent to where
   the target was reported; a ground-station setting, see :class:`gcs_planner.planning.search.searcher.SearchConfig`)
@@ -75,6 +82,71 @@ def _view_table_kernel(gx: np.ndarray, gy: np.ndarray, cx: np.ndarray, cy: np.nd
                 out[g, m] = los_clear_kernel(gx[g], gy[g], alt, cx[m], cy[m], tz, boxes, nb)
 
 
+#: Least share of the free cells in the largest component for the centre test to be kept.
+CONNECTED_SHARE = 0.9
+#: Share of sub-sampled cells away from the centre grid above which the map is sub-sampled.
+MISSED_SHARE = 0.03
+#: Spacing of the sub-samples of a cell on a map whose streets split the centre grid, m.
+SUBSAMPLE_M = 5.0
+
+
+def _centre_support(buildings: F64, X: F64, Y: F64, margin: float) -> tuple[NDArray[np.bool_], NDArray[np.int32], int]:
+    """(free, 4-connected labels, count): cells whose centre is outside every box grown by ``margin``."""
+    free = np.ones(X.shape, dtype=bool)
+    for x0, y0, x1, y1, _h in buildings:
+        free &= ~((X >= x0 - margin) & (X <= x1 + margin) & (Y >= y0 - margin) & (Y <= y1 + margin))
+    labels, n = ndimage.label(free)  # 4-connectivity
+    return free, labels, int(n)
+
+
+def _split(labels: NDArray[np.int32], n: int) -> bool:
+    """True when the largest component holds less than :data:`CONNECTED_SHARE` of the free cells."""
+    if n == 0:
+        return True
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    return bool(sizes.max() < CONNECTED_SHARE * sizes.sum())
+
+
+def _streets_missed(centre: NDArray[np.bool_], sub: NDArray[np.bool_]) -> bool:
+    """True when the centre test misses whole streets.
+
+    That is, when more than :data:`MISSED_SHARE` of the free cells are free only when
+    sub-sampled and have no centre-free cell among their 8 neighbours (the cells the
+    sub-samples add at the edge of a wide street all touch a centre-free one).
+    """
+    near = ndimage.binary_dilation(centre, structure=np.ones((3, 3), dtype=bool))
+    return bool((sub & ~near).sum() > MISSED_SHARE * max(int(centre.sum()), 1))
+
+
+def _subsampled_support(buildings: F64, X: F64, Y: F64, cell_m: float, margin: float) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """(X, Y, free) of the sub-sampled cells: free if the centre or a sub-sample is free ground.
+
+    Each cell is sampled on a k x k lattice (spacing ``cell_m / k`` <= :data:`SUBSAMPLE_M`,
+    offsets ``(i + 1/2) cell_m / k`` from its corner) as well as at its centre. A cell is free
+    when one of those points is outside every box grown by ``margin``; its point (``X``, ``Y``,
+    what the cameras and the view table test) is the centre when that is free, else the free
+    sample nearest to it. A street whose free band (its width less twice the margin) is at
+    least :data:`SUBSAMPLE_M` wide holds a sample in every cross section, so its cells are
+    4-connected.
+    """
+    k = max(1, int(math.ceil(cell_m / SUBSAMPLE_M - 1e-9)))
+    offs = (np.arange(k) + 0.5) * (cell_m / k) - 0.5 * cell_m
+    dx, dy = (a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+    dx = np.r_[0.0, dx]
+    dy = np.r_[0.0, dy]  # the centre first: it wins whenever free
+    PX = X[..., None] + dx
+    PY = Y[..., None] + dy
+    ok = np.ones(PX.shape, dtype=bool)
+    for x0, y0, x1, y1, _h in buildings:
+        ok &= ~((PX >= x0 - margin) & (PX <= x1 + margin) & (PY >= y0 - margin) & (PY <= y1 + margin))
+    free: NDArray[np.bool_] = np.asarray(ok.any(axis=-1), dtype=bool)
+    d2 = np.where(ok, dx * dx + dy * dy, np.inf)
+    pick = np.argmin(d2, axis=-1)[..., None]
+    sx: F64 = np.take_along_axis(PX, pick, axis=-1)[..., 0]
+    sy: F64 = np.take_along_axis(PY, pick, axis=-1)[..., 0]
+    return sx, sy, free
+
+
 class ViewTable:
     """Precomputed visibility: which support cells a camera above each goal point sees.
 
@@ -138,11 +210,13 @@ class TargetBelief:
         self.xs = cell_centres(a.x_min, a.width_m, self.nx)
         self.ys = cell_centres(a.y_min, a.height_m, self.ny)
         X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
-        free = np.ones((self.nx, self.ny), dtype=bool)
-        m = street_margin_m
-        for x0, y0, x1, y1, _h in self.buildings:
-            free &= ~((X >= x0 - m) & (X <= x1 + m) & (Y >= y0 - m) & (Y <= y1 + m))
-        labels, n = ndimage.label(free)  # 4-connectivity
+        free, labels, n = _centre_support(self.buildings, X, Y, street_margin_m)
+        SX, SY, sub = _subsampled_support(self.buildings, X, Y, self.cell_m, street_margin_m)
+        #: True when the cells were sub-sampled (a map whose streets the centre test misses).
+        self.subsampled = _split(labels, n) or _streets_missed(free, sub)
+        if self.subsampled:
+            X, Y, free = SX, SY, sub
+            labels, n = ndimage.label(free)
         if n == 0:
             raise ValueError(f"{city.source}: the map has no free ground for the target")
         sizes = np.bincount(labels.ravel(), minlength=n + 1)
