@@ -134,6 +134,8 @@ def build_specs(
     oracle_fixes: bool = False,
     identify: bool = False,
     identify_config: Sequence[tuple[str, float]] = (),
+    join_at_s: float = 0.0,
+    target_start: str = "scenario",
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
 
@@ -157,6 +159,7 @@ def build_specs(
                     convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
                     time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s,
                     oracle_fixes=oracle_fixes, identify=identify, identify_config=tuple(identify_config),
+                    join_at_s=join_at_s, target_start=target_start,
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):

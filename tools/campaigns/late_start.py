@@ -13,6 +13,16 @@ It prints, per run, the visible seconds and the visibility string (``1`` seen, `
 one character per sample time), then the mean, median and minimum and the number of runs under
 90 s and 95 s. ``--set KEY=VALUE`` overrides the planner's config as in ``tools.experiment``.
 The planner keeps its wall-clock guard (0.8 Ts per solve), as the live ground station does.
+
+**Acquisition** (issue 16): ``--join-at S[,S...]`` runs instead the late joins of
+:mod:`tools.campaigns.acquisition`: the fleet loiters on its own until S, the ground station
+then starts and the run's duration counts from its first decision; it reports the time to
+first fix and every re-acquisition, per run and per map against the physical bound::
+
+    python -m tools.late_start --scenario urban1,urban2 --seeds 0-9 --join-at 20,40,60 --target-start uniform
+
+``--target-start uniform`` draws the target's start on the drivable ground independently of
+the fleet's (``scenario``, the default, keeps the file's). Those runs have no wall-clock guard.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ from protocol.arduplane import LOITER_RADIUS_M
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from tools import cli
+from tools.campaigns.acquisition import AcqJob, report_acquisition, run_acquisition_job
 from tools.closed_loop import (
     DEFAULT_PLANNER_FACTORY,
     WindReports,
@@ -108,11 +119,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_seeds("0")
     ap.add_argument("--late", type=cli.arg_type(cli.parse_times), default="0,1,2", metavar="T[,T...]",
                     help="comma list of late-start times, sim seconds (default 0,1,2)")
+    ap.add_argument("--join-at", type=cli.arg_type(cli.parse_times), default=None, metavar="S[,S...]",
+                    help="acquisition runs: the ground station joins at these sim times (module docstring)")
+    ap.add_argument("--target-start", choices=("scenario", "uniform"), default="scenario",
+                    help="with --join-at: the file's target start or one drawn on the drivable ground")
     ap.add_argument("--method", default="cro", help="planner method (default cro)")
     ap.add_overrides("planner config override, as in tools.experiment (repeatable)")
     ap.add_workers()
     args = ap.parse_args(argv)
     overrides = tuple(args.overrides)
+    if args.join_at is not None:
+        acq: list[AcqJob] = [(sc, seed, join, args.method, overrides, args.target_start)
+                             for sc in cli.comma_list(args.scenario) for join in args.join_at for seed in args.seeds]
+        if args.workers > 1:
+            with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+                report_acquisition(acq, pool.imap(run_acquisition_job, acq))
+        else:
+            report_acquisition(acq, map(run_acquisition_job, acq))
+        return 0
     jobs = [(sc, seed, late, args.method, overrides) for sc in cli.comma_list(args.scenario)
             for seed in args.seeds for late in args.late]
     if args.workers > 1:

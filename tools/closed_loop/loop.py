@@ -50,6 +50,7 @@ from gcs_planner.fleet.roll_tracker import RollTrackConfig, RollTracker
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.world import World
+from tools.closed_loop.acquisition import acquisition_metrics, fly_own_loiter, independent_target_start
 from tools.closed_loop.convergence import make_convergence_hook
 from tools.closed_loop.planner_config import build_config
 from tools.closed_loop.planner_factory import load_factory
@@ -162,6 +163,8 @@ def run_closed_loop(
     oracle: bool = False,
     identify: bool = False,
     identify_config: RollTrackConfig | None = None,
+    join_at_s: float = 0.0,
+    acquisition: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
     """Run one closed loop and write its truth log.
 
@@ -177,6 +180,10 @@ def run_closed_loop(
             the cameras' (``RunSpec.oracle_fixes``).
         identify: run the online roll identification and separation margins (module docstring).
         identify_config: its settings (None: the defaults).
+        join_at_s: the ground station joins at this sim time; the vehicles fly their own loiter
+            until then (:mod:`tools.closed_loop.acquisition`); the duration counts from it.
+        acquisition: add the acquisition figures (time to first fix, re-acquisitions) to the
+            metrics (always with ``join_at_s`` > 0).
 
     Returns:
         (metrics, decision rows, hook rows). Metrics hold the summary figures except the
@@ -217,6 +224,15 @@ def run_closed_loop(
                 tracker.add_attitude(i + 1, w.t_s, float(w.roll[i]), float(w.yaw[i]), float(w.airspeed[i]))
 
     report_attitude(world)
+    if join_at_s > 0:
+        def own_tick(w: World) -> None:
+            wind_reports.on_tick(w)
+            report_attitude(w)
+
+        pending, ticks = fly_own_loiter(world, join_at_s, ticks_per_report, ts, ticks, own_tick, report)
+    join_s = world.t_s
+    first_fix: float | None = None
+    seen_rows: list[bool] = []
 
     def track_sep(w: World) -> None:
         nonlocal tick_min_sep
@@ -230,6 +246,8 @@ def run_closed_loop(
             t = world.t_s
             uavs = uav_observations(world, wind_reports)
             fixes, pending = pending, []
+            if fixes and first_fix is None:
+                first_fix = min(f.t_s for f in fixes)
             t0 = time.perf_counter()
             if tracker is not None:
                 uavs = tracker.apply(t, uavs)
@@ -252,7 +270,9 @@ def run_closed_loop(
             new_fixes, ticks = step_sample(world, ticks_per_sample, ticks_per_report, ticks,
                                            on_tick=track_sep, report=report)
             pending.extend(new_fixes)
-            visible_rows += int(log.write(world))
+            seen = bool(log.write(world))
+            seen_rows.append(seen)
+            visible_rows += int(seen)
             if world.n > 1:
                 d = _pair_distances(world)
                 row_min_sep.append(float(d.min()))
@@ -281,6 +301,8 @@ def run_closed_loop(
         "world_seed": world_seed,
         "roll_lag_s": world.roll_lag_s,
     }
+    if acquisition or join_at_s > 0:
+        metrics.update(acquisition_metrics(seen_rows, first_fix, join_s, ts))
     if tracker is not None:
         models = tracker.summary()
         metrics["roll_model"] = json.dumps(models, sort_keys=True)  # one CSV cell
@@ -301,6 +323,8 @@ def _track_config(spec: RunSpec) -> RollTrackConfig:
 def run_one(spec: RunSpec) -> RunResult:
     """Run one (scenario, method, seed); top-level and picklable for process pools and Dask."""
     scenario = spec.scenario()
+    if spec.target_start == "uniform":
+        scenario = independent_target_start(scenario)
     world_seed, planner_rng = seed_streams(spec.seed)
     factory = load_factory(spec.planner_factory)
     # The planner side gets the map only (never the scenario's truth sections).
@@ -314,7 +338,9 @@ def run_one(spec: RunSpec) -> RunResult:
         metrics, decisions, conv = run_closed_loop(scenario, planner, world_seed, path,
                                                    spec.duration_s, hook, roll_lag_s=spec.roll_lag_s,
                                                    oracle=spec.oracle_fixes, identify=spec.identify,
-                                                   identify_config=_track_config(spec))
+                                                   identify_config=_track_config(spec),
+                                                   join_at_s=spec.join_at_s,
+                                                   acquisition=spec.target_start != "scenario")
         truth_csv = path.read_text(encoding="utf-8")
     summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
     summary.update(metrics)

@@ -75,6 +75,10 @@ class RunSpec:
         identify: run the ground station's online roll identification and separation margins
             (:class:`gcs_planner.fleet.roll_tracker.RollTracker`) in the loop.
         identify_config: ``((field, value), ...)`` overrides of its ``RollTrackConfig``.
+        join_at_s: the ground station joins at this sim time; the fleet loiters on its own
+            until then (:mod:`tools.closed_loop.acquisition`; 0: it starts with the world).
+        target_start: "scenario" (the file's target start) or "uniform" (drawn on the drivable
+            ground, independently of the fleet's starts; adds the acquisition figures).
     """
 
     scenario_toml: str
@@ -93,10 +97,16 @@ class RunSpec:
     oracle_fixes: bool = False
     identify: bool = False
     identify_config: tuple[tuple[str, float], ...] = ()
+    join_at_s: float = 0.0
+    target_start: str = "scenario"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0.0):
             raise ValueError(f"roll_lag_s must be a finite number >= 0, got {self.roll_lag_s!r}")
+        if not (math.isfinite(self.join_at_s) and self.join_at_s >= 0.0):
+            raise ValueError(f"join_at_s must be a finite number >= 0, got {self.join_at_s!r}")
+        if self.target_start not in ("scenario", "uniform"):
+            raise ValueError(f"target_start must be 'scenario' or 'uniform', got {self.target_start!r}")
 
     @property
     def base_method(self) -> str:

@@ -16,10 +16,11 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
   nearest its centre: every street at least ``2 street_margin_m + 5`` m wide is then support,
   on the same grid (the same memory and time); maps whose centre grid is connected (every
   built-in map) keep it exactly;
-- **prior**: before the first fix, a Gaussian of std ``prior_std_m`` about a datum (the search's
-  "fleet" prior: the fleet's centroid when the search starts, i.e. the fleet was sent to where
-  the target was reported; a ground-station setting, see :class:`gcs_planner.planning.search.searcher.SearchConfig`)
-  or uniform over the support ("uniform": no cue at all); after a loss, the estimator's Gaussian
+- **prior**: before the first fix, uniform over the support (the search's default "uniform":
+  no cue, the target is somewhere on the drivable ground) or, as an operator's setting, a
+  Gaussian of std ``prior_std_m`` about a datum ("fleet": the fleet's centroid when the search
+  starts, i.e. the fleet was sent to where the target was reported; see
+  :class:`gcs_planner.planning.search.searcher.SearchConfig`); after a loss, the estimator's Gaussian
   (its mean and covariance at the switch, the std floored at two cells); each mixed with
   ``floor`` of the uniform one, so that a wrong datum is never believed forever; all restricted
   to the support;

@@ -104,9 +104,12 @@ class SearchConfig:
         mode: "belief" (probability grid, default) or "ring" (fixed circles, prior search only).
         lost_after_s: seconds without a fix after which the planner gives up tracking the stale
             estimate and searches from it ("lost"); ``inf`` never does (belief mode only).
-        prior: the belief before the first fix: "fleet" (a Gaussian of std ``prior_std_m`` about
-            the fleet's centroid when the search starts: the fleet was sent to where the target
-            was reported, the usual start of a tracking mission) or "uniform" (no cue at all).
+        prior: the belief before the first fix: "uniform" (default: no cue, the target is
+            anywhere on the map's drivable ground, uniform over the belief's support) or "fleet"
+            (an operator's setting: a Gaussian of std ``prior_std_m`` about the fleet's centroid
+            when the search starts, for a fleet that was sent to where the target was reported;
+            the default before issue 16, which suited the scenario families' habit of starting
+            the target near the fleet).
         prior_std_m: std of the "fleet" prior, metres.
         cell_m, street_margin_m, p_miss, spread, floor: the belief grid
             (:class:`gcs_planner.planning.search.belief.TargetBelief`).
@@ -123,7 +126,7 @@ class SearchConfig:
 
     mode: Literal["belief", "ring"] = "belief"
     lost_after_s: float = 10.0
-    prior: Literal["fleet", "uniform"] = "fleet"
+    prior: Literal["fleet", "uniform"] = "uniform"
     prior_std_m: float = 300.0
     cell_m: float = 20.0
     street_margin_m: float = 5.0
