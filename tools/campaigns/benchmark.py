@@ -3,12 +3,13 @@
 Usage::
 
     python -m tools.benchmark --families all|NAME,... --methods cro,ga,pso,cmaes,lgvf --seeds 0-19
-        [--maps-per-family M] [--workers N | --dask ADDRESS] --out DIR
+        [--maps-per-family M] [--join-at S] [--target-start scenario|uniform]
+        [--workers N | --dask ADDRESS] --out DIR
         [--duration S] [--max-evals N] [--set KEY=VALUE ...] [--bootstrap-seed 0]
         [--no-figures] [--no-progress]
 
 1. Maps: for each family (:mod:`tools.scenario_gen`; ``all`` = every family) the maps of
-   seeds 0 .. M-1 (default M = 1, so map 0 is the family's built-in city) are generated into
+   seeds 0 .. M-1 (default M = 5; map 0 is the family's built-in city) are generated into
    ``DIR/maps/<family>-m<k>.toml``.
 2. Campaign: every (map, method, seed) is one closed-loop run of
    :func:`tools.closed_loop.run_one`, driven by :func:`tools.campaigns.experiment.run_campaign` (same
@@ -23,9 +24,11 @@ Usage::
    (the planner's ``max_evals``, 5000 unless ``--max-evals`` / ``--set``) and no wall-clock
    guard, so a run is the same on any machine and under any load. LGVF evaluates nothing.
 4. Leaderboard (:mod:`tools.reports.benchmark_stats`): ``DIR/leaderboard.csv`` and
-   ``DIR/leaderboard.md``, one row per family and method (visibility mean with a seeded 95 %
-   bootstrap interval, minimum and std; longest occlusion gap; median time to re-acquire after
-   a loss; minimum separation and runs under the limit; decision time p50 / p95; evaluations
+   ``DIR/leaderboard.md``, one row per family and method, pooled over the family's maps x seeds
+   (visibility mean with a seeded 95 % bootstrap interval, minimum and std; longest occlusion
+   gap; the join time; time to first fix, mean with its interval, median and maximum, and the
+   runs that found the target; re-acquisition after a loss, median and 95th percentile;
+   minimum separation and runs under the limit; decision time p50 / p95; evaluations
    per decision), and figures in ``DIR/figures/`` (:mod:`tools.reports.benchmark_figures`).
 """
 
@@ -123,8 +126,13 @@ def make_parser() -> cli.ToolParser:
     ap.add_argument("--families", default="all", help=f"all or a comma list of {','.join(FAMILIES)}")
     ap.add_argument("--methods", default="cro,ga,pso,cmaes,lgvf", help="comma list of planner methods")
     ap.add_seeds("0-19")
-    ap.add_argument("--maps-per-family", type=cli.arg_type(cli.positive_int), default=1, metavar="M",
-                    help="maps per family, seeds 0..M-1 (default 1)")
+    ap.add_argument("--maps-per-family", type=cli.arg_type(cli.positive_int), default=5, metavar="M",
+                    help="maps per family, seeds 0..M-1 (default 5)")
+    ap.add_argument("--join-at", type=float, default=0.0, metavar="S",
+                    help="the ground station joins at sim time S; the fleet loiters on its own until then "
+                         "(tools.closed_loop.acquisition; default 0)")
+    ap.add_argument("--target-start", choices=("scenario", "uniform"), default="scenario",
+                    help="the maps' target start or one drawn on the drivable ground apart from the fleet's")
     ap.add_out("benchmark directory (resumed if it exists)")
     ap.add_workers(dask=True)
     ap.add_argument("--duration", type=float, default=None, help="sim seconds per run (default: the map's, 100 s)")
@@ -156,19 +164,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_methods(methods, args.planner_factory)
         seeds = args.seeds
         overrides = cli.overrides_of(args)
+        if not (args.join_at >= 0 and args.join_at < float("inf")):
+            raise ValueError(f"--join-at must be a finite number >= 0, got {args.join_at}")
+        acq = {"join_at_s": args.join_at} if args.join_at else {}
+        if args.target_start != "scenario":
+            acq["target_start"] = args.target_start
         _check_options(out, {"duration_s": args.duration, "overrides": [list(o) for o in overrides],
                              "planner_factory": args.planner_factory, "time_guard": False,
-                             **({"oracle_fixes": True} if args.oracle_fixes else {})})
+                             **({"oracle_fixes": True} if args.oracle_fixes else {}), **acq})
         maps = write_maps(out, families, args.maps_per_family)
         specs = build_specs([str(p) for p in maps], methods, seeds, duration_s=args.duration,
                             planner_factory=args.planner_factory, overrides=overrides,
-                            oracle_fixes=args.oracle_fixes)
+                            oracle_fixes=args.oracle_fixes, join_at_s=args.join_at,
+                            target_start=args.target_start, acquisition=True)
     except ValueError as exc:  # includes BenchmarkError and ScenarioError
         ap.error(str(exc))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     manifest = {"argv": argv_list, "families": families, "methods": methods, "seeds": seeds,
                 "maps_per_family": args.maps_per_family, "duration_s": args.duration,
                 "overrides": [list(o) for o in overrides], "time_guard": False, "oracle_fixes": args.oracle_fixes,
+                "join_at_s": args.join_at, "target_start": args.target_start,
                 **git_provenance()}
     print(f"{len(specs)} runs ({len(maps)} maps x {len(methods)} methods x {len(seeds)} seeds) -> {out}", flush=True)
     _, failures = run_campaign(specs, out, workers=args.workers, dask=args.dask, progress=not args.no_progress,
@@ -193,6 +208,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for r in rows:
         print(f"{r.family:>9} {r.method:>6}: {r.runs:3d} runs, visible {r.vis_mean_s:6.1f} s "
               f"[{r.vis_ci_lo_s:.1f}, {r.vis_ci_hi_s:.1f}], min {r.vis_min_s:5.1f}, longest gap {r.longest_gap_s:4.0f} s, "
+              f"first fix median {r.first_fix_median_s:.0f} s ({r.found}/{r.runs} found), "
+              f"re-acquire median / p95 {r.reacquire_median_s:.1f} / {r.reacquire_p95_s:.1f} s, "
               f"min sep {r.min_sep_m:4.0f} m, decide p50 {r.decision_ms_p50:.1f} ms")
     print(f"leaderboard: {out / 'leaderboard.md'} ({time.perf_counter() - wall0:.0f} s wall)")
     for name, err in failures:

@@ -340,7 +340,7 @@ def run_one(spec: RunSpec) -> RunResult:
                                                    oracle=spec.oracle_fixes, identify=spec.identify,
                                                    identify_config=_track_config(spec),
                                                    join_at_s=spec.join_at_s,
-                                                   acquisition=spec.target_start != "scenario")
+                                                   acquisition=spec.acquisition or spec.target_start != "scenario")
         truth_csv = path.read_text(encoding="utf-8")
     summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
     summary.update(metrics)

@@ -79,6 +79,8 @@ class RunSpec:
             until then (:mod:`tools.closed_loop.acquisition`; 0: it starts with the world).
         target_start: "scenario" (the file's target start) or "uniform" (drawn on the drivable
             ground, independently of the fleet's starts; adds the acquisition figures).
+        acquisition: add the acquisition figures (time to first fix, re-acquisitions) to the
+            summary (always with ``join_at_s`` > 0 or a "uniform" target start).
     """
 
     scenario_toml: str
@@ -99,6 +101,7 @@ class RunSpec:
     identify_config: tuple[tuple[str, float], ...] = ()
     join_at_s: float = 0.0
     target_start: str = "scenario"
+    acquisition: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.roll_lag_s) and self.roll_lag_s >= 0.0):

@@ -9,9 +9,16 @@ One row per (family, method), pooled over the family's maps and the run seeds:
   standard deviation (ddof = 1);
 * ``longest_gap_s``: the longest stretch of consecutive truth-log rows in which no UAV sees the
   target, over every run (sample time x rows, so 1 s resolution at Ts = 1 s);
-* ``reacquire_median_s``: median duration of the losses that ended with the target seen again
-  (a loss starts at the first unseen row after a seen one; losses still open when the run
-  ends are counted in ``losses_unrecovered`` instead; an unseen start is no loss);
+* ``reacquire_median_s`` and ``reacquire_p95_s``: median and 95th percentile of the durations
+  of the losses that ended with the target seen again, every loss of every run pooled (a loss
+  starts at the first unseen row after a seen one; losses still open when the run ends are
+  counted in ``losses_unrecovered`` instead; an unseen start is no loss, it is the acquisition);
+* ``join_s``: the sim time the ground station joined at (``tools.benchmark --join-at``; 0 for
+  runs without that column); ``first_fix_mean_s`` with a 95 % bootstrap interval,
+  ``first_fix_median_s`` and ``first_fix_max_s``: the time from the first decision to the
+  first camera fix (the run's ``first_fix_s``; for runs that lack it, the truth log's first
+  seen row less one sample time), over the runs that found the target; ``found``: how many did
+  (a run that never did counts in no first-fix figure);
 * ``min_sep_m`` (minimum over runs of the sampled inter-UAV distance) and
   ``runs_below_min_sep`` (runs ever closer than the map's ``vehicle.min_separation_m``);
 * decision time p50 / p95 (ms) over every decision of every run
@@ -42,7 +49,8 @@ from tools.reports.report_data import (
     read_csv_columns,
 )
 
-__all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "leaderboard", "occlusion_gaps",
+__all__ = ["LEADERBOARD_COLUMNS", "LeaderRow", "bootstrap_ci", "family_of", "first_fix_of", "leaderboard",
+           "occlusion_gaps",
            "render_markdown", "write_csv"]
 
 BOOTSTRAP_RESAMPLES = 10_000
@@ -106,6 +114,16 @@ def occlusion_gaps(visible: Sequence[float] | np.ndarray, sample_time_s: float) 
     return longest * sample_time_s, recovered, open_losses
 
 
+def first_fix_of(run: RunRow, visible: Sequence[float] | np.ndarray) -> float:
+    """A run's time to first fix (s): its ``first_fix_s``, else from its truth log (module docstring)."""
+    if math.isfinite(run["first_fix_s"]):
+        return run["first_fix_s"]
+    if run["found"] == 0:  # it has the column: no fix came
+        return math.nan
+    seen = np.flatnonzero(np.asarray(visible, dtype=np.float64) > 0.5)
+    return float(seen[0]) * run["sample_time_s"] if seen.size else math.nan
+
+
 @dataclass(frozen=True)
 class LeaderRow:
     """One leaderboard row: a (family, method) pooled over the family's maps and the seeds.
@@ -127,6 +145,14 @@ class LeaderRow:
     vis_std_s: float
     longest_gap_s: float
     reacquire_median_s: float
+    reacquire_p95_s: float
+    join_s: float
+    first_fix_mean_s: float
+    first_fix_ci_lo_s: float
+    first_fix_ci_hi_s: float
+    first_fix_median_s: float
+    first_fix_max_s: float
+    found: int
     losses_recovered: int
     losses_unrecovered: int
     min_sep_m: float
@@ -152,12 +178,16 @@ def leaderboard(camp: Campaign, seed: int = 0,
             if not runs:
                 continue
             vis = np.array([r["visible_s"] for _, r in runs])
-            longest, recovered, unrecovered = 0.0, [], 0
+            longest, recovered, unrecovered, first = 0.0, [], 0, []
             for _, r in runs:
                 cols = read_csv_columns(camp.truth_path(r))
                 g, rec, op = occlusion_gaps(cols["visible"], r["sample_time_s"])
                 longest, unrecovered = max(longest, g), unrecovered + op
                 recovered += rec
+                first.append(first_fix_of(r, cols["visible"]))
+            ff = np.array([x for x in first if math.isfinite(x)])
+            ff_lo, ff_hi = bootstrap_ci(ff, seed)
+            joins = {float(r["join_s"]) if math.isfinite(r["join_s"]) else 0.0 for _, r in runs}
             times = np.concatenate([decision_times_ms(camp, sc, m) for sc in scenarios])
             times = times[np.isfinite(times)]
             lo, hi = bootstrap_ci(vis, seed)
@@ -167,6 +197,11 @@ def leaderboard(camp: Campaign, seed: int = 0,
                 vis_std_s=float(vis.std(ddof=1)) if vis.size > 1 else math.nan,
                 longest_gap_s=longest,
                 reacquire_median_s=float(np.median(recovered)) if recovered else math.nan,
+                reacquire_p95_s=float(np.percentile(recovered, 95)) if recovered else math.nan,
+                join_s=joins.pop() if len(joins) == 1 else math.nan,
+                first_fix_mean_s=float(ff.mean()) if ff.size else math.nan, first_fix_ci_lo_s=ff_lo,
+                first_fix_ci_hi_s=ff_hi, first_fix_median_s=float(np.median(ff)) if ff.size else math.nan,
+                first_fix_max_s=float(ff.max()) if ff.size else math.nan, found=int(ff.size),
                 losses_recovered=len(recovered), losses_unrecovered=unrecovered,
                 min_sep_m=float(min(r["min_sep_m"] for _, r in runs)),
                 runs_below_min_sep=sum(r["min_sep_m"] < min_sep_limit(camp, sc) for sc, r in runs),
@@ -196,7 +231,8 @@ def render_markdown(rows: Sequence[LeaderRow], header: Sequence[str], figures: S
     """leaderboard.md: ``header`` lines, one table per family, then the figures."""
     lines = list(header)
     cols = ("Method", "Runs", "Visibility mean (s) [95 % CI]", "Min (s)", "Std (s)", "Longest gap (s)",
-            "Re-acquire median (s)", "Losses recovered / open", "Min sep (m)", f"Runs < {limit_m:g} m",
+            "Join (s)", "First fix mean (s) [95 % CI]", "First fix median / max (s)", "Found",
+            "Re-acquire median / p95 (s)", "Losses recovered / open", "Min sep (m)", f"Runs < {limit_m:g} m",
             "Decision p50 / p95 (ms)", "Evals / decision")
     for fam in dict.fromkeys(r.family for r in rows):
         fr = [r for r in rows if r.family == fam]
@@ -205,7 +241,10 @@ def render_markdown(rows: Sequence[LeaderRow], header: Sequence[str], figures: S
         for r in fr:
             lines.append("| " + " | ".join([
                 label(r.method), str(r.runs), f"{_f(r.vis_mean_s)} [{_f(r.vis_ci_lo_s)}, {_f(r.vis_ci_hi_s)}]",
-                _f(r.vis_min_s), _f(r.vis_std_s), _f(r.longest_gap_s, 0), _f(r.reacquire_median_s),
+                _f(r.vis_min_s), _f(r.vis_std_s), _f(r.longest_gap_s, 0), _f(r.join_s, 0),
+                f"{_f(r.first_fix_mean_s)} [{_f(r.first_fix_ci_lo_s)}, {_f(r.first_fix_ci_hi_s)}]",
+                f"{_f(r.first_fix_median_s)} / {_f(r.first_fix_max_s)}", f"{r.found} / {r.runs}",
+                f"{_f(r.reacquire_median_s)} / {_f(r.reacquire_p95_s)}",
                 f"{r.losses_recovered} / {r.losses_unrecovered}", _f(r.min_sep_m, 0),
                 f"{r.runs_below_min_sep} / {r.runs}", f"{_f(r.decision_ms_p50)} / {_f(r.decision_ms_p95)}",
                 _f(r.nfev_per_decision, 0)]) + " |")

@@ -19,7 +19,7 @@ from tools.reports.benchmark_stats import (
 )
 
 TINY = ["--families", "narrow", "--methods", "cro,lgvf", "--seeds", "0", "--duration", "3",
-        "--max-evals", "40", "--no-progress"]
+        "--max-evals", "40", "--no-progress", "--maps-per-family", "1"]
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -48,7 +48,8 @@ def test_tiny_benchmark_writes_the_leaderboard(tiny: Path) -> None:
     assert 0 < float(cro["nfev_per_decision"]) <= 40 and float(lgvf["nfev_per_decision"]) == 0.0
     md = (tiny / "leaderboard.md").read_text(encoding="utf-8")
     assert "## narrow (1 map)" in md and "| CRO | 1 |" in md and "| LGVF | 1 |" in md
-    for head in ("Visibility mean (s) [95 % CI]", "Longest gap (s)", "Re-acquire median (s)", "Min sep (m)",
+    for head in ("Visibility mean (s) [95 % CI]", "Longest gap (s)", "Re-acquire median / p95 (s)", "Min sep (m)",
+                 "Join (s)", "First fix mean (s) [95 % CI]", "First fix median / max (s)", "Found",
                  "Runs < 50 m", "Decision p50 / p95 (ms)", "Evals / decision"):
         assert head in md
     assert "40 cost evaluations per decision" in md and "footprint radius 138 m" in md
@@ -115,3 +116,27 @@ def test_oracle_fixes_are_a_labelled_diagnostic_that_always_knows_the_target(tmp
     assert "DIAGNOSTIC (`--oracle-fixes`), not a result" in (out / "leaderboard.md").read_text(encoding="utf-8")
     with pytest.raises(SystemExit):  # the same directory without the flag is another benchmark
         benchmark.main(args + ["--out", str(out)])
+
+
+def test_five_maps_per_family_by_default() -> None:
+    assert benchmark.make_parser().parse_args(["--out", "x"]).maps_per_family == 5
+
+
+def test_a_late_join_with_an_independent_target_reports_its_first_fix(tmp_path: Path) -> None:
+    out = tmp_path / "join"
+    args = ["--families", "sparse", "--methods", "lgvf", "--seeds", "0-1", "--duration", "30", "--no-progress",
+            "--maps-per-family", "1", "--join-at", "5", "--target-start", "uniform", "--no-figures"]
+    assert benchmark.main(args + ["--out", str(out)]) == 0
+    _, runs = read_rows(out / "summary.csv")
+    assert [float(r["join_s"]) for r in runs] == [5.0, 5.0]
+    _, rows = read_rows(out / "leaderboard.csv")
+    (row,) = rows
+    assert float(row["join_s"]) == 5.0
+    found = [float(r["first_fix_s"]) for r in runs if r["found"] == "1"]
+    assert int(row["found"]) == len(found)
+    if found:
+        assert float(row["first_fix_median_s"]) == pytest.approx(float(np.median(found)))
+        assert float(row["first_fix_max_s"]) == max(found) <= 30.0
+    # Another join time in the same directory is refused (its runs are not comparable).
+    with pytest.raises(SystemExit):
+        benchmark.main(args[:-4] + ["--join-at", "6", "--target-start", "uniform", "--no-figures", "--out", str(out)])
