@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.search.belief import TargetBelief, ViewTable
+from gcs_planner.planning.search.sweep import sweep_plan
 from gcs_planner.tracking.estimator import TargetEstimator
 from uavworld.arrays import F64
 from uavworld.dynamics import GRAVITY_MPS2, dubins_step
@@ -122,6 +123,12 @@ class SearchConfig:
         keep_goal_ratio: keep the previous goal while it scores at least this share of the best.
         guard_steps, guard_factor: the separation guard (steps held, share of the minimum
             separation).
+        prior_plan, lost_plan: what the fleet flies in the prior and the lost search: "sweep"
+            (:mod:`gcs_planner.planning.search.sweep`, the prior's default) or "goals" (loiter
+            about the goals above, the lost search's default and the only plan before issue 16).
+        sweep_headings, sweep_horizon_s, sweep_discount, sweep_min_gain: the sweep's candidate
+            headings, look-ahead (s), discount per second and least share of the mass worth
+            sweeping (else the far goal).
     """
 
     mode: Literal["belief", "ring"] = "belief"
@@ -139,6 +146,12 @@ class SearchConfig:
     keep_goal_ratio: float = 0.7
     guard_steps: int = 6
     guard_factor: float = 1.5
+    prior_plan: Literal["sweep", "goals"] = "sweep"
+    lost_plan: Literal["sweep", "goals"] = "goals"
+    sweep_headings: int = 16
+    sweep_horizon_s: float = 20.0
+    sweep_discount: float = 0.95
+    sweep_min_gain: float = 0.01
 
     def __post_init__(self) -> None:
         if self.mode not in ("belief", "ring"):
@@ -148,6 +161,13 @@ class SearchConfig:
                              "goal_step_m > 0")
         if self.prior not in ("fleet", "uniform") or not self.prior_std_m > 0:
             raise ValueError(f"SearchConfig.prior must be 'fleet' or 'uniform' (not {self.prior!r}), prior_std_m > 0")
+        if self.prior_plan not in ("sweep", "goals") or self.lost_plan not in ("sweep", "goals"):
+            raise ValueError(f"SearchConfig.prior_plan / lost_plan must be 'sweep' or 'goals', not "
+                             f"{self.prior_plan!r} / {self.lost_plan!r}")
+        if not (self.sweep_headings >= 1 and self.sweep_horizon_s > 0 and 0.0 < self.sweep_discount <= 1.0
+                and 0.0 <= self.sweep_min_gain < 1.0):
+            raise ValueError("SearchConfig: sweep_headings >= 1, sweep_horizon_s > 0, 0 < sweep_discount <= 1, "
+                             "0 <= sweep_min_gain < 1")
         if not (self.lost_after_s > 0 and self.travel_time_s > 0 and 0.0 <= self.keep_goal_ratio <= 1.0
                 and self.guard_steps >= 1 and self.guard_factor >= 0):
             raise ValueError("SearchConfig: lost_after_s, travel_time_s > 0, keep_goal_ratio in [0, 1], "
@@ -173,6 +193,7 @@ class Searcher:
         self.mode: str | None = None
         self._t_s: float | None = None
         self._goals: dict[int, tuple[float, float]] = {}
+        self._headings: dict[int, float] = {}
         self._view: ViewTable | None = None
 
     def stop(self) -> None:
@@ -180,6 +201,7 @@ class Searcher:
         self.mode = None
         self._t_s = None
         self._goals = {}
+        self._headings = {}
 
     def search(self, t_s: float, fleet: FleetState, mode: str, estimator: TargetEstimator) -> tuple[F64, dict[str, Any]]:
         """:meth:`rolls` for a planner's ``mode`` (:func:`search_mode`) and its estimator.
@@ -212,19 +234,27 @@ class Searcher:
                 b.reset_gaussian(pts.mean(axis=0), np.eye(2) * self.config.prior_std_m**2)
             else:
                 b.reset_uniform()
-            self.mode, self._t_s, self._goals = mode, None, {}
+            self.mode, self._t_s, self._goals, self._headings = mode, None, {}, {}
         if self._t_s is not None:
             b.predict(t_s - self._t_s)
         self._t_s = t_s
         info["search_mass_in_view"] = b.observe(fleet)
-        goals = self._assign_goals(fleet)
         roll = fleet.roll.copy()
         active = [int(i) for i in np.flatnonzero(fleet.has_camera)]
-        for i in active:
-            gx, gy = goals[fleet.sysids[i]]
-            roll[i] = float(loiter_roll(fleet.east[i:i + 1], fleet.north[i:i + 1], fleet.yaw[i:i + 1],
-                                        fleet.airspeed[i:i + 1], np.array([gx]), np.array([gy]),
-                                        np.array([self._loiter_radius(fleet, i)]), fleet.roll_limit[i:i + 1])[0])
+        plan = self.config.lost_plan if mode == "lost" else self.config.prior_plan
+        if plan == "sweep":
+            sweep_rolls, self._headings, goals = sweep_plan(self._view_table(), self.city, b.p[b.support], fleet,
+                                                            active, self.config, self._headings)
+            for i in active:
+                roll[i] = sweep_rolls[fleet.sysids[i]]
+        else:
+            goals = self._assign_goals(fleet)
+            for i in active:
+                gx, gy = goals[fleet.sysids[i]]
+                roll[i] = float(loiter_roll(fleet.east[i:i + 1], fleet.north[i:i + 1], fleet.yaw[i:i + 1],
+                                            fleet.airspeed[i:i + 1], np.array([gx]), np.array([gy]),
+                                            np.array([self._loiter_radius(fleet, i)]), fleet.roll_limit[i:i + 1])[0])
+        info["search_plan"] = plan
         roll = self._guard(fleet, roll, active)
         info["search_goals"] = np.array([goals[fleet.sysids[i]] for i in active]).reshape(-1, 2)
         top = np.argsort(b.p, axis=None)[::-1][:SHOWN_CELLS]  # for the viewers (Rerun)
@@ -239,14 +269,20 @@ class Searcher:
         r_min = fleet.airspeed[i] ** 2 / (GRAVITY_MPS2 * math.tan(max(float(fleet.roll_limit[i]), 1e-3)))
         return float(MIN_RADIUS_FACTOR * r_min)
 
+    def _view_table(self) -> ViewTable:
+        """The map's view table (computed at the first search that needs it)."""
+        if self._view is None:
+            assert self.belief is not None
+            self._view = ViewTable(self.belief, self.city, self.config.goal_step_m)
+        return self._view
+
     def _assign_goals(self, fleet: FleetState) -> dict[int, tuple[float, float]]:
         b = self.belief
         assert b is not None
         cfg = self.config
-        if cfg.goal_value == "view":
-            if self._view is None:
-                self._view = ViewTable(b, self.city, cfg.goal_step_m)
-            gxy = self._view.goals_xy
+        view = self._view_table() if cfg.goal_value == "view" else None
+        if view is not None:
+            gxy = view.goals_xy
         else:
             X, Y = np.meshgrid(b.xs, b.ys, indexing="ij")
             gxy = np.column_stack([X.ravel(), Y.ravel()])
@@ -255,8 +291,8 @@ class Searcher:
         goals: dict[int, tuple[float, float]] = {}
         for i in sorted(np.flatnonzero(fleet.has_camera), key=lambda k: fleet.sysids[k]):
             reach = float(fleet.alt[i] * fleet.tan_fov[i])
-            if self._view is not None:
-                mass = self._view.mass(remaining)
+            if view is not None:
+                mass = view.mass(remaining)
             else:
                 grid = np.zeros((b.nx, b.ny))
                 grid[b.support] = remaining
@@ -275,8 +311,8 @@ class Searcher:
             goal = (float(gxy[best, 0]), float(gxy[best, 1]))
             goals[fleet.sysids[i]] = goal
             taken.append((goal[0], goal[1], excl))
-            if self._view is not None:
-                remaining[self._view.seen[best]] = 0.0
+            if view is not None:
+                remaining[view.seen[best]] = 0.0
             else:
                 remaining[np.hypot(b.cells_xy[:, 0] - goal[0], b.cells_xy[:, 1] - goal[1]) <= reach] = 0.0
         self._goals = goals
