@@ -31,7 +31,7 @@ def bench_map(name: str, repeats: int) -> dict[str, float]:
     sc = load_scenario(name)
     city = sc.map
     cfg = default_config("cro", city)
-    search = cfg.search  # type: ignore[attr-defined]
+    search = cfg.search
     t0 = time.perf_counter()
     b = belief_grid(city, search, 15.0)
     build_ms = (time.perf_counter() - t0) * 1e3

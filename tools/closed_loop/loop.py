@@ -50,7 +50,11 @@ from gcs_planner.fleet.roll_tracker import RollTrackConfig, RollTracker
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.truth_log import TruthLogWriter
 from sim_vehicle.world import World
-from tools.closed_loop.acquisition import acquisition_metrics, fly_own_loiter, independent_target_start
+from tools.closed_loop.acquisition import (
+    acquisition_metrics,
+    fly_own_loiter,
+    independent_target_start,
+)
 from tools.closed_loop.convergence import make_convergence_hook
 from tools.closed_loop.planner_config import build_config
 from tools.closed_loop.planner_factory import load_factory

@@ -29,7 +29,11 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
   estimator's nominal target speed, a ground-station setting. A random walk spreads as the
   square root of time where a vehicle that holds its course spreads linearly: ``spread`` (2 by
   default) makes the walk's reach match a straight mover's over the first few seconds, the
-  time scale on which the fleet can act on it (an approximation, not a motion model);
+  time scale on which the fleet can act on it (an approximation, not a motion model). A walk
+  refills searched ground from its edge as the square root of time, a vehicle that holds its
+  course crosses it at its speed: with ``refill_s`` > 0 each step also mixes in a share
+  ``1 - exp(-dt / refill_s)`` of the uniform belief (the ground station's setting
+  ``SearchConfig.refill_s``), so ground searched a while ago is worth searching again;
 - **negative information**: every support cell that a UAV's camera has in view now (inside its
   footprint and with a clear line of sight, :func:`uavworld.visibility.visible`) is multiplied
   by ``p_miss``, the chance that the target there is not reported within one sample time; then
@@ -192,10 +196,11 @@ class TargetBelief:
         p_miss: chance of no report from a cell in view during one sample time.
         spread: reach of the motion model as a multiple of ``speed_mps x dt``.
         floor: share of the uniform prior mixed into every other prior.
+        refill_s: time constant (s) of the refill of searched ground (module docstring; 0: none).
     """
 
     def __init__(self, city: CityMap, *, cell_m: float, street_margin_m: float, speed_mps: float,
-                 p_miss: float, spread: float = 2.0, floor: float = 0.2) -> None:
+                 p_miss: float, spread: float = 2.0, floor: float = 0.2, refill_s: float = 0.0) -> None:
         if not (cell_m > 0 and speed_mps > 0 and 0.0 <= p_miss < 1.0 and street_margin_m >= 0
                 and spread > 0 and 0.0 <= floor <= 1.0):
             raise ValueError("TargetBelief: cell_m, speed_mps, spread > 0, 0 <= p_miss < 1, "
@@ -205,6 +210,9 @@ class TargetBelief:
         self.speed_mps = float(speed_mps) * float(spread)
         self.floor = float(floor)
         self.p_miss = float(p_miss)
+        if not (math.isfinite(refill_s) and refill_s >= 0):
+            raise ValueError("TargetBelief: refill_s must be a finite number >= 0")
+        self.refill_s = float(refill_s)
         self.buildings = np.asarray(city.buildings, dtype=np.float64).reshape(-1, 5)
         self.nx = max(2, int(round(a.width_m / cell_m)))
         self.ny = max(2, int(round(a.height_m / cell_m)))
@@ -277,6 +285,9 @@ class TargetBelief:
             self._nfree = np.maximum(fftconvolve(self._support_f, self._kernel, mode="same"), 1.0) * self._support_f
         src = np.divide(self.p, self._nfree, out=np.zeros_like(self.p), where=self._nfree > 0.5)
         p = np.maximum(fftconvolve(src, self._kernel, mode="same"), 0.0) * self._support_f
+        if self.refill_s > 0:  # a vehicle that holds its course crosses searched ground
+            a = -math.expm1(-dt_s / self.refill_s)
+            p = (1.0 - a) * p / max(float(p.sum()), 1e-300) + a * self._support_f / self._support_f.sum()
         self._set(p)
 
     def in_view(self, fleet: FleetState) -> NDArray[np.bool_]:

@@ -129,6 +129,8 @@ class SearchConfig:
         sweep_headings, sweep_horizon_s, sweep_discount, sweep_min_gain: the sweep's candidate
             headings, look-ahead (s), discount per second and least share of the mass worth
             sweeping (else the far goal).
+        refill_s: the belief's refill of searched ground, time constant in s (0: none;
+            :class:`gcs_planner.planning.search.belief.TargetBelief`).
     """
 
     mode: Literal["belief", "ring"] = "belief"
@@ -152,6 +154,7 @@ class SearchConfig:
     sweep_horizon_s: float = 20.0
     sweep_discount: float = 0.95
     sweep_min_gain: float = 0.01
+    refill_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in ("belief", "ring"):
@@ -165,9 +168,9 @@ class SearchConfig:
             raise ValueError(f"SearchConfig.prior_plan / lost_plan must be 'sweep' or 'goals', not "
                              f"{self.prior_plan!r} / {self.lost_plan!r}")
         if not (self.sweep_headings >= 1 and self.sweep_horizon_s > 0 and 0.0 < self.sweep_discount <= 1.0
-                and 0.0 <= self.sweep_min_gain < 1.0):
+                and 0.0 <= self.sweep_min_gain < 1.0 and math.isfinite(self.refill_s) and self.refill_s >= 0):
             raise ValueError("SearchConfig: sweep_headings >= 1, sweep_horizon_s > 0, 0 < sweep_discount <= 1, "
-                             "0 <= sweep_min_gain < 1")
+                             "0 <= sweep_min_gain < 1, refill_s >= 0")
         if not (self.lost_after_s > 0 and self.travel_time_s > 0 and 0.0 <= self.keep_goal_ratio <= 1.0
                 and self.guard_steps >= 1 and self.guard_factor >= 0):
             raise ValueError("SearchConfig: lost_after_s, travel_time_s > 0, keep_goal_ratio in [0, 1], "
@@ -354,7 +357,7 @@ class Searcher:
 def belief_grid(city: CityMap, config: SearchConfig, speed_mps: float) -> TargetBelief:
     """The belief grid of ``config`` on ``city`` (its support is the free ground the streets use too)."""
     return TargetBelief(city, cell_m=config.cell_m, street_margin_m=config.street_margin_m, speed_mps=speed_mps,
-                        p_miss=config.p_miss, spread=config.spread, floor=config.floor)
+                        p_miss=config.p_miss, spread=config.spread, floor=config.floor, refill_s=config.refill_s)
 
 
 def search_mode(estimator: TargetEstimator, config: SearchConfig, t_s: float) -> str | None:

@@ -10,7 +10,11 @@ import pytest
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from tools.closed_loop import RunSpec, read_scenario_text, run_one
-from tools.closed_loop.acquisition import acquisition_metrics, independent_target_start, search_bound
+from tools.closed_loop.acquisition import (
+    acquisition_metrics,
+    independent_target_start,
+    search_bound,
+)
 
 
 def test_first_fix_and_reacquisition_figures() -> None:
