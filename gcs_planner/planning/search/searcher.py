@@ -126,9 +126,10 @@ class SearchConfig:
         prior_plan, lost_plan: what the fleet flies in the prior and the lost search: "sweep"
             (:mod:`gcs_planner.planning.search.sweep`, the prior's default) or "goals" (loiter
             about the goals above, the lost search's default and the only plan before issue 16).
-        sweep_headings, sweep_horizon_s, sweep_discount, sweep_min_gain: the sweep's candidate
-            headings, look-ahead (s), discount per second and least share of the mass worth
-            sweeping (else the far goal).
+        sweep_headings, sweep_horizon_s, sweep_discount, sweep_min_gain, sweep_others_weight:
+            the sweep's candidate headings, look-ahead (s), discount per second, least share of
+            the mass worth sweeping (else the far goal), the weight of the mass nearer to
+            another UAV and that of the mass along the map's edge.
         refill_s: the belief's refill of searched ground, time constant in s (0: none;
             :class:`gcs_planner.planning.search.belief.TargetBelief`).
     """
@@ -154,6 +155,8 @@ class SearchConfig:
     sweep_horizon_s: float = 20.0
     sweep_discount: float = 0.95
     sweep_min_gain: float = 0.01
+    sweep_others_weight: float = 0.3
+    sweep_edge_weight: float = 1.0
     refill_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -168,9 +171,10 @@ class SearchConfig:
             raise ValueError(f"SearchConfig.prior_plan / lost_plan must be 'sweep' or 'goals', not "
                              f"{self.prior_plan!r} / {self.lost_plan!r}")
         if not (self.sweep_headings >= 1 and self.sweep_horizon_s > 0 and 0.0 < self.sweep_discount <= 1.0
-                and 0.0 <= self.sweep_min_gain < 1.0 and math.isfinite(self.refill_s) and self.refill_s >= 0):
+                and 0.0 <= self.sweep_min_gain < 1.0 and math.isfinite(self.refill_s) and self.refill_s >= 0
+                and 0.0 <= self.sweep_others_weight <= 1.0 and self.sweep_edge_weight > 0):
             raise ValueError("SearchConfig: sweep_headings >= 1, sweep_horizon_s > 0, 0 < sweep_discount <= 1, "
-                             "0 <= sweep_min_gain < 1, refill_s >= 0")
+                             "0 <= sweep_min_gain < 1, refill_s >= 0, 0 <= sweep_others_weight <= 1, sweep_edge_weight > 0")
         if not (self.lost_after_s > 0 and self.travel_time_s > 0 and 0.0 <= self.keep_goal_ratio <= 1.0
                 and self.guard_steps >= 1 and self.guard_factor >= 0):
             raise ValueError("SearchConfig: lost_after_s, travel_time_s > 0, keep_goal_ratio in [0, 1], "
@@ -246,7 +250,7 @@ class Searcher:
         active = [int(i) for i in np.flatnonzero(fleet.has_camera)]
         plan = self.config.lost_plan if mode == "lost" else self.config.prior_plan
         if plan == "sweep":
-            sweep_rolls, self._headings, goals = sweep_plan(self._view_table(), self.city, b.p[b.support], fleet,
+            sweep_rolls, self._headings, goals = sweep_plan(self._view_table(), self.city, b.cells_xy, b.p[b.support], fleet,
                                                             active, self.config, self._headings)
             for i in active:
                 roll[i] = sweep_rolls[fleet.sysids[i]]

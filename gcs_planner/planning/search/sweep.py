@@ -17,6 +17,12 @@ decision, each UAV in system-id order:
 - flies the first roll of the best path, or keeps the heading it flew while that still scores
   ``keep_goal_ratio`` of the best (no dithering); the mass that path sees is then taken out for
   the later UAVs, so the fleet spreads over the map without being told where;
+- the mass nearer to another UAV than to this one (the UAVs' Voronoi cells now) counts
+  ``sweep_others_weight`` of its value, so that each UAV first clears its own part of the map
+  rather than the fleet herding towards the richest one and leaving pockets behind it;
+- the mass within a footprint radius of the map's edge counts ``sweep_edge_weight`` times its
+  value: a strip along the edge that the sweep passes by is a pocket only a deliberate pass
+  along the edge clears;
 - when no path sees ``sweep_min_gain`` of the mass within the horizon (the ground near the UAV
   is cleared), it heads for its far goal: the goal point maximising
   ``M / (1 + d / (v T))`` (the goal search's score, ``T`` = ``travel_time_s``).
@@ -59,6 +65,14 @@ class SweepSettings(Protocol):
     def sweep_min_gain(self) -> float:
         """Least share of the mass a path must see (else the far goal)."""
     @property
+    def sweep_others_weight(self) -> float:
+        """Weight of the mass nearer to another UAV than to this one (1: no partition)."""
+
+    @property
+    def sweep_edge_weight(self) -> float:
+        """Weight of the mass within a footprint radius of the map's edge (1: none)."""
+
+    @property
     def travel_time_s(self) -> float:
         """T of the far goal's score, s."""
     @property
@@ -99,15 +113,26 @@ def _rollouts(fleet: FleetState, i: int, headings: F64, steps: int) -> tuple[F64
     return out, first
 
 
-def sweep_plan(view: ViewTable, city: CityMap, p_support: F64, fleet: FleetState, active: list[int],
+def sweep_plan(view: ViewTable, city: CityMap, cells: F64, p_support: F64, fleet: FleetState, active: list[int],
                cfg: SweepSettings, previous: dict[int, float]) -> tuple[dict[int, float], dict[int, float],
                                                                          dict[int, tuple[float, float]]]:
     """(roll by sysid, heading flown by sysid, goal point by sysid) of the sweep (module docstring).
 
-    ``p_support`` is the belief on its support cells (M,), ``previous`` the headings flown at
-    the last decision (by sysid).
+    ``cells`` (M, 2) are the belief's support cells (the columns of the view table),
+    ``p_support`` (M,) the belief on them, ``previous`` the headings flown at the last decision
+    (by sysid).
     """
     remaining = np.asarray(p_support, dtype=np.float64).copy()
+    owner = None
+    if cells is not None and len(active) > 1 and cfg.sweep_others_weight < 1.0:
+        d2 = [(cells[:, 0] - fleet.east[i]) ** 2 + (cells[:, 1] - fleet.north[i]) ** 2 for i in active]
+        owner = np.asarray(active)[np.argmin(np.vstack(d2), axis=0)]
+    if cfg.sweep_edge_weight != 1.0 and active:
+        a = city.area
+        edge = np.minimum.reduce([cells[:, 0] - a.x_min, a.x_max - cells[:, 0], cells[:, 1] - a.y_min,
+                                  a.y_max - cells[:, 1]])
+        reach = float(fleet.alt[active[0]] * fleet.tan_fov[active[0]])
+        remaining = remaining * np.where(edge < reach, cfg.sweep_edge_weight, 1.0)
     steps = max(1, int(math.ceil(cfg.sweep_horizon_s)))
     weights = cfg.sweep_discount ** np.arange(steps)
     rolls: dict[int, float] = {}
@@ -126,18 +151,19 @@ def sweep_plan(view: ViewTable, city: CityMap, p_support: F64, fleet: FleetState
         prev = previous.get(sysid)
         cand = np.r_[base, fleet.yaw[i], to_far, [] if prev is None else [prev]]
         pos, first = _rollouts(fleet, i, cand, steps)
+        worth = remaining if owner is None else remaining * np.where(owner == i, 1.0, cfg.sweep_others_weight)
         idx, inside = _goal_index(view, city, pos)
         covered = np.zeros((cand.size, remaining.size), dtype=bool)
         gain = np.zeros(cand.size)
         for s in range(steps):
             rows = view.seen[idx[:, s]] & inside[:, s, None]
             new = rows & ~covered
-            gain += weights[s] * (new.astype(np.float64) @ remaining)
+            gain += weights[s] * (new.astype(np.float64) @ worth)
             covered |= rows
         best = int(np.argmax(gain))
         if prev is not None and gain[-1] >= cfg.keep_goal_ratio * gain[best]:
             best = cand.size - 1
-        if not gain[best] >= cfg.sweep_min_gain * total:
+        if not gain[best] >= cfg.sweep_min_gain * float(worth.sum() if owner is not None else total):
             best = cfg.sweep_headings + 1  # the far goal
             goals[sysid] = (float(fx), float(fy))
         else:
