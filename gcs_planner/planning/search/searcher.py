@@ -132,6 +132,10 @@ class SearchConfig:
             another UAV and that of the mass along the map's edge.
         refill_s: the belief's refill of searched ground, time constant in s (0: none;
             :class:`gcs_planner.planning.search.belief.TargetBelief`).
+        prior_spread: ``spread`` of the prior search (the lost search keeps ``spread``): a
+            target nobody has seen yet may have driven anywhere, and a walk with twice the
+            reach refills the ground swept behind the fleet sooner, nearer to how a vehicle that
+            holds its course crosses it (measured in docs/results/acquisition.md).
     """
 
     mode: Literal["belief", "ring"] = "belief"
@@ -158,6 +162,7 @@ class SearchConfig:
     sweep_others_weight: float = 0.3
     sweep_edge_weight: float = 1.0
     refill_s: float = 0.0
+    prior_spread: float = 4.0
 
     def __post_init__(self) -> None:
         if self.mode not in ("belief", "ring"):
@@ -172,9 +177,10 @@ class SearchConfig:
                              f"{self.prior_plan!r} / {self.lost_plan!r}")
         if not (self.sweep_headings >= 1 and self.sweep_horizon_s > 0 and 0.0 < self.sweep_discount <= 1.0
                 and 0.0 <= self.sweep_min_gain < 1.0 and math.isfinite(self.refill_s) and self.refill_s >= 0
-                and 0.0 <= self.sweep_others_weight <= 1.0 and self.sweep_edge_weight > 0):
+                and 0.0 <= self.sweep_others_weight <= 1.0 and self.sweep_edge_weight > 0 and self.prior_spread > 0):
             raise ValueError("SearchConfig: sweep_headings >= 1, sweep_horizon_s > 0, 0 < sweep_discount <= 1, "
-                             "0 <= sweep_min_gain < 1, refill_s >= 0, 0 <= sweep_others_weight <= 1, sweep_edge_weight > 0")
+                             "0 <= sweep_min_gain < 1, refill_s >= 0, 0 <= sweep_others_weight <= 1, sweep_edge_weight > 0, "
+                             "prior_spread > 0")
         if not (self.lost_after_s > 0 and self.travel_time_s > 0 and 0.0 <= self.keep_goal_ratio <= 1.0
                 and self.guard_steps >= 1 and self.guard_factor >= 0):
             raise ValueError("SearchConfig: lost_after_s, travel_time_s > 0, keep_goal_ratio in [0, 1], "
@@ -196,6 +202,7 @@ class Searcher:
         self.config = config
         self.sample_time_s = float(sample_time_s)
         self.belief = belief_grid(city, config, speed_mps) if config.mode == "belief" else None
+        self._speed_mps = float(speed_mps)
         #: "prior", "lost" or None (not searching).
         self.mode: str | None = None
         self._t_s: float | None = None
@@ -242,6 +249,7 @@ class Searcher:
             else:
                 b.reset_uniform()
             self.mode, self._t_s, self._goals, self._headings = mode, None, {}, {}
+            b.speed_mps = self._speed_mps * (self.config.prior_spread if mode == "prior" else self.config.spread)
         if self._t_s is not None:
             b.predict(t_s - self._t_s)
         self._t_s = t_s
