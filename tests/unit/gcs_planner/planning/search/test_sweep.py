@@ -90,3 +90,16 @@ def test_refill_brings_mass_back_to_searched_ground_and_is_off_by_default() -> N
     assert refill.p[refill.support][inner].sum() == pytest.approx((1 - math.exp(-10 / 30)) * share, rel=0.05)
     with pytest.raises(ValueError, match="refill_s"):
         SearchConfig(refill_s=-1.0)
+
+
+def test_the_prior_search_spreads_wider_than_the_lost_search() -> None:
+    city = load_map("urban1")
+    cx, cy = city.area.center
+    fleet = FleetState.from_obs(_obs(city, [(cx - 300.0, cy), (cx, cy - 300.0), (cx + 300.0, cy)]))
+    cfg = SearchConfig()
+    s = Searcher(city, cfg, 15.0, 1.0)
+    s.rolls(0.0, fleet, "prior")
+    assert s.belief is not None and s.belief.speed_mps == pytest.approx(15.0 * cfg.prior_spread)
+    s.rolls(1.0, fleet, "lost", np.array([cx, cy]), np.eye(2) * 50.0**2)
+    assert s.belief.speed_mps == pytest.approx(15.0 * cfg.spread)
+    assert cfg.prior_spread > cfg.spread
