@@ -3,7 +3,7 @@
 Each job is one in-process run (:func:`tools.closed_loop.run_one`) whose ground station joins at
 sim time S (``--join-at``; the fleet loiters on its own until then,
 :mod:`tools.closed_loop.acquisition`), optionally with the target's start drawn on the drivable
-ground independently of the fleet's (``--target-start uniform``). No wall-clock guard: solves
+ground independently of the fleet's (``--target-origin uniform``). No wall-clock guard: solves
 stop on their evaluation budget, so the figures do not depend on the machine's load.
 
 Per run it prints the time to the first fix (from the first decision), the losses and their
@@ -37,7 +37,7 @@ def acquisition_job(job: AcqJob) -> RunSpec:
     scenario, seed, join, method, overrides, start = job
     name, text = read_scenario_text(scenario)
     return RunSpec(scenario_toml=text, scenario_name=name, method=method, seed=int(seed), config=overrides,
-                   join_at_s=float(join), target_start=start)
+                   join_at_s=float(join), target_origin=start)
 
 
 def run_acquisition_job(job: AcqJob) -> dict[str, Any]:

@@ -3,7 +3,7 @@
 Usage::
 
     python -m tools.benchmark --families all|NAME,... --methods cro,ga,pso,cmaes,lgvf --seeds 0-19
-        [--maps-per-family M] [--join-at S] [--target-start scenario|uniform]
+        [--maps-per-family M] [--join-at S] [--target-origin scenario|uniform]
         [--workers N | --dask ADDRESS] --out DIR
         [--duration S] [--max-evals N] [--set KEY=VALUE ...] [--bootstrap-seed 0]
         [--no-figures] [--no-progress]
@@ -131,7 +131,7 @@ def make_parser() -> cli.ToolParser:
     ap.add_argument("--join-at", type=float, default=0.0, metavar="S",
                     help="the ground station joins at sim time S; the fleet loiters on its own until then "
                          "(tools.closed_loop.acquisition; default 0)")
-    ap.add_argument("--target-start", choices=("scenario", "uniform"), default="scenario",
+    ap.add_argument("--target-origin", choices=("scenario", "uniform"), default="scenario",
                     help="the maps' target start or one drawn on the drivable ground apart from the fleet's")
     ap.add_out("benchmark directory (resumed if it exists)")
     ap.add_workers(dask=True)
@@ -167,8 +167,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not (args.join_at >= 0 and args.join_at < float("inf")):
             raise ValueError(f"--join-at must be a finite number >= 0, got {args.join_at}")
         acq = {"join_at_s": args.join_at} if args.join_at else {}
-        if args.target_start != "scenario":
-            acq["target_start"] = args.target_start
+        if args.target_origin != "scenario":
+            acq["target_origin"] = args.target_origin
         _check_options(out, {"duration_s": args.duration, "overrides": [list(o) for o in overrides],
                              "planner_factory": args.planner_factory, "time_guard": False,
                              **({"oracle_fixes": True} if args.oracle_fixes else {}), **acq})
@@ -176,14 +176,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         specs = build_specs([str(p) for p in maps], methods, seeds, duration_s=args.duration,
                             planner_factory=args.planner_factory, overrides=overrides,
                             oracle_fixes=args.oracle_fixes, join_at_s=args.join_at,
-                            target_start=args.target_start, acquisition=True)
+                            target_origin=args.target_origin, acquisition=True)
     except ValueError as exc:  # includes BenchmarkError and ScenarioError
         ap.error(str(exc))
     argv_list = list(sys.argv[1:] if argv is None else argv)
     manifest = {"argv": argv_list, "families": families, "methods": methods, "seeds": seeds,
                 "maps_per_family": args.maps_per_family, "duration_s": args.duration,
                 "overrides": [list(o) for o in overrides], "time_guard": False, "oracle_fixes": args.oracle_fixes,
-                "join_at_s": args.join_at, "target_start": args.target_start,
+                "join_at_s": args.join_at, "target_origin": args.target_origin,
                 **git_provenance()}
     print(f"{len(specs)} runs ({len(maps)} maps x {len(methods)} methods x {len(seeds)} seeds) -> {out}", flush=True)
     _, failures = run_campaign(specs, out, workers=args.workers, dask=args.dask, progress=not args.no_progress,

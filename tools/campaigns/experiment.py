@@ -135,7 +135,7 @@ def build_specs(
     identify: bool = False,
     identify_config: Sequence[tuple[str, float]] = (),
     join_at_s: float = 0.0,
-    target_start: str = "scenario",
+    target_origin: str = "scenario",
     acquisition: bool = False,
 ) -> list[RunSpec]:
     """The run list: scenarios x methods x seeds, in that order.
@@ -160,7 +160,7 @@ def build_specs(
                     convergence_reps=convergence_reps, convergence_methods=tuple(convergence_methods),
                     time_guard=time_guard, planner_method=base, roll_lag_s=roll_lag_s,
                     oracle_fixes=oracle_fixes, identify=identify, identify_config=tuple(identify_config),
-                    join_at_s=join_at_s, target_start=target_start, acquisition=acquisition,
+                    join_at_s=join_at_s, target_origin=target_origin, acquisition=acquisition,
                 ))
     names = [s.run_name for s in specs]
     if len(set(names)) != len(names):

@@ -19,9 +19,9 @@ The planner keeps its wall-clock guard (0.8 Ts per solve), as the live ground st
 then starts and the run's duration counts from its first decision; it reports the time to
 first fix and every re-acquisition, per run and per map against the physical bound::
 
-    python -m tools.late_start --scenario urban1,urban2 --seeds 0-9 --join-at 20,40,60 --target-start uniform
+    python -m tools.late_start --scenario urban1,urban2 --seeds 0-9 --join-at 20,40,60 --target-origin uniform
 
-``--target-start uniform`` draws the target's start on the drivable ground independently of
+``--target-origin uniform`` draws the target's start on the drivable ground independently of
 the fleet's (``scenario``, the default, keeps the file's). Those runs have no wall-clock guard.
 """
 
@@ -121,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="comma list of late-start times, sim seconds (default 0,1,2)")
     ap.add_argument("--join-at", type=cli.arg_type(cli.parse_times), default=None, metavar="S[,S...]",
                     help="acquisition runs: the ground station joins at these sim times (module docstring)")
-    ap.add_argument("--target-start", choices=("scenario", "uniform"), default="scenario",
+    ap.add_argument("--target-origin", choices=("scenario", "uniform"), default="scenario",
                     help="with --join-at: the file's target start or one drawn on the drivable ground")
     ap.add_argument("--method", default="cro", help="planner method (default cro)")
     ap.add_overrides("planner config override, as in tools.experiment (repeatable)")
@@ -129,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     overrides = tuple(args.overrides)
     if args.join_at is not None:
-        acq: list[AcqJob] = [(sc, seed, join, args.method, overrides, args.target_start)
+        acq: list[AcqJob] = [(sc, seed, join, args.method, overrides, args.target_origin)
                              for sc in cli.comma_list(args.scenario) for join in args.join_at for seed in args.seeds]
         if args.workers > 1:
             with multiprocessing.get_context("spawn").Pool(args.workers) as pool:

@@ -10,7 +10,7 @@ Issue 16 measures how fast the ground station finds a target it was not placed a
   S, and the run's duration counts from there. It is handed only the camera reports of the last
   sample time before S (what a ground station that has just connected has heard), never the
   older ones. The separation figures cover the planner's window only.
-- **independent target start** (``RunSpec.target_start = "uniform"``): the scenario's target
+- **independent target start** (``RunSpec.target_origin = "uniform"``): the scenario's target
   start is dropped, so the route generator draws it uniformly over the target's drivable
   ground (the cells of the largest component of :func:`sim_vehicle.free_ground.free_ground`)
   from the world's seeded route generator; the fleet's starts are the scenario's.
@@ -40,14 +40,14 @@ from sim_vehicle.scenario import Scenario
 from sim_vehicle.world import World
 from uavworld.guidance import FleetNav, roll_commands
 
-__all__ = ["TARGET_STARTS", "acquisition_metrics", "fly_own_loiter", "independent_target_start", "search_bound"]
+__all__ = ["TARGET_ORIGINS", "acquisition_metrics", "fly_own_loiter", "independent_target_origin", "search_bound"]
 
-#: ``RunSpec.target_start`` values: the scenario's start, or uniform over the drivable ground.
-TARGET_STARTS = ("scenario", "uniform")
+#: ``RunSpec.target_origin`` values: the scenario's start, or uniform over the drivable ground.
+TARGET_ORIGINS = ("scenario", "uniform")
 _NAV_EVERY_TICKS = 5  # the simulator's 10 Hz navigation rate at 50 Hz physics
 
 
-def independent_target_start(scenario: Scenario) -> Scenario:
+def independent_target_origin(scenario: Scenario) -> Scenario:
     """``scenario`` without its target start: the route draws one on the drivable ground (module docstring)."""
     return replace(scenario, target=replace(scenario.target, start_x=None, start_y=None))
 

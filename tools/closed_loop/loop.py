@@ -53,7 +53,7 @@ from sim_vehicle.world import World
 from tools.closed_loop.acquisition import (
     acquisition_metrics,
     fly_own_loiter,
-    independent_target_start,
+    independent_target_origin,
 )
 from tools.closed_loop.convergence import make_convergence_hook
 from tools.closed_loop.planner_config import build_config
@@ -327,8 +327,8 @@ def _track_config(spec: RunSpec) -> RollTrackConfig:
 def run_one(spec: RunSpec) -> RunResult:
     """Run one (scenario, method, seed); top-level and picklable for process pools and Dask."""
     scenario = spec.scenario()
-    if spec.target_start == "uniform":
-        scenario = independent_target_start(scenario)
+    if spec.target_origin == "uniform":
+        scenario = independent_target_origin(scenario)
     world_seed, planner_rng = seed_streams(spec.seed)
     factory = load_factory(spec.planner_factory)
     # The planner side gets the map only (never the scenario's truth sections).
@@ -344,7 +344,7 @@ def run_one(spec: RunSpec) -> RunResult:
                                                    oracle=spec.oracle_fixes, identify=spec.identify,
                                                    identify_config=_track_config(spec),
                                                    join_at_s=spec.join_at_s,
-                                                   acquisition=spec.acquisition or spec.target_start != "scenario")
+                                                   acquisition=spec.acquisition or spec.target_origin != "scenario")
         truth_csv = path.read_text(encoding="utf-8")
     summary: dict[str, Any] = {"scenario": spec.scenario_name, "method": spec.method, "seed": spec.seed}
     summary.update(metrics)

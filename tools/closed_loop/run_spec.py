@@ -77,7 +77,7 @@ class RunSpec:
         identify_config: ``((field, value), ...)`` overrides of its ``RollTrackConfig``.
         join_at_s: the ground station joins at this sim time; the fleet loiters on its own
             until then (:mod:`tools.closed_loop.acquisition`; 0: it starts with the world).
-        target_start: "scenario" (the file's target start) or "uniform" (drawn on the drivable
+        target_origin: "scenario" (the file's target start) or "uniform" (drawn on the drivable
             ground, independently of the fleet's starts; adds the acquisition figures).
         acquisition: add the acquisition figures (time to first fix, re-acquisitions) to the
             summary (always with ``join_at_s`` > 0 or a "uniform" target start).
@@ -100,7 +100,7 @@ class RunSpec:
     identify: bool = False
     identify_config: tuple[tuple[str, float], ...] = ()
     join_at_s: float = 0.0
-    target_start: str = "scenario"
+    target_origin: str = "scenario"
     acquisition: bool = False
 
     def __post_init__(self) -> None:
@@ -108,8 +108,8 @@ class RunSpec:
             raise ValueError(f"roll_lag_s must be a finite number >= 0, got {self.roll_lag_s!r}")
         if not (math.isfinite(self.join_at_s) and self.join_at_s >= 0.0):
             raise ValueError(f"join_at_s must be a finite number >= 0, got {self.join_at_s!r}")
-        if self.target_start not in ("scenario", "uniform"):
-            raise ValueError(f"target_start must be 'scenario' or 'uniform', got {self.target_start!r}")
+        if self.target_origin not in ("scenario", "uniform"):
+            raise ValueError(f"target_origin must be 'scenario' or 'uniform', got {self.target_origin!r}")
 
     @property
     def base_method(self) -> str:

@@ -12,7 +12,7 @@ from sim_vehicle.world import World
 from tools.closed_loop import RunSpec, read_scenario_text, run_one
 from tools.closed_loop.acquisition import (
     acquisition_metrics,
-    independent_target_start,
+    independent_target_origin,
     search_bound,
 )
 
@@ -42,7 +42,7 @@ def test_the_bound_of_urban1_is_the_issues() -> None:
 
 def test_an_independent_start_is_on_the_drivable_ground_and_keeps_the_fleet() -> None:
     sc = load_scenario("urban1")
-    free = independent_target_start(sc)
+    free = independent_target_origin(sc)
     assert free.uavs == sc.uavs and free.target.start_x is None
     starts = np.array([World(free, seed=s).target_state()[0] for s in range(8)])
     assert np.unique(starts.round(3), axis=0).shape[0] == 8  # one per seed
@@ -66,5 +66,5 @@ def test_a_late_join_starts_the_duration_at_the_join_and_the_default_is_unchange
     assert late.decisions[0]["t"] == pytest.approx(12.0)
     with pytest.raises(ValueError, match="join_at_s"):
         RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, join_at_s=-1.0)
-    with pytest.raises(ValueError, match="target_start"):
-        RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, target_start="near")
+    with pytest.raises(ValueError, match="target_origin"):
+        RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, target_origin="near")

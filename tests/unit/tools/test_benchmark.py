@@ -125,7 +125,7 @@ def test_five_maps_per_family_by_default() -> None:
 def test_a_late_join_with_an_independent_target_reports_its_first_fix(tmp_path: Path) -> None:
     out = tmp_path / "join"
     args = ["--families", "sparse", "--methods", "lgvf", "--seeds", "0-1", "--duration", "30", "--no-progress",
-            "--maps-per-family", "1", "--join-at", "5", "--target-start", "uniform", "--no-figures"]
+            "--maps-per-family", "1", "--join-at", "5", "--target-origin", "uniform", "--no-figures"]
     assert benchmark.main(args + ["--out", str(out)]) == 0
     _, runs = read_rows(out / "summary.csv")
     assert [float(r["join_s"]) for r in runs] == [5.0, 5.0]
@@ -139,4 +139,4 @@ def test_a_late_join_with_an_independent_target_reports_its_first_fix(tmp_path: 
         assert float(row["first_fix_max_s"]) == max(found) <= 30.0
     # Another join time in the same directory is refused (its runs are not comparable).
     with pytest.raises(SystemExit):
-        benchmark.main(args[:-4] + ["--join-at", "6", "--target-start", "uniform", "--no-figures", "--out", str(out)])
+        benchmark.main(args[:-4] + ["--join-at", "6", "--target-origin", "uniform", "--no-figures", "--out", str(out)])
