@@ -34,12 +34,17 @@ __all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_RE
            "arc_kernel", "horizon_cost_cfunc", "los_clear_kernel", "pair_ac_kernel", "rollout_kernel",
            "terms_kernel"]
 
-#: Column layout of the per-UAV parameter array passed to the kernels. The last three (the
-#: vehicle's identified roll lag, turn gain and separation margin,
-#: :class:`gcs_planner.planning.fleet_state.FleetState`) may be left off: a 10-column array
-#: flies the paper's model (no lag, gain 1, no margin).
+#: Column layout of the per-UAV parameter array passed to the kernels. The last six (the
+#: vehicle's identified roll lag, turn gain and separation margin, whether it has a camera, its
+#: approach radius squared and its centring reward's 1 / (2 sigma^2),
+#: :class:`gcs_planner.planning.fleet_state.FleetState` and :class:`gcs_planner.planning.cost.CostConfig`)
+#: may be left off: a 10-column array flies the paper's model (no lag, gain 1, no margin, a
+#: camera on every row, the footprint as the approach radius, ``sigma_m``). ``reach2`` is
+#: the square of the planning footprint's radius: ``(h tan theta)^2`` for a nadir camera, the
+#: pointable gimbal's reach (:func:`uavworld.camera.pointable_reach_m`) squared for a camera
+#: the planner assumes pointed at the predicted target.
 UAV_FIELDS = ("east", "north", "yaw", "airspeed", "alt", "reach2", "roll_prev", "inv_phimax",
-              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin")
+              "roll_limit", "raster_index", "roll_lag", "turn_gain", "sep_margin", "camera", "pull2", "inv2s2")
 
 #: Arcs per step of a vehicle with a roll lag: the flown roll (a first-order response) is held
 #: over each arc at its exact mean over the arc (see :func:`rollout_kernel`).
@@ -61,8 +66,16 @@ _STRAIGHT = STRAIGHT_ROLL_RAD
 
 @njit(cache=True)
 def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: float,
-                     boxes: np.ndarray, nbox: int) -> bool:
-    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5)."""
+                     boxes: np.ndarray, nbox: int, k: float = -1.0) -> bool:
+    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5).
+
+    A box outside the segment's bounding box is skipped before the slab arithmetic (it cannot
+    be hit, and the slab test says so too: the result is the same, the test cheaper). With
+    ``k >= 0`` (the segment's horizontal length over its height above T, ``d / (sz - tz)``, S
+    above T) a box is also skipped when its footprint is farther than ``(height - tz) k + 1 m``
+    from T: the segment is above the box's height everywhere over that footprint (at horizontal
+    distance s from T the segment is at ``tz + s / k``), so it cannot be hit either.
+    """
     dx = tx - sx
     dy = ty - sy
     dz = tz - sz
@@ -72,6 +85,15 @@ def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: 
         hi0 = boxes[b, 2]
         hi1 = boxes[b, 3]
         hi2 = boxes[b, 4]
+        if k >= 0.0:
+            ex = max(0.0, max(lo0 - tx, tx - hi0))
+            ey = max(0.0, max(lo1 - ty, ty - hi1))
+            r = max(hi2 - tz, 0.0) * k + 1.0
+            if ex * ex + ey * ey > r * r:
+                continue  # the segment passes above this box
+        # the segment's bounding box misses the closed box: no hit (the slab test's answer too)
+        if max(sx, tx) < lo0 or min(sx, tx) > hi0 or max(sy, ty) < lo1 or min(sy, ty) > hi1:
+            continue
         t_lo = -math.inf
         t_hi = math.inf
         miss = False
@@ -281,6 +303,20 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     for i in range(N):
         if uav[i, 5] < OBSTACLE_REACH2_M2:
             n_obst += 1
+    # [ours] a row without a camera (column camera 0) is flown and pulled like the others
+    # but never sees; without the column every row has one.
+    cam = np.ones(N, dtype=np.bool_)
+    if uav.shape[1] > 13:
+        for i in range(N):
+            cam[i] = uav[i, 13] > 0.5
+    # [ours] per-row approach radius (squared) and centring width (as 1 / (2 sigma^2)):
+    # columns pull2 and inv2s2; without them the footprint and the constant sigma (the
+    # nadir camera's, which the planner sets the columns to, bit for bit).
+    pull2 = np.empty(N)
+    iw = np.empty(N)
+    for i in range(N):
+        pull2[i] = uav[i, 14] if uav.shape[1] > 15 else uav[i, 5]
+        iw[i] = uav[i, 15] if uav.shape[1] > 15 else inv2s2
     xb = np.empty(N * L)
     for k in range(n):
         x = X[k]
@@ -310,11 +346,15 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                     ddx = pos[i, j, 0] - txj
                     ddy = pos[i, j, 1] - tyj
                     d2 = ddx * ddx + ddy * ddy
-                    if d2 > uav[i, 5]:
-                        # [ours] approach term: distance beyond the footprint, in footprint radii.
-                        reach = math.sqrt(uav[i, 5])
+                    if d2 > pull2[i]:
+                        # [ours] approach term: distance beyond the approach radius (the
+                        # footprint; a pointable row's pull_radius), in those radii.
+                        reach = math.sqrt(pull2[i])
                         jpull += wq * (math.sqrt(d2) - reach) / reach
+                    if d2 > uav[i, 5]:
                         continue
+                    if not cam[i]:
+                        continue  # no camera: it cannot see the target it is over
                     if use_raster:
                         ix = int((pos[i, j, 0] - rorigin[vj, 0]) / cell)
                         iy = int((pos[i, j, 1] - rorigin[vj, 1]) / cell)
@@ -322,11 +362,14 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         iy = min(max(iy, 0), G - 1)
                         clear = rasters[int(uav[i, 9]), vj, ix, iy] != 0
                     else:
+                        # [ours] boxes the line of sight passes above are skipped (same answers)
+                        above = uav[i, 4] - tz
+                        kk = math.sqrt(d2) / above if above > 0.0 else -1.0
                         clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
-                                                 boxes[vj], nbox[vj])
+                                                 boxes[vj], nbox[vj], kk)
                     if clear:
                         seen = True
-                        acc += math.exp(-d2 * inv2s2)
+                        acc += math.exp(-d2 * iw[i])
                 js += wq * (-C * acc if seen else P)
             # J_AC at the end of step j and (sep_mid) at the chord midpoint of step j, whose
             # start is the end of step j - 1 or, for j = 0, the current position.
@@ -375,7 +418,7 @@ _f8 = types.float64
 HORIZON_COST_SIGNATURE = types.void(
     _f8[:, ::1],  # X (n, N*L)
     _f8[::1],  # f (n,) out
-    _f8[:, ::1],  # uav (N, 10)
+    _f8[:, ::1],  # uav (N, 10 .. 16)
     _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
     _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
     types.int64[::1],  # nbox (H * L_tot,)
