@@ -35,7 +35,7 @@ __all__ = [
 
 #: Scenario files shipped with the package (``uavworld/scenarios/NAME.toml``).
 BUILTIN_SCENARIOS = ("urban1", "urban2", "sparse", "dense", "downtown", "narrow", "windy", "evasive",
-                     "downtown-pointable")
+                     "downtown-pointable", "oldtown")
 
 
 class MapError(ValueError):

@@ -8,11 +8,19 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
 
 - **support**: cells of ``cell_m`` whose centre lies on the ground outside every building grown
   by ``street_margin_m`` (the target drives on free ground), restricted to the largest
-  4-connected component (the streets a ground vehicle can reach);
-- **prior**: before the first fix, a Gaussian of std ``prior_std_m`` about a datum (the search's
-  "fleet" prior: the fleet's centroid when the search starts, i.e. the fleet was sent to where
-  the target was reported; a ground-station setting, see :class:`gcs_planner.planning.search.searcher.SearchConfig`)
-  or uniform over the support ("uniform": no cue at all); after a loss, the estimator's Gaussian
+  4-connected component (the streets a ground vehicle can reach). On a map whose streets are
+  narrower than that test resolves (the largest component holds less than
+  :data:`CONNECTED_SHARE` of the free cells, or more than :data:`MISSED_SHARE` of them lie on
+  streets that only the finer samples below find), a cell is free when its centre or one of a
+  lattice of samples every :data:`SUBSAMPLE_M` or less in it is, and stands at the free sample
+  nearest its centre: every street at least ``2 street_margin_m + 5`` m wide is then support,
+  on the same grid (the same memory and time); maps whose centre grid is connected (every
+  built-in map) keep it exactly;
+- **prior**: before the first fix, uniform over the support (the search's default "uniform":
+  no cue, the target is somewhere on the drivable ground) or, as an operator's setting, a
+  Gaussian of std ``prior_std_m`` about a datum ("fleet": the fleet's centroid when the search
+  starts, i.e. the fleet was sent to where the target was reported; see
+  :class:`gcs_planner.planning.search.searcher.SearchConfig`); after a loss, the estimator's Gaussian
   (its mean and covariance at the switch, the std floored at two cells); each mixed with
   ``floor`` of the uniform one, so that a wrong datum is never believed forever; all restricted
   to the support;
@@ -21,7 +29,11 @@ lost target in a Bayesian world", FSR 2003, with the map's buildings as the supp
   estimator's nominal target speed, a ground-station setting. A random walk spreads as the
   square root of time where a vehicle that holds its course spreads linearly: ``spread`` (2 by
   default) makes the walk's reach match a straight mover's over the first few seconds, the
-  time scale on which the fleet can act on it (an approximation, not a motion model);
+  time scale on which the fleet can act on it (an approximation, not a motion model). A walk
+  refills searched ground from its edge as the square root of time, a vehicle that holds its
+  course crosses it at its speed: with ``refill_s`` > 0 each step also mixes in a share
+  ``1 - exp(-dt / refill_s)`` of the uniform belief (the ground station's setting
+  ``SearchConfig.refill_s``), so ground searched a while ago is worth searching again;
 - **negative information**: every support cell that a UAV's camera has in view now (inside its
   footprint and with a clear line of sight, :func:`uavworld.visibility.visible`; a pointable
   gimbal's cone about its aim, the richest cell in its reach that it can see,
@@ -82,6 +94,71 @@ def _view_table_kernel(gx: np.ndarray, gy: np.ndarray, cx: np.ndarray, cy: np.nd
                 out[g, m] = los_clear_kernel(gx[g], gy[g], alt, cx[m], cy[m], tz, boxes, nb)
 
 
+#: Least share of the free cells in the largest component for the centre test to be kept.
+CONNECTED_SHARE = 0.9
+#: Share of sub-sampled cells away from the centre grid above which the map is sub-sampled.
+MISSED_SHARE = 0.03
+#: Spacing of the sub-samples of a cell on a map whose streets split the centre grid, m.
+SUBSAMPLE_M = 5.0
+
+
+def _centre_support(buildings: F64, X: F64, Y: F64, margin: float) -> tuple[NDArray[np.bool_], NDArray[np.int32], int]:
+    """(free, 4-connected labels, count): cells whose centre is outside every box grown by ``margin``."""
+    free = np.ones(X.shape, dtype=bool)
+    for x0, y0, x1, y1, _h in buildings:
+        free &= ~((X >= x0 - margin) & (X <= x1 + margin) & (Y >= y0 - margin) & (Y <= y1 + margin))
+    labels, n = ndimage.label(free)  # 4-connectivity
+    return free, labels, int(n)
+
+
+def _split(labels: NDArray[np.int32], n: int) -> bool:
+    """True when the largest component holds less than :data:`CONNECTED_SHARE` of the free cells."""
+    if n == 0:
+        return True
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    return bool(sizes.max() < CONNECTED_SHARE * sizes.sum())
+
+
+def _streets_missed(centre: NDArray[np.bool_], sub: NDArray[np.bool_]) -> bool:
+    """True when the centre test misses whole streets.
+
+    That is, when more than :data:`MISSED_SHARE` of the free cells are free only when
+    sub-sampled and have no centre-free cell among their 8 neighbours (the cells the
+    sub-samples add at the edge of a wide street all touch a centre-free one).
+    """
+    near = ndimage.binary_dilation(centre, structure=np.ones((3, 3), dtype=bool))
+    return bool((sub & ~near).sum() > MISSED_SHARE * max(int(centre.sum()), 1))
+
+
+def _subsampled_support(buildings: F64, X: F64, Y: F64, cell_m: float, margin: float) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """(X, Y, free) of the sub-sampled cells: free if the centre or a sub-sample is free ground.
+
+    Each cell is sampled on a k x k lattice (spacing ``cell_m / k`` <= :data:`SUBSAMPLE_M`,
+    offsets ``(i + 1/2) cell_m / k`` from its corner) as well as at its centre. A cell is free
+    when one of those points is outside every box grown by ``margin``; its point (``X``, ``Y``,
+    what the cameras and the view table test) is the centre when that is free, else the free
+    sample nearest to it. A street whose free band (its width less twice the margin) is at
+    least :data:`SUBSAMPLE_M` wide holds a sample in every cross section, so its cells are
+    4-connected.
+    """
+    k = max(1, int(math.ceil(cell_m / SUBSAMPLE_M - 1e-9)))
+    offs = (np.arange(k) + 0.5) * (cell_m / k) - 0.5 * cell_m
+    dx, dy = (a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+    dx = np.r_[0.0, dx]
+    dy = np.r_[0.0, dy]  # the centre first: it wins whenever free
+    PX = X[..., None] + dx
+    PY = Y[..., None] + dy
+    ok = np.ones(PX.shape, dtype=bool)
+    for x0, y0, x1, y1, _h in buildings:
+        ok &= ~((PX >= x0 - margin) & (PX <= x1 + margin) & (PY >= y0 - margin) & (PY <= y1 + margin))
+    free: NDArray[np.bool_] = np.asarray(ok.any(axis=-1), dtype=bool)
+    d2 = np.where(ok, dx * dx + dy * dy, np.inf)
+    pick = np.argmin(d2, axis=-1)[..., None]
+    sx: F64 = np.take_along_axis(PX, pick, axis=-1)[..., 0]
+    sy: F64 = np.take_along_axis(PY, pick, axis=-1)[..., 0]
+    return sx, sy, free
+
+
 class ViewTable:
     """Precomputed visibility: which support cells a camera above each goal point sees.
 
@@ -140,10 +217,11 @@ class TargetBelief:
         p_miss: chance of no report from a cell in view during one sample time.
         spread: reach of the motion model as a multiple of ``speed_mps x dt``.
         floor: share of the uniform prior mixed into every other prior.
+        refill_s: time constant (s) of the refill of searched ground (module docstring; 0: none).
     """
 
     def __init__(self, city: CityMap, *, cell_m: float, street_margin_m: float, speed_mps: float,
-                 p_miss: float, spread: float = 2.0, floor: float = 0.2) -> None:
+                 p_miss: float, spread: float = 2.0, floor: float = 0.2, refill_s: float = 0.0) -> None:
         if not (cell_m > 0 and speed_mps > 0 and 0.0 <= p_miss < 1.0 and street_margin_m >= 0
                 and spread > 0 and 0.0 <= floor <= 1.0):
             raise ValueError("TargetBelief: cell_m, speed_mps, spread > 0, 0 <= p_miss < 1, "
@@ -153,17 +231,22 @@ class TargetBelief:
         self.speed_mps = float(speed_mps) * float(spread)
         self.floor = float(floor)
         self.p_miss = float(p_miss)
+        if not (math.isfinite(refill_s) and refill_s >= 0):
+            raise ValueError("TargetBelief: refill_s must be a finite number >= 0")
+        self.refill_s = float(refill_s)
         self.buildings = np.asarray(city.buildings, dtype=np.float64).reshape(-1, 5)
         self.nx = max(2, int(round(a.width_m / cell_m)))
         self.ny = max(2, int(round(a.height_m / cell_m)))
         self.xs = cell_centres(a.x_min, a.width_m, self.nx)
         self.ys = cell_centres(a.y_min, a.height_m, self.ny)
         X, Y = np.meshgrid(self.xs, self.ys, indexing="ij")
-        free = np.ones((self.nx, self.ny), dtype=bool)
-        m = street_margin_m
-        for x0, y0, x1, y1, _h in self.buildings:
-            free &= ~((X >= x0 - m) & (X <= x1 + m) & (Y >= y0 - m) & (Y <= y1 + m))
-        labels, n = ndimage.label(free)  # 4-connectivity
+        free, labels, n = _centre_support(self.buildings, X, Y, street_margin_m)
+        SX, SY, sub = _subsampled_support(self.buildings, X, Y, self.cell_m, street_margin_m)
+        #: True when the cells were sub-sampled (a map whose streets the centre test misses).
+        self.subsampled = _split(labels, n) or _streets_missed(free, sub)
+        if self.subsampled:
+            X, Y, free = SX, SY, sub
+            labels, n = ndimage.label(free)
         if n == 0:
             raise ValueError(f"{city.source}: the map has no free ground for the target")
         sizes = np.bincount(labels.ravel(), minlength=n + 1)
@@ -240,6 +323,9 @@ class TargetBelief:
             self._nfree = np.maximum(fftconvolve(self._support_f, self._kernel, mode="same"), 1.0) * self._support_f
         src = np.divide(self.p, self._nfree, out=np.zeros_like(self.p), where=self._nfree > 0.5)
         p = np.maximum(fftconvolve(src, self._kernel, mode="same"), 0.0) * self._support_f
+        if self.refill_s > 0:  # a vehicle that holds its course crosses searched ground
+            a = -math.expm1(-dt_s / self.refill_s)
+            p = (1.0 - a) * p / max(float(p.sum()), 1e-300) + a * self._support_f / self._support_f.sum()
         self._set(p)
 
     def in_view(self, fleet: FleetState) -> NDArray[np.bool_]:
