@@ -46,8 +46,13 @@ def test_the_pointable_variant_changes_the_sensor_only():
 def test_decisions_aim_the_gimbals_at_the_target_and_the_world_follows(method):
     sc = load_scenario("downtown-pointable")
     world = World(sc, seed=2)
-    planner = make_planner(method, sc.map, np.random.default_rng(2), dataclasses.replace(
-        default_config(method, sc.map), max_evals=300) if method == "cro" else None)
+    cfg = default_config(method, sc.map)
+    # the fleet prior (an operator's setting): the scenario starts the target beside the fleet, so
+    # the search's aims find it within the few decisions this test flies (the uniform prior sweeps
+    # the whole map first)
+    cfg = dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, prior="fleet"))
+    planner = make_planner(method, sc.map, np.random.default_rng(2),
+                           dataclasses.replace(cfg, max_evals=300) if method == "cro" else cfg)
     ticks, per = sample_ticks(sc, world)
     pending, count = camera_fixes(world), 0
     tracked = 0
