@@ -63,8 +63,9 @@ from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear, visible
 
 __all__ = ["AIM_CANDIDATES", "TargetBelief", "ViewTable", "cell_centres", "disc_kernel", "map_reach_m"]
 
-#: A pointable camera's search aim is the richest of this many richest cells in its reach that
-#: it can see (line of sight clear); none clear: no aim (the gimbal's neutral, and no view).
+#: A pointable camera's search aim is the first it can see (line of sight clear) of this many
+#: richest cells in its reach, the nearest first among equally rich ones; none clear: no aim
+#: (the gimbal's neutral, and no view).
 AIM_CANDIDATES = 64
 
 
@@ -359,7 +360,13 @@ class TargetBelief:
     def _pointed_view(self, fleet: FleetState, i: int, uav: F64, near: NDArray[np.intp]) -> NDArray[np.bool_]:
         """Which of the cells ``near`` pointable camera ``i`` sees, aimed at the richest one it can see."""
         p = self.p[self.support][near]
-        order = np.argsort(-p, kind="stable")[:AIM_CANDIDATES]
+        # the richest cells first; among equally rich ones (to 0.1 % of the richest) the nearest:
+        # under the drivable-ground prior the cameras scan outward from below the aircraft, where
+        # the canyons hide least, instead of from the grid's first corner in reach (downtown-pointable
+        # seeds 0-3 in-process: 92.2 s against 73.8 s, one run 18 s)
+        d2 = (self.cells_xy[near, 0] - uav[0]) ** 2 + (self.cells_xy[near, 1] - uav[1]) ** 2
+        rich = np.round(p / max(float(p.max()), 1e-300), 3)
+        order = np.lexsort((d2, -rich))[:AIM_CANDIDATES]
         cand = self.cells_xy[near[order]]
         tgt = np.column_stack([cand, np.full(len(cand), TARGET_HEIGHT_M)])
         clear = line_of_sight_clear(np.broadcast_to(uav, tgt.shape), tgt, self.buildings)
