@@ -24,9 +24,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from gcs_planner.contract import TargetFix
 from gcs_planner.cue import CueDesk, CueError
 from gcs_planner.planning.methods import make_planner
-from protocol.arduplane import LOITER_RADIUS_M
 from protocol.frames import GeoOrigin
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
@@ -40,13 +40,12 @@ from tools.closed_loop import (
     step_sample,
     uav_observations,
 )
-from uavworld.guidance import FleetNav, roll_commands
+from tools.closed_loop.acquisition import fly_own_loiter
 
 __all__ = ["CUE_STREAM", "cue_start_run", "draw_cue", "main"]
 
 #: The second word of the cue offset's seed (``default_rng([seed, CUE_STREAM])``), apart from the run's streams.
 CUE_STREAM = 0xC0E
-_NAV_EVERY_TICKS = 5  # the simulator's 10 Hz navigation rate at 50 Hz physics
 
 
 def draw_cue(desk: CueDesk, target_xy: tuple[float, float], radius_m: float,
@@ -78,24 +77,13 @@ def cue_start_run(scenario_name: str, seed: int, join_s: float, radius_m: float,
     world_seed, planner_rng = seed_streams(seed)
     world = World(sc, seed=world_seed)
     planner = make_planner(method, sc.map, planner_rng)
-    nav = FleetNav(world.n)
-    for i in range(world.n):
-        nav.loiter(i, float(world.east[i]), float(world.north[i]), LOITER_RADIUS_M)
     ticks, per_report = sample_ticks(sc, world)
-    count, wind = 0, WindReports(world.n)
+    wind = WindReports(world.n)
     wind.on_tick(world)
-    pending = camera_fixes(world)
-    for k in range(int(round(join_s / world.dt_phys))):  # the vehicles fly their own loiter
-        if k % _NAV_EVERY_TICKS == 0:
-            world.set_roll_commands(roll_commands(nav, world.east, world.north, world.yaw,
-                                                  world.airspeed, world.roll_limit))
-        world.tick()
-        wind.on_tick(world)
-        count += 1
-        if count % per_report == 0:
-            pending += camera_fixes(world)
-    # A ground station that joins now hears only the fixes that come from now on.
-    pending = []
+    camera_fixes(world)  # the cameras report from t = 0 (the same detection draws as every late start)
+    # the vehicles fly their own loiter; a ground station that joins then hears only what comes next
+    _, count = fly_own_loiter(world, join_s, per_report, sc.timing.sample_time_s, 0, wind.on_tick, camera_fixes)
+    pending: list[TargetFix] = []
     seen_at_join = bool(world.visibility().any())
     tgt, _ = world.target_state()
     o = sc.map.origin
