@@ -79,10 +79,16 @@ def test_the_ground_station_points_ardupilots_mount_and_the_world_camera_follows
                 # truth with the EKF; the world's camera looks its vehicle-frame yaw from the true heading
                 row = wait_row(truth, lambda r: abs(float(r["uav1_cam_pitch_deg"]) + 40.0) < 0.5
                                and abs(math.remainder(float(r["uav1_cam_yaw_deg"]) - 120.0, 360.0)) < 3.0)
-                c.drain()  # a fresh one, of about the truth row's time
+                c.drain()  # a fresh one, of about the newest truth row's time
                 att = c.recv("GIMBAL_DEVICE_ATTITUDE_STATUS", 30, cond=lambda m: m.get_srcComponent() == 1)
                 rel = math.degrees(quaternion_pointing(att.q)[0])
-            row = last_row(truth)
-            assert row is not None
-            seen = math.remainder(float(row["uav1_cam_yaw_deg"]) - float(row["uav1_yaw_deg"]), 360.0)
-            assert math.remainder(seen - rel, 360.0) == pytest.approx(0.0, abs=2.0), (row, rel)
+                with open(truth, newline="", encoding="utf-8") as fh:
+                    prev, row = list(csv.DictReader(fh))[-2:]
+        # The attitude report and the newest 1 s truth row are up to one row apart, and the relative
+        # yaw moves meanwhile (the earth-locked gimbal follows ArduPilot's heading estimate as its
+        # EKF settles, and the plane's turns): they agree to 2 deg plus its change over one row.
+        def seen_of(r: dict[str, str]) -> float:
+            return math.remainder(float(r["uav1_cam_yaw_deg"]) - float(r["uav1_yaw_deg"]), 360.0)
+
+        drift = abs(math.remainder(seen_of(row) - seen_of(prev), 360.0))
+        assert abs(math.remainder(seen_of(row) - rel, 360.0)) <= 2.0 + drift, (row, rel, drift)
