@@ -94,24 +94,28 @@ def slew(yaw: float, pitch: float, yaw_cmd: float, pitch_cmd: float, max_step: f
     """The pointing after turning from (yaw, pitch) toward the command by at most ``max_step`` rad.
 
     The boresight moves along the great circle to the commanded one (spherical linear
-    interpolation); within ``max_step`` it lands on the command exactly.
+    interpolation); within ``max_step`` it lands on the command exactly; toward the opposite
+    direction it turns through the vertical plane of the current yaw. Plain floats: the
+    simulator steps every gimbal with it at the physics rate, where numpy's per-call overhead
+    on 3-vectors cost ~3x the whole step.
     """
-    a = boresight(yaw, pitch)
-    b = boresight(yaw_cmd, pitch_cmd)
-    cosang = float(np.clip(np.dot(a, b), -1.0, 1.0))
-    ang = math.acos(cosang)
+    c0, c1 = math.cos(pitch), math.cos(pitch_cmd)
+    a = (c0 * math.sin(yaw), c0 * math.cos(yaw), math.sin(pitch))
+    b = (c1 * math.sin(yaw_cmd), c1 * math.cos(yaw_cmd), math.sin(pitch_cmd))
+    ang = math.acos(min(1.0, max(-1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])))
     if ang <= max_step:
         return float(yaw_cmd), float(pitch_cmd)
     s = math.sin(ang)
     if s < 1e-12:  # opposite directions: turn through the vertical plane of the current yaw
-        b = boresight(yaw, pitch + math.pi)
-        s = 1.0
-        ang = math.pi
+        cb = math.cos(pitch + math.pi)
+        b = (cb * math.sin(yaw), cb * math.cos(yaw), math.sin(pitch + math.pi))
+        s, ang = 1.0, math.pi
     f = max_step / ang
-    v = (math.sin((1.0 - f) * ang) * a + math.sin(f * ang) * b) / s
-    horiz = math.hypot(float(v[0]), float(v[1]))
-    new_yaw = math.atan2(float(v[0]), float(v[1])) if horiz > 1e-12 else float(yaw)
-    return new_yaw, math.atan2(float(v[2]), horiz)
+    k0, k1 = math.sin((1.0 - f) * ang) / s, math.sin(f * ang) / s
+    v = (k0 * a[0] + k1 * b[0], k0 * a[1] + k1 * b[1], k0 * a[2] + k1 * b[2])
+    horiz = math.hypot(v[0], v[1])
+    new_yaw = math.atan2(v[0], v[1]) if horiz > 1e-12 else float(yaw)
+    return new_yaw, math.atan2(v[2], horiz)
 
 
 def in_cone(

@@ -20,8 +20,7 @@ arrays like the rest of :class:`sim_vehicle.world.World`'s fleet state:
   The commanded pointing is brought within the tilt limit by :func:`uavworld.camera.clamp_tilt`
   (an ROI beyond the limit is looked at as nearly as the gimbal can).
 - **Step** (:meth:`GimbalBank.step`, once per physics tick): each boresight turns toward its
-  command along the great circle at most ``slew_rate x dt`` (:func:`slew_one`,
-  :func:`uavworld.camera.slew` in plain floats, tested equal to it).
+  command along the great circle at most ``slew_rate x dt`` (:func:`uavworld.camera.slew`).
 
 A nadir world has no gimbal bank: its cameras look straight down, ``(0, -pi/2)``, always.
 The MAVLink side (validation, limits, the gimbal protocol v2 messages) is
@@ -35,39 +34,12 @@ import math
 import numpy as np
 
 from uavworld.arrays import F64
-from uavworld.camera import NADIR_PITCH, clamp_tilt
+from uavworld.camera import NADIR_PITCH, clamp_tilt, slew
 
-__all__ = ["ANGLES", "NEUTRAL", "ROI", "GimbalBank", "slew_one"]
+__all__ = ["ANGLES", "NEUTRAL", "ROI", "GimbalBank"]
 
 #: Command kinds (:attr:`GimbalBank.mode`).
 NEUTRAL, ANGLES, ROI = 0, 1, 2
-
-
-def slew_one(yaw: float, pitch: float, yaw_cmd: float, pitch_cmd: float, max_step: float) -> tuple[float, float]:
-    """:func:`uavworld.camera.slew` in plain floats: at most ``max_step`` rad toward the command.
-
-    The same great-circle interpolation, the same landing on the command when within the step,
-    the same turn through the vertical plane of the current yaw for opposite directions; the
-    world's per-tick step for a few gimbals costs microseconds this way, not numpy's per-call
-    overhead (tested equal to :func:`uavworld.camera.slew`).
-    """
-    c0, c1 = math.cos(pitch), math.cos(pitch_cmd)
-    a = (c0 * math.sin(yaw), c0 * math.cos(yaw), math.sin(pitch))
-    b = (c1 * math.sin(yaw_cmd), c1 * math.cos(yaw_cmd), math.sin(pitch_cmd))
-    ang = math.acos(min(1.0, max(-1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])))
-    if ang <= max_step:
-        return float(yaw_cmd), float(pitch_cmd)
-    s = math.sin(ang)
-    if s < 1e-12:  # opposite directions: turn through the vertical plane of the current yaw
-        cb = math.cos(pitch + math.pi)
-        b = (cb * math.sin(yaw), cb * math.cos(yaw), math.sin(pitch + math.pi))
-        s, ang = 1.0, math.pi
-    f = max_step / ang
-    k0, k1 = math.sin((1.0 - f) * ang) / s, math.sin(f * ang) / s
-    v = (k0 * a[0] + k1 * b[0], k0 * a[1] + k1 * b[1], k0 * a[2] + k1 * b[2])
-    horiz = math.hypot(v[0], v[1])
-    new_yaw = math.atan2(v[0], v[1]) if horiz > 1e-12 else float(yaw)
-    return new_yaw, math.atan2(v[2], horiz)
 
 
 def _wrap(a: float) -> float:
@@ -228,7 +200,7 @@ class GimbalBank:
         for i in range(self.n):
             y0, p0 = yaws[i], pitches[i]
             ty, tp = self._commanded_one(i, pos[i], hdg[i], dt, y0, p0)
-            y1, p1 = slew_one(y0, p0, ty, tp, max_step)
+            y1, p1 = slew(y0, p0, ty, tp, max_step)
             ny.append(y1)
             np_.append(p1)
             ys.append(_wrap(y1 - y0) / dt)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank, slew_one
+from sim_vehicle.payload.gimbal import ANGLES, NEUTRAL, ROI, GimbalBank
 from sim_vehicle.scenario import load_scenario
 from sim_vehicle.world import World
 from uavworld.camera import NADIR_PITCH, boresight, clamp_tilt, pointing_to, slew, visible_pointed
@@ -21,6 +21,21 @@ TILT = math.radians(60.0)
 RATE = math.radians(90.0)
 
 
+def slerp_reference(yaw: float, pitch: float, yaw_cmd: float, pitch_cmd: float, max_step: float) -> tuple[float, float]:
+    """The slew as numpy vector algebra (spherical linear interpolation of the boresights)."""
+    a, b = boresight(yaw, pitch), boresight(yaw_cmd, pitch_cmd)
+    ang = math.acos(float(np.clip(np.dot(a, b), -1.0, 1.0)))
+    if ang <= max_step:
+        return yaw_cmd, pitch_cmd
+    s = math.sin(ang)
+    if s < 1e-12:
+        b, s, ang = boresight(yaw, pitch + math.pi), 1.0, math.pi
+    f = max_step / ang
+    v = (math.sin((1.0 - f) * ang) * a + math.sin(f * ang) * b) / s
+    horiz = math.hypot(float(v[0]), float(v[1]))
+    return (math.atan2(float(v[0]), float(v[1])) if horiz > 1e-12 else yaw), math.atan2(float(v[2]), horiz)
+
+
 def angle_between(y0: float, p0: float, y1: float, p1: float) -> float:
     return math.acos(float(np.clip(boresight(y0, p0) @ boresight(y1, p1), -1.0, 1.0)))
 
@@ -28,16 +43,16 @@ def angle_between(y0: float, p0: float, y1: float, p1: float) -> float:
 @settings(max_examples=500, deadline=None)
 @given(st.floats(-math.pi, math.pi), st.floats(-math.pi / 2, -0.05), st.floats(-math.pi, math.pi),
        st.floats(-math.pi / 2, -0.05), st.floats(1e-4, 2.0))
-def test_slew_one_is_camera_slew(y0: float, p0: float, y1: float, p1: float, step: float) -> None:
-    yaw, pitch = slew_one(y0, p0, y1, p1, step)
-    ey, ep = slew(y0, p0, y1, p1, step)
+def test_slew_is_the_great_circle_slerp(y0: float, p0: float, y1: float, p1: float, step: float) -> None:
+    yaw, pitch = slew(y0, p0, y1, p1, step)
+    ey, ep = slerp_reference(y0, p0, y1, p1, step)
     assert angle_between(yaw, pitch, ey, ep) < 1e-7  # the same boresight (the yaw is degenerate straight down)
     assert pitch == pytest.approx(ep, abs=1e-9)
 
 
-def test_slew_one_turns_through_the_vertical_for_opposite_directions() -> None:
-    assert slew_one(0.0, 0.0, math.pi, 0.0, 0.1) == pytest.approx(slew(0.0, 0.0, math.pi, 0.0, 0.1))
-    assert slew_one(0.3, -1.0, 0.3, -1.0, 0.0) == (0.3, -1.0)
+def test_slew_turns_through_the_vertical_for_opposite_directions() -> None:
+    assert slew(0.0, 0.0, math.pi, 0.0, 0.1) == pytest.approx(slerp_reference(0.0, 0.0, math.pi, 0.0, 0.1))
+    assert slew(0.3, -1.0, 0.3, -1.0, 0.0) == (0.3, -1.0)
 
 
 def test_commanded_matches_the_camera_models_pointing_and_clamp() -> None:
