@@ -89,6 +89,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from sim_vehicle.config import TARGET_STARTS
 from sim_vehicle.separation import SeparationMonitor
 from tools.ports import free_udp_block
 from tools.processes import OwnedChild, StopSignals
@@ -202,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arduplane-defaults", default=None, metavar="PATH",
                    help="with --autopilot arduplane: its default parameter file (default plane.parm "
                         "next to it or in its ArduPilot tree)")
-    p.add_argument("--target-start", choices=("engaged", "ready"), default="engaged",
+    p.add_argument("--target-start", choices=TARGET_STARTS, default="engaged",
                    help="with --autopilot arduplane: the target stands at its start until the ground station "
                         "has sent every vehicle a setpoint (engaged, default), or drives from the simulator's "
                         "start (ready)")
