@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from protocol.frames import GeoOrigin, from_deg_e7
+from protocol.gimbal import LOCATION_FRAMES
 from protocol.mavlink_codec import mavlink
 from uavworld.map import CityMap
 
@@ -43,11 +44,6 @@ DEFAULT_CUE_RADIUS_M = 150.0
 #: The largest radius a cue may have, metres (a larger one says nothing the map does not).
 MAX_CUE_RADIUS_M = 5000.0
 
-#: COMMAND_INT frames whose x / y are latitude / longitude in degE7.
-_GLOBAL_FRAMES = frozenset({
-    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 
 class CueError(ValueError):
@@ -152,7 +148,7 @@ def roi_position(msg: Any) -> tuple[float, float]:
             ``MAV_RESULT_UNSUPPORTED``), or a position that is not finite.
     """
     if msg.get_type() == "COMMAND_INT":
-        if int(msg.frame) not in _GLOBAL_FRAMES:
+        if int(msg.frame) not in LOCATION_FRAMES:
             err = CueError(f"DO_SET_ROI_LOCATION in frame {int(msg.frame)}: only global frames (lat/lon) are taken")
             err.mav_result = mavlink.MAV_RESULT_UNSUPPORTED  # type: ignore[attr-defined]
             raise err

@@ -30,6 +30,7 @@ from protocol.mavlink_codec import mavlink as ml
 
 __all__ = [
     "GIMBAL_COMPID",
+    "LOCATION_FRAMES",
     "ROI_MAX_DISTANCE_M",
     "GimbalLimits",
     "GimbalRequestError",
@@ -70,6 +71,8 @@ _LOCATION_FRAMES = {
     ml.MAV_FRAME_GLOBAL_RELATIVE_ALT: _ALT_ABOVE_GROUND, ml.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: _ALT_ABOVE_GROUND,
     ml.MAV_FRAME_GLOBAL_TERRAIN_ALT: _ALT_ABOVE_GROUND, ml.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: _ALT_ABOVE_GROUND,
 }
+#: The global (latitude/longitude) COMMAND_INT frames a location may be given in.
+LOCATION_FRAMES = frozenset(_LOCATION_FRAMES)
 
 
 class GimbalRequestError(ValueError):
