@@ -45,7 +45,6 @@ DEFAULT_CUE_RADIUS_M = 150.0
 MAX_CUE_RADIUS_M = 5000.0
 
 
-
 class CueError(ValueError):
     """A cue that is refused; the message says why (it goes to the operator as it is)."""
 
