@@ -50,6 +50,7 @@ from typing import Any
 from tools import cli
 from tools.campaigns.experiment import build_specs, check_methods, git_provenance, run_campaign
 from tools.closed_loop import DEFAULT_PLANNER_FACTORY, build_config
+from tools.closed_loop.acquisition import TARGET_ORIGINS
 from tools.closed_loop.sensor_variant import SENSORS, with_sensor
 from tools.scenario_gen import FAMILIES, describe, generate_family, scenario_file_text
 
@@ -149,7 +150,7 @@ def make_parser() -> cli.ToolParser:
     ap.add_argument("--join-at", type=float, default=0.0, metavar="S",
                     help="the ground station joins at sim time S; the fleet loiters on its own until then "
                          "(tools.closed_loop.acquisition; default 0)")
-    ap.add_argument("--target-origin", choices=("scenario", "uniform"), default="scenario",
+    ap.add_argument("--target-origin", choices=TARGET_ORIGINS, default="scenario",
                     help="the maps' target start or one drawn on the drivable ground apart from the fleet's")
     ap.add_out("benchmark directory (resumed if it exists)")
     ap.add_workers(dask=True)

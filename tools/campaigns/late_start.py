@@ -49,6 +49,7 @@ from tools.closed_loop import (
     step_sample,
     uav_observations,
 )
+from tools.closed_loop.acquisition import TARGET_ORIGINS
 from uavworld.guidance import FleetNav, roll_commands
 
 __all__ = ["late_start_run", "main"]
@@ -121,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="comma list of late-start times, sim seconds (default 0,1,2)")
     ap.add_argument("--join-at", type=cli.arg_type(cli.parse_times), default=None, metavar="S[,S...]",
                     help="acquisition runs: the ground station joins at these sim times (module docstring)")
-    ap.add_argument("--target-origin", choices=("scenario", "uniform"), default="scenario",
+    ap.add_argument("--target-origin", choices=TARGET_ORIGINS, default="scenario",
                     help="with --join-at: the file's target start or one drawn on the drivable ground")
     ap.add_argument("--method", default="cro", help="planner method (default cro)")
     ap.add_overrides("planner config override, as in tools.experiment (repeatable)")

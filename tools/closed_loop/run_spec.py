@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicle.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario, parse_scenario
+from tools.closed_loop.acquisition import TARGET_ORIGINS
 from tools.closed_loop.planner_factory import DEFAULT_PLANNER_FACTORY
 from uavworld.seeding import planner_rng, world_seed_for
 
@@ -111,7 +112,7 @@ class RunSpec:
             raise ValueError(f"roll_lag_s must be a finite number >= 0, got {self.roll_lag_s!r}")
         if not (math.isfinite(self.join_at_s) and self.join_at_s >= 0.0):
             raise ValueError(f"join_at_s must be a finite number >= 0, got {self.join_at_s!r}")
-        if self.target_origin not in ("scenario", "uniform"):
+        if self.target_origin not in TARGET_ORIGINS:
             raise ValueError(f"target_origin must be 'scenario' or 'uniform', got {self.target_origin!r}")
         if not (math.isfinite(self.turn_gain) and 0.0 < self.turn_gain <= 2.0):
             raise ValueError(f"turn_gain must be in (0, 2], got {self.turn_gain!r}")
