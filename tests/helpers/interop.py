@@ -157,6 +157,10 @@ class MavproxyProcess:
         self.close()
 
 
+#: How every event of the MAVSDK child starts (``emit``: ``json.dumps`` of keyword arguments, ``event`` first).
+_EVENT_START = '{"event": '
+
+
 class MavsdkProbe:
     """MAVSDK (native 4.x binding) in a child process, reporting telemetry as JSON lines."""
 
@@ -185,12 +189,14 @@ class MavsdkProbe:
             if left <= 0:
                 raise TimeoutError(f"no MAVSDK event {match}; output:\n" + "\n".join(self.out.lines[-30:]))
             try:
-                self.out.wait_for(r"^\{", left, since=since)
+                self.out.wait_for(re.escape(_EVENT_START), left, since=since)
             except TimeoutError:
                 continue
             since = self.out.after_match
-            # the JSON object, without what MAVSDK's C++ log (same pipe) may have written right after it
-            ev, _ = json.JSONDecoder().raw_decode(self.out.lines[since - 1])
+            # the JSON object alone: MAVSDK's C++ log shares the pipe and may have written on the same
+            # line before it (an event missed that way once failed a fresh-clone suite) or after it
+            line = self.out.lines[since - 1]
+            ev, _ = json.JSONDecoder().raw_decode(line, line.index(_EVENT_START))
             if all((v(ev.get(k)) if callable(v) else ev.get(k) == v) for k, v in match.items()):
                 return ev
 
