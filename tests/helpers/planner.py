@@ -69,3 +69,20 @@ def run_loop(scenario, planner, seconds, seed=0):
         pending, count = step_sample(world, ticks, per_report, count, on_tick=track)
         visible_rows += int(world.visibility().any())
     return visible_rows, min_sep
+
+
+def cfunc_cost(problem, X):
+    """(n,) costs of the rows of X through the compiled cfunc, called from numba as CRO's engine calls it."""
+    from numba import njit
+
+    from gcs_planner.planning.cost_cfunc import horizon_kernel
+
+    @njit
+    def call(k, X, f, args):
+        k(X, f, *args)
+
+    cfunc, args = horizon_kernel(problem)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    f = np.zeros(X.shape[0])
+    call(cfunc, X, f, args)
+    return f

@@ -10,7 +10,6 @@ import pytest
 
 from gcs_planner.contract import UavObs
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
-from gcs_planner.planning.cost_cfunc import horizon_kernel
 from gcs_planner.planning.cost_reference import (
     cost_reference,
     terms_reference,
@@ -20,7 +19,7 @@ from gcs_planner.planning.fleet_state import FleetState
 from gcs_planner.planning.sensor_reach import los_slope, near_buildings
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.determinism import assert_identical
-from tests.helpers.planner import fleet
+from tests.helpers.planner import cfunc_cost, fleet
 from uavworld.camera import pointable_reach_m
 from uavworld.visibility import TARGET_HEIGHT_M, line_of_sight_clear
 
@@ -130,15 +129,7 @@ def test_nadir_defaults_keep_the_bits_and_the_cfunc_agrees():
     a = HorizonProblem(nadir, p.target_hyps, sc.buildings, 1.0, CostConfig()).cost(X)
     b = HorizonProblem(spelled, p.target_hyps, sc.buildings, 1.0, CostConfig()).cost(X)
     assert_identical(a, b, what="a nadir fleet with the pointable fields spelled out")
-    from numba import njit
-
-    @njit
-    def call(k, X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):
-        k(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts)
-
-    cfunc, args = horizon_kernel(p)
-    f = np.zeros(X.shape[0])
-    call(cfunc, np.ascontiguousarray(X), f, *args)
+    f = cfunc_cost(p, X)
     assert_identical(p.cost(X), f, what="the pointable cost through the cfunc")
 
 

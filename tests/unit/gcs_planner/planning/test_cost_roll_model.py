@@ -10,13 +10,12 @@ import pytest
 
 from gcs_planner.contract import UavObs
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
-from gcs_planner.planning.cost_cfunc import horizon_kernel
 from gcs_planner.planning.cost_kernel import LAG_ARCS
 from gcs_planner.planning.cost_reference import cost_reference, terms_reference
 from gcs_planner.planning.fleet_state import FleetState
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.determinism import assert_identical
-from tests.helpers.planner import fleet
+from tests.helpers.planner import cfunc_cost, fleet
 from uavworld.dynamics import GRAVITY_MPS2
 
 
@@ -53,15 +52,7 @@ def test_the_cfunc_scores_the_roll_model_like_the_kernel():
     rng = np.random.default_rng(6)
     p = _urban(CostConfig(), rng, lag=[1.0, 0.3, 0.0], gain=[0.7, 1.0, 0.9], margin=[5.0, 20.0, 0.0])
     X = np.ascontiguousarray(rng.uniform(p.lower, p.upper, (50, p.dim)))
-    from numba import njit
-
-    @njit
-    def call(k, X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):
-        k(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts)
-
-    cfunc, args = horizon_kernel(p)
-    f = np.zeros(X.shape[0])
-    call(cfunc, X, f, *args)
+    f = cfunc_cost(p, X)
     assert_identical(p.cost(X), f, what="the compiled cost kernel called from numba")
 
 
@@ -77,8 +68,8 @@ def test_defaults_are_the_paper_model_bit_for_bit():
     out = np.empty((X.shape[0], 5))
     from gcs_planner.planning.cost_kernel import terms_kernel
 
-    _, tgt, boxes, nbox, rasters, rorigin, consts = p0.kernel_inputs()
-    terms_kernel(X, uav10, tgt, boxes, nbox, rasters, rorigin, consts, out)
+    _, tgt, boxes, nbox, bins, rasters, rorigin, consts = p0.kernel_inputs()
+    terms_kernel(X, uav10, tgt, boxes, nbox, bins, rasters, rorigin, consts, out)
     assert_identical(p0.cost(X), p1.cost(X))
     assert_identical(p0.cost(X), out[:, 4])
     assert_identical(p0.rollout(X), p1.rollout(X))

@@ -11,7 +11,7 @@ from scipy.special import erfc
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
 from gcs_planner.planning.cost_reference import cost_reference, terms_reference
 from tests.helpers.determinism import assert_identical
-from tests.helpers.planner import fleet
+from tests.helpers.planner import cfunc_cost, fleet
 
 NO_BUILDINGS = np.zeros((0, 5))
 FAR_TARGET = 5000.0
@@ -131,18 +131,8 @@ def test_bad_barrier_settings_raise():
 
 def test_the_compiled_cfunc_scores_the_barrier_like_the_kernel():
     # The CRO engine calls horizon_cost_cfunc through a function pointer with problem._consts.
-    from numba import njit
-
-    from gcs_planner.planning.cost_cfunc import horizon_kernel
-
-    @njit
-    def call(k, X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):
-        k(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts)
-
     p = _close_problem(CostConfig())
     X = np.ascontiguousarray(np.random.default_rng(5).uniform(p.lower, p.upper, (20, p.dim)))
-    cfunc, args = horizon_kernel(p)
-    f = np.zeros(X.shape[0])
-    call(cfunc, X, f, *args)
+    f = cfunc_cost(p, X)
     assert_identical(p.cost(X), f, what="the compiled cost kernel called from numba")
     assert np.all(f > _close_problem(CostConfig(**OLD)).cost(X) + 1000.0)
