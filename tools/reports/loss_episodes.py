@@ -4,7 +4,10 @@ Pure post-processing of a run's truth log and decision log (the files :mod:`tool
 reads). A sample is put into one cause by the rules of :func:`tools.reports.loss_analysis.classify_run`
 (both use :func:`load_samples`): *searching* (the decision that flew it had no target estimate),
 *occluded* (some UAV's footprint, horizontal distance <= h tan theta, covered the target but no UAV
-saw it) or *out of reach* (no footprint covered it). :func:`episodes` groups the unseen samples into
+saw it) or *out of reach* (no footprint covered it). With a pointable gimbal (:class:`Pointed`) the
+footprint is the gimbal's reach (:func:`uavworld.camera.pointable_reach_m`) and the truth log's
+pointing splits it: *occluded* (some camera's actual cone, within range, held the target: the line
+of sight was blocked) and *mispointed* (within some camera's reach, in no camera's cone). :func:`episodes` groups the unseen samples into
 episodes and adds the planner's mode, the estimate error, how far out of reach the target was and
 whether it had just turned; :func:`narrate` and :func:`episode_table` put them into words and a
 Markdown table, from those numbers only. Not a paper equation: an analysis aid.
@@ -20,8 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-__all__ = ["TURN_DEG", "TURN_WINDOW_S", "Episode", "RunTotals", "Sample", "episode_table", "episodes", "load_samples",
-           "narrate"]
+import numpy as np
+
+from uavworld.camera import in_cone, pointable_reach_m
+from uavworld.visibility import TARGET_HEIGHT_M
+
+__all__ = ["TURN_DEG", "TURN_WINDOW_S", "Episode", "Pointed", "RunTotals", "Sample", "episode_table", "episodes",
+           "load_samples", "narrate"]
 
 TURN_DEG = 45.0        # heading change that counts as a turn
 TURN_WINDOW_S = 3.0    # the heading is compared between t - this and t + this around an episode's start
@@ -73,11 +81,34 @@ def _rows(path: Path, need: tuple[str, ...]) -> list[dict[str, str]]:
 
 
 @dataclass(frozen=True)
+class Pointed:
+    """A pointable gimbal's limits (``[sensor]`` of the map): half angle, tilt, range, the sight point's height."""
+
+    half_angle_rad: float
+    max_tilt_rad: float
+    max_range_m: float
+    target_height_m: float = TARGET_HEIGHT_M
+
+
+def _pointed_cause(r: dict[str, str], n: int, tx: float, ty: float, g: Pointed) -> tuple[str, float]:
+    """("occluded" | "mispointed" | "out_of_reach", miss m) of an unseen sample with a pointable gimbal."""
+    xyz = np.array([[_float(r[f"uav{k}_x"]), _float(r[f"uav{k}_y"]), _float(r.get(f"uav{k}_z"))] for k in range(1, n + 1)])
+    tgt = np.array([tx, ty, g.target_height_m])
+    reach = pointable_reach_m(xyz[:, 2] - g.target_height_m, g.half_angle_rad, g.max_tilt_rad, g.max_range_m)
+    miss = float(np.min(np.hypot(xyz[:, 0] - tx, xyz[:, 1] - ty) - reach)) if n else math.inf
+    yaw = np.radians([_float(r.get(f"uav{k}_cam_yaw_deg")) for k in range(1, n + 1)])
+    pitch = np.radians([_float(r.get(f"uav{k}_cam_pitch_deg")) for k in range(1, n + 1)])
+    if np.any(in_cone(xyz, yaw, pitch, tgt, g.half_angle_rad, g.max_range_m)):
+        return "occluded", miss
+    return ("mispointed" if miss <= 0.0 else "out_of_reach"), miss
+
+
+@dataclass(frozen=True)
 class Sample:
     """One truth-log sample: its time, cause, the planner's mode and estimate error from the decision that flew it."""
 
     t: float
-    cause: str          # "seen" | "searching" | "occluded" | "out_of_reach"
+    cause: str          # "seen" | "searching" | "occluded" | "mispointed" (pointable) | "out_of_reach"
     mode: str           # "track" | "search prior" | "search lost" | "search" (mode not logged) | "unknown"
     est_err_m: float    # nan if the decision had none (or there is no decision)
     miss_m: float       # target to the nearest UAV ground point minus the footprint radius (m)
@@ -110,14 +141,16 @@ def _decision_modes(decisions: list[dict[str, str]]) -> list[str]:
     return modes
 
 
-def load_samples(truth_csv: Path, decisions_csv: Path | None,
-                 reach_m: float) -> tuple[list[dict[str, str]], list[Sample]]:
-    """The truth rows and one :class:`Sample` per row.
+def load_samples(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
+                 pointed: Pointed | None = None) -> tuple[list[dict[str, str]], list[Sample]]:
+    """The truth rows and one :class:`Sample` per row (``pointed``: a pointable gimbal's map, see the module doc).
 
     The decision that flew sample ``t`` is the latest one logged strictly before ``t`` (with a 1 s
     sample and decision period: the one at ``t - 1``), or the one at ``t`` if none is earlier.
     """
-    truth = _rows(truth_csv, ("t", "target_x", "target_y", "visible"))
+    need = ("t", "target_x", "target_y", "visible") + (("uav1_z", "uav1_cam_yaw_deg", "uav1_cam_pitch_deg")
+                                                       if pointed is not None else ())
+    truth = _rows(truth_csv, need)
     dec = sorted(_rows(decisions_csv, ("t",)), key=lambda r: float(r["t"])) if decisions_csv else []
     dec_t = [float(r["t"]) for r in dec]
     modes = _decision_modes(dec)
@@ -136,6 +169,8 @@ def load_samples(truth_csv: Path, decisions_csv: Path | None,
             cause = "seen"
         elif d is not None and _truthy(d.get("no_target_estimate")):
             cause = "searching"
+        elif pointed is not None:
+            cause, miss = _pointed_cause(r, n, tx, ty, pointed)
         else:
             cause = "occluded" if miss <= 0.0 else "out_of_reach"
         out.append(Sample(t, cause, mode, _float(d.get("est_err_m")) if d is not None else math.nan, miss))
@@ -153,6 +188,7 @@ class Episode:
     searching: int              # sample counts by cause
     occluded: int
     out_of_reach: int
+    mispointed: int             # pointable gimbal: in reach, in no camera's cone
     mode: str                   # majority planner mode over its samples (see Sample.mode)
     err_start_m: float          # estimate error at its first and last sample (nan if none)
     err_end_m: float
@@ -187,9 +223,10 @@ def _turn(truth: list[dict[str, str]], times: list[float], t: float) -> tuple[st
     return ("turned" if d >= TURN_DEG else "straight"), d
 
 
-def episodes(truth_csv: Path, decisions_csv: Path | None, reach_m: float) -> list[Episode]:
+def episodes(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
+             pointed: Pointed | None = None) -> list[Episode]:
     """The loss episodes of one run in time order; ``reach_m`` = h tan theta (the footprint radius)."""
-    truth, samples = load_samples(truth_csv, decisions_csv, reach_m)
+    truth, samples = load_samples(truth_csv, decisions_csv, reach_m, pointed)
     times = [s.t for s in samples]
     dt = (times[-1] - times[0]) / (len(times) - 1) if len(times) > 1 else 1.0
     out: list[Episode] = []
@@ -208,7 +245,7 @@ def episodes(truth_csv: Path, decisions_csv: Path | None, reach_m: float) -> lis
         length = len(ep) * dt
         end_t = samples[j].t if j < len(samples) else None
         out.append(Episode(ep[0].t, ep[-1].t, end_t, length, causes["searching"], causes["occluded"],
-                           causes["out_of_reach"], mode, ep[0].est_err_m, ep[-1].est_err_m, ep[0].miss_m,
+                           causes["out_of_reach"], causes["mispointed"], mode, ep[0].est_err_m, ep[-1].est_err_m, ep[0].miss_m,
                            turn, dh, None if end_t is None else length, i == 0))
         i = j
     return out
@@ -220,11 +257,11 @@ def _s(x: float) -> str:
 
 def _describe(e: Episode) -> str:
     """One loss episode as a sentence: when, how long, why, what the planner did, how it ended."""
-    n = e.searching + e.occluded + e.out_of_reach
+    n = e.searching + e.occluded + e.out_of_reach + e.mispointed
     dt = e.length_s / n if n else 1.0
     by = f" by {e.miss_m:.0f} m" if e.miss_m > 0 else ""
-    counts = [(c, name) for c, name in ((e.out_of_reach, "out of reach"), (e.occluded, "occluded"),
-                                        (e.searching, "searching")) if c]
+    counts = [(c, name) for c, name in ((e.out_of_reach, "out of reach"), (e.mispointed, "mispointed"),
+                                        (e.occluded, "occluded"), (e.searching, "searching")) if c]
     if len(counts) == 1:
         why = counts[0][1] + (by if counts[0][1] == "out of reach" else "")
     else:
@@ -285,14 +322,14 @@ def _num(x: float, fmt: str = ".0f") -> str:
 def episode_table(eps: list[Episode], cap: int = 8) -> list[str]:
     """Markdown lines: the ``cap`` longest episodes in time order, and a line on how many were left out."""
     shown = sorted(sorted(eps, key=lambda e: (-e.length_s, e.start_t))[:cap], key=lambda e: e.start_t)
-    lines = ["| start t s | end t s | length s | searching | occluded | out of reach | planner | "
+    lines = ["| start t s | end t s | length s | searching | occluded | mispointed | out of reach | planner | "
              "est. error start m | est. error end m | out of reach by m (< 0: inside a footprint) | target | "
              "re-acquired after s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in shown:
         target = e.turn if math.isnan(e.heading_change_deg) else f"{e.turn} ({e.heading_change_deg:.0f} deg)"
         lines.append(f"| {e.start_t:.0f} | {'open' if e.end_t is None else f'{e.end_t:.0f}'} | {e.length_s:.0f} | "
-                     f"{e.searching} | {e.occluded} | {e.out_of_reach} | {e.mode} | {_num(e.err_start_m)} | "
+                     f"{e.searching} | {e.occluded} | {e.mispointed} | {e.out_of_reach} | {e.mode} | {_num(e.err_start_m)} | "
                      f"{_num(e.err_end_m)} | {_num(e.miss_m)} | {target} | "
                      f"{'open' if e.reacquire_s is None else f'{e.reacquire_s:.0f}'} |")
     left = len(eps) - len(shown)

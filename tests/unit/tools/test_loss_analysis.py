@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import math
 
+import pytest
+
 from tests.helpers.paths import REPO
 from tools.reports.loss_analysis import classify_run, worst_runs
 
@@ -176,10 +178,10 @@ def test_cli_episodes_section(tmp_path, capsys):
     assert main([str(root), "--episodes", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert out.read_text(encoding="utf-8") == text
-    assert "| sc | cro | 1 | 3 | 9 | 2 | 1 | 6 | 4 |" in text
+    assert "| sc | cro | 1 | 3 | 9 | 2 | 1 | 0 | 6 | 4 |" in text
     assert "### sc / cro, seed 1" in text and "Searching for 2 s before the first fix (prior search)." in text
-    assert "| 5 | 8 | 3 | 0 | 1 | 2 | track | 4 | 30 | 35 | turned (90 deg) | 3 |" in text
-    assert "| 9 | open | 4 | 0 | 0 | 4 | search lost | 58 | 61 | 400 | stopped | open |" in text
+    assert "| 5 | 8 | 3 | 0 | 1 | 0 | 2 | track | 4 | 30 | 35 | turned (90 deg) | 3 |" in text
+    assert "| 9 | open | 4 | 0 | 0 | 0 | 4 | search lost | 58 | 61 | 400 | stopped | open |" in text
     assert main([str(root)]) == 0
     assert "###" not in capsys.readouterr().out  # without the flag: the table only
 
@@ -210,3 +212,45 @@ def test_cli_reports_a_malformed_log_and_exits_2(tmp_path, capsys):
     _write(root / "runs" / "sc_cro_seed0_decisions.csv", ["est_err_m"], [[1.0]])
     assert main([str(root), "--episodes"]) == 2
     assert "sc_cro_seed0_decisions.csv: missing column(s) t" in capsys.readouterr().err
+
+
+# --- a pointable gimbal: the truth log's pointing splits the unseen samples ------------------------------
+
+def test_a_pointable_maps_unseen_samples_are_occluded_mispointed_or_out_of_reach(tmp_path):
+    from tools.reports.loss_episodes import Pointed, episodes
+
+    truth, dec = tmp_path / "p.csv", tmp_path / "p_decisions.csv"
+    head = ["t", "target_x", "target_y", "visible", "uav1_x", "uav1_y", "uav1_z", "uav1_cam_yaw_deg",
+            "uav1_cam_pitch_deg"]
+    # target at the origin, UAV 200 m up. t=1: 150 m east, camera pointed at the target (west, 53 deg
+    # down), not seen: occluded. t=2: same place, camera pointed due north: mispointed (within the
+    # 566 m reach the 600 m range leaves). t=3: 1500 m east, pointed at it: out of reach (range). t=4: seen.
+    down = -math.degrees(math.atan2(200.0 - 0.5, 150.0))
+    _write(truth, head, [[1, 0, 0, 0, 150, 0, 200, -90.0, down], [2, 0, 0, 0, 150, 0, 200, 0.0, -30.0],
+                         [3, 0, 0, 0, 1500, 0, 200, -90.0, -10.0], [4, 0, 0, 1, 150, 0, 200, -90.0, down]])
+    _write(dec, ["t", "est_err_m", "no_target_estimate"], [[t, 2.0, ""] for t in range(4)])
+    g = Pointed(math.radians(20.0), math.radians(60.0), 600.0)
+    loss = classify_run(truth, dec, reach_m=73.0, pointed=g)
+    assert (loss.searching, loss.occluded, loss.mispointed, loss.out_of_reach) == (0, 1, 1, 1)
+    # without the gimbal, the 73 m nadir footprint: everything out of reach
+    nadir = classify_run(truth, dec, reach_m=73.0)
+    assert (nadir.occluded, nadir.mispointed, nadir.out_of_reach) == (0, 0, 3)
+    (ep,) = episodes(truth, dec, 73.0, g)
+    assert (ep.occluded, ep.mispointed, ep.out_of_reach, ep.end_t) == (1, 1, 1, 4.0)
+    # a pointable analysis of a log without the pointing columns is a clear error
+    plain = tmp_path / "plain.csv"
+    _write(plain, ["t", "target_x", "target_y", "visible", "uav1_x", "uav1_y"], [[1, 0, 0, 0, 10, 0]])
+    with pytest.raises(ValueError, match="uav1_z"):
+        classify_run(plain, None, 73.0, pointed=g)
+
+
+def test_per_family_worst_runs_span_the_maps_of_a_family_and_its_sensor(tmp_path):
+    from tools.reports.loss_analysis import family_of
+
+    assert family_of("dense-pointable-m3") == "dense-pointable" and family_of("urban1") == "urban1"
+    s = tmp_path / "summary.csv"
+    _write(s, ["scenario", "method", "seed", "visible_s"], [
+        ["dense-m0", "cro", 0, 90], ["dense-m1", "cro", 0, 80], ["dense-m2", "cro", 1, 80],
+        ["dense-pointable-m0", "cro", 0, 70], ["dense-pointable-m4", "cro", 2, 95]])
+    assert worst_runs(s, None, per_family=True) == [("dense-m1", "cro", 0, 80.0), ("dense-pointable-m0", "cro", 0, 70.0)]
+    assert len(worst_runs(s, None)) == 5
