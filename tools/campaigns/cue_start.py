@@ -14,6 +14,12 @@ setting; the planner gets only the cue::
 Per run: the first fix after the join (sim seconds from the join), and the share of the
 remaining time, from that fix to the end, with the target in view (truth: any camera sees it,
 one sample per Ts); then the totals: runs with a fix within 10 s, the median and minimum share.
+
+The physical bound of each run's first fix (``bound_s``, an analysis of the truth, never given to
+the planner): at the join the nearest UAV is ``d`` from the target, so no footprint of radius
+``r`` can hold the target before ``(d - r) / (v + u)`` (``v`` the airspeed, ``u`` the target's
+speed then, as if the two drove straight at each other; occlusion and the turn onto the target
+ignored). A run whose bound exceeds 10 s cannot meet "a first fix within 10 s" whatever plans.
 """
 
 from __future__ import annotations
@@ -85,7 +91,9 @@ def cue_start_run(scenario_name: str, seed: int, join_s: float, radius_m: float,
     _, count = fly_own_loiter(world, join_s, per_report, sc.timing.sample_time_s, 0, wind.on_tick, camera_fixes)
     pending: list[TargetFix] = []
     seen_at_join = bool(world.visibility().any())
-    tgt, _ = world.target_state()
+    tgt, tvel = world.target_state()
+    d_min = float(np.min(np.hypot(world.east - tgt[0], world.north - tgt[1])))
+    bound = max(0.0, d_min - sc.map.footprint_radius_m) / (float(np.max(world.airspeed)) + float(np.hypot(*tvel)))
     o = sc.map.origin
     desk = CueDesk(sc.map, GeoOrigin(o.lat_deg, o.lon_deg, o.alt_m))
     cx, cy = draw_cue(desk, (float(tgt[0]), float(tgt[1])), radius_m, np.random.default_rng([seed, CUE_STREAM]))
@@ -104,7 +112,7 @@ def cue_start_run(scenario_name: str, seed: int, join_s: float, radius_m: float,
     after = vis[int(round(first_fix / Ts)):] if first_fix is not None else []
     return {"scenario": sc.name, "seed": seed, "join_s": join_s, "radius_m": radius_m,
             "cue_offset_m": round(math.hypot(cx - float(tgt[0]), cy - float(tgt[1])), 1), "cue": what,
-            "seen_at_join": int(seen_at_join), "first_fix_s": first_fix,
+            "seen_at_join": int(seen_at_join), "bound_s": round(bound, 1), "first_fix_s": first_fix,
             "in_view_after_fix": (sum(after) / len(after)) if after else None,
             "visible_s": Ts * sum(vis), "span_s": Ts * len(vis)}
 
@@ -137,11 +145,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ff = "never" if r["first_fix_s"] is None else f"{r['first_fix_s']:.0f} s"
         share = "n/a" if r["in_view_after_fix"] is None else f"{100 * float(r['in_view_after_fix']):.1f} %"
         print(f"{r['scenario']} seed {r['seed']} join {r['join_s']:g} s: cue {r['cue_offset_m']:.0f} m off "
-              f"({r['cue']}), seen at join {r['seen_at_join']}, first fix after {ff}, in view after it {share}, "
+              f"({r['cue']}), seen at join {r['seen_at_join']}, first fix after {ff} (bound {r['bound_s']:.0f} s), "
+              f"in view after it {share}, "
               f"visible {r['visible_s']:.0f} of {r['span_s']:.0f} s", flush=True)
     fixed = [r for r in rows if r["first_fix_s"] is not None]
     shares = np.array([float(r["in_view_after_fix"]) for r in fixed if r["in_view_after_fix"] is not None])
     within = sum(1 for r in fixed if float(r["first_fix_s"] or 0.0) <= 10.0)
+    possible = sum(1 for r in rows if float(r["bound_s"] or 0.0) <= 10.0)
+    print(f"first fix within 10 s physically possible (bound <= 10 s) in {possible} of {len(rows)} runs")
     print(f"{len(rows)} runs: first fix within 10 s in {within}, never in {len(rows) - len(fixed)}; in view after "
           f"the first fix: median {100 * np.median(shares):.1f} %, min {100 * shares.min():.1f} %, "
           f">= 97 % in {int((shares >= 0.97).sum())} of {len(shares)}" if shares.size else f"{len(rows)} runs, no fix")
