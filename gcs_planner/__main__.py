@@ -7,6 +7,7 @@ Usage::
         [--out udp:HOST:PORT] [--signing-key KEY] [--summary PATH.json] [--tlog PATH] [--seed K]
         [--lockstep [--ack-timeout S]]   # pace a sim-vehicle --lockstep: deterministic runs
         [--cue X,Y[,R]]                  # an operator's cue: the target within R m of (X, Y)
+        [--set KEY=VALUE ...]            # planner settings, e.g. horizon_steps=8
     gcs-planner demo [...]     # the quick start: simulator + planner, see tools.demo
 
 ``--duration S`` counts from the first decision (the run ends at its sim time + S), not from
@@ -15,7 +16,9 @@ the background, where the shell ignores SIGINT). Exit status: 0 done, 2 bad argu
 lockstep mismatch (``--lockstep`` facing a simulator not in lockstep, or a held lockstep
 simulator facing a ground station without it), 3 no vehicle ever answered within
 ``--idle-exit`` seconds, 130 interrupted before the run. A ``--cue`` outside the map, in a
-building or malformed is refused with exit status 2 (:mod:`gcs_planner.cue`).
+building or malformed is refused with exit status 2 (:mod:`gcs_planner.cue`), and so is a
+``--set`` key the planner's config does not have (checked in the planner's worker, which
+imports the planners: :mod:`gcs_planner.planning.config_overrides`).
 """
 
 from __future__ import annotations
@@ -101,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cue", default=None, metavar="X,Y[,R]",
                    help="an operator's cue: the target is within R m (default 150) of X m east, Y m north of "
                         "the map origin; the search starts from it (refused: exit 2)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a planner setting, repeatable: e.g. horizon_steps=8, cost.w_ac=50, cro.c1=0.3, "
+                        "search.prior=fleet (docs/ground-station.md; an unknown key: exit 2)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p
 
@@ -157,6 +163,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     from gcs_planner.app import AppConfig
     from gcs_planner.cue import parse_cue_arg
     from gcs_planner.fleet.obstacles import ObstacleConfig
+    from gcs_planner.planning.config_overrides import parse_set_args
 
     urls = vehicle_urls(args)
     cue = None if args.cue is None else parse_cue_arg(args.cue)
@@ -169,6 +176,7 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         timeout_s=args.timeout, planner_executor=args.planner_executor,
         obstacles=ObstacleConfig(lost_obstacles=args.lost_forget > 0, lost_forget_s=max(0.0, args.lost_forget)),
         lockstep=args.lockstep, ack_timeout_s=args.ack_timeout, roll_id=not args.no_roll_id, cue=cue,
+        overrides=parse_set_args(args.set),
     )
 
 
@@ -210,6 +218,7 @@ def _main(args: argparse.Namespace) -> int:
     # planner and its map tables) run while this process loads the map, imports the rest and
     # brings the links up.
     from gcs_planner.planner_worker import PlannerWorker
+    from gcs_planner.planning.config_overrides import parse_set_args
 
     host = PlannerWorker(args.planner_executor)
     host.preload()
@@ -219,11 +228,15 @@ def _main(args: argparse.Namespace) -> int:
         scenario = load_map(args.scenario)
         vehicle_urls(args)
         check_cue_arg(args.cue, scenario)
+        overrides = parse_set_args(args.set)
+        bad = host.check_config(args.method, scenario, args.max_evals, overrides) if overrides else ""
+        if bad:
+            raise ValueError(f"--set: {bad}")
     except (MapError, ValueError) as exc:
         print(f"gcs-planner: error: {exc}", file=sys.stderr)
         host.shutdown()
         return 2
-    host.start_warm_up(args.method, scenario, args.seed, args.max_evals)
+    host.start_warm_up(args.method, scenario, args.seed, args.max_evals, overrides)
     submitted = time.monotonic()
     from gcs_planner.adapters.observers import attach_observers
     from gcs_planner.app import GroundStation

@@ -6,29 +6,26 @@ Wiring only; each concept is its own module:
   ``link[<url>]`` task per vehicle (heartbeat / setpoint / watchdog / bring-up sub-tasks);
   links are async context managers (their sockets) entered before the TaskGroup starts and
   closed after its tasks are done;
-- :mod:`gcs_planner.fleet.known_fleet` (with :mod:`gcs_planner.fleet`): what is known of each
-  vehicle; :mod:`gcs_planner.fleet.obstacles`: piloted and lost vehicles as obstacle rows;
+- :mod:`gcs_planner.fleet.known_fleet` (with :mod:`gcs_planner.fleet`): what is known of each vehicle;
+  :mod:`gcs_planner.fleet.obstacles`: piloted and lost vehicles as obstacle rows;
 - :mod:`gcs_planner.decision_loop`: the ``planner.tick`` task (decision timing, pause, commands),
   paced in lockstep by :mod:`gcs_planner.link.lockstep`;
 - :mod:`gcs_planner.planner_worker`: the planner off the event loop (a spawned worker process by
   default, ``--planner-executor thread`` for a worker thread), so heartbeats and setpoints
   keep flowing whatever a decision costs (the summary records each link's largest gap
   between two setpoints as evidence);
-- :mod:`gcs_planner.adapters.observers`: Rerun / MQTT behind one
-  :class:`~gcs_planner.adapters.observers.Observer` protocol (async context managers too,
-  entered like the links);
-- ``router[<url>]`` per ``--out`` (:mod:`gcs_planner.link.router`) and ``run.stop`` (duration /
-  idle guard, :meth:`GroundStation._stop_guard`).
+- :mod:`gcs_planner.adapters.observers`: Rerun / MQTT behind one :class:`~gcs_planner.adapters.
+  observers.Observer` protocol (async context managers too, entered like the links);
+- ``router[<url>]`` per ``--out`` (:mod:`gcs_planner.link.router`), ``run.stop`` (duration / idle guard).
 
-Lockstep (``--lockstep``): the ground station paces the simulator; a vehicle that refuses the
-handshake ends the run (:attr:`GroundStation.error`, the CLI exits 2). Without it, a simulator
-held in lockstep (its HELD_TEXT STATUSTEXT, no sim progress for ``min(idle_exit_s, 10)`` wall
-seconds) ends the run the same way, with the hint to run with ``--lockstep``.
+Lockstep (``--lockstep``): the ground station paces the simulator; a vehicle that refuses the handshake
+ends the run (:attr:`GroundStation.error`, the CLI exits 2). Without it, a simulator held in lockstep
+(its HELD_TEXT STATUSTEXT, no sim progress for ``min(idle_exit_s, 10)`` wall seconds) ends the run
+the same way, with the hint to run with ``--lockstep``.
 
-Duration. ``duration_s`` (``--duration``) counts from the first decision: the run ends at
-the sim time of the first decision + ``duration_s`` (a planner started after the vehicles
-booted still flies the whole duration; before the first decision the vehicles loiter on
-their own).
+Duration. ``duration_s`` (``--duration``) counts from the first decision: the run ends at the sim
+time of the first decision + ``duration_s`` (a planner started after the vehicles booted still
+flies the whole duration; before the first decision the vehicles loiter on their own).
 """
 
 from __future__ import annotations
@@ -83,12 +80,13 @@ log = logging.getLogger(__name__)
 class AppConfig:
     """Everything the CLI decides (the flags of :mod:`gcs_planner.__main__`, same names and units).
 
-    ``obstacles`` are the piloted and lost vehicles' settings (:class:`ObstacleConfig`), ``link``
-    the link tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s``
-    is the wall time without an answer after which a bring-up is taken to need sim time (an
-    impaired uplink) and a span is released (long enough for a loaded machine). ``roll_id``: identify
-    each vehicle's roll response online and fly it (:mod:`gcs_planner.fleet.roll_tracker`). ``cue``:
-    ``--cue X,Y,R``, an operator's cue for the first decision (:mod:`gcs_planner.cue`).
+    ``obstacles`` are the piloted and lost vehicles' settings (:class:`ObstacleConfig`), ``link`` the link
+    tuning (its ``lockstep`` is set from ``lockstep``); in lockstep, ``bringup_stall_s`` is the wall time
+    without an answer after which a bring-up is taken to need sim time (an impaired uplink) and a span
+    is released (long enough for a loaded machine). ``roll_id``: identify each vehicle's roll response
+    online and fly it (:mod:`gcs_planner.fleet.roll_tracker`). ``cue``: ``--cue X,Y,R``, an operator's
+    cue for the first decision (:mod:`gcs_planner.cue`). ``overrides``: ``--set KEY=VALUE`` pairs of
+    the planner's config (:mod:`gcs_planner.planning.config_overrides`).
     """
 
     scenario: str
@@ -118,6 +116,7 @@ class AppConfig:
     bringup_stall_s: float = 2.0
     roll_id: bool = True
     cue: tuple[float, float, float] | None = None
+    overrides: tuple[tuple[str, str], ...] = ()
 
 
 class GroundStation:
@@ -166,7 +165,7 @@ class GroundStation:
             self.scenario, self.fleet, self.links, self.host, method=cfg.method, seed=cfg.seed,
             max_evals=cfg.max_evals, solve_guard_s=cfg.solve_guard_s, duration_s=self.duration_s,
             obstacles=self._obstacles, alive=self.alive, on_decision=self.observers.decision,
-            identify=cfg.roll_id)
+            identify=cfg.roll_id, overrides=cfg.overrides)
         self.pacer = LockstepPacer(
             self.links, self.fleet, physics_rate_hz=sc.timing.physics_rate_hz, sample_time_s=self.sample_time_s,
             ack_timeout_s=cfg.ack_timeout_s, handshake_timeout_s=link_cfg.handshake_timeout_s,
@@ -188,8 +187,9 @@ class GroundStation:
 
     def prepare(self) -> float:
         """Start the planner worker and warm it up (blocking; else the first decision waits for it)."""
-        self.host.start_warm_up(self.cfg.method, self.scenario, self.cfg.seed, self.cfg.max_evals)
-        return self.host.warm_up_blocking(self.cfg.method, self.scenario, self.cfg.max_evals)
+        c = self.cfg
+        self.host.start_warm_up(c.method, self.scenario, c.seed, c.max_evals, c.overrides)
+        return self.host.warm_up_blocking(c.method, self.scenario, c.max_evals, overrides=c.overrides)
 
     # ------------------------------------------------------------------ views of the decision loop
 
@@ -428,8 +428,8 @@ class GroundStation:
             exit_reason=self.exit_reason, first_decision_t_s=loop.first_decision_t,
             startup_wall_s=None if loop.first_decision_mono is None else loop.first_decision_mono - self.started_mono,
             first_decision_ms=1000 * loop.decision_s[0] if loop.decision_s else None,
-            extra={"routers": [r.counters() for r in self.routers],
-                   "source": self.scenario.source, "planner_executor": self.host.kind,
+            extra={"routers": [r.counters() for r in self.routers], "source": self.scenario.source,
+                   "planner_executor": self.host.kind, "planner_set": dict(self.cfg.overrides),
                    "cpu_s_main_process": time.process_time(), "decision_log": loop.decision_rows,
                    "commands": self.commands, "decision_wall_log": loop.decision_wall_rows,
                    "lockstep": self.cfg.lockstep, "lockstep_steps": self.pacer.steps if self.pacer else 0,

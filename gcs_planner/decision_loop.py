@@ -45,6 +45,7 @@ from gcs_planner.cue import Cue
 from gcs_planner.fleet.known_fleet import KnownFleet
 from gcs_planner.fleet.vehicle_clock import VehicleClock
 from gcs_planner.link.lockstep import LockstepPacer
+from gcs_planner.planning.config_overrides import Overrides
 from uavworld.arrays import F64
 from uavworld.map import CityMap
 
@@ -93,11 +94,11 @@ class PlannerHost(Protocol):
     built: bool
     kind: str
 
-    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
+    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None, overrides: Overrides = ()) -> float:
         """Load the planner's compiled code; the seconds it took."""
 
     async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
-                    guard_s: float | None) -> str:
+                    guard_s: float | None, overrides: Overrides = ()) -> str:
         """Build the planner (wall-clock guard ``guard_s``, None: evaluations only); a line for the log."""
 
     async def decide(self, t_s: float, uavs: Sequence[UavObs],
@@ -148,7 +149,7 @@ class DecisionLoop:
         links: the vehicle links.
         host: the planner host.
         method: planner method at start.
-        seed, max_evals, solve_guard_s: planner settings.
+        seed, max_evals, solve_guard_s, overrides: planner settings (``overrides``: ``--set``).
         duration_s: sim seconds to fly from the first decision.
         obstacles: ``obstacles(t_plan)`` -> extra obstacle rows for a decision.
         alive: ``alive()`` -> system ids whose link is up (their clocks schedule decisions).
@@ -161,7 +162,7 @@ class DecisionLoop:
                  seed: int, max_evals: int | None, solve_guard_s: float | None, duration_s: float,
                  obstacles: Callable[[float], list[UavObs]], alive: Callable[[], set[int]],
                  on_decision: Callable[[Decision, list[UavObs], list[TargetFix]], None],
-                 identify: bool = True) -> None:
+                 identify: bool = True, overrides: Overrides = ()) -> None:
         self.scenario = scenario
         self.sample_time_s = scenario.timing.sample_time_s
         self.fleet = fleet
@@ -171,6 +172,7 @@ class DecisionLoop:
         self.method_at_start = method
         self.seed = seed
         self.max_evals = max_evals
+        self.overrides = overrides
         self.solve_guard_s = solve_guard_s
         self.duration_s = duration_s
         self._obstacles = obstacles
@@ -258,7 +260,7 @@ class DecisionLoop:
     async def _warm_up(self) -> None:
         warm = math.nan
         try:
-            warm = await self.host.warm_up(self.method, self.scenario, self.max_evals)
+            warm = await self.host.warm_up(self.method, self.scenario, self.max_evals, self.overrides)
             log.info("planner %s warmed up in %.2f s", self.method, warm)
         except Exception:  # noqa: BLE001 - the real decisions will report the problem
             log.exception("planner warm-up failed")
@@ -340,7 +342,7 @@ class DecisionLoop:
             guard: float | None = None  # lockstep: evaluations only, the same decisions at any pace
             if clk is not None:
                 guard = self.solve_guard_s if self.solve_guard_s is not None else 0.6 * Ts / max(1.0, clk.rate)
-            info = await self.host.build(self.method, self.scenario, self.seed, self.max_evals, guard)
+            info = await self.host.build(self.method, self.scenario, self.seed, self.max_evals, guard, self.overrides)
             log.info("planner %s (%s executor): seed %d, %s (%s)", self.method, self.host.kind, self.seed,
                      info, "lockstep" if clk is None else f"sim rate {clk.rate:.2f}")
         by_sysid = {lk.sysid: lk for lk in self.links if lk.sysid is not None}

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from gcs_planner.contract import Decision, TargetFix, UavObs
+from gcs_planner.planning.config_overrides import Overrides, apply_overrides
 from uavworld.map import CityMap
 from uavworld.seeding import planner_rng
 
@@ -34,7 +35,7 @@ if TYPE_CHECKING:  # the planners are imported in the worker only (numba stays o
     from gcs_planner.planning.lgvf import LgvfPlanner
     from gcs_planner.planning.rhc import RhcPlanner
 
-__all__ = ["PlannerWorker", "process_start_mono"]
+__all__ = ["PlannerWorker", "planner_config", "process_start_mono"]
 
 #: The planner of this (worker) process or thread host, keyed by host id.
 _PLANNERS: dict[int, RhcPlanner | LgvfPlanner] = {}
@@ -43,22 +44,44 @@ _WARM_MARKS: dict[str, float] = {}
 #: this worker's CPU seconds (``time.process_time()``, the whole process) at the warm-up's end
 _WARM_CPU: dict[str, float] = {}
 #: Planners the warm-up built ahead of the first decision, keyed by host id, with their
-#: (method, map source, seed, max_evals): :func:`_build` takes one that matches.
-_READY: dict[int, tuple[tuple[str, str, int, int | None], RhcPlanner | LgvfPlanner]] = {}
+#: (method, map source, seed, max_evals, overrides): :func:`_build` takes one that matches.
+_READY: dict[int, tuple[tuple[str, str, int, int | None, Overrides], RhcPlanner | LgvfPlanner]] = {}
 
 _T = TypeVar("_T")
 
 
-def _make(method: str, scenario: CityMap, seed: int, max_evals: int | None,
-          guard_s: float | None) -> RhcPlanner | LgvfPlanner:
-    from gcs_planner.planning.methods import default_config, make_planner
+def planner_config(method: str, scenario: CityMap, max_evals: int | None, overrides: Overrides = ()) -> Any:
+    """The planner's config: the method's default for the map, ``overrides`` (``--set``), then ``max_evals``.
 
-    cfg = default_config(method, scenario)
-    cfg = dataclasses.replace(cfg, max_time_s=guard_s)
+    Raises:
+        ValueError: an unknown key or a value that does not convert (naming it).
+    """
+    from gcs_planner.planning.methods import default_config
+
+    cfg = apply_overrides(default_config(method, scenario), overrides, method)
+    if max_evals is not None:
+        cfg = dataclasses.replace(cfg, max_evals=max_evals)
+    return cfg
+
+
+def _make(method: str, scenario: CityMap, seed: int, max_evals: int | None,
+          guard_s: float | None, overrides: Overrides = ()) -> RhcPlanner | LgvfPlanner:
+    from gcs_planner.planning.methods import make_planner
+
+    cfg = dataclasses.replace(planner_config(method, scenario, None, overrides), max_time_s=guard_s)
     if max_evals is not None:
         cfg = dataclasses.replace(cfg, max_evals=max_evals)
     rng = planner_rng(seed)  # child 1 of the run seed (uavworld.seeding), as in-process
     return make_planner(method, scenario, rng, cfg)
+
+
+def _check(method: str, scenario: CityMap, max_evals: int | None, overrides: Overrides) -> str:
+    """'' if :func:`planner_config` builds from these settings, else its error (an unknown ``--set`` key...)."""
+    try:
+        planner_config(method, scenario, max_evals, overrides)
+    except (ValueError, TypeError) as exc:
+        return str(exc)
+    return ""
 
 
 def _set_guard(planner: RhcPlanner | LgvfPlanner, guard_s: float | None) -> None:
@@ -70,24 +93,25 @@ def _set_guard(planner: RhcPlanner | LgvfPlanner, guard_s: float | None) -> None
 
 
 def _build(key: int, method: str, scenario: CityMap, seed: int, max_evals: int | None,
-           guard_s: float | None) -> str:
+           guard_s: float | None, overrides: Overrides = ()) -> str:
     """The planner of host ``key``: the one :func:`_warm_up` built for these settings, else a new one.
 
     A planner is built from (method, map, seed, budget) alone (its guard is a setting read at each
     decision), so the pre-built one and one built now are the same planner.
     """
     ready = _READY.pop(key, None)
-    if ready is not None and ready[0] == (method, scenario.source, seed, max_evals):
+    if ready is not None and ready[0] == (method, scenario.source, seed, max_evals, overrides):
         planner = ready[1]
         _set_guard(planner, guard_s)
         how = "built during the warm-up"
     else:
-        planner = _make(method, scenario, seed, max_evals, guard_s)
+        planner = _make(method, scenario, seed, max_evals, guard_s, overrides)
         how = "built now"
     _PLANNERS[key] = planner
     guard = f"{guard_s:.3f} s" if guard_s is not None else "off (lockstep: evaluations only)"
     budget = getattr(getattr(planner, "config", None), "max_evals", None)
-    return f"max_evals {budget}, solve guard {guard}, {how}"
+    tuned = "".join(f", {k}={v}" for k, v in overrides)
+    return f"max_evals {budget}, solve guard {guard}{tuned}, {how}"
 
 
 def _set_weights(key: int, weights: Mapping[str, float]) -> dict[str, float]:
@@ -149,7 +173,7 @@ def _decide(key: int, t_s: float, uavs: Sequence[UavObs], fixes: Sequence[Target
 
 
 def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | None = None,
-             seed: int | None = None) -> float:
+             seed: int | None = None, overrides: Overrides = ()) -> float:
     """Load every compiled kernel and cache a decision uses, so nothing compiles in flight.
 
     With ``key`` and ``seed``, the run's planner is built now too (:func:`_build` takes it) and its
@@ -165,13 +189,13 @@ def _warm_up(method: str, scenario: CityMap, max_evals: int | None, key: int | N
     import gcs_planner.planning.rhc  # noqa: F401 - numba and the compiled kernels' caches
 
     marks["worker_imports"] = time.monotonic()
-    planner = _make(method, scenario, 0 if seed is None else seed, max_evals, None)
+    planner = _make(method, scenario, 0 if seed is None else seed, max_evals, None, overrides)
     searcher = getattr(planner, "searcher", None)
     if searcher is not None:
         searcher.prepare()
     marks["planner_built"] = time.monotonic()
     if key is not None and seed is not None:
-        _READY[key] = ((method, scenario.source, seed, max_evals), planner)
+        _READY[key] = ((method, scenario.source, seed, max_evals, overrides), planner)
         planner = copy.deepcopy(planner)
     from gcs_planner.planning.rhc import RhcPlanner
 
@@ -276,16 +300,22 @@ class PlannerWorker:
         if self._preloading is None:
             self._preloading = self._executor.submit(_preload)
 
-    def start_warm_up(self, method: str, scenario: CityMap, seed: int, max_evals: int | None) -> None:
+    def check_config(self, method: str, scenario: CityMap, max_evals: int | None, overrides: Overrides,
+                     timeout_s: float = 300.0) -> str:
+        """Blocking: '' if the planner's config builds in the worker from these settings, else the error."""
+        return str(self._executor.submit(_check, method, scenario, max_evals, overrides).result(timeout_s))
+
+    def start_warm_up(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
+                      overrides: Overrides = ()) -> None:
         """Start the worker and its warm-up now, without waiting (:meth:`warm_up` waits for it).
 
         The warm-up also builds the run's planner for ``seed`` (the first decision then only
         sets its solve guard), so it runs while the links are brought up.
         """
         if self._warming is None and self.warmed is None:
-            self._warming = self._executor.submit(_warm_up, method, scenario, max_evals, self._key, seed)
+            self._warming = self._executor.submit(_warm_up, method, scenario, max_evals, self._key, seed, overrides)
 
-    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None) -> float:
+    async def warm_up(self, method: str, scenario: CityMap, max_evals: int | None, overrides: Overrides = ()) -> float:
         """Wait for the warm-up :meth:`start_warm_up` started (or run one now); its time in seconds."""
         if self.warmed is not None:
             return self.warmed
@@ -293,21 +323,21 @@ class PlannerWorker:
             warmed: float = await asyncio.wrap_future(self._warming)
             self.warmed = warmed
         else:
-            self.warmed = float(await self._call(_warm_up, method, scenario, max_evals))
+            self.warmed = float(await self._call(_warm_up, method, scenario, max_evals, None, None, overrides))
         self.warm_marks, self.warm_cpu_s = await self._call(_warm_marks)
         return self.warmed
 
     def warm_up_blocking(self, method: str, scenario: CityMap, max_evals: int | None,
-                         timeout_s: float = 300.0) -> float:
+                         timeout_s: float = 300.0, overrides: Overrides = ()) -> float:
         """Start the worker and load the planner's compiled code now (before any link opens)."""
-        fut = self._warming or self._executor.submit(_warm_up, method, scenario, max_evals)
+        fut = self._warming or self._executor.submit(_warm_up, method, scenario, max_evals, None, None, overrides)
         self.warmed = float(fut.result(timeout_s))
         return self.warmed
 
     async def build(self, method: str, scenario: CityMap, seed: int, max_evals: int | None,
-                    guard_s: float | None) -> str:
-        """Build the planner in the worker (seeded from ``seed``, wall-clock guard ``guard_s``)."""
-        info = await self._call(_build, self._key, method, scenario, seed, max_evals, guard_s)
+                    guard_s: float | None, overrides: Overrides = ()) -> str:
+        """Build the planner in the worker (seeded from ``seed``, wall-clock guard ``guard_s``, ``--set`` overrides)."""
+        info = await self._call(_build, self._key, method, scenario, seed, max_evals, guard_s, overrides)
         self.built = True
         return str(info)
 

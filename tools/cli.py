@@ -15,8 +15,10 @@ Every tool builds its parser with :class:`ToolParser`, so all of them
 
 The grammars are plain functions, one each: :func:`parse_seeds` (``0-9``, ``0,3,5``,
 ``0-2,7``), :func:`parse_times` and :func:`parse_floats` (comma lists of numbers),
-:func:`comma_list` (names), :func:`parse_set_args` (``KEY=VALUE`` pairs). Light on purpose:
-nothing here imports the simulator, the ground station or the closed loop, or starts anything.
+:func:`comma_list` (names), :func:`parse_set_args` (``KEY=VALUE`` pairs, the ground station's own
+grammar from :mod:`gcs_planner.planning.config_overrides`, a module that imports nothing else).
+Light on purpose: nothing here imports the simulator, the ground station's machinery or the
+closed loop, or starts anything.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import re
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NoReturn, TypeVar
+
+from gcs_planner.planning.config_overrides import parse_set_args
 
 __all__ = [
     "ToolParser",
@@ -112,25 +116,6 @@ def comma_list(values: str | Iterable[str]) -> list[str]:
     for v in items:
         out.extend(x.strip() for x in v.split(",") if x.strip())
     return list(dict.fromkeys(out))
-
-
-def parse_set_args(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
-    """``["cro.c1=0.3", ...]`` -> ``(("cro.c1", "0.3"), ...)``: the ``--set KEY=VALUE`` grammar.
-
-    Key and value are stripped; the value may contain ``=``. What a key means is
-    :mod:`tools.closed_loop.planner_config`'s business.
-
-    Raises:
-        ValueError: an item without ``=`` or with an empty key.
-    """
-    out = []
-    for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        out.append((key, value.strip()))
-    return tuple(out)
 
 
 def positive_int(text: str) -> int:

@@ -181,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="never spawn a Rerun viewer")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording at all")
     p.add_argument("--max-evals", type=int, default=None, help="planner budget per decision, >= 1")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="pass to the ground station: a planner setting (gcs-planner --set), repeatable")
     p.add_argument("--planner-executor", choices=("process", "thread"), default="process",
                    help="where the ground station runs its decisions (default: a worker process)")
     p.add_argument("--link-outage", action="append", default=[], metavar="SYSID:T0:T1",
@@ -349,6 +351,8 @@ def build_commands(args: argparse.Namespace, plan: DemoPlan, run_dir: Path, base
         gcs_args.append("--lockstep")
     if args.max_evals is not None:
         gcs_args += ["--max-evals", str(args.max_evals)]
+    for kv in args.set:
+        gcs_args += ["--set", kv]
     gcs_args += ["--planner-executor", args.planner_executor]
     if not args.no_rerun:
         gcs_args += ["--recording-id", recording_id, "--rerun", f"save={part_path(rrd, 'planner')}"]

@@ -42,3 +42,37 @@ async def test_the_planner_built_in_the_warm_up_decides_as_a_fresh_one() -> None
         assert "built now" in await host.build("cro", CITY, 6, 300, None)
     finally:
         host.shutdown()
+
+
+async def test_set_overrides_reach_the_planner_and_a_bad_key_is_refused_before_the_run() -> None:
+    host = PlannerWorker("thread")
+    try:
+        sets = (("horizon_steps", "8"), ("cost.w_ac", "50"))
+        assert host.check_config("cro", CITY, 300, sets) == ""
+        err = host.check_config("cro", CITY, 300, (("horizon_stepz", "8"),))
+        assert "horizon_stepz" in err
+        assert "horizon_steps" in host.check_config("cro", CITY, 300, (("horizon_steps", "eight"),))
+        host.start_warm_up("cro", CITY, 5, 300, sets)
+        assert await host.warm_up("cro", CITY, 300, sets) > 0
+        info = await host.build("cro", CITY, 5, 300, None, sets)
+        assert "built during the warm-up" in info and "horizon_steps=8" in info
+        for k in range(4):  # the search, then tracking on the fix of k = 2, 3
+            d, _ = await host.decide(float(k), _uavs(), _fixes(k))
+        assert d.plan.shape == (3, 8)  # the horizon of --set horizon_steps=8
+        fresh = _make("cro", CITY, 5, 300, None, sets)
+        assert fresh.config.horizon_steps == 8 and fresh.config.cost.w_ac == 50.0
+        # other settings: the warm-up's planner is not taken
+        assert "built now" in await host.build("cro", CITY, 5, 300, None, (("horizon_steps", "6"),))
+    finally:
+        host.shutdown()
+
+
+def test_gcs_planner_refuses_an_unknown_set_key_with_exit_2(capsys) -> None:
+    from gcs_planner.__main__ import main
+
+    rc = main(["--scenario", "urban1", "--fleet", "1", "--planner-executor", "thread", "--set", "horizon_stepz=8"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "error: --set" in err and "horizon_stepz" in err
+    assert main(["--scenario", "urban1", "--fleet", "1", "--planner-executor", "thread", "--set", "nokey"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
