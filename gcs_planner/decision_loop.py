@@ -281,11 +281,11 @@ class DecisionLoop:
         next_t: float | None = None
         engaged_t: float | None = None  # sim time the first vehicle was seen plannable
         while True:
-            clk = self.fleet.reference_clock(self._alive())
+            wall = time.monotonic()
+            clk = self.fleet.reference_clock(self._alive(), wall)
             if clk is None:
                 await asyncio.sleep(0.02)
                 continue
-            wall = time.monotonic()
             t = clk.now(wall)
             if next_t is None or t < next_t - 2 * Ts:  # first decision or a restarted sim clock
                 # The first decision as soon as one vehicle is engaged, the sim rate is

@@ -31,7 +31,9 @@ process share one sim clock; separate autopilots (ArduPilot SITL instances) each
 so every clock is aligned onto one fleet time base (its offset, :meth:`KnownFleet._align`) and
 every time stored here (report times, fix and wind stamps, the separation tracks) is fleet
 time. The fleet clock (what decisions are scheduled on) is the aligned clock of the lowest
-(alive) system id.
+(alive) system id whose extrapolation has not stopped for want of reports (a vehicle silent
+for :data:`~gcs_planner.fleet.vehicle_clock.MAX_AHEAD_S` but not yet lost hands over to the
+next one).
 
 Silence at a known sim time (:meth:`KnownFleet.pin_time`: in lockstep the ground station paces
 the simulator, :mod:`gcs_planner.link.lockstep`, and knows the sim time exactly, the
@@ -150,26 +152,33 @@ class KnownFleet:
         idle_wall = wall_s - tr.last_rx_wall
         return idle_wall > 0.2 and tr.silent_for_sim_s(wall_s) > self.silence_s
 
-    def reference_clock(self, alive: set[int] | None = None) -> VehicleClock | None:
-        """The fleet clock: the running clock (aligned to the fleet time base) of the lowest (alive) system id."""
-        for sysid in sorted(self.tracks):
-            if alive is not None and sysid not in alive:
-                continue
-            clk = self.tracks[sysid].clock
-            if clk.running:  # aligned at each report (KnownFleet.on_time)
-                return clk
-        return None
+    def reference_clock(self, alive: set[int] | None = None, wall_s: float | None = None) -> VehicleClock | None:
+        """The fleet clock: the running clock (aligned to the fleet time base) of the lowest (alive) system id.
+
+        With ``wall_s``, a clock whose extrapolation has stopped (nothing reported for
+        :attr:`~gcs_planner.fleet.vehicle_clock.VehicleClock.ahead_s`, see its
+        :meth:`~gcs_planner.fleet.vehicle_clock.VehicleClock.stale`) gives way to the next one
+        that is not stale, so the fleet time goes on while a silent vehicle is not yet lost.
+        """
+        running = [self.tracks[s].clock for s in sorted(self.tracks)
+                   if (alive is None or s in alive) and self.tracks[s].clock.running]
+        if wall_s is not None:
+            fresh = next((c for c in running if not c.stale(wall_s)), None)
+            if fresh is not None:
+                return fresh
+        return running[0] if running else None
 
     def _align(self, tr: VehicleTrack, wall_s: float) -> None:
         """Put ``tr``'s clock on the fleet time base (see :mod:`gcs_planner.fleet.vehicle_clock`).
 
         The base is the clock of the lowest system id heard within the last second whose offset
-        is known; the first clock to run defines it (offset 0), a clock with no other to compare
+        is known and whose extrapolation has not stopped (a silent clock no longer moves); the first clock to run defines it (offset 0), a clock with no other to compare
         with keeps its offset, and a restarted one (offset unknown) is aligned to the others, so
         the fleet time goes on across a restart of any one vehicle.
         """
         ref = next((o for s, o in sorted(self.tracks.items()) if o is not tr and o.clock.running
-                    and o.clock.offset_known and wall_s - o.last_rx_wall < 1.0), None)
+                    and o.clock.offset_known and wall_s - o.last_rx_wall < 1.0
+                    and not o.clock.stale(wall_s)), None)
         if ref is None or (tr.clock.offset_known and tr.sysid < ref.sysid):
             tr.clock.offset_known = True  # the base (or alone): its offset stays
             return
@@ -177,7 +186,7 @@ class KnownFleet:
 
     def now(self, wall_s: float, alive: set[int] | None = None) -> float | None:
         """The fleet clock's sim time at monotonic ``wall_s`` (None: no clock running yet)."""
-        clk = self.reference_clock(alive)
+        clk = self.reference_clock(alive, wall_s)
         return None if clk is None else clk.now(wall_s)
 
     # ------------------------------------------------------------------ message handlers

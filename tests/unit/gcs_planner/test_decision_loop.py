@@ -64,9 +64,32 @@ def _station():
     return gs, lk
 
 
+async def _run_reporting(gs):
+    """The decision loop, with vehicle 1 reporting its sim time (rate 2) every 10 ms meanwhile.
+
+    A vehicle that reports nothing is silent: its clock stops 1 s of sim time after its last
+    report (gcs_planner.fleet.vehicle_clock.MAX_AHEAD_S), and so would the decisions.
+    """
+    tr = gs.fleet.track(1)
+    w1 = time.monotonic() - 0.5  # the fixture's report of 11.0 s
+
+    async def feed():
+        while True:
+            w = time.monotonic()
+            tr.clock.update(11.0 + 2.0 * (w - w1), w)
+            tr.last_rx_wall = w
+            await asyncio.sleep(0.01)
+
+    feeder = asyncio.ensure_future(feed())
+    try:
+        await gs.decision_loop.run()
+    finally:
+        feeder.cancel()
+
+
 async def test_a_pause_that_arrives_during_a_decision_is_held():
     gs, lk = _station()
-    task = asyncio.create_task(gs.decision_loop.run())
+    task = asyncio.create_task(_run_reporting(gs))
     try:
         await asyncio.wait_for(gs.host.started.wait(), 10)
         rep = gs.handle_command({"cmd": "pause"})  # while the decision is being computed
@@ -94,7 +117,7 @@ async def test_a_pause_that_arrives_during_a_decision_is_held():
 async def test_the_run_ends_duration_after_the_first_decision():
     gs, lk = _station()
     gs.host.release.set()
-    task = asyncio.create_task(gs.decision_loop.run())
+    task = asyncio.create_task(_run_reporting(gs))
     try:
         await asyncio.wait_for(gs.host.returned.wait(), 10)
         assert gs.end_t == pytest.approx(gs.decision_loop.first_decision_t + gs.duration_s)
@@ -124,7 +147,7 @@ async def test_a_decision_sends_its_regions_of_interest_and_a_nadir_one_none(aim
     sent: list = []
     lk.send = sent.append  # type: ignore[method-assign]
     gs.host.release.set()
-    task = asyncio.create_task(gs.decision_loop.run())
+    task = asyncio.create_task(_run_reporting(gs))
     try:
         await asyncio.wait_for(gs.host.returned.wait(), 10)
         for _ in range(20):

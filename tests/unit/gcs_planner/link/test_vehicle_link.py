@@ -29,7 +29,8 @@ def test_sim_clock_estimates_the_speedup_and_extrapolates():
     for k in range(20):  # sim advances 4x faster than wall
         c.update(boot_s=10.0 + 0.4 * k, wall_s=100.0 + 0.1 * k)
     assert c.settled and c.rate == pytest.approx(4.0)
-    assert c.now(100.0 + 1.9 + 0.5) == pytest.approx(10.0 + 7.6 + 2.0)
+    assert c.now(100.0 + 1.9 + 0.2) == pytest.approx(10.0 + 7.6 + 0.8)
+    assert c.now(100.0 + 1.9 + 0.5) == pytest.approx(10.0 + 7.6 + 1.0)  # stops 1 s ahead of the last report
     assert c.wall_for(20.0, 100.0 + 1.9) == pytest.approx((20.0 - 17.6) / 4.0)
     c.update(boot_s=0.5, wall_s=103.0)  # a restarted simulator: clock starts over
     assert c.restarts == 1 and c.now(103.0) == pytest.approx(0.5) and not c.settled
