@@ -148,11 +148,12 @@ class RollModelEstimator:
         """A roll setpoint sent at sim time ``t_s`` (held until the next one).
 
         A time more than 1 s before the last one is a restarted clock: the history starts over.
-        A time a little before (or at) the last one is the ground station's extrapolated clock
-        stepping back as a report corrects it (live, free-running autopilots: a few ms, often
-        under load): the setpoint replaces the last one at the last one's time, so the history
-        stays ordered. (Clearing the history at every such step kept two of three ArduPlane
-        fits below the trusted sample count for a whole run.)
+        A time at (or a little before) the last one replaces the last setpoint at the last one's
+        time, so the history stays ordered. Equal times are the ground station's clock held
+        while a late report catches up (:mod:`gcs_planner.fleet.vehicle_clock`); a time a little
+        before is defence: the clock no longer steps back (it did, up to 0.7 s under load, and
+        clearing the history at each step kept two of three ArduPlane fits below the trusted
+        sample count for a whole run).
         """
         if math.isfinite(t_s) and math.isfinite(roll_rad):
             if self._cmd and t_s < self._cmd[-1][0] - 1.0:

@@ -9,17 +9,20 @@ than 1 s is a restarted simulator: the clock starts over (``restarts`` counts it
 Monotonic. For increasing wall time :meth:`VehicleClock.now` and :meth:`VehicleClock.own_now`
 never go back, except at a restart. Between reports the clock extrapolates from the latest one
 at the estimated rate, but stops :attr:`VehicleClock.ahead_s` (:data:`MAX_AHEAD_S` = 1 s of sim
-time; 0.25 s of wall time at high speed-ups) ahead of it. A report arriving behind the
-extrapolation (the simulator stalled under load and ran on faster, or the rate estimate was
-high) no longer steps the clock back to it: the clock runs at a quarter of the rate
-(:data:`SLEW_FRACTION`) until the extrapolation from the new report catches up, then with it. A
-report ahead of the clock moves it forward at once (the vehicle's time is at least that). A
-change of the offset below slews the same way (a larger offset catches up at 1.75 times the
-rate). ArduPlane SITL at x4 under load: the old clock stepped back 52-61 times per vehicle in a
-100 s run (up to 0.41 s); replaying that run's tlog through this clock, none, at the price of
-reading on average 20-30 ms of sim time later than the old one (it was read where the old one
-had stepped back). A simulated run (rate 4, loopback jitter, ground-station and simulator
-stalls; tests/unit/gcs_planner/fleet/test_vehicle_clock.py) puts the error within tens of ms.
+time; 0.25 s of wall time at the rate if that is more) ahead of it. A report arriving behind the
+extrapolation (the simulator stalled under load and then ran faster to catch up, or the rate
+estimate was high) no longer steps the clock back to it: the clock holds
+(:data:`SLEW_FRACTION`) until the extrapolation from the new report catches up, then runs with
+it. A report ahead of the clock moves it forward at once (the vehicle's time is at least that).
+A change of the offset below is slewed the same way. Measured: an ArduPlane SITL run at x4
+under load stepped the old clock back 52-61 times per vehicle in 100 s (up to 0.41 s);
+replaying its tlog through this clock, never, at the price of reading on average 20-25 ms of
+sim time further ahead of the next report than the old clock did. In a simulated run (rate 4,
+loopback jitter, ground-station and simulator stalls: ``_simulated`` in
+tests/unit/gcs_planner/fleet/test_vehicle_clock.py, 10 seeds) the old clock stepped back 986
+times (up to 0.41 s), this one never; mean error -5.7 ms (old -9.1 ms), mean absolute error
+14.2 ms (old 12.9 ms), 95th percentile 53 ms (old 36 ms), the largest 0.49 s (both: a
+simulator stall).
 
 Several autopilots, several clocks. Vehicles of one simulator process share one sim clock, but
 every ArduPilot SITL instance (or real autopilot) has its own ``time_boot_ms``: instances started
@@ -50,9 +53,11 @@ SAME_CLOCK_S = 0.05
 #: Weight of each new offset sample (a first-order filter over about 20 reports).
 _OFFSET_GAIN = 0.05
 
-#: While a report shows the clock ran ahead, it runs at this fraction of the sim rate (slews)
-#: until the extrapolation from the reports catches up, instead of stepping back.
-SLEW_FRACTION = 0.75
+#: While a report shows the clock ran ahead, it runs (1 - this) times the sim rate until the
+#: extrapolation from the reports catches up, instead of stepping back: 1 holds it (the most
+#: accurate in the simulated stall-and-jitter run: mean |error| 14 ms against 16 ms at 0.75 and
+#: 20 ms at 0.5); an offset that grew is caught up at (1 + this) times the rate.
+SLEW_FRACTION = 1.0
 #: The extrapolation stops this far ahead of the latest report: sim seconds, or this many wall
 #: seconds at the sim rate if that is more (high speed-ups).
 MAX_AHEAD_S = 1.0
