@@ -62,9 +62,10 @@ def test_a_late_fix_is_stamped_with_the_telemetry_before_it_not_its_arrival():
     fleet = KnownFleet(ORIGIN)
     fleet.on_time(1, 1000, 0.0)
     fleet.on_time(1, 2000, 1.0)  # sim rate 1
-    # the fix arrives (wall) 5 s after the report of t = 2 s: the clock reads 7 s by then,
-    # but the fix came right after that report on the link: it belongs with t = 2 s
-    assert fleet.tracks[1].clock.now(6.0) == 7.0
+    # the fix arrives (wall) 5 s after the report of t = 2 s: the clock reads 3 s by then (it
+    # stops 1 s ahead of the last report), but the fix came right after that report on the
+    # link: it belongs with t = 2 s
+    assert fleet.tracks[1].clock.now(6.0) == 3.0
     fix = fleet.on_tracking(1, _fix(10.0), 6.0)
     assert fix is not None and fix.t_s == 2.0
 
