@@ -201,8 +201,8 @@ class VehicleClock:
         """This clock's own time now (or pinned): never less than it read before, except after a restart.
 
         The extrapolation from the latest report at the estimated rate, stopped at
-        :attr:`ahead_s` ahead of it; while a report shows the clock ran ahead, the clock runs
-        at :data:`SLEW_FRACTION` of the rate until the extrapolation catches up.
+        :attr:`ahead_s` ahead of it; while a report shows the clock ran ahead, the clock holds
+        (runs at 1 - :data:`SLEW_FRACTION` of the rate) until the extrapolation catches up.
         """
         if self.pinned is not None:
             return self.pinned

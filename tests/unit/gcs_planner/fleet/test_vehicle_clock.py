@@ -23,7 +23,7 @@ def _settled(rate: float = RATE, n: int = 40, period: float = 0.0125) -> tuple[V
     return c, period * (n - 1), 100.0 + rate * period * (n - 1)
 
 
-def test_a_late_report_slows_the_clock_instead_of_stepping_it_back():
+def test_a_late_report_holds_the_clock_instead_of_stepping_it_back():
     c, w, b = _settled()
     assert c.now(w + 0.1) == pytest.approx(b + 0.4)
     # the simulator stalled: the next report, at w + 0.1, says only b + 0.05
@@ -31,7 +31,7 @@ def test_a_late_report_slows_the_clock_instead_of_stepping_it_back():
     assert c.now(w + 0.1) == pytest.approx(b + 0.4)  # not b + 0.05
     rate = c.rate  # the stall lowered the estimate a little
     slow = rate * (1 - SLEW_FRACTION)
-    assert c.now(w + 0.15) == pytest.approx(b + 0.4 + 0.05 * slow)  # running slower
+    assert c.now(w + 0.15) == pytest.approx(b + 0.4 + 0.05 * slow)  # held (SLEW_FRACTION 1: no slower run)
     # the extrapolation from the new report catches up, then the clock runs with it
     catch = w + 0.1 + 0.35 / (rate - slow)
     assert c.now(catch + 0.02) == pytest.approx(b + 0.05 + rate * (catch + 0.02 - w - 0.1))
