@@ -36,6 +36,7 @@ from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
 from uavworld.camera import NADIR_PITCH, visible_pointed
 from uavworld.dynamics import dubins_step, roll_autopilot_step
+from uavworld.loiters import start_loiter_centres
 from uavworld.seeding import world_streams
 from uavworld.visibility import visible
 
@@ -79,6 +80,8 @@ class World:
         self.north = np.array([s.y for s in starts], dtype=np.float64)
         self.yaw = np.radians([s.heading_deg for s in starts]).astype(np.float64)
         self.yaw = wrap_pi(self.yaw)
+        self._starts = (self.east.copy(), self.north.copy(), self.yaw.copy())
+        self._own_loiters: dict[float, list[tuple[float, float]]] = {}
         self.roll = np.zeros(n)
         self.roll_cmd = np.zeros(n)
         self.airspeed = np.full(n, v.airspeed_mps)
@@ -176,6 +179,22 @@ class World:
                 mask[sel] = visible_pointed(pos[sel], g.yaw[sel], g.pitch[sel], tgt[None, :],
                                             self.scenario.buildings, math.atan(float(tf)), self.max_range_m)
         return mask
+
+    def own_loiter_centres(self, radius_m: float) -> list[tuple[float, float]]:
+        """Where each vehicle circles on its own from its start until a ground station engages it.
+
+        :func:`uavworld.loiters.start_loiter_centres` of the start states, for loiter radius
+        ``radius_m`` (signed as ``WP_LOITER_RAD``), the scenario's minimum separation as the
+        gap between circles, inside the area; the live vehicles
+        (:class:`sim_vehicle.vehicle.state.VehicleState`) and the in-process late join
+        (:mod:`tools.closed_loop.acquisition`) both fly these. One (east, north) per UAV, m.
+        """
+        key = float(radius_m)
+        if key not in self._own_loiters:
+            a = self.scenario.area
+            self._own_loiters[key] = start_loiter_centres(
+                *self._starts, key, self.scenario.vehicle.min_separation_m, (a.x_min, a.y_min, a.x_max, a.y_max))
+        return list(self._own_loiters[key])
 
     # ---------------------------------------------------------------- commands and time
 

@@ -48,7 +48,7 @@ class LinkConfig:
             its last fallback point at its engaged height + k times this (0: no hand-back),
             so that the planes the ground station lets go do not loiter in one layer.
         fallback_margin_m: the fallback points of vehicles flying within this height of each
-            other are kept ``2 x loiter radius + this`` apart (:func:`gcs_planner.link.fallback.apart`),
+            other are kept ``2 x loiter radius + this`` apart (:func:`uavworld.loiters.apart`),
             so that if the ground station dies their loiter circles keep this distance.
     """
 

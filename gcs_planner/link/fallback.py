@@ -19,10 +19,11 @@ loiter radius set at the hand-over stays. cotrack's simulator does the same
 
 :func:`fallback_point` integrates the Dubins model (:func:`uavworld.dynamics.dubins_step`, in
 the vehicle's filtered wind) from the last reported state, the roll following the plan through
-the vehicle's roll response when known; :func:`apart` moves a point away from the other
-vehicles' (so that, should the ground station die, no two loiter circles at one height come
-within the margin of each other: the points only matter then, the forced roll flies the plane
-until the setpoints stop); :func:`reposition_command` builds the command;
+the vehicle's roll response when known; :func:`apart` (:mod:`uavworld.loiters`, the geometry
+the simulator's own start loiters use too) moves a point away from the other vehicles' (so
+that, should the ground station die, no two loiter circles at one height come within the
+margin of each other: the points only matter then, the forced roll flies the plane until the
+setpoints stop); :func:`reposition_command` builds the command;
 :class:`FallbackStream` schedules them in sim time and counts them and their acknowledgements.
 """
 
@@ -38,6 +39,7 @@ from gcs_planner.fleet.vehicle_track import VehicleTrack
 from protocol.frames import GeoOrigin
 from protocol.mavlink_codec import mavlink
 from uavworld.dynamics import dubins_step, roll_autopilot_step
+from uavworld.loiters import apart
 
 __all__ = ["FallbackStream", "apart", "fallback_point", "hand_back_fleet", "reposition_command"]
 
@@ -104,34 +106,6 @@ def fallback_point(tr: VehicleTrack, t_s: float, lead_s: float,
             roll = cmd
         ee, nn, yy = dubins_step(e, n, yaw, roll, float(tr.airspeed_mps), dt, we, wn)
         e, n, yaw = float(ee), float(nn), float(yy)
-    return e, n
-
-
-def apart(point: tuple[float, float], up_m: float, others: list[tuple[float, float, float]], radius_m: float,
-          margin_m: float, passes: int = 3) -> tuple[float, float]:
-    """``point`` moved so that its loiter circle keeps ``margin_m`` from every other one at its height.
-
-    ``others`` are the other vehicles' fallback points (east, north, up). Two circles of
-    ``radius_m`` whose heights differ by less than ``margin_m`` need their centres
-    ``2 radius_m + margin_m`` apart; a point closer than that to one is pushed straight away
-    from it to that distance (from a coincident one: due east). A few passes over ``others``
-    settle three or four vehicles; a point left in conflict is returned as the last pass left it.
-    """
-    need = 2.0 * radius_m + margin_m
-    e, n = point
-    for _ in range(passes):
-        moved = False
-        for oe, on, ou in others:
-            if abs(ou - up_m) >= margin_m:
-                continue  # another layer
-            d = math.hypot(e - oe, n - on)
-            if d >= need - 1e-6:
-                continue
-            ue, un = ((e - oe) / d, (n - on) / d) if d > 1e-9 else (1.0, 0.0)
-            e, n = oe + need * ue, on + need * un
-            moved = True
-        if not moved:
-            break
     return e, n
 
 

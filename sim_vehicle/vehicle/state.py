@@ -9,7 +9,8 @@ handlers (``sim_vehicle.vehicle.plane``, ``sim_vehicle.vehicle.commands``) and b
 
 What each mode flies: MANUAL/STABILIZE/FBWA/FBWB/CRUISE wings level, or bank by the roll
 stick (full stick = the roll limit, dropped after ``RC_TIMEOUT_S`` of sim time without
-input); CIRCLE holds roll_limit/3 (as ArduPlane); LOITER circles where it was entered; RTL
+input); CIRCLE holds roll_limit/3 (as ArduPlane); LOITER circles where it was entered (at the
+start: the fleet's own loiters, kept apart, :meth:`sim_vehicle.world.World.own_loiter_centres`); RTL
 circles home (RTL_RADIUS or WP_LOITER_RAD); GUIDED holds the last roll setpoint for
 GUID_TIMEOUT s, then loiters where it is (or at a commanded point); AUTO follows
 :class:`~sim_vehicle.vehicle.auto.AutoExecutor`.
@@ -102,7 +103,8 @@ class VehicleState:
         self.armed = True
         self.mode = Mode.LOITER
         self.home = (float(world.east[index]), float(world.north[index]))
-        self.loiter_center = self.home
+        # The start loiter: a circle kept apart from the fleet's others (World.own_loiter_centres).
+        self.loiter_center = world.own_loiter_centres(self.loiter_radius())[index]
         self.guided_center = self.home
         self.att_t = -math.inf  # sim time of the last accepted roll setpoint
         self.att_roll = 0.0

@@ -7,7 +7,8 @@ ground independently of the fleet's (``--target-origin uniform``). No wall-clock
 stop on their evaluation budget, so the figures do not depend on the machine's load.
 
 Per run it prints the time to the first fix (from the first decision), the losses and their
-re-acquisition times and the visible seconds; per map the physical bound
+re-acquisition times, the visible seconds and the fleet's closest approach while it loitered on
+its own before the join; per map the physical bound
 (:func:`tools.closed_loop.acquisition.search_bound`) and the first-fix median and maximum
 against it; over all runs the re-acquisition median and 95th percentile (every recovered loss
 of every run pooled, the leaderboard's rule).
@@ -59,10 +60,11 @@ def report_acquisition(jobs: Sequence[AcqJob], results: Iterable[dict[str, Any]]
     for (sc, seed, join, *_), r in zip(jobs, results, strict=False):
         rows.append(r)
         rq = r["reacquire"]
+        own = f", own-loiter min sep {_f(r['own_min_sep_m'])} m" if "own_min_sep_m" in r else ""
         print(f"{sc} seed {seed} join {join:g} s: first fix {_f(r['first_fix_s'])} s, losses {r['losses']} "
               f"({r['losses_open']} open), re-acquire median {_f(r['reacquire_median_s'])} max "
-              f"{_f(r['reacquire_max_s'])} s ({len(rq)}), visible {r['visible_s']:.0f} of {r['duration_s']:.0f} s",
-              flush=True)
+              f"{_f(r['reacquire_max_s'])} s ({len(rq)}), visible {r['visible_s']:.0f} of {r['duration_s']:.0f} s"
+              f"{own}", flush=True)
     print()
     print("| map | N x 2r x v (m2/s) | free ground (km2) | full sweep (s) | perfect median (s) | runs | found | "
           "first fix median (s) [x perfect] | max (s) [x full] |")

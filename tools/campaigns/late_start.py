@@ -1,7 +1,8 @@
 """In-process closed loop with a late start: the fleet loiters on its own before the planner engages.
 
 Live runs (``gcs-planner demo``) start the way ``sim-vehicle`` starts: every vehicle loiters
-around its start point (the simulator's own loiter law, :data:`protocol.arduplane.LOITER_RADIUS_M`)
+on its own from its start point (the simulator's own loiter law and centres,
+:data:`protocol.arduplane.LOITER_RADIUS_M`, :func:`tools.closed_loop.acquisition.own_loiter_nav`)
 until the ground station has identified it and made its first decision, a fraction of a second
 to a second of sim time (docs/results/design-notes.md, "Tools"). ``tools.experiment`` starts
 planning at t = 0 with wings level. This tool reproduces the live start in-process, to measure
@@ -49,8 +50,8 @@ from tools.closed_loop import (
     step_sample,
     uav_observations,
 )
-from tools.closed_loop.acquisition import TARGET_ORIGINS
-from uavworld.guidance import FleetNav, roll_commands
+from tools.closed_loop.acquisition import TARGET_ORIGINS, own_loiter_nav
+from uavworld.guidance import roll_commands
 
 __all__ = ["late_start_run", "main"]
 
@@ -79,9 +80,7 @@ def late_start_run(scenario_name: str, seed: int, late_s: float, method: str = "
     # The planner gets the map only; the World alone reads the scenario's truth.
     config = build_config(DEFAULT_PLANNER_FACTORY, method, sc.map, overrides) if overrides else None
     planner = make_planner(method, sc.map, planner_rng, config)
-    nav = FleetNav(world.n)
-    for i in range(world.n):
-        nav.loiter(i, float(world.east[i]), float(world.north[i]), loiter_radius_m)
+    nav = own_loiter_nav(world, loiter_radius_m)
     ticks, per_report = sample_ticks(sc, world)
     count = 0
     pending = camera_fixes(world)

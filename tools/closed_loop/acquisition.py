@@ -3,10 +3,11 @@
 Issue 16 measures how fast the ground station finds a target it was not placed around:
 
 - **late join** (``RunSpec.join_at_s`` = S): until sim time S the vehicles fly their own loiter
-  around their start points (the simulator's loiter law,
-  :data:`protocol.arduplane.LOITER_RADIUS_M`, clockwise, commanded at the simulator's 10 Hz
-  navigation rate), exactly as a live fleet waits for a ground station started late; no planner
-  runs and no truth row is written. The ground station then starts: its first decision is at
+  (:func:`own_loiter_nav`: the simulator's loiter law, :data:`protocol.arduplane.LOITER_RADIUS_M`,
+  clockwise, commanded at the simulator's 10 Hz navigation rate, about the centres the live
+  simulator's vehicles circle, :meth:`sim_vehicle.world.World.own_loiter_centres`: each start's
+  tangent circle, kept ``2 R +`` the minimum separation from the others), exactly as a live fleet
+  waits for a ground station started late; no planner runs and no truth row is written. The ground station then starts: its first decision is at
   S, and the run's duration counts from there. It is handed only the camera reports of the last
   sample time before S (what a ground station that has just connected has heard), never the
   older ones. The separation figures cover the planner's window only.
@@ -40,7 +41,8 @@ from sim_vehicle.scenario import Scenario
 from sim_vehicle.world import World
 from uavworld.guidance import FleetNav, roll_commands
 
-__all__ = ["TARGET_ORIGINS", "acquisition_metrics", "fly_own_loiter", "independent_target_origin", "search_bound"]
+__all__ = ["TARGET_ORIGINS", "acquisition_metrics", "fly_own_loiter", "independent_target_origin", "own_loiter_nav",
+           "search_bound"]
 
 #: ``RunSpec.target_origin`` values: the scenario's start, or uniform over the drivable ground.
 TARGET_ORIGINS = ("scenario", "uniform")
@@ -52,13 +54,19 @@ def independent_target_origin(scenario: Scenario) -> Scenario:
     return replace(scenario, target=replace(scenario.target, start_x=None, start_y=None))
 
 
+def own_loiter_nav(world: World, radius_m: float = LOITER_RADIUS_M) -> FleetNav:
+    """The fleet's own loiters from its start states (module docstring), as a navigation table."""
+    nav = FleetNav(world.n)
+    for i, (cx, cy) in enumerate(world.own_loiter_centres(radius_m)):
+        nav.loiter(i, cx, cy, radius_m)
+    return nav
+
+
 def fly_own_loiter(world: World, until_s: float, ticks_per_report: int, sample_time_s: float, tick_count: int,
                    on_tick: Callable[[World], None], report: Callable[[World], list[TargetFix]],
                    loiter_radius_m: float = LOITER_RADIUS_M) -> tuple[list[TargetFix], int]:
     """Fly the vehicles' own loiter until ``until_s``; (the fixes of the last sample time, tick count)."""
-    nav = FleetNav(world.n)
-    for i in range(world.n):
-        nav.loiter(i, float(world.east[i]), float(world.north[i]), loiter_radius_m)
+    nav = own_loiter_nav(world, loiter_radius_m)
     fixes: list[TargetFix] = []
     for k in range(int(round(until_s / world.dt_phys))):
         if k % _NAV_EVERY_TICKS == 0:

@@ -188,7 +188,9 @@ def run_closed_loop(
         identify: run the online roll identification and separation margins (module docstring).
         identify_config: its settings (None: the defaults).
         join_at_s: the ground station joins at this sim time; the vehicles fly their own loiter
-            until then (:mod:`tools.closed_loop.acquisition`); the duration counts from it.
+            until then (:mod:`tools.closed_loop.acquisition`); the duration counts from it, and
+            the metrics carry ``own_min_sep_m``, the fleet's closest approach (horizontal, at
+            the physics rate) while it loitered on its own.
         acquisition: add the acquisition figures (time to first fix, re-acquisitions) to the
             metrics (always with ``join_at_s`` > 0).
 
@@ -231,10 +233,14 @@ def run_closed_loop(
                 tracker.add_attitude(i + 1, w.t_s, float(w.roll[i]), float(w.yaw[i]), float(w.airspeed[i]))
 
     report_attitude(world)
+    own_min_sep = math.inf  # the true closest approach while the fleet loiters on its own
     if join_at_s > 0:
         def own_tick(w: World) -> None:
+            nonlocal own_min_sep
             wind_reports.on_tick(w)
             report_attitude(w)
+            if w.n > 1:
+                own_min_sep = min(own_min_sep, float(_pair_distances(w).min()))
 
         pending, ticks = fly_own_loiter(world, join_at_s, ticks_per_report, ts, ticks, own_tick, report)
     join_s = world.t_s
@@ -312,6 +318,8 @@ def run_closed_loop(
     }
     if acquisition or join_at_s > 0:
         metrics.update(acquisition_metrics(seen_rows, first_fix, join_s, ts))
+    if join_at_s > 0:
+        metrics["own_min_sep_m"] = own_min_sep if math.isfinite(own_min_sep) else math.nan
     if tracker is not None:
         models = tracker.summary()
         metrics["roll_model"] = json.dumps(models, sort_keys=True)  # one CSV cell
