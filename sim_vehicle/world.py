@@ -36,7 +36,7 @@ from uavworld.angles import wrap_pi
 from uavworld.arrays import F64
 from uavworld.camera import NADIR_PITCH, visible_pointed
 from uavworld.dynamics import dubins_step, roll_autopilot_step
-from uavworld.loiters import start_loiter_centres
+from uavworld.loiters import Airframe, start_loiter_centres
 from uavworld.seeding import world_streams
 from uavworld.visibility import visible
 
@@ -185,15 +185,19 @@ class World:
 
         :func:`uavworld.loiters.start_loiter_centres` of the start states, for loiter radius
         ``radius_m`` (signed as ``WP_LOITER_RAD``), the scenario's minimum separation as the
-        gap between circles, inside the area; the live vehicles
+        gap between circles, inside the area, the approach flights checked with the fleet's
+        airframe and the wind as they are when first asked; the live vehicles
         (:class:`sim_vehicle.vehicle.state.VehicleState`) and the in-process late join
         (:mod:`tools.closed_loop.acquisition`) both fly these. One (east, north) per UAV, m.
         """
         key = float(radius_m)
         if key not in self._own_loiters:
             a = self.scenario.area
+            frame = Airframe(self.airspeed.copy(), self.roll_limit.copy(), self.roll_tau.copy(),
+                             self.roll_rate_limit.copy(), self.wind)
             self._own_loiters[key] = start_loiter_centres(
-                *self._starts, key, self.scenario.vehicle.min_separation_m, (a.x_min, a.y_min, a.x_max, a.y_max))
+                *self._starts, key, self.scenario.vehicle.min_separation_m, (a.x_min, a.y_min, a.x_max, a.y_max),
+                frame)
         return list(self._own_loiters[key])
 
     # ---------------------------------------------------------------- commands and time

@@ -16,32 +16,56 @@ Both processes use this geometry:
 :func:`start_loiter_centres` starts from each vehicle's **tangent circle**: the circle through
 its start point, tangent to its start heading, on the side the loiter turns (right of the
 heading for R > 0, clockwise; left for R < 0), so a vehicle whose circle is free flies it from
-its first tick with no approach at all. It then relaxes, until nothing moves (or
-``iterations``):
+its first tick with no approach at all; a fleet whose tangent circles keep ``2 R + margin``
+apart keeps them. Otherwise the crowded centres are nudged off any common line (a row of
+vehicles on one heading would otherwise be pushed along its line only) and placed by rounds of:
 
-1. two centres closer than ``2 R + margin`` are both pushed straight away from their midpoint
-   to half that distance each (coincident centres: along east-west, the lower index west);
-2. a centre closer than ``R + margin / 2`` to another vehicle's *start point* is pushed
-   straight away from it to that distance, so no vehicle starts inside or near another's
-   circle and must cross it to reach its own;
-3. with ``bounds`` (the map's area), a centre is kept where its circle lies inside them (on an
-   axis too short for a circle: the middle).
+1. relaxing until nothing moves (or ``iterations`` passes): two centres closer than
+   ``2 R + margin`` are both pushed straight away from their midpoint to half that distance
+   each; a centre closer than ``R + margin / 2`` to another vehicle's *start point* is pushed
+   straight away from it to that distance (no vehicle starts inside or near another's circle,
+   which it would have to cross to reach its own); with ``bounds`` (the map's area) a centre
+   is kept where its circle lies inside them (on an axis too short for a circle: the middle);
+2. giving the circles to the vehicles by the shortest total approach (start point to centre;
+   :func:`scipy.optimize.linear_sum_assignment`): in a matching of least total length no two
+   segments cross, so no two approach flights head across each other.
 
-The pushes are symmetric and order-free in effect (each pass visits pairs in index order), and
-deterministic. A fleet packed so tightly (or a map so small) that no placement exists is left
-as the last pass left it: :func:`loiter_conflicts` lists what remains.
+With an :class:`Airframe` (the simulator passes the fleet's), the approach flights are then
+flown (:func:`approach_separation`: the simulator's loiter law, roll response and kinematics
+at 10 Hz for 40 s); when they come closer than the margin, further placements from larger
+nudges in turned directions are tried (8 in all) and the one whose approach keeps the most
+distance is kept (the first that keeps the margin). Fleets of more than 12 get one placement
+unchecked, and the passes are bounded so that a fleet of 254 starts in well under a second.
+
+All of it is deterministic. A fleet packed so tightly (or a map so small) that no placement
+exists is left as the last pass left it: :func:`loiter_conflicts` lists what remains. Two
+vehicles started close together on converging headings can still meet in their first seconds,
+before any loiter law turns them: that is their start state, not their circles.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from uavworld.arrays import F64
+from uavworld.dynamics import dubins_step, roll_autopilot_step
+from uavworld.guidance import loiter_roll
 
-__all__ = ["apart", "loiter_conflicts", "push_from", "start_loiter_centres"]
+__all__ = ["Airframe", "apart", "approach_separation", "loiter_conflicts", "push_from", "start_loiter_centres"]
 
 XY = tuple[float, float]
+_NUDGE_M = 1.0  # how far a crowded tangent centre is nudged off a common line, m
+_GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))  # the golden angle: nudges in well spread directions
+_CANDIDATES = 8  # placements tried (with an airframe), the first one nudged least
+_NUDGE_FRACTION = 0.3  # the other candidates' nudge, x R
+_CHECKED_FLEET = 12  # fleets up to this size have their approach flights checked
+_PAIR_BUDGET = 200_000  # relaxation passes x vehicles^2 at most (a fleet of 254: a few passes)
+_ROUNDS = 5  # relaxations, each followed by the shortest assignment of the circles to the vehicles
 _TOL_M = 1e-3  # what the relaxation settles to (pushes to exactly the distance leave rounding)
 
 
@@ -89,9 +113,8 @@ def _inside(value: float, lo: float, hi: float, keep: float) -> float:
 
 
 def start_loiter_centres(east: Sequence[float] | F64, north: Sequence[float] | F64, yaw: Sequence[float] | F64,
-                         radius_m: float,
-                         margin_m: float, bounds: tuple[float, float, float, float] | None = None,
-                         iterations: int = 200) -> list[XY]:
+                         radius_m: float, margin_m: float, bounds: tuple[float, float, float, float] | None = None,
+                         airframe: Airframe | None = None, iterations: int = 200) -> list[XY]:
     """Each vehicle's own loiter centre from its start state (module docstring).
 
     Args:
@@ -102,7 +125,9 @@ def start_loiter_centres(east: Sequence[float] | F64, north: Sequence[float] | F
             the side of the tangent circle).
         margin_m: the gap kept between two circles, m.
         bounds: ``(x_min, y_min, x_max, y_max)`` the circles are kept inside, or None.
-        iterations: at most this many relaxation passes.
+        airframe: the fleet's airframe: check the approach flights and try other placements
+            (module docstring); None: the first placement, unchecked.
+        iterations: at most this many relaxation passes per round.
 
     Returns:
         One (east, north) centre per vehicle.
@@ -119,7 +144,91 @@ def start_loiter_centres(east: Sequence[float] | F64, north: Sequence[float] | F
     side = -1.0 if radius_m < 0 else 1.0
     starts = [(float(e), float(n)) for e, n in zip(east, north, strict=True)]
     c = [(e + side * r * math.cos(y), n - side * r * math.sin(y)) for (e, n), y in zip(starts, yaw, strict=True)]
+    crowded = sorted({k for i, j, _ in loiter_conflicts(c, r, margin_m) for k in (i, j)})
+    if not crowded:
+        return c
+    best: list[XY] = c
+    best_sep = -math.inf
+    n = len(c)
+    iterations = min(iterations, max(3, _PAIR_BUDGET // (n * n)))  # a big fleet: a bounded start-up
+    for cand in range(_CANDIDATES if airframe is not None and n <= _CHECKED_FLEET else 1):
+        turn = 2.0 * math.pi * cand / _CANDIDATES
+        nudge = _NUDGE_M if cand == 0 else _NUDGE_FRACTION * r
+        placed = list(c)
+        for k in crowded:  # off a common line (a row of starts on one heading), else pushes never leave it
+            a = _GOLDEN_RAD * k + turn
+            placed[k] = (c[k][0] + nudge * math.cos(a), c[k][1] + nudge * math.sin(a))
+        placed = _place(placed, starts, r, margin_m, bounds, iterations)
+        if airframe is None or n > _CHECKED_FLEET:
+            return placed
+        sep = approach_separation(starts, yaw, placed, radius_m, airframe) - 1e3 * len(
+            loiter_conflicts(placed, r, margin_m))
+        if sep > best_sep + 1e-6:
+            best, best_sep = placed, sep
+        if sep >= margin_m:
+            break
+    return best
+
+
+def _place(c: list[XY], starts: list[XY], r: float, margin_m: float, bounds: tuple[float, float, float, float] | None,
+           iterations: int) -> list[XY]:
+    """Relax, then give the circles to the vehicles by the shortest total approach, until that settles."""
+    for _ in range(_ROUNDS):
+        c = _relax(c, starts, r, margin_m, bounds, iterations)
+        cost = np.hypot(*(np.asarray(starts)[:, None, :] - np.asarray(c)[None, :, :]).transpose(2, 0, 1))
+        _, order = linear_sum_assignment(cost)  # the shortest total approach: no two approaches cross
+        if (order == np.arange(len(c))).all():
+            break
+        c = [c[k] for k in order]
+    return c
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """What the approach check flies (:func:`approach_separation`): the fleet's nominal airframe.
+
+    Each field is one value or one per vehicle; rad, s, m/s.
+    """
+
+    airspeed_mps: float | F64
+    roll_limit_rad: float | F64
+    roll_tau_s: float | F64
+    roll_rate_rps: float | F64
+    wind_mps: tuple[float, float] = (0.0, 0.0)
+
+
+def approach_separation(starts: Sequence[XY], yaw: Sequence[float] | F64, centres: Sequence[XY], radius_m: float,
+                        airframe: Airframe, horizon_s: float = 40.0, step_s: float = 0.1) -> float:
+    """The fleet's closest horizontal approach, m, flying its loiters from its start states for ``horizon_s``.
+
+    The simulator's own loiter law (:func:`uavworld.guidance.loiter_roll`), roll response and
+    Dubins kinematics (:mod:`uavworld.dynamics`) at ``step_s``: a check of the approach flights
+    (a coarser step than the simulator's physics; closest approaches between steps are missed).
+    """
+    e = np.array([p[0] for p in starts], dtype=np.float64)
+    n = np.array([p[1] for p in starts], dtype=np.float64)
+    psi = np.asarray(yaw, dtype=np.float64).copy()
+    roll = np.zeros_like(e)
+    cx = np.array([p[0] for p in centres], dtype=np.float64)
+    cy = np.array([p[1] for p in centres], dtype=np.float64)
+    rad = np.full_like(e, radius_m)
+    v, lim = np.broadcast_to(airframe.airspeed_mps, e.shape), np.broadcast_to(airframe.roll_limit_rad, e.shape)
+    ia, ib = np.triu_indices(len(e), k=1)
+    best = math.inf
+    for _ in range(int(round(horizon_s / step_s))):
+        cmd = loiter_roll(e, n, psi, v, cx, cy, rad, lim)
+        roll = roll_autopilot_step(roll, cmd, step_s, airframe.roll_tau_s, airframe.roll_rate_rps, lim)
+        e, n, psi = dubins_step(e, n, psi, roll, v, step_s, *airframe.wind_mps)
+        if len(ia):
+            best = min(best, float(np.hypot(e[ia] - e[ib], n[ia] - n[ib]).min()))
+    return best
+
+
+def _relax(c: list[XY], starts: list[XY], r: float, margin_m: float, bounds: tuple[float, float, float, float] | None,
+           iterations: int) -> list[XY]:
+    """Steps 1-3 of the module docstring until nothing moves (or ``iterations``)."""
     need, clear = 2.0 * r + margin_m, r + 0.5 * margin_m
+    c = list(c)
     for _ in range(iterations):
         before = list(c)
         for i in range(len(c)):
