@@ -68,3 +68,32 @@ def test_a_late_join_starts_the_duration_at_the_join_and_the_default_is_unchange
         RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, join_at_s=-1.0)
     with pytest.raises(ValueError, match="target_origin"):
         RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, target_origin="near")
+
+
+def test_the_in_process_own_loiter_is_the_live_simulators() -> None:
+    from sim_vehicle.config import SimConfig
+    from sim_vehicle.fleet import SimFleet
+    from tools.closed_loop.acquisition import own_loiter_nav
+
+    sc = load_scenario("downtown")
+    nav = own_loiter_nav(World(sc, seed=0))
+    live = SimFleet(SimConfig(scenario=sc, count=sc.n_uavs), boot_unix_s=1.8e9)
+    np.testing.assert_array_equal(nav.cx, live.nav.cx)
+    np.testing.assert_array_equal(nav.cy, live.nav.cy)
+    np.testing.assert_array_equal(nav.radius, live.nav.radius)
+
+
+def test_a_late_join_reports_the_own_loiters_separation_and_a_join_at_zero_flies_none(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    name, text = read_scenario_text("downtown")
+    late = run_one(RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, duration_s=2.0,
+                           join_at_s=40.0))
+    # Downtown's start loiters about the start points came 2.5 m apart (at 12.5 s); kept apart, >= 50 m.
+    assert late.summary["own_min_sep_m"] >= load_scenario("downtown").vehicle.min_separation_m
+
+    def no_own_loiter(self: World, radius_m: float) -> list[tuple[float, float]]:
+        raise AssertionError("a run joined at t = 0 has no own-loiter phase")
+
+    monkeypatch.setattr(World, "own_loiter_centres", no_own_loiter)
+    plain = run_one(RunSpec(scenario_toml=text, scenario_name=name, method="lgvf", seed=0, duration_s=2.0))
+    assert "own_min_sep_m" not in plain.summary and plain.summary["rows"] == 2

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from uavworld.loiters import apart, loiter_conflicts, push_from, start_loiter_centres
+from uavworld.loiters import (
+    Airframe,
+    apart,
+    approach_separation,
+    loiter_conflicts,
+    push_from,
+    start_loiter_centres,
+)
 
 R, MARGIN = 150.0, 50.0
 NEED = 2 * R + MARGIN
@@ -73,3 +80,29 @@ def test_bad_input_is_refused() -> None:
         start_loiter_centres([0.0, 1.0], [0.0], [0.0], R, MARGIN)
     with pytest.raises(ValueError, match="finite"):
         start_loiter_centres([0.0], [0.0], [0.0], math.nan, MARGIN)
+
+
+def test_with_the_airframe_the_approach_flights_are_checked_and_keep_apart() -> None:
+    # Five abreast, 100 m apart, heading north: the first placement's approaches meet (21 m).
+    east, north, yaw = [550.0, 650.0, 750.0, 850.0, 950.0], [700.0] * 5, [0.0] * 5
+    starts = list(zip(east, north, strict=True))
+    frame = Airframe(30.0, math.radians(45.0), 0.25, math.radians(90.0))
+    bounds = (0.0, 0.0, 1500.0, 1500.0)
+    first = start_loiter_centres(east, north, yaw, R, MARGIN, bounds)
+    checked = start_loiter_centres(east, north, yaw, R, MARGIN, bounds, frame)
+    assert loiter_conflicts(checked, R, MARGIN) == []
+    sep_first = approach_separation(starts, yaw, first, R, frame)
+    sep_checked = approach_separation(starts, yaw, checked, R, frame)
+    assert sep_checked > sep_first + 10.0 and sep_checked > 40.0
+    # A fleet whose tangent circles are free is not checked, nor moved.
+    assert start_loiter_centres([0.0, 2000.0], [0.0, 0.0], [0.0, 0.0], R, MARGIN, None, frame) == [(R, 0.0),
+                                                                                                   (2000.0 + R, 0.0)]
+
+
+def test_the_approach_check_measures_the_closest_approach() -> None:
+    frame = Airframe(30.0, math.radians(45.0), 0.25, math.radians(90.0))
+    # Two on their tangent circles, centres 700 m apart, flown in mirror image: half a lap on they
+    # are both on the line between the centres, 1000 - 4 R apart, the closest they come.
+    sep = approach_separation([(0.0, 0.0), (1000.0, 0.0)], [0.0, math.pi], [(R, 0.0), (1000.0 - R, 0.0)], R, frame,
+                              horizon_s=60.0)
+    assert sep == pytest.approx(1000.0 - 4 * R, abs=2.0)
