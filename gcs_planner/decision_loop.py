@@ -1,32 +1,32 @@
 """Decision timing of the ground station: when to decide, for which instant, and what to apply.
 
 Decisions are scheduled on the fleet's sim clock (see :mod:`gcs_planner.fleet.known_fleet`) every sample
-time Ts, the first one as soon as a vehicle is engaged and a target fix has arrived (or one
-sample after the engagement without any; the vehicles loiter on their own until then, and
-every second of that costs tracking). Decision latency is compensated: the UAV states are
-predicted to ``t + latency`` (latency = median of the last solve times times the sim rate,
-capped at 0.7 Ts), the planner decides for that instant, and its first roll is streamed at
-once. After an overrun the next decision stays on the grid the first decision set. The
-planner is built at the first decision, when the sim rate is known, so its wall-clock solve
-guard is ``0.6 * Ts / speedup`` unless ``solve_guard_s`` overrides it.
+time Ts, the first one as soon as a vehicle is engaged and a target fix has arrived (or one sample after the
+engagement without any; the vehicles loiter on their own until then, and every second of that costs
+tracking). No vehicle is switched to GUIDED before the planner's warm-up is done
+(:attr:`DecisionLoop.ready`, each link's ``planner_ready``): until it can be commanded it flies its own
+loiter, not GUIDED's loiter where it was. Decision latency is compensated: the UAV states are predicted to
+``t + latency`` (latency = median of the last solve times times the sim rate, capped at 0.7 Ts), the planner
+decides for that instant, and its first roll is streamed at once. After an overrun the next decision stays
+on the grid the first decision set. The planner is built at the first decision, when the sim rate is known,
+so its wall-clock solve guard is ``0.6 * Ts / speedup`` unless ``solve_guard_s`` overrides it.
 
 Duration: the run ends ``duration_s`` of sim time after the first decision (:attr:`DecisionLoop.end_t`).
 
-Roll model (``identify``, default on): each decision's vehicles carry their identified roll lag,
-turn gain and separation margin (:meth:`gcs_planner.fleet.known_fleet.KnownFleet.identify`),
-each applied decision's one-step predictions are kept to measure the margin, and the
-decision's ``info["roll_model"]`` holds every vehicle's fit for the observers (Rerun, MQTT).
+Roll model (``identify``, default on): each decision's vehicles carry their identified roll lag, turn gain
+and separation margin (:meth:`gcs_planner.fleet.known_fleet.KnownFleet.identify`), each applied decision's
+one-step predictions are kept to measure the margin, and the decision's ``info["roll_model"]`` holds every
+vehicle's fit for the observers (Rerun, MQTT).
 
 Lockstep (:meth:`DecisionLoop.run_lockstep`, ``gcs-planner --lockstep``): the pacer of
-:mod:`gcs_planner.link.lockstep` releases the simulator and calls :meth:`DecisionLoop.decide_at`
-at each acknowledged sample instant; the planner then has no wall-clock guard (evaluations only),
-and decision rows hold no wall-clock value (the solve times go to ``decision_wall_rows``), so two
-runs compare equal.
+:mod:`gcs_planner.link.lockstep` releases the simulator and calls :meth:`DecisionLoop.decide_at` at each
+acknowledged sample instant; the planner then has no wall-clock guard (evaluations only), and decision rows
+hold no wall-clock value (the solve times go to ``decision_wall_rows``), so two runs compare equal.
 
-Commands (:meth:`DecisionLoop.command`): paused means held, whenever the pause arrives: each
-link holds the roll commanded at that instant, and a decision that was being computed meanwhile
-is discarded (counted in ``discarded_while_paused``). A method change rebuilds the planner at
-the next decision; new cost weights apply from the next decision.
+Commands (:meth:`DecisionLoop.command`): paused means held, whenever the pause arrives: each link holds the
+roll commanded at that instant, and a decision that was being computed meanwhile is discarded (counted in
+``discarded_while_paused``). A method change rebuilds the planner at the next decision; new cost weights
+apply from the next decision.
 """
 from __future__ import annotations
 
@@ -59,9 +59,11 @@ class PlannedLink(Protocol):
 
     Attributes:
         sysid: the vehicle's system id (None until identified).
+        planner_ready: set once the planner can command (the bring-up waits for it before GUIDED).
     """
 
     sysid: int | None
+    planner_ready: asyncio.Event
 
     @property
     def plannable(self) -> bool:
@@ -147,8 +149,7 @@ class DecisionLoop:
         scenario: the map (planner input).
         fleet: the fleet state (its clock schedules decisions).
         links: the vehicle links.
-        host: the planner host.
-        method: planner method at start.
+        host: the planner host; method: planner method at start.
         seed, max_evals, solve_guard_s, overrides: planner settings (``overrides``: ``--set``).
         duration_s: sim seconds to fly from the first decision.
         obstacles: ``obstacles(t_plan)`` -> extra obstacle rows for a decision.
@@ -158,8 +159,7 @@ class DecisionLoop:
     """
 
     def __init__(self, scenario: CityMap, fleet: KnownFleet, links: Sequence[PlannedLink], host: PlannerHost, *,
-                 method: str,
-                 seed: int, max_evals: int | None, solve_guard_s: float | None, duration_s: float,
+                 method: str, seed: int, max_evals: int | None, solve_guard_s: float | None, duration_s: float,
                  obstacles: Callable[[float], list[UavObs]], alive: Callable[[], set[int]],
                  on_decision: Callable[[Decision, list[UavObs], list[TargetFix]], None],
                  identify: bool = True, overrides: Overrides = ()) -> None:
@@ -168,11 +168,13 @@ class DecisionLoop:
         self.fleet = fleet
         self.links = links
         self.host = host
-        self.method = method
-        self.method_at_start = method
+        self.method = self.method_at_start = method
         self.seed = seed
         self.max_evals = max_evals
         self.overrides = overrides
+        self.ready = asyncio.Event()  # the warm-up is over (done or failed): links may engage
+        for lk in links:
+            lk.planner_ready = self.ready
         self.solve_guard_s = solve_guard_s
         self.duration_s = duration_s
         self._obstacles = obstacles
@@ -264,6 +266,7 @@ class DecisionLoop:
             log.info("planner %s warmed up in %.2f s", self.method, warm)
         except Exception:  # noqa: BLE001 - the real decisions will report the problem
             log.exception("planner warm-up failed")
+        self.ready.set()
         self.marks.setdefault("warm_up_awaited", time.monotonic())
         if self.on_warm is not None:
             self.on_warm(warm)

@@ -27,7 +27,10 @@ simulation); the link state machine (:mod:`gcs_planner.link.state`) records the 
    before step 5 (the clock is held during a bring-up: the run stays deterministic);
 5. **telemetry rates** of the autopilot with MAV_CMD_SET_MESSAGE_INTERVAL (each acked):
    ``configured``;
-6. **wait until it flies**: a vehicle is engaged only when its HEARTBEAT says armed, in flight
+6. **wait for the planner, then until it flies**: no vehicle is switched to GUIDED before the
+   planner can command it (``planner_ready``, set by the decision loop once its warm-up is
+   over), so a vehicle keeps its own loiter meanwhile, not GUIDED's loiter where it happened to
+   be (circles that overlap when vehicles are close); a vehicle is engaged only when its HEARTBEAT says armed, in flight
    (MAV_STATE_ACTIVE, or CRITICAL: a failsafe in flight) and not in TAKEOFF. ArduPlane restarted
    comes back on the ground and disarmed: it is never commanded there; the wait is said once;
 7. **switch to GUIDED** with MAV_CMD_DO_SET_MODE: the COMMAND_ACK must be ACCEPTED *and* a
@@ -54,7 +57,7 @@ from gcs_planner.link.state import LinkState
 from protocol.arduplane import LOITER_RADIUS_M, MODE_GUIDED
 from protocol.mavlink_codec import mavlink
 
-__all__ = ["FLYING_STATES", "BringUpLink", "airborne", "bring_up"]
+__all__ = ["FLYING_STATES", "BringUpLink", "airborne", "bring_up", "ready_event"]
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +80,7 @@ class BringUpLink(Protocol):
         camera: what the bring-up learnt of the camera (None before step 4).
         bringup_error: why the vehicle cannot be engaged (None: no error).
         engaged_up_m: the vehicle's height when it was engaged (its DO_REPOSITION altitude).
+        planner_ready: set once the planner can command it (:func:`ready_event` until then a set one).
     """
 
     cfg: LinkConfig
@@ -90,6 +94,7 @@ class BringUpLink(Protocol):
     camera: CameraInfo | None
     bringup_error: str | None
     engaged_up_m: float | None
+    planner_ready: asyncio.Event
 
     @property
     def name(self) -> str:
@@ -223,6 +228,13 @@ async def _until_airborne(link: BringUpLink, tr: VehicleTrack) -> None:
         await asyncio.sleep(0.1)
 
 
+def ready_event() -> asyncio.Event:
+    """An event already set: a link nobody holds back (the decision loop replaces it with its own)."""
+    e = asyncio.Event()
+    e.set()
+    return e
+
+
 async def bring_up(link: BringUpLink) -> None:
     """Steps 2-7 of the bring-up (see the module doc), then ``engaged``; cancelled on a loss.
 
@@ -269,6 +281,9 @@ async def _engage(link: BringUpLink, tr: VehicleTrack) -> None:
     """Steps 6-7: wait until it flies, then GUIDED (ack and heartbeat): ``configured``, ``engaged``."""
     c, rq = link.cfg, link.requests
     link.transition("configured")
+    if not link.planner_ready.is_set():
+        log.info("%s: waiting for the planner's warm-up before GUIDED (it flies its own loiter)", link.name)
+        await link.planner_ready.wait()
     await _until_airborne(link, tr)
     while True:
         armed = tr.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED

@@ -39,7 +39,7 @@ from typing import Any
 
 from gcs_planner.contract import TargetFix
 from gcs_planner.fleet.known_fleet import KnownFleet
-from gcs_planner.link.bringup import FLYING_STATES, bring_up
+from gcs_planner.link.bringup import FLYING_STATES, bring_up, ready_event
 from gcs_planner.link.camera import FIX_COMPONENTS, CameraInfo
 from gcs_planner.link.config import LinkConfig
 from gcs_planner.link.fallback import FallbackStream, fallback_point, reposition_command
@@ -123,6 +123,7 @@ class VehicleLink:
         self._bringup: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self.guided_heartbeats = 0  # autopilot heartbeats showing GUIDED, ever
+        self.planner_ready = ready_event()  # GUIDED waits for it (the decision loop's warm-up)
         self.system_status: int | None = None  # the autopilot heartbeat's MAV_STATE
         self.camera: CameraInfo | None = None  # what the bring-up learnt of the camera
         self.bringup_error: str | None = None  # why the vehicle cannot be engaged

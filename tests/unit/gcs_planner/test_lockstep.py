@@ -30,7 +30,7 @@ class _Host:
     async def warm_up(self, *a) -> float:
         return 0.0
 
-    async def build(self, method, scenario, seed, max_evals, guard_s) -> str:
+    async def build(self, method, scenario, seed, max_evals, guard_s, overrides=()) -> str:
         self.built = True
         self.guards.append(guard_s)
         return "fake"

@@ -200,6 +200,25 @@ async def test_a_landed_disarmed_vehicle_is_never_commanded_and_engaged_once_it_
     assert sum("flying now" in r.getMessage() for r in caplog.records) == 1
 
 
+async def test_no_vehicle_is_switched_to_guided_before_the_planner_is_ready(caplog):
+    # A ground station whose planner is still warming up leaves the vehicle on its own loiter:
+    # GUIDED without setpoints would loiter where it happened to be, through its neighbours.
+    lk = _link()
+    lk.planner_ready = asyncio.Event()  # what the decision loop hands every link
+    ap = FakeAutopilot(lk, ARDUPLANE)
+    set_mode = {"command": mavlink.MAV_CMD_DO_SET_MODE}
+    with caplog.at_level(logging.INFO):
+        async with running(lk, ap):
+            await until(lambda: lk.state is LinkState.ENGAGING and lk.camera is not None)
+            await asyncio.sleep(0.3)
+            assert lk.state is LinkState.ENGAGING and not ap.sent("COMMAND_LONG", **set_mode)
+            assert ap.mode == mavlink.PLANE_MODE_LOITER
+            lk.planner_ready.set()
+            await until(lambda: lk.state is LinkState.ACTIVE)
+    assert ap.mode == MODE_GUIDED and len(ap.sent("COMMAND_LONG", **set_mode)) == 1
+    assert sum("waiting for the planner" in r.getMessage() for r in caplog.records) == 1
+
+
 def test_airborne_needs_armed_in_flight_and_not_taking_off():
     tr = KnownFleet(ORIGIN).track(1)
     armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
