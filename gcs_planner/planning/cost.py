@@ -80,7 +80,6 @@ from numpy.typing import NDArray
 
 from gcs_planner.planning.cost_kernel import LAG_ARCS, OBSTACLE_REACH2_M2, terms_kernel
 from gcs_planner.planning.fleet_state import FleetState
-from gcs_planner.planning.los_kernel import AZIMUTH_SECTORS, azimuth_bins_kernel
 from gcs_planner.planning.sensor_reach import los_slope, near_buildings, pull_sigma, raster_cell_m
 from uavworld.arrays import F64
 from uavworld.dynamics import dubins_step
@@ -266,11 +265,9 @@ class HorizonProblem:
         for j, b in enumerate(near):
             self._boxes[j, : len(b)] = b
             self._nbox[j] = len(b)
-        # [ours] boxes by azimuth sector: a sight line is tested against those across its bearing
-        self._bins = (azimuth_bins_kernel(self._boxes, self._nbox, self._tgt_flat, AZIMUTH_SECTORS)
-                      if cfg.visibility == "exact" else np.zeros((L, 0), dtype=np.int64))
         # Rasters: one per distinct (altitude) among the vehicles, only if asked for.
-        uniq, inv = np.unique(np.round(fl.alt, 1), return_inverse=True)
+        alt_keys = np.round(fl.alt, 1)
+        uniq, inv = np.unique(alt_keys, return_inverse=True)
         # A commanded row's squared reach stays above the obstacle threshold (a pointable camera
         # below the target's sight point reaches 0 m, yet is not an obstacle); a nadir row's is.
         reach2 = np.where(fl.commanded, np.maximum(reach * reach, OBSTACLE_REACH2_M2), reach * reach)
@@ -338,15 +335,15 @@ class HorizonProblem:
         clear: NDArray[np.bool_] = self._rasters[k, step, idx[:, 0], idx[:, 1]] != 0
         return clear
 
-    def kernel_inputs(self) -> tuple[F64, F64, F64, NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8], F64, F64]:
+    def kernel_inputs(self) -> tuple[F64, F64, F64, NDArray[np.int64], NDArray[np.uint8], F64, F64]:
         """The compiled kernel's arguments after the plans and the output.
 
-        ``(uav, tgt, boxes, nbox, bins, rasters, rorigin, consts)``: the per-UAV parameters
-        (:data:`~gcs_planner.planning.cost_kernel.UAV_FIELDS`), the target hypotheses' steps, the
-        buildings near each step, their counts and azimuth sectors (:mod:`~gcs_planner.planning.
-        los_kernel`), the visibility rasters, their origins, and the cost constants.
+        ``(uav, tgt, boxes, nbox, rasters, rorigin, consts)``: the per-UAV parameters
+        (:data:`gcs_planner.planning.cost_kernel.UAV_FIELDS`), the target hypotheses' steps, the
+        buildings near each step, their counts, the visibility rasters and their origins, and the
+        cost constants.
         """
-        return self._uav, self._tgt_flat, self._boxes, self._nbox, self._bins, self._rasters, self._rorigin, self._consts
+        return self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters, self._rorigin, self._consts
 
     # ------------------------------------------------------------------ evaluation
 
@@ -368,7 +365,7 @@ class HorizonProblem:
     def _evaluate(self, X: F64) -> F64:
         X = self.as_population(X)
         out = np.empty((X.shape[0], 5))
-        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._bins, self._rasters,
+        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
         return out
 
@@ -383,7 +380,7 @@ class HorizonProblem:
             X = self.as_population(X)
         # Hot path (CRO calls this with 1-2 rows thousands of times per decision).
         out = np.empty((X.shape[0], 5))
-        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._bins, self._rasters,
+        terms_kernel(X, self._uav, self._tgt_flat, self._boxes, self._nbox, self._rasters,
                      self._rorigin, self._consts, out)
         return out[:, 4]
 

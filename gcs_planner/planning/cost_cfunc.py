@@ -30,7 +30,7 @@ def horizon_kernel(problem: HorizonProblem) -> tuple[Any, tuple[Any, ...]]:
         a = np.ascontiguousarray(a, dtype=dtype)
         return a if a.flags.writeable else a.copy()
 
-    uav, tgt, boxes, nbox, bins, rasters, rorigin, consts = problem.kernel_inputs()
-    args = (c(uav, np.float64), c(tgt, np.float64), c(boxes, np.float64), c(nbox, np.int64), c(bins, np.int64),
-            c(rasters, np.uint8), c(rorigin, np.float64), c(consts, np.float64))
+    uav, tgt, boxes, nbox, rasters, rorigin, consts = problem.kernel_inputs()
+    args = (c(uav, np.float64), c(tgt, np.float64), c(boxes, np.float64), c(nbox, np.int64), c(rasters, np.uint8),
+            c(rorigin, np.float64), c(consts, np.float64))
     return horizon_cost_cfunc, args

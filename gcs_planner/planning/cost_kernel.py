@@ -17,9 +17,7 @@ needs a change here (or a cleared ``__pycache__``).
 
 Two pieces mirror code in ``uavworld`` because numba cannot compile those numpy broadcasting
 functions: the exact Dubins arc step (``uavworld.dynamics.dubins_step``) and the slab
-line-of-sight test (``uavworld.visibility.line_of_sight_clear``, closed boxes, same epsilon; in
-:mod:`gcs_planner.planning.los_kernel`, whose SHA-256 this file carries so that an edit there
-recompiles the cfunc: :data:`LOS_KERNEL_SHA256`).
+line-of-sight test (``uavworld.visibility.line_of_sight_clear``, closed boxes, same epsilon).
 ``tests/unit/gcs_planner/planning/test_cost.py`` checks both against the originals.
 """
 
@@ -32,11 +30,11 @@ from numba import cfunc, njit, types
 
 # OBSTACLE_REACH2_M2 lives with the fleet arrays, which the ground station's event loop imports without numba
 from gcs_planner.planning.fleet_state import OBSTACLE_REACH2_M2
-from gcs_planner.planning.los_kernel import los_clear_binned_kernel, los_clear_kernel
 from uavworld.dynamics import GRAVITY_MPS2, STRAIGHT_ROLL_RAD
 
-__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "LOS_KERNEL_SHA256", "OBSTACLE_REACH2_M2",
-           "UAV_FIELDS", "arc_kernel", "horizon_cost_cfunc", "pair_ac_kernel", "rollout_kernel", "terms_kernel"]
+__all__ = ["BARRIER_SCALE_M", "HORIZON_COST_SIGNATURE", "LAG_ARCS", "OBSTACLE_REACH2_M2", "UAV_FIELDS",
+           "arc_kernel", "horizon_cost_cfunc", "los_clear_kernel", "pair_ac_kernel", "rollout_kernel",
+           "terms_kernel"]
 
 #: Column layout of the per-UAV parameter array passed to the kernels. The last six (the
 #: vehicle's identified roll lag, turn gain and separation margin, whether it has a camera, its
@@ -58,13 +56,76 @@ LAG_ARCS = 4
 #: ``barrier_weight`` (times w_ac), the penalty grows with its square. See gcs_planner.planning.cost.
 BARRIER_SCALE_M = 10.0
 
-#: SHA-256 of ``los_kernel.py``, whose kernels the cfunc compiles in: numba keys this file's cache
-#: on this file's source only, so an edit there must change this line (checked by
-#: ``tests/unit/gcs_planner/planning/test_cost_cache.py``; see :mod:`gcs_planner.planning.los_kernel`).
-LOS_KERNEL_SHA256 = "23880ef6d8b4a7e5ffb18e5993927275b8b4aad7c6da5083f5374b7ab04e7133"
-
+_EPS = 1e-9
 _G = GRAVITY_MPS2
 _STRAIGHT = STRAIGHT_ROLL_RAD
+
+
+@njit(cache=True)
+def los_clear_kernel(sx: float, sy: float, sz: float, tx: float, ty: float, tz: float,
+                     boxes: np.ndarray, nbox: int, k: float = -1.0) -> bool:
+    """Slab test of the segment S->T against the first ``nbox`` rows of ``boxes`` (B, 5).
+
+    A box outside the segment's bounding box is skipped before the slab arithmetic (it cannot
+    be hit, and the slab test says so too: the result is the same, the test cheaper). With
+    ``k >= 0`` (the segment's horizontal length over its height above T, ``d / (sz - tz)``, S
+    above T) a box is also skipped when its footprint is farther than ``(height - tz) k + 1 m``
+    from T: the segment is above the box's height everywhere over that footprint (at horizontal
+    distance s from T the segment is at ``tz + s / k``), so it cannot be hit either.
+    """
+    dx = tx - sx
+    dy = ty - sy
+    dz = tz - sz
+    for b in range(nbox):
+        lo0 = boxes[b, 0]
+        lo1 = boxes[b, 1]
+        hi0 = boxes[b, 2]
+        hi1 = boxes[b, 3]
+        hi2 = boxes[b, 4]
+        if k >= 0.0:
+            ex = max(0.0, max(lo0 - tx, tx - hi0))
+            ey = max(0.0, max(lo1 - ty, ty - hi1))
+            r = max(hi2 - tz, 0.0) * k + 1.0
+            if ex * ex + ey * ey > r * r:
+                continue  # the segment passes above this box
+        # the segment's bounding box misses the closed box: no hit (the slab test's answer too)
+        if max(sx, tx) < lo0 or min(sx, tx) > hi0 or max(sy, ty) < lo1 or min(sy, ty) > hi1:
+            continue
+        t_lo = -math.inf
+        t_hi = math.inf
+        miss = False
+        # axis x
+        if abs(dx) < _EPS:
+            if sx < lo0 or sx > hi0:
+                miss = True
+        else:
+            t1 = (lo0 - sx) / dx
+            t2 = (hi0 - sx) / dx
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if abs(dy) < _EPS:
+            if sy < lo1 or sy > hi1:
+                miss = True
+        else:
+            t1 = (lo1 - sy) / dy
+            t2 = (hi1 - sy) / dy
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if abs(dz) < _EPS:
+            if sz < 0.0 or sz > hi2:
+                miss = True
+        else:
+            t1 = (0.0 - sz) / dz
+            t2 = (hi2 - sz) / dz
+            t_lo = max(t_lo, min(t1, t2))
+            t_hi = min(t_hi, max(t1, t2))
+        if miss:
+            continue
+        t_lo = max(t_lo, 0.0)
+        t_hi = min(t_hi, 1.0)
+        if t_lo <= t_hi and t_lo < 1.0 - _EPS:
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -164,7 +225,7 @@ def pair_ac_kernel(q: float, kappa: float, d_safe: float, far2: float, bar_m: fl
 
 @njit(cache=True)
 def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndarray,
-                 nbox: np.ndarray, bins: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
+                 nbox: np.ndarray, rasters: np.ndarray, rorigin: np.ndarray,
                  consts: np.ndarray, out: np.ndarray) -> None:
     """Score every row of X (n, N*L): out[k] = (J_s, J_AC, J_reg, J_pull, J weighted total).
 
@@ -183,9 +244,7 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     tgt: (H * L_tot, 2) predicted target, hypothesis h in rows h*L_tot .. (h+1)*L_tot - 1 (row
     h*L_tot + j is a "virtual step"); s_j and the approach term are the q-weighted means over
     the hypotheses, J_AC and J_reg do not depend on the target. boxes: (H*L_tot, B, 5)
-    buildings near each virtual step; nbox: (H*L_tot,) counts; bins: their azimuth sectors
-    (:func:`azimuth_bins_kernel`; a table of width 0: every test runs over the whole list,
-    same answers); rasters: (K, H*L_tot, G, G)
+    buildings near each virtual step; nbox: (H*L_tot,) counts; rasters: (K, H*L_tot, G, G)
     uint8 line-of-sight-clear cells; rorigin: (H*L_tot, 2) raster corners.
     """
     n = X.shape[0]
@@ -206,7 +265,6 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
     wind_e = consts[9]
     wind_n = consts[10]
     G = rasters.shape[2]
-    binned = bins.shape[1] > 0
     # erfc(kappa (dist - d)) < 3e-17 beyond this distance: skip the sqrt and the erfc.
     far2 = (d_safe + 6.0 / kappa) ** 2
     bar_m = 0.0
@@ -304,12 +362,8 @@ def terms_kernel(X: np.ndarray, uav: np.ndarray, tgt: np.ndarray, boxes: np.ndar
                         # [ours] boxes the line of sight passes above are skipped (same answers)
                         above = uav[i, 4] - tz
                         kk = math.sqrt(d2) / above if above > 0.0 else -1.0
-                        if binned:
-                            clear = los_clear_binned_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj,
-                                                            tz, boxes[vj], bins[vj], kk)
-                        else:
-                            clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
-                                                     boxes[vj], nbox[vj], kk)
+                        clear = los_clear_kernel(pos[i, j, 0], pos[i, j, 1], uav[i, 4], txj, tyj, tz,
+                                                 boxes[vj], nbox[vj], kk)
                     if clear:
                         seen = True
                         acc += math.exp(-d2 * iw[i])
@@ -365,7 +419,6 @@ HORIZON_COST_SIGNATURE = types.void(
     _f8[:, ::1],  # target hypotheses (H * L_tot, 2)
     _f8[:, :, ::1],  # boxes (H * L_tot, B, 5)
     types.int64[::1],  # nbox (H * L_tot,)
-    types.int64[:, ::1],  # azimuth sectors of the boxes (H * L_tot, W), W may be 0
     types.uint8[:, :, :, ::1],  # rasters (K, H * L_tot, G, G)
     _f8[:, ::1],  # raster origins (H * L_tot, 2)
     _f8[::1],  # consts
@@ -373,10 +426,10 @@ HORIZON_COST_SIGNATURE = types.void(
 
 
 @cfunc(HORIZON_COST_SIGNATURE, cache=True)
-def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, bins, rasters, rorigin, consts):  # type: ignore
+def horizon_cost_cfunc(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):  # type: ignore
     """f[r] = J(X[r]) (the weighted total of ``terms_kernel``)."""
     n = X.shape[0]
     out = np.empty((n, 5))
-    terms_kernel(X, uav, tgt, boxes, nbox, bins, rasters, rorigin, consts, out)
+    terms_kernel(X, uav, tgt, boxes, nbox, rasters, rorigin, consts, out)
     for r in range(n):
         f[r] = out[r, 4]

@@ -53,11 +53,8 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from gcs_planner.planning.cost_kernel import los_clear_kernel
 from gcs_planner.planning.fleet_state import FleetState
-
-# the view table compiles los_kernel in; its SHA-256: 23880ef6d8b4a7e5ffb18e5993927275b8b4aad7c6da5083f5374b7ab04e7133
-# (an edit there must change this file: see gcs_planner.planning.los_kernel)
-from gcs_planner.planning.los_kernel import los_clear_kernel
 from gcs_planner.planning.search.fft_convolve import fftconvolve
 from uavworld.arrays import F64
 from uavworld.camera import NADIR_PITCH, clamp_tilt, pointable_reach_m, pointing_to, visible_pointed

@@ -10,9 +10,8 @@ import pytest
 from scipy.special import erfc
 
 from gcs_planner.planning.cost import CostConfig, HorizonProblem
-from gcs_planner.planning.cost_kernel import rollout_kernel
+from gcs_planner.planning.cost_kernel import los_clear_kernel, rollout_kernel
 from gcs_planner.planning.cost_reference import cost_reference
-from gcs_planner.planning.los_kernel import los_clear_kernel
 from sim_vehicle.scenario import load_scenario
 from tests.helpers.determinism import assert_identical
 from tests.helpers.planner import fleet

@@ -27,8 +27,8 @@ from numba import njit
 from kcopy._cost_kernel import horizon_cost_cfunc
 
 @njit
-def call(k, X, f, uav, tgt, boxes, nbox, bins, rasters, rorigin, consts):
-    k(X, f, uav, tgt, boxes, nbox, bins, rasters, rorigin, consts)  # through the function pointer
+def call(k, X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts):
+    k(X, f, uav, tgt, boxes, nbox, rasters, rorigin, consts)  # through the function pointer
 
 uav = np.array([[0.0, 0.0, 0.0, 30.0, 200.0, 200.0 ** 2, 0.0, 1.0, 0.785, 0.0]])
 tgt = np.array([[10.0, 30.0 * k] for k in range(1, 6)])
@@ -36,7 +36,7 @@ consts = np.array([1.0, 10.0, 100.0, 100.0, 0.1, 60.0, 0.5, 0.0, 5.0, 0.0, 0.0, 
                    1.0, 100.0, 5.0, 10.0, 1.0, 1.0])
 X = np.zeros((1, 5)); f = np.zeros(1)
 call(horizon_cost_cfunc, X, f, uav, tgt, np.zeros((5, 1, 5)), np.zeros(5, dtype=np.int64),
-     np.zeros((5, 0), dtype=np.int64), np.ones((1, 5, 1, 1), dtype=np.uint8), np.zeros((5, 2)), consts)
+     np.ones((1, 5, 1, 1), dtype=np.uint8), np.zeros((5, 2)), consts)
 print(repr(float(f[0])))
 """
 
@@ -68,17 +68,3 @@ def test_an_edited_kernel_is_recompiled_not_served_from_the_cache(tmp_path) -> N
     assert needle in src
     (pkg / "_cost_kernel.py").write_text(src.replace(needle, "out[k, 4] = 1000.0 + consts[13] * js"))
     assert _probe(tmp_path, cache) == first + 1000.0
-
-
-def test_every_file_that_compiles_the_line_of_sight_kernels_in_carries_their_hash() -> None:
-    # numba keys the cost's cfunc and the view table on their own files only: an edit of
-    # los_kernel.py must change them too, or they run the old line-of-sight test from the cache.
-    import hashlib
-
-    import gcs_planner.planning.los_kernel as los_module
-
-    digest = hashlib.sha256(Path(los_module.__file__).read_bytes()).hexdigest()
-    assert kernel_module.LOS_KERNEL_SHA256 == digest, (
-        "los_kernel.py changed: set cost_kernel.LOS_KERNEL_SHA256 and the hash in search/belief.py to " + digest)
-    belief = REPO / "gcs_planner" / "planning" / "search" / "belief.py"
-    assert digest in belief.read_text(), "los_kernel.py changed: update the hash in search/belief.py to " + digest

@@ -68,8 +68,8 @@ def test_defaults_are_the_paper_model_bit_for_bit():
     out = np.empty((X.shape[0], 5))
     from gcs_planner.planning.cost_kernel import terms_kernel
 
-    _, tgt, boxes, nbox, bins, rasters, rorigin, consts = p0.kernel_inputs()
-    terms_kernel(X, uav10, tgt, boxes, nbox, bins, rasters, rorigin, consts, out)
+    _, tgt, boxes, nbox, rasters, rorigin, consts = p0.kernel_inputs()
+    terms_kernel(X, uav10, tgt, boxes, nbox, rasters, rorigin, consts, out)
     assert_identical(p0.cost(X), p1.cost(X))
     assert_identical(p0.cost(X), out[:, 4])
     assert_identical(p0.rollout(X), p1.rollout(X))
