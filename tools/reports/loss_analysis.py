@@ -38,13 +38,12 @@ from tools import cli
 from tools.reports.loss_episodes import (
     TURN_DEG,
     TURN_WINDOW_S,
-    Pointed,
     episode_table,
     episodes,
     load_samples,
     narrate,
 )
-from uavworld.map import load_map
+from uavworld.map import SensorConfig, load_map
 
 __all__ = ["EPISODE_CAP", "RunLoss", "classify_run", "family_of", "main", "worst_runs"]
 
@@ -98,7 +97,7 @@ def worst_runs(summary_csv: Path, methods: set[str] | None,
 
 
 def classify_run(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
-                 scenario: str = "", method: str = "", seed: int = 0, pointed: Pointed | None = None) -> RunLoss:
+                 scenario: str = "", method: str = "", seed: int = 0, pointed: SensorConfig | None = None) -> RunLoss:
     """Classify the unseen samples of one run (see the module doc); ``reach_m`` = h tan theta."""
     truth, samples = load_samples(truth_csv, decisions_csv, reach_m, pointed)
     causes = Counter(s.cause for s in samples)
@@ -137,8 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sc, method, seed, _vis in worst_runs(root / "summary.csv", methods, a.per_family):
         city = load_map(root / "scenarios" / f"{sc}.toml")
         reach = city.vehicle.altitude_m * city.sensor.tan_fov
-        sn = city.sensor
-        pointed = Pointed(sn.half_angle_rad, sn.max_tilt_rad, sn.max_range_m) if sn.pointable else None
+        pointed = city.sensor if city.sensor.pointable else None
         truth = root / "runs" / f"{sc}_{method}_seed{seed}.csv"
         dec_path = root / "runs" / f"{sc}_{method}_seed{seed}_decisions.csv"
         dec = dec_path if dec_path.is_file() else None

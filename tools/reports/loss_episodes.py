@@ -4,7 +4,7 @@ Pure post-processing of a run's truth log and decision log (the files :mod:`tool
 reads). A sample is put into one cause by the rules of :func:`tools.reports.loss_analysis.classify_run`
 (both use :func:`load_samples`): *searching* (the decision that flew it had no target estimate),
 *occluded* (some UAV's footprint, horizontal distance <= h tan theta, covered the target but no UAV
-saw it) or *out of reach* (no footprint covered it). With a pointable gimbal (:class:`Pointed`) the
+saw it) or *out of reach* (no footprint covered it). With a pointable gimbal (its map's ``[sensor]``) the
 footprint is the gimbal's reach (:func:`uavworld.camera.pointable_reach_m`) and the truth log's
 pointing splits it: *occluded* (some camera's actual cone, within range, held the target: the line
 of sight was blocked) and *mispointed* (within some camera's reach, in no camera's cone). :func:`episodes` groups the unseen samples into
@@ -26,10 +26,11 @@ from typing import Protocol
 import numpy as np
 
 from uavworld.camera import in_cone, pointable_reach_m
+from uavworld.map import SensorConfig
 from uavworld.visibility import TARGET_HEIGHT_M
 
-__all__ = ["TURN_DEG", "TURN_WINDOW_S", "Episode", "Pointed", "RunTotals", "Sample", "episode_table", "episodes",
-           "load_samples", "narrate"]
+__all__ = ["TURN_DEG", "TURN_WINDOW_S", "Episode", "RunTotals", "Sample", "episode_table", "episodes", "load_samples",
+           "narrate"]
 
 TURN_DEG = 45.0        # heading change that counts as a turn
 TURN_WINDOW_S = 3.0    # the heading is compared between t - this and t + this around an episode's start
@@ -80,21 +81,11 @@ def _rows(path: Path, need: tuple[str, ...]) -> list[dict[str, str]]:
         return list(reader)
 
 
-@dataclass(frozen=True)
-class Pointed:
-    """A pointable gimbal's limits (``[sensor]`` of the map): half angle, tilt, range, the sight point's height."""
-
-    half_angle_rad: float
-    max_tilt_rad: float
-    max_range_m: float
-    target_height_m: float = TARGET_HEIGHT_M
-
-
-def _pointed_cause(r: dict[str, str], n: int, tx: float, ty: float, g: Pointed) -> tuple[str, float]:
+def _pointed_cause(r: dict[str, str], n: int, tx: float, ty: float, g: SensorConfig) -> tuple[str, float]:
     """("occluded" | "mispointed" | "out_of_reach", miss m) of an unseen sample with a pointable gimbal."""
     xyz = np.array([[_float(r[f"uav{k}_x"]), _float(r[f"uav{k}_y"]), _float(r.get(f"uav{k}_z"))] for k in range(1, n + 1)])
-    tgt = np.array([tx, ty, g.target_height_m])
-    reach = pointable_reach_m(xyz[:, 2] - g.target_height_m, g.half_angle_rad, g.max_tilt_rad, g.max_range_m)
+    tgt = np.array([tx, ty, TARGET_HEIGHT_M])
+    reach = pointable_reach_m(xyz[:, 2] - TARGET_HEIGHT_M, g.half_angle_rad, g.max_tilt_rad, g.max_range_m)
     miss = float(np.min(np.hypot(xyz[:, 0] - tx, xyz[:, 1] - ty) - reach)) if n else math.inf
     yaw = np.radians([_float(r.get(f"uav{k}_cam_yaw_deg")) for k in range(1, n + 1)])
     pitch = np.radians([_float(r.get(f"uav{k}_cam_pitch_deg")) for k in range(1, n + 1)])
@@ -142,8 +133,8 @@ def _decision_modes(decisions: list[dict[str, str]]) -> list[str]:
 
 
 def load_samples(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
-                 pointed: Pointed | None = None) -> tuple[list[dict[str, str]], list[Sample]]:
-    """The truth rows and one :class:`Sample` per row (``pointed``: a pointable gimbal's map, see the module doc).
+                 pointed: SensorConfig | None = None) -> tuple[list[dict[str, str]], list[Sample]]:
+    """The truth rows and one :class:`Sample` per row (``pointed``: a pointable gimbal's ``[sensor]``, module doc).
 
     The decision that flew sample ``t`` is the latest one logged strictly before ``t`` (with a 1 s
     sample and decision period: the one at ``t - 1``), or the one at ``t`` if none is earlier.
@@ -224,7 +215,7 @@ def _turn(truth: list[dict[str, str]], times: list[float], t: float) -> tuple[st
 
 
 def episodes(truth_csv: Path, decisions_csv: Path | None, reach_m: float,
-             pointed: Pointed | None = None) -> list[Episode]:
+             pointed: SensorConfig | None = None) -> list[Episode]:
     """The loss episodes of one run in time order; ``reach_m`` = h tan theta (the footprint radius)."""
     truth, samples = load_samples(truth_csv, decisions_csv, reach_m, pointed)
     times = [s.t for s in samples]

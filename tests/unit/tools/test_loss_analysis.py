@@ -217,7 +217,8 @@ def test_cli_reports_a_malformed_log_and_exits_2(tmp_path, capsys):
 # --- a pointable gimbal: the truth log's pointing splits the unseen samples ------------------------------
 
 def test_a_pointable_maps_unseen_samples_are_occluded_mispointed_or_out_of_reach(tmp_path):
-    from tools.reports.loss_episodes import Pointed, episodes
+    from tools.reports.loss_episodes import episodes
+    from uavworld.map import SensorConfig
 
     truth, dec = tmp_path / "p.csv", tmp_path / "p_decisions.csv"
     head = ["t", "target_x", "target_y", "visible", "uav1_x", "uav1_y", "uav1_z", "uav1_cam_yaw_deg",
@@ -229,7 +230,7 @@ def test_a_pointable_maps_unseen_samples_are_occluded_mispointed_or_out_of_reach
     _write(truth, head, [[1, 0, 0, 0, 150, 0, 200, -90.0, down], [2, 0, 0, 0, 150, 0, 200, 0.0, -30.0],
                          [3, 0, 0, 0, 1500, 0, 200, -90.0, -10.0], [4, 0, 0, 1, 150, 0, 200, -90.0, down]])
     _write(dec, ["t", "est_err_m", "no_target_estimate"], [[t, 2.0, ""] for t in range(4)])
-    g = Pointed(math.radians(20.0), math.radians(60.0), 600.0)
+    g = SensorConfig(fov_half_angle_deg=20.0, gimbal="pointable", max_tilt_deg=60.0, max_range_m=600.0)
     loss = classify_run(truth, dec, reach_m=73.0, pointed=g)
     assert (loss.searching, loss.occluded, loss.mispointed, loss.out_of_reach) == (0, 1, 1, 1)
     # without the gimbal, the 73 m nadir footprint: everything out of reach
