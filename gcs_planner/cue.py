@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -51,12 +52,20 @@ class CueError(ValueError):
 
 @dataclass(frozen=True)
 class Cue:
-    """An accepted cue: map frame (m east / north of the map origin), radius (m), where it came from."""
+    """An accepted cue: map frame (m east / north of the map origin), radius (m), where it came from.
+
+    ``received_mono`` is ``time.monotonic()`` when it was accepted: the target was there then. A
+    cue handed to the planner later (``--cue`` waits for the first decision, a few seconds of
+    start-up that are 15 s of sim time at speed-up 4) is dated back by that age
+    (:class:`gcs_planner.decision_loop.DecisionLoop`), so the search spreads it over the time
+    the target drove on since.
+    """
 
     x_m: float
     y_m: float
     radius_m: float
     source: str
+    received_mono: float = field(default_factory=time.monotonic, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
         """The cue as the summary and the replies write it."""

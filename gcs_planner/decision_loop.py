@@ -362,16 +362,16 @@ class DecisionLoop:
                 log.info("cost weights now %s", await self.host.set_weights(w))
             except Exception:  # noqa: BLE001 - e.g. a planner without weights
                 log.exception("could not change the cost weights")
-        while self._pending_cues:
+        while self._pending_cues:  # each dated back by its age in sim time (lockstep: the clock was held)
             c = self._pending_cues.pop(0)
+            age = 0.0 if clk is None else max(0.0, time.monotonic() - c.received_mono) * clk.rate  # Cue's doc
             try:
-                what = await self.host.cue(c.x_m, c.y_m, c.radius_m, t_plan)
+                what = await self.host.cue(c.x_m, c.y_m, c.radius_m, t_plan - age)
             except Exception as exc:  # noqa: BLE001 - a cue must not stop the decisions
                 log.exception("cue %s not applied", c)
                 what = f"failed: {exc}"
-            self.cue_rows.append({**c.as_dict(), "t_s": round(float(t_plan), 3), "search": what})
-            log.warning("cue (%.0f, %.0f) m, radius %.0f m from %s at t=%.2f s: %s",
-                        c.x_m, c.y_m, c.radius_m, c.source, t_plan, what)
+            self.cue_rows.append({**c.as_dict(), "t_s": round(float(t_plan), 3), "age_s": round(age, 3), "search": what})
+            log.warning("cue (%.0f, %.0f) m, radius %.0f m from %s at t=%.2f s (%.1f s old): %s", c.x_m, c.y_m, c.radius_m, c.source, t_plan, age, what)
         if self.first_decision_t is None:
             self.first_decision_t = t_plan
             self.end_t = t_plan + self.duration_s

@@ -227,13 +227,15 @@ class Searcher:
         Searching now (no fix yet, or the estimate went stale): the belief restarts from the
         cue's prior at once (:meth:`TargetBelief.reset_cue`), "applied". Tracking: the cue is kept
         as the prior of the next search, unless a fix comes after it (the estimate then knows
-        better), "kept". The ring search has no belief: "ignored".
+        better), "kept". The ring search has no belief: "ignored". Either way the belief is
+        dated ``t_s``: the next search step spreads it by the motion model over the time since
+        (a cue given before the ground station's first decision is that much older).
         """
         if self.belief is None:
             return "ignored (the ring search has no belief)"
         if self.mode is not None:
             self.belief.reset_cue(x_m, y_m, radius_m)
-            self._goals, self._cue = {}, None
+            self._goals, self._cue, self._t_s = {}, None, float(t_s)
             return "applied"
         self._cue = (float(x_m), float(y_m), float(radius_m), float(t_s))
         return "kept"
@@ -271,9 +273,10 @@ class Searcher:
             return search_rolls(self.city, fleet), info
         b = self.belief
         if mode != self.mode:
+            cue_t = None
             if self._cue is not None:  # an operator's cue (:meth:`cue`) is the prior of this search
                 b.reset_cue(*self._cue[:3])
-                self._cue = None
+                cue_t, self._cue = self._cue[3], None
                 info["search_from_cue"] = True
             elif mode == "lost" and est_mean is not None and est_cov is not None:
                 b.reset_gaussian(est_mean, est_cov)
@@ -285,6 +288,8 @@ class Searcher:
                 b.reset_uniform()
             self.mode, self._t_s, self._goals, self._headings = mode, None, {}, {}
             b.speed_mps = self._speed_mps * (self.config.prior_spread if mode == "prior" else self.config.spread)
+            if cue_t is not None and cue_t < t_s:
+                self._t_s = cue_t  # the cue is older than this step: spread it over the time since
         if self._t_s is not None:
             b.predict(t_s - self._t_s)
         self._t_s = t_s

@@ -161,7 +161,12 @@ def test_searcher_applies_a_cue_now_when_searching_and_keeps_it_when_tracking() 
     assert planner.searcher.cue(*FREE, 150.0, 2.0) == "kept"
     t = 2.0 + planner.searcher.config.lost_after_s + 1.0
     lost = planner.decide(t, _uavs(), [])  # the fix went stale: the search starts from the cue
-    assert lost.info.get("search_from_cue") is True and _mass_near(planner, FREE, 200.0) > 0.5
+    assert lost.info.get("search_from_cue") is True and _mass_near(planner, FREE, 500.0) > 0.75
+    # ... spread over the 11 s since it was given: less of it near the cue than of a cue given now
+    aged = _mass_near(planner, FREE, 200.0)
+    assert planner.searcher.cue(*FREE, 150.0, t) == "applied"
+    planner.decide(t + 0.0, _uavs(), [])
+    assert aged < _mass_near(planner, FREE, 200.0) - 0.2
     # a fix after the cue makes it stale
     planner.decide(t + 1, _uavs(), [TargetFix(1, t + 1, np.array([1250.0, 1250.0]), None, 5.0)])
     planner.searcher.cue(*FREE, 150.0, t + 1)

@@ -164,3 +164,37 @@ async def test_a_decision_sends_its_regions_of_interest_and_a_nadir_one_none(aim
     loc = parse_roi_location(rois[0])
     e, n, _ = gs.origin.geodetic_to_enu(loc.lat_deg, loc.lon_deg, gs.origin.alt_m)
     assert math.hypot(float(e) - 120.0, float(n) + 40.0) < 0.05
+
+
+class _CueHost(_SlowHost):
+    """Records the cues handed to the planner: (x, y, r, the cue's sim time)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.cues: list[tuple[float, float, float, float]] = []
+
+    async def cue(self, x_m, y_m, radius_m, t_s):
+        self.cues.append((x_m, y_m, radius_m, t_s))
+        return "kept"
+
+
+async def test_a_cue_given_before_the_first_decision_is_dated_back_by_its_age_in_sim_time():
+    from gcs_planner.cue import Cue
+
+    gs, lk = _station()
+    gs.host = gs.decision_loop.host = _CueHost()
+    gs.host.release.set()
+    given = time.monotonic() - 1.5  # given 1.5 s of wall time ago: 3 s of sim time at rate 2
+    gs.decision_loop.cue(Cue(400.0, 500.0, 150.0, "--cue", received_mono=given))
+    task = asyncio.create_task(_run_reporting(gs))
+    try:
+        await asyncio.wait_for(gs.host.returned.wait(), 10)
+        (x, y, r, t_cue), = gs.host.cues
+        t_plan = gs.decision_loop.first_decision_t
+        assert (x, y, r) == (400.0, 500.0, 150.0)
+        assert 3.0 <= t_plan - t_cue < 3.0 + 2.0 * 1.0  # its age, at the measured rate (1 s of slack)
+        assert gs.decision_loop.cue_rows[0]["age_s"] == pytest.approx(t_plan - t_cue, abs=1e-3)
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
