@@ -393,15 +393,15 @@ class VehicleLink:
         return self._reposition(now, 0.0) is not None
 
     def _reposition(self, now: float, layer_up_m: float) -> tuple[float, float] | None:
-        """DO_REPOSITION to the plan's point ``reposition_lead_s`` ahead, ``layer_up_m`` above the engaged height."""
+        """DO_REPOSITION to the plan's point ``reposition_lead_s`` ahead, ``layer_up_m`` above the engaged height (kept apart from the others' on the ground as well: a vehicle that holds its height, cotrack's, loiters through one a layer up)."""
         assert self.sysid is not None
         tr = self.fleet.track(self.sysid)
         point = fallback_point(tr, now, self.cfg.reposition_lead_s, self.follower.roll_at)
         if point is not None:
-            up = (self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m) + layer_up_m
-            point = self.fallback.place(self.sysid, point, up, self.fleet.fallback_points, tr.loiter_radius_m,
+            base = self.engaged_up_m if self.engaged_up_m is not None else tr.alt_m
+            point = self.fallback.place(self.sysid, point, base, self.fleet.fallback_points, tr.loiter_radius_m,
                                         self.cfg.fallback_margin_m)
-            self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], up))
+            self.send(reposition_command(self.sysid, AUTOPILOT_COMPID, self.fleet.origin, point[0], point[1], base + layer_up_m))
             self.fallback.sent(now, point)
         return point
 

@@ -129,6 +129,32 @@ def test_the_links_keep_their_fallback_points_apart():
     assert links[1].fallback.moved_apart == 1 and links[0].fallback.moved_apart == 0
 
 
+def test_hand_back_points_one_layer_apart_are_kept_apart_on_the_ground_too():
+    # cotrack's simulator holds its height whatever DO_REPOSITION says: two vehicles handed back
+    # 40 m beside each other, one layer apart, loitered through each other (39.7 m, two-terminal
+    # urban1 with wind, after the ground station's run)
+    fleet, tr = _track()
+    tr2 = fleet.track(2)
+    for attr in ("airspeed_mps", "roll_limit_rad", "tan_fov", "pos_t_s", "att_t_s", "east", "north", "alt_m",
+                 "yaw_rad", "roll_rad"):
+        setattr(tr2, attr, getattr(tr, attr))
+    tr2.east += 40.0
+    links, sent = [], []
+    for sysid, t in ((1, tr), (2, tr2)):
+        lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig())
+        lk.send = sent.append  # type: ignore[method-assign]
+        lk.sysid, lk.state, lk.engaged_up_m = sysid, LinkState.ACTIVE, 150.0
+        t.clock.update(10.0, 0.0)
+        t.clock.pinned = 10.0
+        lk.set_plan(10.0, 1.0, [0.0] * 5)
+        links.append(lk)
+    p1, p2 = links[0].hand_back(0.0), links[1].hand_back(50.0)
+    assert p1 is not None and p2 is not None
+    assert math.dist(p1, p2) >= 2 * tr.loiter_radius_m + 50.0 - 1e-6  # apart on the ground
+    ups = [float(ORIGIN.geodetic_to_enu(c.x * 1e-7, c.y * 1e-7, c.z)[2]) for c in sent]
+    assert ups == pytest.approx([150.0, 200.0], abs=0.01)  # and still one layer apart
+
+
 def test_the_hand_back_sends_the_plan_point_one_layer_up_and_only_to_an_active_planned_vehicle():
     fleet, tr = _track()
     lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig())
