@@ -68,9 +68,7 @@ def _make(method: str, scenario: CityMap, seed: int, max_evals: int | None,
           guard_s: float | None, overrides: Overrides = ()) -> RhcPlanner | LgvfPlanner:
     from gcs_planner.planning.methods import make_planner
 
-    cfg = dataclasses.replace(planner_config(method, scenario, None, overrides), max_time_s=guard_s)
-    if max_evals is not None:
-        cfg = dataclasses.replace(cfg, max_evals=max_evals)
+    cfg = dataclasses.replace(planner_config(method, scenario, max_evals, overrides), max_time_s=guard_s)
     rng = planner_rng(seed)  # child 1 of the run seed (uavworld.seeding), as in-process
     return make_planner(method, scenario, rng, cfg)
 
