@@ -107,22 +107,28 @@ def test_fallback_points_at_one_height_are_kept_two_radii_and_the_margin_apart()
     assert all(math.dist(p, o[:2]) >= need - 1e-6 for o in others)
 
 
-def test_the_links_keep_their_fallback_points_apart():
+def _two_links(cfg: LinkConfig, sent: list):
+    """Two ACTIVE links with straight plans, vehicle 2 flying 40 m beside vehicle 1 the same way."""
     fleet, tr = _track()
     tr2 = fleet.track(2)
     for attr in ("airspeed_mps", "roll_limit_rad", "tan_fov", "pos_t_s", "att_t_s", "east", "north", "alt_m",
                  "yaw_rad", "roll_rad"):
         setattr(tr2, attr, getattr(tr, attr))
-    tr2.east += 40.0  # 40 m beside vehicle 1, flying the same way
+    tr2.east += 40.0
     links = []
     for sysid, t in ((1, tr), (2, tr2)):
-        lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig(reposition_period_s=2.0))
-        lk.send = lambda m: None  # type: ignore[method-assign]
+        lk = VehicleLink("udp:127.0.0.1:9", fleet, config=cfg)
+        lk.send = sent.append  # type: ignore[method-assign]
         lk.sysid, lk.state, lk.engaged_up_m = sysid, LinkState.ACTIVE, 150.0
         t.clock.update(10.0, 0.0)
         t.clock.pinned = 10.0
         lk.set_plan(10.0, 1.0, [0.0] * 5)
         links.append(lk)
+    return fleet, tr, links
+
+
+def test_the_links_keep_their_fallback_points_apart():
+    fleet, tr, links = _two_links(LinkConfig(reposition_period_s=2.0), [])
     assert links[0]._send_fallback() and links[1]._send_fallback()
     p1, p2 = fleet.fallback_points[1], fleet.fallback_points[2]
     assert math.dist(p1[:2], p2[:2]) == pytest.approx(2 * tr.loiter_radius_m + 50.0)
@@ -133,21 +139,8 @@ def test_hand_back_points_one_layer_apart_are_kept_apart_on_the_ground_too():
     # cotrack's simulator holds its height whatever DO_REPOSITION says: two vehicles handed back
     # 40 m beside each other, one layer apart, loitered through each other (39.7 m, two-terminal
     # urban1 with wind, after the ground station's run)
-    fleet, tr = _track()
-    tr2 = fleet.track(2)
-    for attr in ("airspeed_mps", "roll_limit_rad", "tan_fov", "pos_t_s", "att_t_s", "east", "north", "alt_m",
-                 "yaw_rad", "roll_rad"):
-        setattr(tr2, attr, getattr(tr, attr))
-    tr2.east += 40.0
-    links, sent = [], []
-    for sysid, t in ((1, tr), (2, tr2)):
-        lk = VehicleLink("udp:127.0.0.1:9", fleet, config=LinkConfig())
-        lk.send = sent.append  # type: ignore[method-assign]
-        lk.sysid, lk.state, lk.engaged_up_m = sysid, LinkState.ACTIVE, 150.0
-        t.clock.update(10.0, 0.0)
-        t.clock.pinned = 10.0
-        lk.set_plan(10.0, 1.0, [0.0] * 5)
-        links.append(lk)
+    sent: list = []
+    _, tr, links = _two_links(LinkConfig(), sent)
     p1, p2 = links[0].hand_back(0.0), links[1].hand_back(50.0)
     assert p1 is not None and p2 is not None
     assert math.dist(p1, p2) >= 2 * tr.loiter_radius_m + 50.0 - 1e-6  # apart on the ground
