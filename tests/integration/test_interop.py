@@ -20,6 +20,7 @@ import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -228,29 +229,47 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
                 system = sdk.wait_event(90, event="system")  # mavsdk_server start-up: ~30 s seen on a loaded machine
                 assert system == {"event": "system", "sysid": 1, "autopilot": "ARDUPILOT",
                                   "vehicle": "FIXED_WING", "connected": True}
-                tel = sdk.wait_event(30, event="telemetry")
-                # The same instant through pymavlink (skip what queued up while MAVSDK started).
+                # The same instants through pymavlink. What queued on its socket while MAVSDK started
+                # is dropped first: a full receive buffer had lost the messages of the instant MAVSDK
+                # reported, and the first one after the drain was seconds later (22 vs 1.8 deg roll).
+                while gcs.recv_match(blocking=False) is not None:
+                    pass
+                atts: dict[int, float] = {}
+                gps: dict[int, Any] = {}
+                tel = None
+                deadline = time.monotonic() + 30
+                while tel is None and time.monotonic() < deadline:
+                    stop = time.monotonic() + 1.0
+                    while time.monotonic() < stop:
+                        m = gcs.recv_match(type=["ATTITUDE", "GLOBAL_POSITION_INT"], blocking=True, timeout=0.5)
+                        if m is not None and m.get_type() == "ATTITUDE":
+                            atts[m.time_boot_ms] = m.roll
+                        elif m is not None:
+                            gps[m.time_boot_ms] = m
+                    if atts and gps:
+                        def seen(us: object) -> bool:
+                            return isinstance(us, (int, float)) and min(abs(us / 1000.0 - t) for t in atts) <= 60
+                        try:
+                            tel = sdk.wait_event(1.0, event="telemetry", att_time_us=seen)
+                        except TimeoutError:
+                            pass
+                assert tel is not None, "no MAVSDK attitude of an instant pymavlink also received"
                 t_ms = tel["att_time_us"] / 1000.0
-                gp = att = None
-                deadline = time.monotonic() + 20
-                while (gp is None or gp.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
-                    gp = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
-                while (att is None or att.time_boot_ms < t_ms - 300) and time.monotonic() < deadline:
-                    att = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=5)
-                assert gp is not None and att is not None
+                att_roll = atts[min(atts, key=lambda t: abs(t - t_ms))]
+                gp = gps[min(gps, key=lambda t: abs(t - t_ms))]
                 # Near the scenario origin (the area is 1.5 km across), at the scenario altitude.
                 assert abs(tel["lat"] - sc.origin.lat_deg) < 0.03 and abs(tel["lon"] - sc.origin.lon_deg) < 0.03
                 assert tel["lat"] == pytest.approx(gp.lat * 1e-7, abs=0.0006)  # < 1 s of flight apart
                 assert tel["lon"] == pytest.approx(gp.lon * 1e-7, abs=0.0006)
                 assert tel["alt_rel"] == pytest.approx(sc.vehicle.altitude_m, abs=1.0)
                 assert tel["alt_abs"] == pytest.approx(sc.origin.alt_m + sc.vehicle.altitude_m, abs=1.0)
-                # Roll agrees with pymavlink's ATTITUDE of about the same instant (the loiter roll
-                # varies while the vehicle flies out onto its circle, so no fixed bank is assumed);
-                # positive roll = right bank on both sides; level pitch.
+                # Roll agrees with pymavlink's ATTITUDE of the same instant (within 60 ms; the loiter
+                # roll varies while the vehicle flies out onto its circle, so no fixed bank is
+                # assumed); positive roll = right bank on both sides; level pitch.
                 assert abs(tel["roll_deg"]) <= sc.vehicle.roll_limit_deg + 0.5
-                assert tel["roll_deg"] == pytest.approx(math.degrees(att.roll), abs=15.0)
+                assert tel["roll_deg"] == pytest.approx(math.degrees(att_roll), abs=3.0)
                 if abs(tel["roll_deg"]) > 5.0:
-                    assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att.roll)
+                    assert math.copysign(1, tel["roll_deg"]) == math.copysign(1, att_roll)
                 assert abs(tel["pitch_deg"]) < 1.0
                 assert -180.0 <= tel["yaw_deg"] <= 360.0
                 assert tel["mode"] == "HOLD"  # MAVSDK's name for ArduPlane LOITER
