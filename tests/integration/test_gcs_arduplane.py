@@ -151,8 +151,11 @@ def test_1_gcs_flies_bare_arduplane_in_guided(fleet, tmp_path):
     for sysid in (1, 2, 3):  # said once per vehicle: one log line, one line of the printed summary
         said = [ln for ln in gcs.lines if f"uav{sysid}: no camera component" in ln]
         assert len(said) == 2 and sum(ln.startswith("  ") for ln in said) == 1, said
-    # 10 Hz of sim time is asked for; on a loaded machine fewer go out, what matters is the gaps above
-    assert s["decisions"] >= 40 and s["setpoints_sent"] > 3 * 60 * 2
+    # 10 Hz of sim time is asked for; on a loaded machine fewer go out, what matters is the gaps above.
+    # At x4 a decision has 250 ms of wall time: under load some sample times are skipped (38
+    # decisions of 60 at load 6, p50 347 ms), and every one is accounted for as made or skipped.
+    assert s["decisions"] >= 15 and s["decisions"] + s["skipped_decisions"] >= 55, s
+    assert s["setpoints_sent"] > 3 * 60 * 2
     assert s["min_separation_m"] is not None and s["min_separation_m"] >= MIN_SEPARATION_M, s["min_separation_at"]
     # every autopilot heartbeat after its engagement shows GUIDED
     msgs = read_tlog(tmp_path / "run.tlog")

@@ -34,7 +34,9 @@ def _run(tmp_path, *, sim_extra=(), gcs_extra=(), duration=20.0, speedup=10.0, t
 
 
 def test_vehicle_loss_and_return(tmp_path):
-    s, _ = _run(tmp_path, sim_extra=["--link-outage", "2:10:20"], duration=35, speedup=8, tlog=True)
+    # The return's bring-up takes wall time: 40 s of sim after the outage at x4 is 10 s of wall
+    # time for it (at x8 with 15 s, a suite beside two live campaigns ran out of it once).
+    s, _ = _run(tmp_path, sim_extra=["--link-outage", "2:10:20"], duration=60, speedup=4, tlog=True)
     assert s["exit_reason"] == "duration reached"
     assert s["vehicles_lost"] == [2] and s["vehicles_regained"] == [2], s["events"]
     lost = next(e for e in s["events"] if e["kind"] == "lost")
