@@ -189,10 +189,11 @@ async def test_a_cue_given_before_the_first_decision_is_dated_back_by_its_age_in
     task = asyncio.create_task(_run_reporting(gs))
     try:
         await asyncio.wait_for(gs.host.returned.wait(), 10)
+        waited = time.monotonic() - given  # the cue was applied before this (no race with the load)
         (x, y, r, t_cue), = gs.host.cues
         t_plan = gs.decision_loop.first_decision_t
         assert (x, y, r) == (400.0, 500.0, 150.0)
-        assert 3.0 <= t_plan - t_cue < 3.0 + 2.0 * 1.0  # its age, at the measured rate (1 s of slack)
+        assert 3.0 <= t_plan - t_cue <= 2.0 * waited * 1.01  # its age at the vehicle's rate 2 (1 % for the rate estimate)
         assert gs.decision_loop.cue_rows[0]["age_s"] == pytest.approx(t_plan - t_cue, abs=1e-3)
     finally:
         task.cancel()
