@@ -236,6 +236,10 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
                     pass
                 atts: dict[int, float] = {}
                 gps: dict[int, Any] = {}
+
+                def seen(us: object) -> bool:  # an instant pymavlink holds too (within 60 ms)
+                    return isinstance(us, (int, float)) and min(abs(us / 1000.0 - t) for t in atts) <= 60
+
                 tel = None
                 deadline = time.monotonic() + 30
                 while tel is None and time.monotonic() < deadline:
@@ -247,8 +251,6 @@ def test_mavsdk_reads_position_attitude_and_flight_mode(link: str) -> None:
                         elif m is not None:
                             gps[m.time_boot_ms] = m
                     if atts and gps:
-                        def seen(us: object) -> bool:
-                            return isinstance(us, (int, float)) and min(abs(us / 1000.0 - t) for t in atts) <= 60
                         try:
                             tel = sdk.wait_event(1.0, event="telemetry", att_time_us=seen)
                         except TimeoutError:
